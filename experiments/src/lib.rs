@@ -1,1 +1,4 @@
+//! Composes `nerf` and `prune` into the paper's experiments: presets, tables, figures, CSV.
 
+pub mod cli;
+pub mod commands;

@@ -1,0 +1,148 @@
+//! One function per subcommand; `main` only parses and dispatches.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use nerf::{
+    evaluate, save_png, Checkpoint, FieldConfig, NerfConfig, NoHook, Preset, Scene, Trainer,
+};
+
+/// Reads a preset by name and applies command-line overrides.
+pub fn preset_config(name: &str, width: Option<usize>, depth: Option<usize>) -> Result<NerfConfig> {
+    let preset: Preset = name.parse()?;
+    let mut cfg = preset.config();
+    if width.is_some() || depth.is_some() {
+        cfg.field = FieldConfig {
+            pos_freqs: cfg.field.pos_freqs,
+            dir_freqs: cfg.field.dir_freqs,
+            ..FieldConfig::sized(
+                depth.unwrap_or(cfg.field.depth),
+                width.unwrap_or(cfg.field.width),
+            )
+        };
+    }
+    cfg.field.validate()?;
+    Ok(cfg)
+}
+
+/// `train`: trains (or resumes) a dense model into `out`.
+pub fn train(data: &Path, cfg: NerfConfig, out: &Path, eval: bool, progress: bool) -> Result<()> {
+    let scene = Scene::load(data, "train", cfg.downscale)?;
+    let ck_path = out.join("checkpoint.safetensors");
+    let mut trainer = if ck_path.is_file() {
+        let ck = Checkpoint::load(&ck_path)?;
+        if ck.config != cfg {
+            bail!(
+                "{} was trained with another config; use another --out or delete it",
+                ck_path.display()
+            );
+        }
+        eprintln!("resuming from step {}", ck.step);
+        Trainer::resume(ck, &scene)
+    } else {
+        Trainer::new(cfg, &scene)?
+    };
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    nerf::write_atomic(
+        &out.join("config.json"),
+        serde_json::to_string_pretty(&cfg)?.as_bytes(),
+    )?;
+    let t0 = Instant::now();
+    let start = trainer.step;
+    trainer.train_until(cfg.train.steps, &mut NoHook, Some(&ck_path), progress)?;
+    let secs = t0.elapsed().as_secs_f64();
+    let rays = (cfg.train.steps - start) * cfg.train.rays_per_step;
+    eprintln!(
+        "trained {} steps in {secs:.1} s ({:.0} rays/s)",
+        cfg.train.steps - start,
+        rays as f64 / secs.max(1e-9)
+    );
+    if eval {
+        let test = Scene::load(data, "test", cfg.downscale)?;
+        let (res, _) = evaluate(
+            &nerf::field::device(),
+            &trainer.model,
+            &cfg.render,
+            &test,
+            None,
+            progress,
+        );
+        println!("{}", serde_json::to_string(&res)?);
+    }
+    Ok(())
+}
+
+/// `eval`: scores a checkpoint on a split; prints one JSON line.
+pub fn eval(checkpoint: &Path, data: &Path, split: &str, progress: bool) -> Result<()> {
+    let ck = Checkpoint::load(checkpoint)?;
+    let scene = Scene::load(data, split, ck.config.downscale)?;
+    let (res, _) = evaluate(
+        &nerf::field::device(),
+        &ck.model,
+        &ck.config.render,
+        &scene,
+        None,
+        progress,
+    );
+    println!("{}", serde_json::to_string(&res)?);
+    Ok(())
+}
+
+/// `render`: writes `out/<split>_<view>.png` for every view, with PSNR in a caption file.
+pub fn render(
+    checkpoint: &Path,
+    data: &Path,
+    split: &str,
+    out: &Path,
+    progress: bool,
+) -> Result<()> {
+    let ck = Checkpoint::load(checkpoint)?;
+    let scene = Scene::load(data, split, ck.config.downscale)?;
+    let (res, images) = evaluate(
+        &nerf::field::device(),
+        &ck.model,
+        &ck.config.render,
+        &scene,
+        None,
+        progress,
+    );
+    let (w, h) = (scene.camera.width, scene.camera.height);
+    let mut captions = String::new();
+    for (m, img) in res.views.iter().zip(&images) {
+        let name = format!("{split}_{:03}.png", m.view);
+        save_png(&out.join(&name), img, w, h)?;
+        captions.push_str(&format!("{name}\tpsnr {:.2}\tssim {:.4}\n", m.psnr, m.ssim));
+    }
+    nerf::write_atomic(&out.join("captions.tsv"), captions.as_bytes())?;
+    println!("{}", serde_json::to_string(&res)?);
+    Ok(())
+}
+
+/// `bench`: rays per second of the training step at a config.
+pub fn bench_train(data: &Path, cfg: NerfConfig, steps: usize) -> Result<()> {
+    let scene = Scene::load(data, "train", cfg.downscale)?;
+    let mut trainer = Trainer::new(cfg, &scene)?;
+    for _ in 0..3 {
+        trainer.step(&mut NoHook)?;
+    }
+    let mut times = Vec::with_capacity(steps);
+    for _ in 0..steps {
+        let t = Instant::now();
+        trainer.step(&mut NoHook)?;
+        times.push(t.elapsed().as_secs_f64());
+    }
+    times.sort_by(|a, b| a.total_cmp(b));
+    let med = times[times.len() / 2];
+    let rays = cfg.train.rays_per_step as f64;
+    println!(
+        "{}",
+        serde_json::json!({
+            "field": cfg.field.describe(), "n_coarse": cfg.render.n_coarse, "n_fine": cfg.render.n_fine,
+            "rays_per_step": cfg.train.rays_per_step, "median_sec_per_step": med,
+            "min_sec_per_step": times[0], "max_sec_per_step": times[times.len() - 1],
+            "rays_per_sec": rays / med, "threads": rayon::current_num_threads(),
+        })
+    );
+    Ok(())
+}

@@ -1,0 +1,155 @@
+//! Typed configuration and the three presets (`smoke`, `reduced`, `paper`).
+//!
+//! The defaults are the paper's setting; each preset is a diff from them.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{NerfError, Result};
+use crate::field::FieldConfig;
+use crate::model::RenderConfig;
+
+/// How a run trains.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    pub steps: usize,
+    pub rays_per_step: usize,
+    /// Initial learning rate (paper: 5e-4).
+    pub lr: f32,
+    /// lr(step) = lr * 0.1^(step / lr_decay_steps); the paper's 250 * 1000. Reduced presets
+    /// scale it with their step count.
+    pub lr_decay_steps: usize,
+    /// For the first `precrop_steps`, rays come only from the central `precrop_frac` of each
+    /// image (nerf-pytorch's lego guard against the all-white collapse).
+    pub precrop_steps: usize,
+    pub precrop_frac: f32,
+    pub seed: u64,
+    /// After this step, a run whose smoothed train PSNR is within `collapse_margin_db` of the
+    /// all-white image's is reported collapsed; 0 disables the check.
+    pub collapse_check_step: usize,
+    pub collapse_margin_db: f32,
+    /// Checkpoint every this many steps (0: only at the end).
+    pub checkpoint_every: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            steps: 200_000,
+            rays_per_step: 4096,
+            lr: 5e-4,
+            lr_decay_steps: 250_000,
+            precrop_steps: 500,
+            precrop_frac: 0.5,
+            seed: 0,
+            collapse_check_step: 1000,
+            collapse_margin_db: 1.5,
+            checkpoint_every: 10_000,
+        }
+    }
+}
+
+/// Everything a training run needs besides the data.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NerfConfig {
+    /// Shape of both fields (coarse and fine are structurally identical, as in the paper).
+    pub field: FieldConfig,
+    pub render: RenderConfig,
+    pub train: TrainConfig,
+    /// Integer downscale of the scene's images at load time.
+    pub downscale: usize,
+}
+
+impl Default for NerfConfig {
+    /// The paper: 8x256, 64 + 128 samples, 4096 rays per step, 200k steps, full resolution.
+    fn default() -> Self {
+        Self {
+            field: FieldConfig::default(),
+            render: RenderConfig::default(),
+            train: TrainConfig::default(),
+            downscale: 1,
+        }
+    }
+}
+
+/// The named presets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// Seconds: for tests and CI.
+    Smoke,
+    /// The default: sized for `lego_100` on a 2-core CPU.
+    Reduced,
+    /// The paper's exact setting; for machines with far more compute.
+    Paper,
+}
+
+impl std::str::FromStr for Preset {
+    type Err = NerfError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "smoke" => Ok(Self::Smoke),
+            "reduced" => Ok(Self::Reduced),
+            "paper" => Ok(Self::Paper),
+            other => Err(NerfError::Config(format!(
+                "unknown preset '{other}' (expected smoke, reduced or paper)"
+            ))),
+        }
+    }
+}
+
+impl Preset {
+    /// Name as typed on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Smoke => "smoke",
+            Self::Reduced => "reduced",
+            Self::Paper => "paper",
+        }
+    }
+
+    /// The preset's configuration.
+    pub fn config(self) -> NerfConfig {
+        let paper = NerfConfig::default();
+        match self {
+            Self::Paper => paper,
+            // A 100x100 scene on 2 cores. See the note on issue 2 for the measured trade-off.
+            Self::Reduced => NerfConfig {
+                field: FieldConfig::sized(4, 64),
+                render: RenderConfig {
+                    n_coarse: 32,
+                    n_fine: 64,
+                    chunk: 4096,
+                },
+                train: TrainConfig {
+                    steps: 2000,
+                    rays_per_step: 1024,
+                    lr_decay_steps: 2000,
+                    precrop_steps: 200,
+                    collapse_check_step: 500,
+                    checkpoint_every: 500,
+                    ..paper.train
+                },
+                ..paper
+            },
+            Self::Smoke => NerfConfig {
+                field: FieldConfig::sized(2, 32),
+                render: RenderConfig {
+                    n_coarse: 16,
+                    n_fine: 16,
+                    chunk: 4096,
+                },
+                train: TrainConfig {
+                    steps: 200,
+                    rays_per_step: 256,
+                    lr: 2e-3,
+                    lr_decay_steps: 400,
+                    precrop_steps: 50,
+                    collapse_check_step: 0,
+                    checkpoint_every: 100,
+                    ..paper.train
+                },
+                ..paper
+            },
+        }
+    }
+}

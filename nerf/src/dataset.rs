@@ -1,0 +1,183 @@
+//! Scenes in the Blender / nerf_synthetic layout. The only module that reads scene files.
+//!
+//! `transforms_{split}.json` holds `camera_angle_x` and `frames[*]` with `file_path`
+//! (relative, without `.png`) and a 4x4 `transform_matrix` (camera-to-world, OpenGL camera).
+//! Images are RGBA PNGs, composited onto white: `rgb * a + (1 - a)`.
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{io_err, NerfError, Result};
+use crate::ray::{Camera, Pose};
+
+/// One split of a scene, images composited onto white.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    pub camera: Camera,
+    pub poses: Vec<Pose>,
+    /// One image per pose, each (H, W, 3) row-major in [0, 1].
+    pub images: Vec<Vec<f32>>,
+    /// Ray bounds (nerf_synthetic: 2 and 6).
+    pub near: f32,
+    pub far: f32,
+}
+
+#[derive(serde::Deserialize)]
+struct Transforms {
+    camera_angle_x: f32,
+    frames: Vec<Frame>,
+}
+
+#[derive(serde::Deserialize)]
+struct Frame {
+    file_path: String,
+    transform_matrix: [[f32; 4]; 4],
+}
+
+impl Scene {
+    /// Loads split `split` of the scene in `dir`, shrinking images by an integer `downscale`
+    /// (box filter; 1 keeps them).
+    ///
+    /// # Errors
+    /// A missing folder, split or image, malformed JSON, an undecodable image, or an image whose
+    /// size differs from the split's first: each a [`NerfError`] naming the file.
+    pub fn load(dir: &Path, split: &str, downscale: usize) -> Result<Self> {
+        if !dir.is_dir() {
+            return Err(NerfError::MissingFolder(dir.to_path_buf()));
+        }
+        let json_path = dir.join(format!("transforms_{split}.json"));
+        if !json_path.is_file() {
+            return Err(NerfError::MissingSplit {
+                split: split.into(),
+                path: json_path,
+            });
+        }
+        let text = std::fs::read_to_string(&json_path).map_err(io_err(&json_path))?;
+        let tf: Transforms = serde_json::from_str(&text).map_err(|e| NerfError::Json {
+            path: json_path.clone(),
+            msg: e.to_string(),
+        })?;
+        if tf.frames.is_empty() {
+            return Err(NerfError::EmptySplit(split.into()));
+        }
+        let mut images = Vec::with_capacity(tf.frames.len());
+        let mut size: Option<(u32, u32)> = None;
+        for f in &tf.frames {
+            let path = image_path(dir, &f.file_path);
+            let (w, h, rgb) = load_rgba_on_white(&path)?;
+            match size {
+                None => size = Some((w, h)),
+                Some((sw, sh)) if (sw, sh) != (w, h) => {
+                    return Err(NerfError::ImageSize {
+                        path,
+                        got_w: w,
+                        got_h: h,
+                        want_w: sw,
+                        want_h: sh,
+                    })
+                }
+                _ => {}
+            }
+            images.push(box_downscale(
+                &rgb,
+                w as usize,
+                h as usize,
+                downscale.max(1),
+            ));
+        }
+        let (w, h) = size.expect("at least one frame");
+        let ds = downscale.max(1);
+        let (w, h) = (w as usize / ds, h as usize / ds);
+        let focal = 0.5 * w as f32 / (0.5 * tf.camera_angle_x).tan();
+        Ok(Self {
+            camera: Camera {
+                width: w,
+                height: h,
+                focal,
+            },
+            poses: tf.frames.iter().map(|f| f.transform_matrix).collect(),
+            images,
+            near: 2.0,
+            far: 6.0,
+        })
+    }
+
+    /// Number of views.
+    pub fn len(&self) -> usize {
+        self.poses.len()
+    }
+
+    /// True when the split has no views.
+    pub fn is_empty(&self) -> bool {
+        self.poses.is_empty()
+    }
+
+    /// Pixels per image.
+    pub fn pixels(&self) -> usize {
+        self.camera.width * self.camera.height
+    }
+
+    /// Mean PSNR of rendering every view as pure white (the collapsed solution).
+    pub fn white_psnr(&self) -> f32 {
+        let white: Vec<f32> = vec![1.0; self.pixels() * 3];
+        let v: Vec<f32> = self
+            .images
+            .iter()
+            .map(|im| crate::metrics::psnr(&white, im))
+            .collect();
+        v.iter().sum::<f32>() / v.len() as f32
+    }
+}
+
+fn image_path(dir: &Path, file_path: &str) -> PathBuf {
+    let rel = file_path.trim_start_matches("./");
+    let p = dir.join(rel);
+    if p.extension().is_some_and(|e| e == "png") {
+        p
+    } else {
+        dir.join(format!("{rel}.png"))
+    }
+}
+
+fn load_rgba_on_white(path: &Path) -> Result<(u32, u32, Vec<f32>)> {
+    if !path.is_file() {
+        return Err(NerfError::MissingImage(path.to_path_buf()));
+    }
+    let img = image::open(path).map_err(|e| NerfError::Image {
+        path: path.to_path_buf(),
+        msg: e.to_string(),
+    })?;
+    let rgba = img.to_rgba8();
+    let (w, h) = rgba.dimensions();
+    let mut out = Vec::with_capacity((w * h * 3) as usize);
+    for px in rgba.pixels() {
+        let a = px[3] as f32 / 255.0;
+        for c in 0..3 {
+            out.push(px[c] as f32 / 255.0 * a + (1.0 - a));
+        }
+    }
+    Ok((w, h, out))
+}
+
+/// Box-filters an (h, w, 3) image by an integer factor. Returns (h/f, w/f, 3).
+pub fn box_downscale(img: &[f32], w: usize, h: usize, f: usize) -> Vec<f32> {
+    if f == 1 {
+        return img.to_vec();
+    }
+    let (ow, oh) = (w / f, h / f);
+    let mut out = vec![0.0; ow * oh * 3];
+    let norm = 1.0 / (f * f) as f32;
+    for y in 0..oh {
+        for x in 0..ow {
+            for c in 0..3 {
+                let mut s = 0.0;
+                for dy in 0..f {
+                    for dx in 0..f {
+                        s += img[((y * f + dy) * w + x * f + dx) * 3 + c];
+                    }
+                }
+                out[(y * ow + x) * 3 + c] = s * norm;
+            }
+        }
+    }
+    out
+}

@@ -1,0 +1,114 @@
+//! Evaluation of a model on a split: PSNR (the mean of per-image PSNRs) and SSIM per view,
+//! and the rendered images.
+
+use std::path::Path;
+
+use dfdx::prelude::Cpu;
+use serde::Serialize;
+
+use crate::dataset::Scene;
+use crate::error::{NerfError, Result};
+use crate::metrics::{psnr, ssim};
+use crate::model::{Model, RenderConfig};
+use crate::renderer::{render_rays, Rays};
+
+/// Metrics of one view (fine network's image; the coarse one's PSNR beside it).
+#[derive(Clone, Debug, Serialize)]
+pub struct ViewMetrics {
+    pub view: usize,
+    pub psnr: f32,
+    pub ssim: f32,
+    pub psnr_coarse: f32,
+}
+
+/// Metrics of a split: `mean_psnr` is the mean over views of per-image PSNR.
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalResult {
+    pub mean_psnr: f32,
+    pub mean_ssim: f32,
+    pub views: Vec<ViewMetrics>,
+}
+
+/// Renders one view. Returns the fine image, (H, W, 3).
+pub fn render_view(
+    dev: &Cpu,
+    model: &Model,
+    rc: &RenderConfig,
+    scene: &Scene,
+    view: usize,
+) -> (Vec<f32>, Vec<f32>) {
+    let (o, d) = scene.camera.rays(&scene.poses[view]);
+    let r = render_rays(
+        dev,
+        model,
+        rc,
+        &Rays {
+            origins: o,
+            dirs: d,
+        },
+        scene.near,
+        scene.far,
+    );
+    (r.fine, r.coarse)
+}
+
+/// Renders and scores the first `max_views` views (all when `None`), returning the metrics
+/// and the fine images.
+pub fn evaluate(
+    dev: &Cpu,
+    model: &Model,
+    rc: &RenderConfig,
+    scene: &Scene,
+    max_views: Option<usize>,
+    progress: bool,
+) -> (EvalResult, Vec<Vec<f32>>) {
+    let n = max_views.map_or(scene.len(), |m| m.min(scene.len()));
+    let bar = crate::progress::bar(n as u64, progress, "eval");
+    let (w, h) = (scene.camera.width, scene.camera.height);
+    let mut views = Vec::with_capacity(n);
+    let mut images = Vec::with_capacity(n);
+    for v in 0..n {
+        let (fine, coarse) = render_view(dev, model, rc, scene, v);
+        let gt = &scene.images[v];
+        views.push(ViewMetrics {
+            view: v,
+            psnr: psnr(&fine, gt),
+            ssim: ssim(&fine, gt, w, h),
+            psnr_coarse: psnr(&coarse, gt),
+        });
+        images.push(fine);
+        bar.inc(1);
+        bar.set_message(format!("psnr {:.2}", views.last().map_or(0.0, |m| m.psnr)));
+    }
+    bar.finish_and_clear();
+    let mean =
+        |f: fn(&ViewMetrics) -> f32| views.iter().map(f).sum::<f32>() / views.len().max(1) as f32;
+    (
+        EvalResult {
+            mean_psnr: mean(|m| m.psnr),
+            mean_ssim: mean(|m| m.ssim),
+            views,
+        },
+        images,
+    )
+}
+
+/// Writes an (H, W, 3) image in [0, 1] as an 8-bit PNG, atomically.
+pub fn save_png(path: &Path, img: &[f32], w: usize, h: usize) -> Result<()> {
+    let bytes: Vec<u8> = img
+        .iter()
+        .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+        .collect();
+    let buf = image::RgbImage::from_raw(w as u32, h as u32, bytes)
+        .ok_or_else(|| NerfError::Config(format!("image buffer is not {w}x{h}x3")))?;
+    let mut png = Vec::new();
+    buf.write_to(
+        &mut std::io::Cursor::new(&mut png),
+        image::ImageOutputFormat::Png,
+    )
+    .map_err(|e| NerfError::Image {
+        path: path.to_path_buf(),
+        msg: e.to_string(),
+    })?;
+    crate::checkpoint::write_atomic(path, &png)
+}

@@ -1,0 +1,305 @@
+//! The NeRF field: an MLP from encoded (position, direction) to (rgb, sigma), run by dfdx.
+//!
+//! Architecture (Mildenhall et al. 2020, nerf-pytorch): `depth` ReLU layers of `width` on
+//! gamma(x) (63 inputs), with gamma(x) re-injected at layer `skip` (the peer's convention:
+//! layer index `skip`, 0-based, reads `[gamma(x), h]`); a sigma head (ReLU), a linear feature
+//! layer of `width`, a view layer of `width/2` on `[feature, gamma(d)]` (ReLU), and an rgb
+//! head (sigmoid).
+//!
+//! Departure from nerf-pytorch, same function: a layer on a concatenation `[a, b]` is stored
+//! as two weight tensors (`<layer>.x.weight` on gamma(x), `<layer>.h.weight` on h) and computed
+//! as `a Wa^T + b Wb^T + bias`, which equals `[a, b] W^T + bias` for `W = [Wa | Wb]`.
+//! Pruning treats the pair as one matrix (see the `experiments` crate's scopes).
+//!
+//! Widths are runtime values: the MLP uses dfdx tensors of dynamic shape `(usize, usize)`,
+//! so any width and depth build (32, 64, 128, 256 are tested).
+
+use dfdx::prelude::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::encoding::encoded_dim;
+use crate::error::{NerfError, Result};
+use crate::fused::{dense, Act, Node};
+use crate::params::ParamStore;
+
+/// A 2-D activation or weight tensor of dynamic shape.
+pub type Mat<T = NoneTape> = Tensor<(usize, usize), f32, Cpu, T>;
+/// A 1-D bias tensor of dynamic shape.
+pub type Vector<T = NoneTape> = Tensor<(usize,), f32, Cpu, T>;
+
+/// Shape of one field network.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FieldConfig {
+    pub depth: usize,
+    pub width: usize,
+    /// Index of the layer that reads `[gamma(x), h]`; `None` for no skip.
+    pub skip: Option<usize>,
+    /// Frequencies of the position encoding (paper: 10).
+    pub pos_freqs: usize,
+    /// Frequencies of the direction encoding (paper: 4).
+    pub dir_freqs: usize,
+}
+
+impl Default for FieldConfig {
+    /// The paper's 8x256 field with the skip at layer 4.
+    fn default() -> Self {
+        Self {
+            depth: 8,
+            width: 256,
+            skip: Some(4),
+            pos_freqs: 10,
+            dir_freqs: 4,
+        }
+    }
+}
+
+impl FieldConfig {
+    /// A field of `depth` x `width` with the skip at `depth / 2` (none below depth 3).
+    pub fn sized(depth: usize, width: usize) -> Self {
+        Self {
+            depth,
+            width,
+            skip: (depth >= 3).then_some(depth / 2),
+            ..Self::default()
+        }
+    }
+
+    /// Checks the shape is buildable.
+    pub fn validate(&self) -> Result<()> {
+        if self.depth == 0 || self.width < 2 || self.width % 2 != 0 {
+            return Err(NerfError::Config(format!(
+                "field depth {} / width {}: depth must be >= 1 and width even and >= 2",
+                self.depth, self.width
+            )));
+        }
+        if let Some(s) = self.skip {
+            if s == 0 || s >= self.depth {
+                return Err(NerfError::Config(format!(
+                    "skip layer {s} must be in 1..{}",
+                    self.depth
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Weight and bias tensors in forward order: (name, shape).
+    pub fn layout(&self) -> Vec<(String, Vec<usize>)> {
+        let (w, dx, dd) = (
+            self.width,
+            encoded_dim(self.pos_freqs),
+            encoded_dim(self.dir_freqs),
+        );
+        let mut l = Vec::new();
+        for i in 0..self.depth {
+            if i == 0 {
+                l.push((format!("pts.{i}.weight"), vec![w, dx]));
+            } else if Some(i) == self.skip {
+                l.push((format!("pts.{i}.h.weight"), vec![w, w]));
+                l.push((format!("pts.{i}.x.weight"), vec![w, dx]));
+            } else {
+                l.push((format!("pts.{i}.weight"), vec![w, w]));
+            }
+            l.push((format!("pts.{i}.bias"), vec![w]));
+        }
+        l.push(("sigma.weight".into(), vec![1, w]));
+        l.push(("sigma.bias".into(), vec![1]));
+        l.push(("feature.weight".into(), vec![w, w]));
+        l.push(("feature.bias".into(), vec![w]));
+        l.push(("view.h.weight".into(), vec![w / 2, w]));
+        l.push(("view.d.weight".into(), vec![w / 2, dd]));
+        l.push(("view.bias".into(), vec![w / 2]));
+        l.push(("rgb.weight".into(), vec![3, w / 2]));
+        l.push(("rgb.bias".into(), vec![3]));
+        l
+    }
+
+    /// Multiply-adds of one evaluation of the field (dense).
+    pub fn macs_per_sample(&self) -> usize {
+        self.layout()
+            .iter()
+            .filter(|(n, _)| n.ends_with("weight"))
+            .map(|(_, s)| s.iter().product::<usize>())
+            .sum()
+    }
+
+    /// A human-readable name of the shape, e.g. `8x64 skip 4`.
+    pub fn describe(&self) -> String {
+        match self.skip {
+            Some(s) => format!(
+                "{}x{} skip {s} (pe {}/{})",
+                self.depth, self.width, self.pos_freqs, self.dir_freqs
+            ),
+            None => format!(
+                "{}x{} (pe {}/{})",
+                self.depth, self.width, self.pos_freqs, self.dir_freqs
+            ),
+        }
+    }
+}
+
+/// One field network: its shape and its parameters.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Field {
+    pub config: FieldConfig,
+    pub params: ParamStore,
+}
+
+impl Field {
+    /// A freshly initialised field (PyTorch's `nn.Linear` default init, seeded).
+    pub fn new(config: FieldConfig, seed: u64) -> Result<Self> {
+        config.validate()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut params = ParamStore::default();
+        let layout = config.layout();
+        // fan_in of a layer is its total input width (both halves of a split layer).
+        let fan_in = |name: &str| -> usize {
+            let prefix = name.rsplit_once('.').map(|p| p.0).unwrap_or("");
+            let layer = prefix
+                .trim_end_matches(".h")
+                .trim_end_matches(".x")
+                .trim_end_matches(".d");
+            layout
+                .iter()
+                .filter(|(n, _)| {
+                    n.ends_with("weight")
+                        && n.starts_with(layer)
+                        && n[layer.len()..].starts_with('.')
+                })
+                .map(|(_, s)| s[1])
+                .sum()
+        };
+        for (name, shape) in &layout {
+            let bound = 1.0 / (fan_in(name) as f32).sqrt();
+            params.push_uniform(name.clone(), shape.clone(), bound, &mut rng);
+        }
+        Ok(Self { config, params })
+    }
+}
+
+/// The outputs of a field on a batch of samples.
+pub struct FieldOut<T> {
+    /// Density after ReLU, (n, 1).
+    pub sigma: Node<T>,
+    /// Colour after sigmoid, (n, 3).
+    pub rgb: Node<T>,
+}
+
+/// Parameters as dfdx tensors, in [`FieldConfig::layout`] order (weights 2-D, biases 1-D).
+pub enum DfTensor {
+    W(Node),
+    B(Node<NoneTape, (usize,)>),
+}
+
+/// Uploads a field's parameters into dfdx tensors.
+pub fn to_tensors(dev: &Cpu, field: &Field) -> Vec<DfTensor> {
+    field
+        .params
+        .params
+        .iter()
+        .map(|p| match p.shape.len() {
+            2 => DfTensor::W(Node::new(dev, p.data.clone(), (p.shape[0], p.shape[1]))),
+            _ => DfTensor::B(Node::new(dev, p.data.clone(), (p.shape[0],))),
+        })
+        .collect()
+}
+
+/// The tensors of [`to_tensors`], traced or not, consumed in order by [`forward`].
+pub struct Weights<T> {
+    items: std::vec::IntoIter<(Option<Node<T>>, Option<Node<T, (usize,)>>)>,
+}
+
+impl<T: Tape<f32, Cpu>> Weights<T> {
+    /// Wraps tensors, giving each a fresh tape of type `T` (an empty leaky tape when `T` is
+    /// `OwnedTape`, so gradients reach every parameter).
+    pub fn new(tensors: &[DfTensor]) -> Self {
+        let items: Vec<_> = tensors
+            .iter()
+            .map(|t| match t {
+                DfTensor::W(w) => (Some(w.retaped::<T>()), None),
+                DfTensor::B(b) => (None, Some(b.retaped::<T>())),
+            })
+            .collect();
+        Self {
+            items: items.into_iter(),
+        }
+    }
+    fn w(&mut self) -> Node<T> {
+        self.items
+            .next()
+            .and_then(|p| p.0)
+            .expect("layout: weight expected")
+    }
+    fn b(&mut self) -> Node<T, (usize,)> {
+        self.items
+            .next()
+            .and_then(|p| p.1)
+            .expect("layout: bias expected")
+    }
+}
+
+/// Runs the field on a batch.
+///
+/// x: gamma(positions), (n, 63); d: gamma(directions), (n, 27); neither gets a gradient.
+/// Tensors are consumed in [`FieldConfig::layout`] order. Each layer is one fused op
+/// ([`crate::fused::dense`]).
+pub fn forward<T: Tape<f32, Cpu>>(
+    cfg: &FieldConfig,
+    mut p: Weights<T>,
+    x: &Node,
+    d: &Node,
+) -> FieldOut<T> {
+    let mut h: Option<Node<T>> = None;
+    for i in 0..cfg.depth {
+        h = Some(if i == 0 {
+            dense(None, &[x], vec![p.w()], p.b(), Act::Relu)
+        } else if Some(i) == cfg.skip {
+            let ws = vec![p.w(), p.w()];
+            dense(h.take(), &[x], ws, p.b(), Act::Relu)
+        } else {
+            dense(h.take(), &[], vec![p.w()], p.b(), Act::Relu)
+        });
+    }
+    let h = h.expect("depth >= 1");
+    let sigma = dense(
+        Some(h.with_empty_tape()),
+        &[],
+        vec![p.w()],
+        p.b(),
+        Act::Relu,
+    );
+    let feat = dense(Some(h), &[], vec![p.w()], p.b(), Act::Identity);
+    let ws = vec![p.w(), p.w()];
+    let v = dense(Some(feat), &[d], ws, p.b(), Act::Relu);
+    let rgb = dense(Some(v), &[], vec![p.w()], p.b(), Act::Sigmoid);
+    FieldOut { sigma, rgb }
+}
+
+/// Evaluates a field without gradients. x: (n, 63) and d: (n, 27) row-major.
+/// Returns (sigma (n), rgb (n, 3)).
+pub fn eval(
+    dev: &Cpu,
+    cfg: &FieldConfig,
+    tensors: &[DfTensor],
+    x: Vec<f32>,
+    d: Vec<f32>,
+) -> (Vec<f32>, Vec<f32>) {
+    let n = x.len() / encoded_dim(cfg.pos_freqs);
+    let xt = Node::new(dev, x, (n, encoded_dim(cfg.pos_freqs)));
+    let dt = Node::new(dev, d, (n, encoded_dim(cfg.dir_freqs)));
+    let out = forward::<NoneTape>(cfg, Weights::new(tensors), &xt, &dt);
+    (
+        out.sigma.buf.as_slice().to_vec(),
+        out.rgb.buf.as_slice().to_vec(),
+    )
+}
+
+/// The dfdx CPU device the crate runs on, with dfdx's allocation cache enabled (without it,
+/// every step returns its large buffers to the OS and faults them back in).
+pub fn device() -> Cpu {
+    let dev = Cpu::default();
+    dev.enable_cache();
+    dev
+}

@@ -1,0 +1,293 @@
+//! A fused dense layer on dfdx's tape: `y = act(h W_h^T + sum_k c_k W_k^T + b)` in one
+//! forward op and one backward op.
+//!
+//! Why: built from dfdx 0.13's generic ops, each layer is a matmul, a broadcast, an add and
+//! an activation, each allocating a full (n, width) buffer and each with a strided generic
+//! backward; profiling a training step showed those elementwise kernels and page faults
+//! taking more time than the matrix products. Here the products go straight to `gemm` (the
+//! crate dfdx itself calls), bias and activation are fused, and the inputs that need no
+//! gradient (the encodings `c_k`) get none, which saves one product per such input.
+//!
+//! Layout: activations (n, features) row-major; weights (out, in) row-major as PyTorch.
+
+use dfdx::prelude::*;
+use dfdx::tensor::Gradients;
+use rayon::prelude::*;
+use std::rc::Rc;
+
+/// The activation after the affine map.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Act {
+    Identity,
+    Relu,
+    Sigmoid,
+}
+
+/// Rows per parallel chunk of the elementwise passes (fixed, so results do not depend on
+/// how rayon schedules them).
+const ROWS: usize = 512;
+
+/// C (m x n) = [C +] A (m x k) B (k x n); each matrix given with (row stride, column stride).
+#[allow(clippy::too_many_arguments)]
+pub fn matmul(
+    m: usize,
+    n: usize,
+    k: usize,
+    c: &mut [f32],
+    cs: (usize, usize),
+    accumulate: bool,
+    a: &[f32],
+    as_: (usize, usize),
+    b: &[f32],
+    bs: (usize, usize),
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    debug_assert!(c.len() >= (m - 1) * cs.0 + (n - 1) * cs.1 + 1);
+    debug_assert!(k == 0 || a.len() > (m - 1) * as_.0 + (k - 1) * as_.1);
+    debug_assert!(k == 0 || b.len() > (k - 1) * bs.0 + (n - 1) * bs.1);
+    let threads = rayon::current_num_threads();
+    let par = if threads > 1 && m * n * k > 1 << 16 {
+        gemm::Parallelism::Rayon(threads)
+    } else {
+        gemm::Parallelism::None
+    };
+    // SAFETY: the slices cover every element addressed by (dims, strides), checked above in
+    // debug builds and guaranteed by the callers' shapes.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            c.as_mut_ptr(),
+            cs.1 as isize,
+            cs.0 as isize,
+            accumulate,
+            a.as_ptr(),
+            as_.1 as isize,
+            as_.0 as isize,
+            b.as_ptr(),
+            bs.1 as isize,
+            bs.0 as isize,
+            if accumulate { 1.0 } else { 0.0 },
+            1.0,
+            false,
+            false,
+            false,
+            par,
+        )
+    }
+}
+
+/// A read-only view of a dfdx tensor's data, which dfdx 0.13 does not expose without a copy.
+///
+/// Built from the `Vec` handed to `tensor_from_vec` (which keeps that allocation), it holds a
+/// clone of the tensor so the allocation lives as long as the view; dfdx never writes to a
+/// tensor whose storage is shared (it copies on write), so the view stays valid and constant.
+#[derive(Clone)]
+pub struct Buf {
+    _keep: Rc<dyn std::any::Any>,
+    ptr: *const f32,
+    len: usize,
+}
+
+impl Buf {
+    /// The data.
+    pub fn as_slice(&self) -> &[f32] {
+        // SAFETY: ptr/len describe the live, never-mutated allocation owned by `_keep`.
+        unsafe { std::slice::from_raw_parts(self.ptr, self.len) }
+    }
+}
+
+/// A tensor and a view of its data.
+pub struct Node<T = NoneTape, S: Shape = (usize, usize)> {
+    pub t: Tensor<S, f32, Cpu, T>,
+    pub buf: Buf,
+}
+
+impl<S: Shape> Node<NoneTape, S> {
+    /// Moves `v` into a new tensor of shape `shape` without copying.
+    pub fn new(dev: &Cpu, v: Vec<f32>, shape: S) -> Self {
+        let (ptr, len) = (v.as_ptr(), v.len());
+        let t = dev.tensor_from_vec(v, shape);
+        let buf = Buf {
+            _keep: Rc::new(t.clone()),
+            ptr,
+            len,
+        };
+        Self { t, buf }
+    }
+
+    /// The same tensor with a fresh tape of type `T`.
+    pub fn retaped<T: Tape<f32, Cpu>>(&self) -> Node<T, S> {
+        Node {
+            t: self.t.retaped::<T>(),
+            buf: self.buf.clone(),
+        }
+    }
+}
+
+impl<T: Tape<f32, Cpu>, S: Shape> Node<T, S> {
+    /// The same tensor and data with an empty tape, for a second consumer.
+    pub fn with_empty_tape(&self) -> Self {
+        Node {
+            t: self.t.with_empty_tape(),
+            buf: self.buf.clone(),
+        }
+    }
+}
+
+/// Forward kernel: y (n, out) = act(sum_k x_k W_k^T + b). inputs: (x_k (n, in_k), W_k (out, in_k)).
+pub fn dense_forward(
+    n: usize,
+    out: usize,
+    inputs: &[(&[f32], &[f32])],
+    bias: &[f32],
+    act: Act,
+) -> Vec<f32> {
+    let mut y = vec![0.0f32; n * out];
+    for (k, (x, w)) in inputs.iter().enumerate() {
+        let d_in = w.len() / out;
+        // y += x W^T: W^T is (in, out) with strides (1, in).
+        matmul(
+            n,
+            out,
+            d_in,
+            &mut y,
+            (out, 1),
+            k > 0,
+            x,
+            (d_in, 1),
+            w,
+            (1, d_in),
+        );
+    }
+    y.par_chunks_mut(ROWS * out).for_each(|rows| {
+        for r in rows.chunks_exact_mut(out) {
+            for (v, b) in r.iter_mut().zip(bias) {
+                let z = *v + b;
+                *v = match act {
+                    Act::Identity => z,
+                    Act::Relu => z.max(0.0),
+                    Act::Sigmoid => 1.0 / (1.0 + (-z).exp()),
+                };
+            }
+        }
+    });
+    y
+}
+
+/// The fused layer. `h`: the traced input (gets a gradient) or `None`; `consts`: inputs
+/// without gradient; `ws`: one weight per input, `h`'s first, each (out, in_k); `b`: (out).
+/// Returns (n, out).
+pub fn dense<T: Tape<f32, Cpu>>(
+    h: Option<Node<T>>,
+    consts: &[&Node],
+    ws: Vec<Node<T>>,
+    b: Node<T, (usize,)>,
+    act: Act,
+) -> Node<T> {
+    let out = b.t.shape().0;
+    let mut tape = T::default();
+    let mut untape = |n: Node<T>| {
+        let (t, tp) = n.t.split_tape();
+        tape = std::mem::take(&mut tape).merge(tp);
+        Node { t, buf: n.buf }
+    };
+    let h: Option<Node> = h.map(&mut untape);
+    let ws: Vec<Node> = ws.into_iter().map(&mut untape).collect();
+    let (bt, btape) = b.t.split_tape();
+    let mut tape = tape.merge(btape);
+    let inputs: Vec<Buf> = h
+        .iter()
+        .map(|n| n.buf.clone())
+        .chain(consts.iter().map(|c| c.buf.clone()))
+        .collect();
+    assert_eq!(inputs.len(), ws.len(), "dense: one weight per input");
+    let n = inputs[0].len / ws[0].t.shape().1;
+    let pairs: Vec<(&[f32], &[f32])> = inputs
+        .iter()
+        .zip(&ws)
+        .map(|(x, w)| (x.as_slice(), w.buf.as_slice()))
+        .collect();
+    let y = dense_forward(n, out, &pairs, b.buf.as_slice(), act);
+    let y = Node::new(bt.device(), y, (n, out));
+    if T::OWNS_TAPE {
+        let y_keep = y.buf.clone();
+        let (y_ghost, b_ghost) = (y.t.ghost(), bt.ghost());
+        let w_ghosts: Vec<_> = ws.iter().map(|w| w.t.ghost()).collect();
+        let h_ghost = h.as_ref().map(|h| h.t.ghost());
+        tape.add_backward_op(move |grads: &mut Gradients<f32, Cpu>| {
+            let mut g = std::mem::take(&mut **grads.get_or_alloc_mut(&y_ghost)?);
+            let yv = y_keep.as_slice();
+            // dpre = dy * act'(y), in place; per-chunk bias sums combined in a fixed order.
+            let partial: Vec<Vec<f32>> = g
+                .par_chunks_mut(ROWS * out)
+                .zip(yv.par_chunks(ROWS * out))
+                .map(|(gr, yr)| {
+                    let mut db = vec![0.0f32; out];
+                    for (gg, yy) in gr.chunks_exact_mut(out).zip(yr.chunks_exact(out)) {
+                        for j in 0..out {
+                            gg[j] *= match act {
+                                Act::Identity => 1.0,
+                                Act::Relu => (yy[j] > 0.0) as u8 as f32,
+                                Act::Sigmoid => yy[j] * (1.0 - yy[j]),
+                            };
+                            db[j] += gg[j];
+                        }
+                    }
+                    db
+                })
+                .collect();
+            {
+                let gb = grads.get_or_alloc_mut(&b_ghost)?;
+                for p in &partial {
+                    for (a, v) in gb.iter_mut().zip(p) {
+                        *a += v;
+                    }
+                }
+            }
+            for ((x, w), wg) in inputs.iter().zip(&ws).zip(&w_ghosts) {
+                let d_in = w.t.shape().1;
+                let gw = grads.get_or_alloc_mut(wg)?;
+                // dW (out, in) += dpre^T (out, n) x (n, in).
+                matmul(
+                    out,
+                    d_in,
+                    n,
+                    gw,
+                    (d_in, 1),
+                    true,
+                    &g,
+                    (1, out),
+                    x.as_slice(),
+                    (d_in, 1),
+                );
+            }
+            if let Some(hg) = &h_ghost {
+                let d_in = ws[0].t.shape().1;
+                let gh = grads.get_or_alloc_mut(hg)?;
+                // dh (n, in) += dpre (n, out) W_h (out, in).
+                matmul(
+                    n,
+                    d_in,
+                    out,
+                    gh,
+                    (d_in, 1),
+                    true,
+                    &g,
+                    (out, 1),
+                    ws[0].buf.as_slice(),
+                    (d_in, 1),
+                );
+            }
+            **grads.get_or_alloc_mut(&y_ghost)? = g;
+            Ok(())
+        });
+    }
+    Node {
+        t: y.t.put_tape(tape),
+        buf: y.buf,
+    }
+}

@@ -1,0 +1,242 @@
+//! Hierarchical rendering of ray batches: coarse field at coarse depths, importance
+//! sampling, fine field at coarse + fine depths, compositing. Also the training step's
+//! gradient, pushed through dfdx as a vector-Jacobian product.
+
+use dfdx::prelude::*;
+use rand::Rng;
+
+use crate::composite::{composite, composite_backward};
+use crate::encoding::{encode_into, encoded_dim};
+use crate::field::{forward, to_tensors, DfTensor, FieldConfig, Weights};
+use crate::fused::Node;
+use crate::model::{Model, RenderConfig};
+use crate::sampling::{coarse_depths, fine_depths};
+
+/// A batch of rays. origins, dirs: (n, 3); dirs need not be unit length.
+#[derive(Clone, Debug, Default)]
+pub struct Rays {
+    pub origins: Vec<f32>,
+    pub dirs: Vec<f32>,
+}
+
+impl Rays {
+    /// Number of rays.
+    pub fn len(&self) -> usize {
+        self.origins.len() / 3
+    }
+    /// True when there is no ray.
+    pub fn is_empty(&self) -> bool {
+        self.origins.is_empty()
+    }
+    /// |d| per ray, (n).
+    pub fn dir_norms(&self) -> Vec<f32> {
+        self.dirs
+            .chunks_exact(3)
+            .map(|d| (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt())
+            .collect()
+    }
+}
+
+/// Encoded network inputs for every sample: x (n_rays * n, 63), d (n_rays * n, 27).
+pub fn encode_samples(cfg: &FieldConfig, rays: &Rays, z: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
+    let n_rays = rays.len();
+    let (dx, dd) = (encoded_dim(cfg.pos_freqs), encoded_dim(cfg.dir_freqs));
+    let mut pts = Vec::with_capacity(n_rays * n * 3);
+    let mut vd = Vec::with_capacity(n_rays * n * 3);
+    for r in 0..n_rays {
+        let (o, d) = (
+            &rays.origins[3 * r..3 * r + 3],
+            &rays.dirs[3 * r..3 * r + 3],
+        );
+        let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        for &t in &z[r * n..(r + 1) * n] {
+            pts.extend((0..3).map(|k| o[k] + d[k] * t));
+            vd.extend((0..3).map(|k| d[k] / norm));
+        }
+    }
+    let mut x = vec![0.0; n_rays * n * dx];
+    let mut v = vec![0.0; n_rays * n * dd];
+    encode_chunks(&pts, cfg.pos_freqs, &mut x);
+    encode_chunks(&vd, cfg.dir_freqs, &mut v);
+    (x, v)
+}
+
+fn encode_chunks(pts: &[f32], freqs: usize, out: &mut [f32]) {
+    use rayon::prelude::*;
+    let d = encoded_dim(freqs);
+    const ROWS: usize = 2048;
+    pts.par_chunks(3 * ROWS)
+        .zip(out.par_chunks_mut(d * ROWS))
+        .for_each(|(p, o)| encode_into(p, freqs, o));
+}
+
+/// The colours of a ray batch from both networks. coarse, fine: (n_rays, 3).
+#[derive(Clone, Debug, Default)]
+pub struct Rendered {
+    pub coarse: Vec<f32>,
+    pub fine: Vec<f32>,
+}
+
+/// Renders rays without gradients, with evenly spaced coarse depths and deterministic
+/// importance sampling (evaluation mode). Tensors come from [`to_tensors`] for each field.
+pub fn render_eval(
+    dev: &Cpu,
+    model: &Model,
+    tc: &[DfTensor],
+    tf: &[DfTensor],
+    rc: &RenderConfig,
+    rays: &Rays,
+    near: f32,
+    far: f32,
+) -> Rendered {
+    let n = rays.len();
+    let norms = rays.dir_norms();
+    let (nc, nf) = (rc.n_coarse, rc.n_coarse + rc.n_fine);
+    let z = coarse_depths::<rand::rngs::ThreadRng>(n, nc, near, far, None);
+    let (x, d) = encode_samples(&model.coarse.config, rays, &z, nc);
+    let (sigma, rgb) = crate::field::eval(dev, &model.coarse.config, tc, x, d);
+    let mut out = Rendered {
+        coarse: vec![0.0; 3 * n],
+        fine: vec![0.0; 3 * n],
+    };
+    let mut w = vec![0.0; n * nc];
+    composite(&sigma, &rgb, &z, &norms, nc, &mut out.coarse, &mut w);
+    let z2 = fine_depths::<rand::rngs::ThreadRng>(&z, &w, nc, rc.n_fine, None);
+    let (x, d) = encode_samples(&model.fine.config, rays, &z2, nf);
+    let (sigma, rgb) = crate::field::eval(dev, &model.fine.config, tf, x, d);
+    let mut w2 = vec![0.0; n * nf];
+    composite(&sigma, &rgb, &z2, &norms, nf, &mut out.fine, &mut w2);
+    out
+}
+
+/// Renders whole images' worth of rays in chunks of `rc.chunk`.
+pub fn render_rays(
+    dev: &Cpu,
+    model: &Model,
+    rc: &RenderConfig,
+    rays: &Rays,
+    near: f32,
+    far: f32,
+) -> Rendered {
+    let (tc, tf) = (to_tensors(dev, &model.coarse), to_tensors(dev, &model.fine));
+    let mut out = Rendered::default();
+    let chunk = rc.chunk.max(1);
+    for start in (0..rays.len()).step_by(chunk) {
+        let end = (start + chunk).min(rays.len());
+        let part = Rays {
+            origins: rays.origins[3 * start..3 * end].to_vec(),
+            dirs: rays.dirs[3 * start..3 * end].to_vec(),
+        };
+        let r = render_eval(dev, model, &tc, &tf, rc, &part, near, far);
+        out.coarse.extend(r.coarse);
+        out.fine.extend(r.fine);
+    }
+    out
+}
+
+/// Loss and gradients of one training batch.
+#[derive(Clone, Debug)]
+pub struct StepGrads {
+    /// coarse MSE + fine MSE.
+    pub loss: f32,
+    /// PSNR of the fine colours on the batch.
+    pub psnr_fine: f32,
+    /// One gradient per parameter tensor of each field, in layout order.
+    pub coarse: Vec<Vec<f32>>,
+    pub fine: Vec<Vec<f32>>,
+}
+
+type Traced = Node<OwnedTape<f32, Cpu>>;
+
+fn traced_field(
+    dev: &Cpu,
+    cfg: &FieldConfig,
+    tensors: &[DfTensor],
+    x: Vec<f32>,
+    d: Vec<f32>,
+) -> (Traced, Traced) {
+    let n = x.len() / encoded_dim(cfg.pos_freqs);
+    let xt = Node::new(dev, x, (n, encoded_dim(cfg.pos_freqs)));
+    let dt = Node::new(dev, d, (n, encoded_dim(cfg.dir_freqs)));
+    let out = forward(cfg, Weights::<OwnedTape<f32, Cpu>>::new(tensors), &xt, &dt);
+    (out.sigma, out.rgb)
+}
+
+/// Forward and backward of one training batch: loss = MSE(coarse) + MSE(fine).
+///
+/// The fields run in dfdx with a tape; compositing and its exact backward are pure Rust
+/// ([`composite_backward`]); dL/d(sigma, rgb) re-enters dfdx as the weights of the scalar
+/// `sum(sigma * g_sigma) + sum(rgb * g_rgb)`, whose backward is the vector-Jacobian product.
+/// target: (n_rays, 3).
+#[allow(clippy::too_many_arguments)]
+pub fn train_grads<R: Rng>(
+    dev: &Cpu,
+    model: &Model,
+    rc: &RenderConfig,
+    rays: &Rays,
+    target: &[f32],
+    near: f32,
+    far: f32,
+    rng: &mut R,
+) -> StepGrads {
+    let n = rays.len();
+    let norms = rays.dir_norms();
+    let (nc, nf) = (rc.n_coarse, rc.n_coarse + rc.n_fine);
+    let (tc, tf) = (to_tensors(dev, &model.coarse), to_tensors(dev, &model.fine));
+
+    let z = coarse_depths(n, nc, near, far, Some(&mut *rng));
+    let (x, d) = encode_samples(&model.coarse.config, rays, &z, nc);
+    let (sig_c, rgb_c) = traced_field(dev, &model.coarse.config, &tc, x, d);
+    let (s_c, c_c) = (sig_c.buf.as_slice(), rgb_c.buf.as_slice());
+    let mut col_c = vec![0.0; 3 * n];
+    let mut w_c = vec![0.0; n * nc];
+    composite(s_c, c_c, &z, &norms, nc, &mut col_c, &mut w_c);
+
+    let z2 = fine_depths(&z, &w_c, nc, rc.n_fine, Some(&mut *rng));
+    let (x, d) = encode_samples(&model.fine.config, rays, &z2, nf);
+    let (sig_f, rgb_f) = traced_field(dev, &model.fine.config, &tf, x, d);
+    let (s_f, c_f) = (sig_f.buf.as_slice(), rgb_f.buf.as_slice());
+    let mut col_f = vec![0.0; 3 * n];
+    let mut w_f = vec![0.0; n * nf];
+    composite(s_f, c_f, &z2, &norms, nf, &mut col_f, &mut w_f);
+
+    let m = (3 * n) as f32;
+    let grad_of = |col: &[f32]| -> Vec<f32> {
+        col.iter()
+            .zip(target)
+            .map(|(c, t)| 2.0 * (c - t) / m)
+            .collect()
+    };
+    let mse_c = crate::metrics::mse(&col_c, target);
+    let mse_f = crate::metrics::mse(&col_f, target);
+
+    let vjp = |s: &[f32], c: &[f32], zz: &[f32], k: usize, col: &[f32]| {
+        let (mut gs, mut gr) = (vec![0.0; n * k], vec![0.0; n * k * 3]);
+        composite_backward(s, c, zz, &norms, k, &grad_of(col), &mut gs, &mut gr);
+        (
+            dev.tensor_from_vec(gs, (n * k, 1)),
+            dev.tensor_from_vec(gr, (n * k, 3)),
+        )
+    };
+    let (gs_c, gr_c) = vjp(s_c, c_c, &z, nc, &col_c);
+    let (gs_f, gr_f) = vjp(s_f, c_f, &z2, nf, &col_f);
+    let scalar = (sig_c.t * gs_c).sum::<(), _>()
+        + (rgb_c.t * gr_c).sum::<(), _>()
+        + (sig_f.t * gs_f).sum::<(), _>()
+        + (rgb_f.t * gr_f).sum::<(), _>();
+    let grads = scalar.backward();
+    let collect = |ts: &[DfTensor]| -> Vec<Vec<f32>> {
+        ts.iter()
+            .map(|t| match t {
+                DfTensor::W(w) => grads.get(&w.t).as_vec(),
+                DfTensor::B(b) => grads.get(&b.t).as_vec(),
+            })
+            .collect()
+    };
+    StepGrads {
+        loss: mse_c + mse_f,
+        psnr_fine: -10.0 * mse_f.log10(),
+        coarse: collect(&tc),
+        fine: collect(&tf),
+    }
+}

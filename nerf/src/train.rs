@@ -1,0 +1,252 @@
+//! The training loop: batches of rays, Adam with NeRF's exponential decay, checkpoints
+//! that resume exactly, and detection of a diverged or collapsed run.
+
+use std::collections::VecDeque;
+use std::path::Path;
+
+use dfdx::prelude::Cpu;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::adam::{adam_update, AdamConfig, AdamState};
+use crate::checkpoint::Checkpoint;
+use crate::config::NerfConfig;
+use crate::dataset::Scene;
+use crate::error::{NerfError, Result};
+use crate::model::Model;
+use crate::renderer::{train_grads, Rays};
+
+/// Called around every optimizer step; `experiments` uses it to hold pruning masks.
+pub trait StepHook {
+    /// Before the batch of step `step` (0-based) is drawn; may change the model (e.g. prune).
+    fn before_step(&mut self, _step: usize, _model: &mut Model) {}
+    /// Right after Adam updated the model at step `step` (e.g. re-apply masks).
+    fn after_update(&mut self, _step: usize, _model: &mut Model) {}
+}
+
+/// A hook that does nothing.
+pub struct NoHook;
+impl StepHook for NoHook {}
+
+/// What one step measured.
+#[derive(Clone, Copy, Debug)]
+pub struct StepStats {
+    pub step: usize,
+    pub loss: f32,
+    pub psnr_fine: f32,
+    pub lr: f32,
+}
+
+/// A training run in progress.
+pub struct Trainer<'a> {
+    pub config: NerfConfig,
+    pub model: Model,
+    pub adam: [AdamState; 2],
+    /// Steps completed.
+    pub step: usize,
+    scene: &'a Scene,
+    dev: Cpu,
+    adam_cfg: AdamConfig,
+    white_psnr: f32,
+    recent: VecDeque<f32>,
+}
+
+impl<'a> Trainer<'a> {
+    /// A fresh run from the config's seed.
+    pub fn new(config: NerfConfig, scene: &'a Scene) -> Result<Self> {
+        let model = Model::new(config.field, config.train.seed)?;
+        let adam = [
+            AdamState::new(&model.coarse.params),
+            AdamState::new(&model.fine.params),
+        ];
+        Ok(Self::assemble(config, model, adam, 0, scene))
+    }
+
+    /// Continues a checkpointed run exactly where it stopped.
+    pub fn resume(ck: Checkpoint, scene: &'a Scene) -> Self {
+        Self::assemble(ck.config, ck.model, ck.adam, ck.step, scene)
+    }
+
+    fn assemble(
+        config: NerfConfig,
+        model: Model,
+        adam: [AdamState; 2],
+        step: usize,
+        scene: &'a Scene,
+    ) -> Self {
+        let white_psnr = scene.white_psnr();
+        Self {
+            config,
+            model,
+            adam,
+            step,
+            scene,
+            dev: crate::field::device(),
+            adam_cfg: AdamConfig::default(),
+            white_psnr,
+            recent: VecDeque::new(),
+        }
+    }
+
+    /// The state as a checkpoint.
+    pub fn checkpoint(&self) -> Checkpoint {
+        Checkpoint {
+            config: self.config,
+            model: self.model.clone(),
+            adam: self.adam.clone(),
+            step: self.step,
+        }
+    }
+
+    /// Learning rate at `step`: lr * 0.1^(step / lr_decay_steps).
+    pub fn lr(&self, step: usize) -> f32 {
+        let t = &self.config.train;
+        t.lr * 0.1f32.powf(step as f32 / t.lr_decay_steps.max(1) as f32)
+    }
+
+    /// The random generator of step `step`: a function of (seed, step) only, so a resumed
+    /// run draws what the uninterrupted one drew.
+    pub fn rng_for(&self, step: usize) -> ChaCha8Rng {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.config.train.seed);
+        rng.set_stream(step as u64 + 1);
+        rng
+    }
+
+    /// Draws the rays and target colours of a step: random pixels of random training views,
+    /// from the central `precrop_frac` of each image during the first `precrop_steps`.
+    pub fn batch<R: Rng>(&self, step: usize, rng: &mut R) -> (Rays, Vec<f32>) {
+        let cam = self.scene.camera;
+        let t = &self.config.train;
+        let (x0, x1, y0, y1) = if step < t.precrop_steps {
+            let (hw, hh) = (
+                (cam.width as f32 * t.precrop_frac * 0.5) as usize,
+                (cam.height as f32 * t.precrop_frac * 0.5) as usize,
+            );
+            let (cx, cy) = (cam.width / 2, cam.height / 2);
+            (
+                cx - hw,
+                (cx + hw).max(cx - hw + 1),
+                cy - hh,
+                (cy + hh).max(cy - hh + 1),
+            )
+        } else {
+            (0, cam.width, 0, cam.height)
+        };
+        let n = t.rays_per_step;
+        let mut rays = Rays {
+            origins: Vec::with_capacity(3 * n),
+            dirs: Vec::with_capacity(3 * n),
+        };
+        let mut target = Vec::with_capacity(3 * n);
+        for _ in 0..n {
+            let v = rng.gen_range(0..self.scene.len());
+            let (i, j) = (rng.gen_range(x0..x1), rng.gen_range(y0..y1));
+            let (o, d) = cam.ray(&self.scene.poses[v], i, j);
+            rays.origins.extend_from_slice(&o);
+            rays.dirs.extend_from_slice(&d);
+            let p = (j * cam.width + i) * 3;
+            target.extend_from_slice(&self.scene.images[v][p..p + 3]);
+        }
+        (rays, target)
+    }
+
+    /// One optimizer step.
+    ///
+    /// # Errors
+    /// [`NerfError::Diverged`] on a non-finite loss; [`NerfError::Collapsed`] when, past
+    /// `collapse_check_step`, the mean train PSNR of the last 50 steps is within
+    /// `collapse_margin_db` of the all-white image's.
+    pub fn step(&mut self, hook: &mut dyn StepHook) -> Result<StepStats> {
+        let step = self.step;
+        hook.before_step(step, &mut self.model);
+        let mut rng = self.rng_for(step);
+        let (rays, target) = self.batch(step, &mut rng);
+        let (near, far) = (self.scene.near, self.scene.far);
+        let g = train_grads(
+            &self.dev,
+            &self.model,
+            &self.config.render,
+            &rays,
+            &target,
+            near,
+            far,
+            &mut rng,
+        );
+        if !g.loss.is_finite() {
+            return Err(NerfError::Diverged { step, loss: g.loss });
+        }
+        let lr = self.lr(step);
+        adam_update(
+            &self.adam_cfg,
+            lr,
+            &mut self.adam[0],
+            &mut self.model.coarse.params,
+            &g.coarse,
+        );
+        adam_update(
+            &self.adam_cfg,
+            lr,
+            &mut self.adam[1],
+            &mut self.model.fine.params,
+            &g.fine,
+        );
+        hook.after_update(step, &mut self.model);
+        self.step += 1;
+        self.recent.push_back(g.psnr_fine);
+        if self.recent.len() > 50 {
+            self.recent.pop_front();
+        }
+        let t = &self.config.train;
+        if t.collapse_check_step > 0 && self.step == t.collapse_check_step {
+            let mean = self.recent.iter().sum::<f32>() / self.recent.len() as f32;
+            if mean < self.white_psnr + t.collapse_margin_db {
+                return Err(NerfError::Collapsed {
+                    step: self.step,
+                    psnr: mean,
+                    white: self.white_psnr,
+                    margin: t.collapse_margin_db,
+                });
+            }
+        }
+        Ok(StepStats {
+            step: self.step,
+            loss: g.loss,
+            psnr_fine: g.psnr_fine,
+            lr,
+        })
+    }
+
+    /// Trains until `until` steps are complete, checkpointing to `ckpt` every
+    /// `checkpoint_every` steps and at the end; shows a progress bar when `progress`.
+    pub fn train_until(
+        &mut self,
+        until: usize,
+        hook: &mut dyn StepHook,
+        ckpt: Option<&Path>,
+        progress: bool,
+    ) -> Result<()> {
+        let bar = crate::progress::bar(until as u64, progress, "train");
+        bar.set_position(self.step as u64);
+        let every = self.config.train.checkpoint_every;
+        while self.step < until {
+            let s = self.step(hook)?;
+            bar.set_position(s.step as u64);
+            if s.step % 10 == 0 {
+                bar.set_message(format!(
+                    "loss {:.4} psnr {:.2} lr {:.1e}",
+                    s.loss, s.psnr_fine, s.lr
+                ));
+            }
+            if let Some(p) = ckpt {
+                if every > 0 && s.step % every == 0 && s.step < until {
+                    self.checkpoint().save(p)?;
+                }
+            }
+        }
+        if let Some(p) = ckpt {
+            self.checkpoint().save(p)?;
+        }
+        bar.finish_and_clear();
+        Ok(())
+    }
+}
