@@ -28,7 +28,10 @@ fn loss_of(sigma: &[f32], rgb: &[f32], z: &[f32], norms: &[f32], n: usize, gc: &
     let mut col = vec![0.0; 6];
     let mut w = vec![0.0; 2 * n];
     composite(sigma, rgb, z, norms, n, &mut col, &mut w);
-    col.iter().zip(gc).map(|(c, g)| (*c as f64) * (*g as f64)).sum()
+    col.iter()
+        .zip(gc)
+        .map(|(c, g)| (*c as f64) * (*g as f64))
+        .sum()
 }
 
 #[test]
@@ -44,15 +47,26 @@ fn composite_gradient_matches_finite_differences() {
         let (mut p, mut m) = (sigma.clone(), sigma.clone());
         p[i] += h;
         m[i] -= h;
-        let fd = (loss_of(&p, &rgb, &z, &norms, n, &gc) - loss_of(&m, &rgb, &z, &norms, n, &gc)) / (2.0 * h as f64);
-        assert!((fd - gs[i] as f64).abs() < 2e-3 + 2e-2 * fd.abs(), "dsigma[{i}]: fd {fd} analytic {}", gs[i]);
+        let fd = (loss_of(&p, &rgb, &z, &norms, n, &gc) - loss_of(&m, &rgb, &z, &norms, n, &gc))
+            / (2.0 * h as f64);
+        assert!(
+            (fd - gs[i] as f64).abs() < 2e-3 + 2e-2 * fd.abs(),
+            "dsigma[{i}]: fd {fd} analytic {}",
+            gs[i]
+        );
     }
     for i in 0..6 * n {
         let (mut p, mut m) = (rgb.clone(), rgb.clone());
         p[i] += h;
         m[i] -= h;
-        let fd = (loss_of(&sigma, &p, &z, &norms, n, &gc) - loss_of(&sigma, &m, &z, &norms, n, &gc)) / (2.0 * h as f64);
-        assert!((fd - gr[i] as f64).abs() < 2e-3 + 2e-2 * fd.abs(), "drgb[{i}]: fd {fd} analytic {}", gr[i]);
+        let fd = (loss_of(&sigma, &p, &z, &norms, n, &gc)
+            - loss_of(&sigma, &m, &z, &norms, n, &gc))
+            / (2.0 * h as f64);
+        assert!(
+            (fd - gr[i] as f64).abs() < 2e-3 + 2e-2 * fd.abs(),
+            "drgb[{i}]: fd {fd} analytic {}",
+            gr[i]
+        );
     }
 }
 
@@ -64,7 +78,10 @@ fn weights_sum_to_at_most_one_and_empty_scene_is_white() {
     composite(&sigma, &rgb, &z, &norms, n, &mut col, &mut w);
     for r in w.chunks(n) {
         let s: f32 = r.iter().sum();
-        assert!(s <= 1.0 + 1e-5 && r.iter().all(|v| *v >= 0.0), "weights sum {s}");
+        assert!(
+            s <= 1.0 + 1e-5 && r.iter().all(|v| *v >= 0.0),
+            "weights sum {s}"
+        );
     }
     // Zero density everywhere: no weight, the white background shows.
     let zero = vec![0.0; 2 * n];
@@ -81,15 +98,31 @@ fn weights_sum_to_at_most_one_and_empty_scene_is_white() {
 
 fn field_loss(field: &Field, x: &[f32], d: &[f32], gs: &[f32], gr: &[f32]) -> f64 {
     let dev = device();
-    let (s, c) = eval(&dev, &field.config, &to_tensors(&dev, field), x.to_vec(), d.to_vec());
-    s.iter().zip(gs).chain(c.iter().zip(gr)).map(|(a, b)| (*a as f64) * (*b as f64)).sum()
+    let (s, c) = eval(
+        &dev,
+        &field.config,
+        &to_tensors(&dev, field),
+        x.to_vec(),
+        d.to_vec(),
+    );
+    s.iter()
+        .zip(gs)
+        .chain(c.iter().zip(gr))
+        .map(|(a, b)| (*a as f64) * (*b as f64))
+        .sum()
 }
 
 /// The fused dense op's backward through a whole field (skip layer and view branch
 /// included) against central finite differences of its forward.
 #[test]
 fn field_gradient_matches_finite_differences() {
-    let cfg = FieldConfig { depth: 3, width: 8, skip: Some(2), pos_freqs: 2, dir_freqs: 1 };
+    let cfg = FieldConfig {
+        depth: 3,
+        width: 8,
+        skip: Some(2),
+        pos_freqs: 2,
+        dir_freqs: 1,
+    };
     let mut field = Field::new(cfg, 11).unwrap();
     // Positive biases keep units away from the ReLU kink, where differences are not smooth.
     for p in &mut field.params.params {
@@ -108,7 +141,12 @@ fn field_gradient_matches_finite_differences() {
     let tensors = to_tensors(&dev, &field);
     let xt = Node::new(&dev, x.clone(), (n, 15));
     let dt = Node::new(&dev, d.clone(), (n, 9));
-    let out = forward(&cfg, Weights::<OwnedTape<f32, Cpu>>::new(&tensors), &xt, &dt);
+    let out = forward(
+        &cfg,
+        Weights::<OwnedTape<f32, Cpu>>::new(&tensors),
+        &xt,
+        &dt,
+    );
     let gst = dev.tensor_from_vec(gs.clone(), (n, 1));
     let grt = dev.tensor_from_vec(gr.clone(), (n, 3));
     let grads = ((out.sigma.t * gst).sum::<(), _>() + (out.rgb.t * grt).sum::<(), _>()).backward();
@@ -135,11 +173,18 @@ fn field_gradient_matches_finite_differences() {
                 continue;
             }
             let name = &field.params.params[pi].name;
-            assert!((f2 - g[i] as f64).abs() < 3e-3 + 3e-2 * f2.abs(), "{name}[{i}]: fd {f2} analytic {}", g[i]);
+            assert!(
+                (f2 - g[i] as f64).abs() < 3e-3 + 3e-2 * f2.abs(),
+                "{name}[{i}]: fd {f2} analytic {}",
+                g[i]
+            );
             checked += 1;
         }
     }
-    assert!(kinks * 10 < checked, "{kinks} kinks among {checked} entries");
+    assert!(
+        kinks * 10 < checked,
+        "{kinks} kinks among {checked} entries"
+    );
     assert!(checked > 100, "checked {checked} entries");
 }
 
@@ -151,8 +196,17 @@ fn every_supported_width_builds_and_runs() {
         let field = Field::new(cfg, 0).unwrap();
         // 8xW with skip at 4: 63W + 6W^2 + (W^2 + 63W) + W + W^2 + (W/2)(W + 27) + 3W/2 weights.
         let w = width;
-        assert_eq!(cfg.macs_per_sample(), 63 * w + 6 * w * w + w * w + 63 * w + w + w * w + (w / 2) * (w + 27) + 3 * (w / 2));
-        let (s, c) = eval(&dev, &cfg, &to_tensors(&dev, &field), vec![0.1; 4 * 63], vec![0.2; 4 * 27]);
+        assert_eq!(
+            cfg.macs_per_sample(),
+            63 * w + 6 * w * w + w * w + 63 * w + w + w * w + (w / 2) * (w + 27) + 3 * (w / 2)
+        );
+        let (s, c) = eval(
+            &dev,
+            &cfg,
+            &to_tensors(&dev, &field),
+            vec![0.1; 4 * 63],
+            vec![0.2; 4 * 27],
+        );
         assert_eq!((s.len(), c.len()), (4, 12));
         assert!(s.iter().all(|v| *v >= 0.0) && c.iter().all(|v| (0.0..=1.0).contains(v)));
     }

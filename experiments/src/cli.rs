@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 
 /// Replays and extends "Accelerating Neural Radiance Field by network pruning".
 #[derive(Parser, Debug)]
@@ -18,28 +18,45 @@ pub struct Cli {
     pub command: Option<Command>,
 }
 
+/// A preset and the fields a user may override on the command line.
+#[derive(Args, Debug, Clone)]
+pub struct ConfigArgs {
+    /// smoke, reduced or paper.
+    #[arg(long, default_value = "reduced")]
+    pub preset: String,
+    /// Training steps (the learning-rate decay is scaled with them).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Field width (any even width; 32, 64, 128 and 256 are tested).
+    #[arg(long)]
+    pub width: Option<usize>,
+    /// Field depth (the skip layer moves to depth / 2).
+    #[arg(long)]
+    pub depth: Option<usize>,
+    /// Coarse samples per ray.
+    #[arg(long)]
+    pub nc: Option<usize>,
+    /// Extra fine samples per ray.
+    #[arg(long)]
+    pub nf: Option<usize>,
+    /// Rays per training step.
+    #[arg(long)]
+    pub rays: Option<usize>,
+    /// Random seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// Train a dense NeRF (resumes from OUT/checkpoint.safetensors if present).
     Train {
         #[arg(long)]
         data: PathBuf,
-        #[arg(long, default_value = "reduced")]
-        preset: String,
         #[arg(long)]
         out: PathBuf,
-        /// Override the preset's step count.
-        #[arg(long)]
-        steps: Option<usize>,
-        /// Override the preset's seed.
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Override the field width (e.g. 32, 64, 128, 256).
-        #[arg(long)]
-        width: Option<usize>,
-        /// Override the field depth.
-        #[arg(long)]
-        depth: Option<usize>,
+        #[command(flatten)]
+        config: ConfigArgs,
         /// Evaluate on `test` at the end (all views).
         #[arg(long)]
         eval: bool,
@@ -64,27 +81,14 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Measure training throughput (rays per second) at a preset.
+    /// Measure training throughput (rays per second) at a config.
     Bench {
         #[arg(long, default_value = "data/lego_100")]
         data: PathBuf,
-        #[arg(long, default_value = "reduced")]
-        preset: String,
+        #[command(flatten)]
+        config: ConfigArgs,
         /// Steps to time (after 3 warm-up steps).
         #[arg(long, default_value_t = 20)]
-        steps: usize,
-        #[arg(long)]
-        width: Option<usize>,
-        #[arg(long)]
-        depth: Option<usize>,
-        /// Override coarse samples per ray.
-        #[arg(long)]
-        nc: Option<usize>,
-        /// Override fine samples per ray.
-        #[arg(long)]
-        nf: Option<usize>,
-        /// Override rays per step.
-        #[arg(long)]
-        rays: Option<usize>,
+        timed: usize,
     },
 }

@@ -3,26 +3,44 @@
 use std::path::Path;
 use std::time::Instant;
 
+use crate::cli::ConfigArgs;
 use anyhow::{bail, Context, Result};
 use nerf::{
     evaluate, save_png, Checkpoint, FieldConfig, NerfConfig, NoHook, Preset, Scene, Trainer,
 };
 
-/// Reads a preset by name and applies command-line overrides.
-pub fn preset_config(name: &str, width: Option<usize>, depth: Option<usize>) -> Result<NerfConfig> {
-    let preset: Preset = name.parse()?;
+/// The preset named in `args` with the overrides applied.
+///
+/// Overriding the step count scales the learning-rate decay (and the precrop and collapse
+/// checks) by the same factor, so the schedule keeps its shape.
+pub fn config_from(args: &ConfigArgs) -> Result<NerfConfig> {
+    let preset: Preset = args.preset.parse()?;
     let mut cfg = preset.config();
-    if width.is_some() || depth.is_some() {
+    if args.width.is_some() || args.depth.is_some() {
+        let f = cfg.field;
         cfg.field = FieldConfig {
-            pos_freqs: cfg.field.pos_freqs,
-            dir_freqs: cfg.field.dir_freqs,
-            ..FieldConfig::sized(
-                depth.unwrap_or(cfg.field.depth),
-                width.unwrap_or(cfg.field.width),
-            )
+            pos_freqs: f.pos_freqs,
+            dir_freqs: f.dir_freqs,
+            ..FieldConfig::sized(args.depth.unwrap_or(f.depth), args.width.unwrap_or(f.width))
         };
     }
+    if let Some(s) = args.steps {
+        let t = &mut cfg.train;
+        let scale = |v: usize| (v as f64 * s as f64 / t.steps as f64).round() as usize;
+        t.lr_decay_steps = scale(t.lr_decay_steps).max(1);
+        t.precrop_steps = scale(t.precrop_steps);
+        t.collapse_check_step = scale(t.collapse_check_step);
+        t.checkpoint_every = scale(t.checkpoint_every);
+        t.steps = s;
+    }
+    cfg.render.n_coarse = args.nc.unwrap_or(cfg.render.n_coarse);
+    cfg.render.n_fine = args.nf.unwrap_or(cfg.render.n_fine);
+    cfg.train.rays_per_step = args.rays.unwrap_or(cfg.train.rays_per_step);
+    cfg.train.seed = args.seed.unwrap_or(cfg.train.seed);
     cfg.field.validate()?;
+    if cfg.render.n_coarse < 3 || cfg.train.rays_per_step == 0 || cfg.train.steps == 0 {
+        bail!("need at least 3 coarse samples, 1 ray per step and 1 step");
+    }
     Ok(cfg)
 }
 

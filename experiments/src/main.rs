@@ -5,33 +5,19 @@ use experiments::cli::{Cli, Command};
 use experiments::commands;
 
 fn run(cli: Cli) -> anyhow::Result<()> {
+    experiments::alloc::keep_freed_memory();
     rayon::ThreadPoolBuilder::new()
         .num_threads(cli.threads.max(1))
         .build_global()?;
     let progress = !cli.quiet;
     match cli.command {
-        None => anyhow::bail!(
-            "the replay is not built yet; see `experiments --help` for train, eval, render, bench"
-        ),
+        None => anyhow::bail!("the replay is not built yet; see `experiments --help`"),
         Some(Command::Train {
             data,
-            preset,
             out,
-            steps,
-            seed,
-            width,
-            depth,
+            config,
             eval,
-        }) => {
-            let mut cfg = commands::preset_config(&preset, width, depth)?;
-            if let Some(s) = steps {
-                cfg.train.steps = s;
-            }
-            if let Some(s) = seed {
-                cfg.train.seed = s;
-            }
-            commands::train(&data, cfg, &out, eval, progress)
-        }
+        }) => commands::train(&data, commands::config_from(&config)?, &out, eval, progress),
         Some(Command::Eval {
             checkpoint,
             data,
@@ -45,33 +31,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }) => commands::render(&checkpoint, &data, &split, &out, progress),
         Some(Command::Bench {
             data,
-            preset,
-            steps,
-            width,
-            depth,
-            nc,
-            nf,
-            rays,
-        }) => {
-            let mut cfg = commands::preset_config(&preset, width, depth)?;
-            cfg.render.n_coarse = nc.unwrap_or(cfg.render.n_coarse);
-            cfg.render.n_fine = nf.unwrap_or(cfg.render.n_fine);
-            cfg.train.rays_per_step = rays.unwrap_or(cfg.train.rays_per_step);
-            commands::bench_train(&data, cfg, steps)
-        }
+            config,
+            timed,
+        }) => commands::bench_train(&data, commands::config_from(&config)?, timed),
     }
 }
 
 fn main() {
     if let Err(e) = run(Cli::parse()) {
         // One line naming the problem, with its causes.
-        eprintln!(
-            "error: {}",
-            e.chain()
-                .map(|c| c.to_string())
-                .collect::<Vec<_>>()
-                .join(": ")
-        );
+        let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+        eprintln!("error: {}", chain.join(": "));
         std::process::exit(1);
     }
 }

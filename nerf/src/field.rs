@@ -296,10 +296,11 @@ pub fn eval(
     )
 }
 
-/// The dfdx CPU device the crate runs on, with dfdx's allocation cache enabled (without it,
-/// every step returns its large buffers to the OS and faults them back in).
+/// The dfdx CPU device the crate runs on.
+///
+/// dfdx's allocation cache stays off: with it on, step times alternated between 0.65 and
+/// 1.2 s (8x64 field, 1024 rays); the binary instead keeps freed memory in the process
+/// (`experiments::alloc`), which gave a steady 0.8 s.
 pub fn device() -> Cpu {
-    let dev = Cpu::default();
-    dev.enable_cache();
-    dev
+    Cpu::default()
 }

@@ -164,15 +164,20 @@ pub fn dense_forward(
         );
     }
     y.par_chunks_mut(ROWS * out).for_each(|rows| {
-        for r in rows.chunks_exact_mut(out) {
-            for (v, b) in r.iter_mut().zip(bias) {
-                let z = *v + b;
-                *v = match act {
-                    Act::Identity => z,
-                    Act::Relu => z.max(0.0),
-                    Act::Sigmoid => 1.0 / (1.0 + (-z).exp()),
-                };
-            }
+        // One loop per activation, so each vectorises.
+        let rows = rows.chunks_exact_mut(out);
+        match act {
+            Act::Identity => rows.for_each(|r| r.iter_mut().zip(bias).for_each(|(v, b)| *v += b)),
+            Act::Relu => rows.for_each(|r| {
+                r.iter_mut()
+                    .zip(bias)
+                    .for_each(|(v, b)| *v = (*v + b).max(0.0))
+            }),
+            Act::Sigmoid => rows.for_each(|r| {
+                r.iter_mut()
+                    .zip(bias)
+                    .for_each(|(v, b)| *v = 1.0 / (1.0 + (-(*v + b)).exp()))
+            }),
         }
     });
     y
@@ -228,14 +233,17 @@ pub fn dense<T: Tape<f32, Cpu>>(
                 .map(|(gr, yr)| {
                     let mut db = vec![0.0f32; out];
                     for (gg, yy) in gr.chunks_exact_mut(out).zip(yr.chunks_exact(out)) {
-                        for j in 0..out {
-                            gg[j] *= match act {
-                                Act::Identity => 1.0,
-                                Act::Relu => (yy[j] > 0.0) as u8 as f32,
-                                Act::Sigmoid => yy[j] * (1.0 - yy[j]),
-                            };
-                            db[j] += gg[j];
+                        match act {
+                            Act::Identity => {}
+                            Act::Relu => gg
+                                .iter_mut()
+                                .zip(yy)
+                                .for_each(|(g, y)| *g = if *y > 0.0 { *g } else { 0.0 }),
+                            Act::Sigmoid => {
+                                gg.iter_mut().zip(yy).for_each(|(g, y)| *g *= y * (1.0 - y))
+                            }
                         }
+                        db.iter_mut().zip(gg.iter()).for_each(|(d, g)| *d += g);
                     }
                     db
                 })

@@ -1,0 +1,15 @@
+//! Allocator tuning for the training loop's large, short-lived buffers.
+
+/// Keeps freed memory inside the process. A training step allocates and frees buffers of
+/// tens of megabytes; glibc by default serves them with `mmap` and returns them to the OS
+/// on free, so every step pays for the kernel zeroing fresh pages again (a fifth of the
+/// step time in a profile). Raising the mmap and trim thresholds makes them reuse the heap.
+pub fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes allocator parameters; called before any threads start.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+        libc::mallopt(libc::M_ARENA_MAX, 2);
+    }
+}
