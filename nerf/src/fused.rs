@@ -15,6 +15,8 @@ use dfdx::tensor::Gradients;
 use rayon::prelude::*;
 use std::rc::Rc;
 
+use crate::matmul::matmul;
+
 /// The activation after the affine map.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Act {
@@ -26,59 +28,6 @@ pub enum Act {
 /// Rows per parallel chunk of the elementwise passes (fixed, so results do not depend on
 /// how rayon schedules them).
 const ROWS: usize = 512;
-
-/// C (m x n) = [C +] A (m x k) B (k x n); each matrix given with (row stride, column stride).
-#[allow(clippy::too_many_arguments)]
-pub fn matmul(
-    m: usize,
-    n: usize,
-    k: usize,
-    c: &mut [f32],
-    cs: (usize, usize),
-    accumulate: bool,
-    a: &[f32],
-    as_: (usize, usize),
-    b: &[f32],
-    bs: (usize, usize),
-) {
-    if m == 0 || n == 0 {
-        return;
-    }
-    debug_assert!(c.len() >= (m - 1) * cs.0 + (n - 1) * cs.1 + 1);
-    debug_assert!(k == 0 || a.len() > (m - 1) * as_.0 + (k - 1) * as_.1);
-    debug_assert!(k == 0 || b.len() > (k - 1) * bs.0 + (n - 1) * bs.1);
-    let threads = rayon::current_num_threads();
-    let par = if threads > 1 && m * n * k > 1 << 16 {
-        gemm::Parallelism::Rayon(threads)
-    } else {
-        gemm::Parallelism::None
-    };
-    // SAFETY: the slices cover every element addressed by (dims, strides), checked above in
-    // debug builds and guaranteed by the callers' shapes.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            c.as_mut_ptr(),
-            cs.1 as isize,
-            cs.0 as isize,
-            accumulate,
-            a.as_ptr(),
-            as_.1 as isize,
-            as_.0 as isize,
-            b.as_ptr(),
-            bs.1 as isize,
-            bs.0 as isize,
-            if accumulate { 1.0 } else { 0.0 },
-            1.0,
-            false,
-            false,
-            false,
-            par,
-        )
-    }
-}
 
 /// A read-only view of a dfdx tensor's data, which dfdx 0.13 does not expose without a copy.
 ///
@@ -150,18 +99,7 @@ pub fn dense_forward(
     for (k, (x, w)) in inputs.iter().enumerate() {
         let d_in = w.len() / out;
         // y += x W^T: W^T is (in, out) with strides (1, in).
-        matmul(
-            n,
-            out,
-            d_in,
-            &mut y,
-            (out, 1),
-            k > 0,
-            x,
-            (d_in, 1),
-            w,
-            (1, d_in),
-        );
+        matmul(n, out, d_in, &mut y, out, k > 0, x, (d_in, 1), w, (1, d_in));
     }
     y.par_chunks_mut(ROWS * out).for_each(|rows| {
         // One loop per activation, so each vectorises.
@@ -265,7 +203,7 @@ pub fn dense<T: Tape<f32, Cpu>>(
                     d_in,
                     n,
                     gw,
-                    (d_in, 1),
+                    d_in,
                     true,
                     &g,
                     (1, out),
@@ -282,7 +220,7 @@ pub fn dense<T: Tape<f32, Cpu>>(
                     d_in,
                     out,
                     gh,
-                    (d_in, 1),
+                    d_in,
                     true,
                     &g,
                     (out, 1),

@@ -15,6 +15,7 @@ pub mod error;
 pub mod eval;
 pub mod field;
 pub mod fused;
+pub mod matmul;
 pub mod metrics;
 pub mod model;
 pub mod params;

@@ -1,0 +1,456 @@
+//! Single-precision matrix products for the fused layer: an AVX-512 kernel chosen at run
+//! time where the CPU has it, the `gemm` crate (AVX2/FMA or scalar) elsewhere.
+//!
+//! Why a kernel of our own: `gemm` 0.15 (dfdx's) and 0.18 enable AVX-512 only with their
+//! `nightly` feature, which needs a nightly compiler; AVX-512 intrinsics are stable Rust
+//! since 1.89. NeRF's products are tall and thin (n samples x <= 320 features), which a
+//! simple register-blocked kernel with a packed right-hand side serves well.
+//!
+//! Results are deterministic for a given thread count (the split of the work depends only
+//! on the shapes and `rayon::current_num_threads()`).
+
+use rayon::prelude::*;
+
+/// C (m x n) = [C +] A (m x k) B (k x n). `c_rs`: C's row stride (columns contiguous);
+/// A and B are given with (row stride, column stride).
+#[allow(clippy::too_many_arguments)]
+pub fn matmul(
+    m: usize,
+    n: usize,
+    k: usize,
+    c: &mut [f32],
+    c_rs: usize,
+    accumulate: bool,
+    a: &[f32],
+    a_s: (usize, usize),
+    b: &[f32],
+    b_s: (usize, usize),
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(c.len() >= (m - 1) * c_rs + n, "matmul: C too short");
+    assert!(
+        k == 0 || a.len() > (m - 1) * a_s.0 + (k - 1) * a_s.1,
+        "matmul: A too short"
+    );
+    assert!(
+        k == 0 || b.len() > (k - 1) * b_s.0 + (n - 1) * b_s.1,
+        "matmul: B too short"
+    );
+    if k == 0 {
+        if !accumulate {
+            c.chunks_mut(c_rs).take(m).for_each(|r| r[..n].fill(0.0));
+        }
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") && !force_portable() {
+        avx512::matmul(m, n, k, c, c_rs, accumulate, a, a_s, b, b_s);
+        return;
+    }
+    portable(m, n, k, c, c_rs, accumulate, a, a_s, b, b_s);
+}
+
+/// `CFP_PORTABLE_GEMM=1` forces the `gemm` crate path (for comparing the two).
+fn force_portable() -> bool {
+    static FLAG: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *FLAG.get_or_init(|| std::env::var("CFP_PORTABLE_GEMM").is_ok_and(|v| v == "1"))
+}
+
+/// The `gemm` crate's product (AVX2/FMA or scalar, chosen by `gemm` at run time).
+#[allow(clippy::too_many_arguments)]
+pub fn portable(
+    m: usize,
+    n: usize,
+    k: usize,
+    c: &mut [f32],
+    c_rs: usize,
+    accumulate: bool,
+    a: &[f32],
+    a_s: (usize, usize),
+    b: &[f32],
+    b_s: (usize, usize),
+) {
+    let threads = rayon::current_num_threads();
+    let par = if threads > 1 && m * n * k > 1 << 16 {
+        gemm::Parallelism::Rayon(threads)
+    } else {
+        gemm::Parallelism::None
+    };
+    // SAFETY: the asserts in `matmul` (or the caller's shapes) bound every addressed element.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            c.as_mut_ptr(),
+            1,
+            c_rs as isize,
+            accumulate,
+            a.as_ptr(),
+            a_s.1 as isize,
+            a_s.0 as isize,
+            b.as_ptr(),
+            b_s.1 as isize,
+            b_s.0 as isize,
+            if accumulate { 1.0 } else { 0.0 },
+            1.0,
+            false,
+            false,
+            false,
+            par,
+        )
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::*;
+    use std::arch::x86_64::*;
+
+    /// Rows of C per micro-tile.
+    const MR: usize = 8;
+    /// Columns of C per micro-tile (two 16-lane registers).
+    const NR: usize = 32;
+    /// Rows of B packed at a time.
+    const KC: usize = 256;
+
+    /// B[k0..k0+kc, :] packed as ceil(n/NR) panels of (kc x NR), zero-padded.
+    fn pack_b(b: &[f32], b_s: (usize, usize), k0: usize, kc: usize, n: usize, out: &mut Vec<f32>) {
+        let panels = n.div_ceil(NR);
+        out.clear();
+        out.resize(panels * kc * NR, 0.0);
+        for jp in 0..panels {
+            let dst = &mut out[jp * kc * NR..(jp + 1) * kc * NR];
+            let cols = NR.min(n - jp * NR);
+            for p in 0..kc {
+                let row = &mut dst[p * NR..p * NR + cols];
+                let base = (k0 + p) * b_s.0 + jp * NR * b_s.1;
+                if b_s.1 == 1 {
+                    row.copy_from_slice(&b[base..base + cols]);
+                } else {
+                    for (j, v) in row.iter_mut().enumerate() {
+                        *v = b[base + j * b_s.1];
+                    }
+                }
+            }
+        }
+    }
+
+    /// C tile (rows x cols <= MR x NR) [+]= A[rows, k0..k0+kc] . packed panel.
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn tile<const R: usize>(
+        kc: usize,
+        c: *mut f32,
+        c_rs: usize,
+        cols: usize,
+        load_c: bool,
+        a: *const f32,
+        a_s: (usize, usize),
+        panel: *const f32,
+        pst: usize,
+    ) {
+        let m0: __mmask16 = if cols >= 16 {
+            0xFFFF
+        } else {
+            ((1u32 << cols) - 1) as __mmask16
+        };
+        let m1: __mmask16 = if cols >= 32 {
+            0xFFFF
+        } else if cols > 16 {
+            ((1u32 << (cols - 16)) - 1) as __mmask16
+        } else {
+            0
+        };
+        let mut acc = [[_mm512_setzero_ps(); 2]; R];
+        if load_c {
+            for (r, row) in acc.iter_mut().enumerate() {
+                let cp = c.add(r * c_rs);
+                row[0] = _mm512_maskz_loadu_ps(m0, cp);
+                row[1] = _mm512_maskz_loadu_ps(m1, cp.add(16));
+            }
+        }
+        for p in 0..kc {
+            let b0 = _mm512_loadu_ps(panel.add(p * pst));
+            let b1 = _mm512_loadu_ps(panel.add(p * pst + 16));
+            let ap = a.add(p * a_s.1);
+            for (r, row) in acc.iter_mut().enumerate() {
+                let av = _mm512_set1_ps(*ap.add(r * a_s.0));
+                row[0] = _mm512_fmadd_ps(av, b0, row[0]);
+                row[1] = _mm512_fmadd_ps(av, b1, row[1]);
+            }
+        }
+        for (r, row) in acc.iter().enumerate() {
+            let cp = c.add(r * c_rs);
+            _mm512_mask_storeu_ps(cp, m0, row[0]);
+            _mm512_mask_storeu_ps(cp.add(16), m1, row[1]);
+        }
+    }
+
+    /// Serial C (m x n) [+]= A (m x k) B over all of k, packing B in chunks of KC rows.
+    #[allow(clippy::too_many_arguments)]
+    fn serial(
+        m: usize,
+        n: usize,
+        k0: usize,
+        k1: usize,
+        c: &mut [f32],
+        c_rs: usize,
+        accumulate: bool,
+        a: &[f32],
+        a_s: (usize, usize),
+        b: &[f32],
+        b_s: (usize, usize),
+        packed: &mut Vec<f32>,
+    ) {
+        // Rows of B already hold whole panels when they are contiguous and n is a multiple
+        // of NR: read B in place (saves copying a whole activation per weight gradient).
+        let in_place = b_s.1 == 1 && n % NR == 0;
+        let mut kk = k0;
+        while kk < k1 {
+            let kc = KC.min(k1 - kk);
+            let load_c = accumulate || kk > k0;
+            if in_place {
+                block(
+                    m,
+                    n,
+                    kc,
+                    c,
+                    c_rs,
+                    load_c,
+                    &a[kk * a_s.1..],
+                    a_s,
+                    &b[kk * b_s.0..],
+                    (b_s.0, NR),
+                );
+            } else {
+                pack_b(b, b_s, kk, kc, n, packed);
+                block(
+                    m,
+                    n,
+                    kc,
+                    c,
+                    c_rs,
+                    load_c,
+                    &a[kk * a_s.1..],
+                    a_s,
+                    packed,
+                    (NR, kc * NR),
+                );
+            }
+            kk += kc;
+        }
+    }
+
+    /// C [+]= A[:, 0..kc] . B-panels (kc rows), over every tile. `ps`: (row stride within a
+    /// panel, offset from one panel to the next).
+    #[allow(clippy::too_many_arguments)]
+    fn block(
+        m: usize,
+        n: usize,
+        kc: usize,
+        c: &mut [f32],
+        c_rs: usize,
+        load_c: bool,
+        a: &[f32],
+        a_s: (usize, usize),
+        panels_data: &[f32],
+        ps: (usize, usize),
+    ) {
+        assert!(
+            panels_data.len() >= (kc - 1) * ps.0 + (n.div_ceil(NR) - 1) * ps.1 + NR,
+            "matmul: panels too short"
+        );
+        let panels = n.div_ceil(NR);
+        for i in (0..m).step_by(MR) {
+            let rows = MR.min(m - i);
+            for jp in 0..panels {
+                let cols = NR.min(n - jp * NR);
+                // SAFETY: tile reads rows x kc of A from a[i * rs ..] and writes rows x cols of
+                // C from c[i * c_rs + jp * NR ..]; the callers' asserts bound both.
+                unsafe {
+                    let cp = c.as_mut_ptr().add(i * c_rs + jp * NR);
+                    let ap = a.as_ptr().add(i * a_s.0);
+                    let pp = panels_data.as_ptr().add(jp * ps.1);
+                    let pst = ps.0;
+                    match rows {
+                        8 => tile::<8>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
+                        7 => tile::<7>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
+                        6 => tile::<6>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
+                        5 => tile::<5>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
+                        4 => tile::<4>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
+                        3 => tile::<3>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
+                        2 => tile::<2>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
+                        _ => tile::<1>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
+                    }
+                }
+            }
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    pub fn matmul(
+        m: usize,
+        n: usize,
+        k: usize,
+        c: &mut [f32],
+        c_rs: usize,
+        accumulate: bool,
+        a: &[f32],
+        a_s: (usize, usize),
+        b: &[f32],
+        b_s: (usize, usize),
+    ) {
+        let threads = rayon::current_num_threads().max(1);
+        let work = m * n * k;
+        if threads == 1 || work < 1 << 18 {
+            serial(
+                m,
+                n,
+                0,
+                k,
+                c,
+                c_rs,
+                accumulate,
+                a,
+                a_s,
+                b,
+                b_s,
+                &mut Vec::new(),
+            );
+        } else if m >= 4 * MR * threads {
+            // Tall C: split rows across threads, B packed per thread.
+            let rows_per = m.div_ceil(threads).div_ceil(MR) * MR;
+            let c_len = c.len();
+            c[..c_len]
+                .par_chunks_mut(rows_per * c_rs)
+                .enumerate()
+                .for_each(|(t, cs)| {
+                    let i0 = t * rows_per;
+                    let rows = rows_per.min(m - i0);
+                    serial(
+                        rows,
+                        n,
+                        0,
+                        k,
+                        cs,
+                        c_rs,
+                        accumulate,
+                        &a[i0 * a_s.0..],
+                        a_s,
+                        b,
+                        b_s,
+                        &mut Vec::new(),
+                    );
+                });
+        } else {
+            // Small C, long reduction (weight gradients): split k, sum the partials in order.
+            let k_per = k.div_ceil(threads);
+            let partials: Vec<Vec<f32>> = (0..threads)
+                .into_par_iter()
+                .map(|t| {
+                    let (k0, k1) = (t * k_per, ((t + 1) * k_per).min(k));
+                    let mut part = vec![0.0f32; m * n];
+                    if k0 < k1 {
+                        serial(
+                            m,
+                            n,
+                            k0,
+                            k1,
+                            &mut part,
+                            n,
+                            false,
+                            a,
+                            a_s,
+                            b,
+                            b_s,
+                            &mut Vec::new(),
+                        );
+                    }
+                    part
+                })
+                .collect();
+            for i in 0..m {
+                let row = &mut c[i * c_rs..i * c_rs + n];
+                if !accumulate {
+                    row.fill(0.0);
+                }
+                for p in &partials {
+                    row.iter_mut()
+                        .zip(&p[i * n..(i + 1) * n])
+                        .for_each(|(x, y)| *x += y);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive(
+        m: usize,
+        n: usize,
+        k: usize,
+        a: &[f32],
+        a_s: (usize, usize),
+        b: &[f32],
+        b_s: (usize, usize),
+    ) -> Vec<f32> {
+        let mut c = vec![0.0f32; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                c[i * n + j] = (0..k)
+                    .map(|p| a[i * a_s.0 + p * a_s.1] as f64 * b[p * b_s.0 + j * b_s.1] as f64)
+                    .sum::<f64>() as f32;
+            }
+        }
+        c
+    }
+
+    #[test]
+    fn matches_naive_on_odd_shapes_and_strides() {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        for &(m, n, k) in &[
+            (1, 1, 1),
+            (9, 33, 7),
+            (70, 17, 300),
+            (5, 64, 1000),
+            (300, 40, 63),
+        ] {
+            let a: Vec<f32> = (0..m * k)
+                .map(|i| ((i * 7919 % 101) as f32 - 50.0) / 50.0)
+                .collect();
+            let b: Vec<f32> = (0..k * n)
+                .map(|i| ((i * 104_729 % 97) as f32 - 48.0) / 48.0)
+                .collect();
+            // A row-major and transposed-in-memory; B row-major and transposed.
+            for (a_s, b_s) in [((k, 1), (n, 1)), ((1, m), (1, k))] {
+                let want = naive(m, n, k, &a, a_s, &b, b_s);
+                let mut c = vec![1.0f32; m * n];
+                pool.install(|| matmul(m, n, k, &mut c, n, true, &a, a_s, &b, b_s));
+                for (x, y) in c.iter().zip(&want) {
+                    assert!(
+                        (x - 1.0 - y).abs() < 1e-3 * (1.0 + y.abs()),
+                        "{m}x{n}x{k}: {x} vs 1 + {y}"
+                    );
+                }
+                pool.install(|| matmul(m, n, k, &mut c, n, false, &a, a_s, &b, b_s));
+                let mut p = vec![0.0f32; m * n];
+                portable(m, n, k, &mut p, n, false, &a, a_s, &b, b_s);
+                for ((x, y), q) in c.iter().zip(&want).zip(&p) {
+                    assert!(
+                        (x - y).abs() < 1e-3 * (1.0 + y.abs())
+                            && (q - y).abs() < 1e-3 * (1.0 + y.abs())
+                    );
+                }
+            }
+        }
+    }
+}
