@@ -1,0 +1,133 @@
+//! The binary's contract on bad input: one line on stderr naming the problem, non-zero exit.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn exp(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_experiments"))
+        .args(["--quiet"])
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn fails_with(out: &Output, needle: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "expected failure, stderr: {err}");
+    let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "expected one line, got: {err}");
+    assert!(
+        lines[0].contains(needle),
+        "'{}' does not name '{needle}'",
+        lines[0]
+    );
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+fn lego() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../data/lego_100")
+        .to_string_lossy()
+        .into_owned()
+}
+
+#[test]
+fn bad_inputs_give_one_line_and_nonzero_exit() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_string_lossy().into_owned();
+    fails_with(
+        &exp(&[
+            "train",
+            "--data",
+            "/no/such/scene",
+            "--preset",
+            "smoke",
+            "--out",
+            &out,
+        ]),
+        "/no/such/scene",
+    );
+    fails_with(
+        &exp(&[
+            "train",
+            "--data",
+            &lego(),
+            "--preset",
+            "huge",
+            "--out",
+            &out,
+        ]),
+        "huge",
+    );
+    fails_with(
+        &exp(&[
+            "eval",
+            "--checkpoint",
+            "/no/such.safetensors",
+            "--data",
+            &lego(),
+        ]),
+        "/no/such.safetensors",
+    );
+    let junk = dir.path().join("junk.safetensors");
+    std::fs::write(&junk, b"garbage").unwrap();
+    fails_with(
+        &exp(&[
+            "eval",
+            "--checkpoint",
+            &junk.to_string_lossy(),
+            "--data",
+            &lego(),
+        ]),
+        "junk.safetensors",
+    );
+}
+
+#[test]
+fn train_then_eval_prints_json_and_rejects_a_missing_split() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_string_lossy().into_owned();
+    let t = exp(&[
+        "train",
+        "--data",
+        &lego(),
+        "--preset",
+        "smoke",
+        "--steps",
+        "3",
+        "--out",
+        &out,
+    ]);
+    assert!(t.status.success(), "{}", String::from_utf8_lossy(&t.stderr));
+    let ck = dir
+        .path()
+        .join("checkpoint.safetensors")
+        .to_string_lossy()
+        .into_owned();
+    let e = exp(&[
+        "eval",
+        "--checkpoint",
+        &ck,
+        "--data",
+        &lego(),
+        "--split",
+        "val",
+    ]);
+    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+    let stdout = String::from_utf8_lossy(&e.stdout);
+    let last: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    assert!(last["mean_psnr"].as_f64().unwrap() > 5.0);
+    assert_eq!(last["views"].as_array().unwrap().len(), 10);
+    fails_with(
+        &exp(&[
+            "eval",
+            "--checkpoint",
+            &ck,
+            "--data",
+            &lego(),
+            "--split",
+            "holdout",
+        ]),
+        "holdout",
+    );
+}

@@ -1,0 +1,122 @@
+//! The scene loader on the shipped scene and on each kind of bad input.
+
+use std::path::{Path, PathBuf};
+
+use nerf::{NerfError, Scene};
+
+fn lego() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("data/lego_100")
+}
+
+#[test]
+fn loads_the_shipped_scene() {
+    let s = Scene::load(&lego(), "train", 1).unwrap();
+    // lego_100: 70 train views of 100x100 (data/README.md).
+    assert_eq!((s.len(), s.camera.width, s.camera.height), (70, 100, 100));
+    // focal = 0.5 W / tan(0.5 camera_angle_x); camera_angle_x = 0.6911112070083618 for lego.
+    let want = 0.5 * 100.0 / (0.5f32 * 0.691_111_2).tan();
+    assert!(
+        (s.camera.focal - want).abs() < 1e-3,
+        "focal {}",
+        s.camera.focal
+    );
+    assert!(s
+        .images
+        .iter()
+        .all(|im| im.len() == 100 * 100 * 3 && im.iter().all(|v| (0.0..=1.0).contains(v))));
+    // Composited onto white: the corner pixel of a view is background.
+    assert_eq!(&s.images[0][..3], &[1.0, 1.0, 1.0]);
+    // All-white scores 9.50 dB on test (shared/peers/README.md).
+    let t = Scene::load(&lego(), "test", 1).unwrap();
+    assert!(
+        (t.white_psnr() - 9.50).abs() < 0.05,
+        "white psnr {}",
+        t.white_psnr()
+    );
+    // Downscale by 2 halves the size and the focal.
+    let h = Scene::load(&lego(), "val", 2).unwrap();
+    assert_eq!((h.camera.width, h.len()), (50, 10));
+    assert!((h.camera.focal - want / 2.0).abs() < 1e-3);
+}
+
+/// A copy of lego_100's val split (10 views) to break in one way.
+fn scratch() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(
+        lego().join("transforms_val.json"),
+        dir.path().join("transforms_val.json"),
+    )
+    .unwrap();
+    std::fs::create_dir(dir.path().join("val")).unwrap();
+    for e in std::fs::read_dir(lego().join("val")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), dir.path().join("val").join(e.file_name())).unwrap();
+    }
+    dir
+}
+
+fn err(dir: &Path, split: &str) -> NerfError {
+    Scene::load(dir, split, 1).expect_err("bad input must fail")
+}
+
+#[test]
+fn bad_inputs_name_the_problem() {
+    let e = err(Path::new("/no/such/folder"), "train");
+    assert!(
+        matches!(e, NerfError::MissingFolder(_)) && e.to_string().contains("/no/such/folder"),
+        "{e}"
+    );
+
+    let d = scratch();
+    let e = err(d.path(), "train");
+    assert!(
+        matches!(e, NerfError::MissingSplit { .. })
+            && e.to_string().contains("transforms_train.json"),
+        "{e}"
+    );
+
+    std::fs::write(
+        d.path().join("transforms_val.json"),
+        "{ \"camera_angle_x\": 0.69, \"frames\": [ ",
+    )
+    .unwrap();
+    let e = err(d.path(), "val");
+    assert!(
+        matches!(e, NerfError::Json { .. }) && e.to_string().contains("transforms_val.json"),
+        "{e}"
+    );
+
+    let d = scratch();
+    let first = std::fs::read_dir(d.path().join("val"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    std::fs::remove_file(&first).unwrap();
+    let e = err(d.path(), "val");
+    assert!(
+        matches!(e, NerfError::MissingImage(_))
+            && e.to_string()
+                .contains(first.file_name().unwrap().to_str().unwrap()),
+        "{e}"
+    );
+
+    let d = scratch();
+    let mut names: Vec<PathBuf> = std::fs::read_dir(d.path().join("val"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    names.sort();
+    image::RgbaImage::new(64, 64)
+        .save(&names[names.len() - 1])
+        .unwrap();
+    let e = err(d.path(), "val");
+    assert!(matches!(e, NerfError::ImageSize { got_w: 64, .. }), "{e}");
+
+    let d = scratch();
+    let target = d.path().join("val").join(names[0].file_name().unwrap());
+    std::fs::write(&target, b"not a png").unwrap();
+    let e = err(d.path(), "val");
+    assert!(matches!(e, NerfError::Image { .. }), "{e}");
+}
