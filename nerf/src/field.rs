@@ -68,7 +68,7 @@ impl FieldConfig {
 
     /// Checks the shape is buildable.
     pub fn validate(&self) -> Result<()> {
-        if self.depth == 0 || self.width < 2 || self.width % 2 != 0 {
+        if self.depth == 0 || self.width < 2 || !self.width.is_multiple_of(2) {
             return Err(NerfError::Config(format!(
                 "field depth {} / width {}: depth must be >= 1 and width even and >= 2",
                 self.depth, self.width
@@ -206,9 +206,11 @@ pub fn to_tensors(dev: &Cpu, field: &Field) -> Vec<DfTensor> {
         .collect()
 }
 
+type WeightOrBias<T> = (Option<Node<T>>, Option<Node<T, (usize,)>>);
+
 /// The tensors of [`to_tensors`], traced or not, consumed in order by [`forward`].
 pub struct Weights<T> {
-    items: std::vec::IntoIter<(Option<Node<T>>, Option<Node<T, (usize,)>>)>,
+    items: std::vec::IntoIter<WeightOrBias<T>>,
 }
 
 impl<T: Tape<f32, Cpu>> Weights<T> {

@@ -207,7 +207,7 @@ mod avx512 {
     ) {
         // Rows of B already hold whole panels when they are contiguous and n is a multiple
         // of NR: read B in place (saves copying a whole activation per weight gradient).
-        let in_place = b_s.1 == 1 && n % NR == 0;
+        let in_place = b_s.1 == 1 && n.is_multiple_of(NR);
         let mut kk = k0;
         while kk < k1 {
             let kc = KC.min(k1 - kk);

@@ -77,13 +77,47 @@ pub struct Rendered {
     pub fine: Vec<f32>,
 }
 
+/// Anything that evaluates a field on encoded samples: dfdx's forward here, other
+/// inference paths (sparse, compacted) elsewhere.
+pub trait FieldEval {
+    /// The field's shape (its encodings fix the input widths).
+    fn config(&self) -> &FieldConfig;
+    /// x: (n, 63), d: (n, 27) row-major -> (sigma (n), rgb (n, 3)).
+    fn eval(&self, x: Vec<f32>, d: Vec<f32>) -> (Vec<f32>, Vec<f32>);
+}
+
+/// A field's parameters uploaded to dfdx, evaluated by the training-time forward pass.
+pub struct DfField {
+    dev: Cpu,
+    config: FieldConfig,
+    tensors: Vec<DfTensor>,
+}
+
+impl DfField {
+    /// Uploads `field`'s parameters.
+    pub fn new(dev: &Cpu, field: &crate::field::Field) -> Self {
+        Self {
+            dev: dev.clone(),
+            config: field.config,
+            tensors: to_tensors(dev, field),
+        }
+    }
+}
+
+impl FieldEval for DfField {
+    fn config(&self) -> &FieldConfig {
+        &self.config
+    }
+    fn eval(&self, x: Vec<f32>, d: Vec<f32>) -> (Vec<f32>, Vec<f32>) {
+        crate::field::eval(&self.dev, &self.config, &self.tensors, x, d)
+    }
+}
+
 /// Renders rays without gradients, with evenly spaced coarse depths and deterministic
-/// importance sampling (evaluation mode). Tensors come from [`to_tensors`] for each field.
+/// importance sampling (evaluation mode).
 pub fn render_eval(
-    dev: &Cpu,
-    model: &Model,
-    tc: &[DfTensor],
-    tf: &[DfTensor],
+    coarse: &dyn FieldEval,
+    fine: &dyn FieldEval,
     rc: &RenderConfig,
     rays: &Rays,
     near: f32,
@@ -93,8 +127,8 @@ pub fn render_eval(
     let norms = rays.dir_norms();
     let (nc, nf) = (rc.n_coarse, rc.n_coarse + rc.n_fine);
     let z = coarse_depths::<rand::rngs::ThreadRng>(n, nc, near, far, None);
-    let (x, d) = encode_samples(&model.coarse.config, rays, &z, nc);
-    let (sigma, rgb) = crate::field::eval(dev, &model.coarse.config, tc, x, d);
+    let (x, d) = encode_samples(coarse.config(), rays, &z, nc);
+    let (sigma, rgb) = coarse.eval(x, d);
     let mut out = Rendered {
         coarse: vec![0.0; 3 * n],
         fine: vec![0.0; 3 * n],
@@ -102,23 +136,22 @@ pub fn render_eval(
     let mut w = vec![0.0; n * nc];
     composite(&sigma, &rgb, &z, &norms, nc, &mut out.coarse, &mut w);
     let z2 = fine_depths::<rand::rngs::ThreadRng>(&z, &w, nc, rc.n_fine, None);
-    let (x, d) = encode_samples(&model.fine.config, rays, &z2, nf);
-    let (sigma, rgb) = crate::field::eval(dev, &model.fine.config, tf, x, d);
+    let (x, d) = encode_samples(fine.config(), rays, &z2, nf);
+    let (sigma, rgb) = fine.eval(x, d);
     let mut w2 = vec![0.0; n * nf];
     composite(&sigma, &rgb, &z2, &norms, nf, &mut out.fine, &mut w2);
     out
 }
 
-/// Renders whole images' worth of rays in chunks of `rc.chunk`.
-pub fn render_rays(
-    dev: &Cpu,
-    model: &Model,
+/// Renders any number of rays in chunks of `rc.chunk` with the given evaluators.
+pub fn render_rays_with(
+    coarse: &dyn FieldEval,
+    fine: &dyn FieldEval,
     rc: &RenderConfig,
     rays: &Rays,
     near: f32,
     far: f32,
 ) -> Rendered {
-    let (tc, tf) = (to_tensors(dev, &model.coarse), to_tensors(dev, &model.fine));
     let mut out = Rendered::default();
     let chunk = rc.chunk.max(1);
     for start in (0..rays.len()).step_by(chunk) {
@@ -127,11 +160,30 @@ pub fn render_rays(
             origins: rays.origins[3 * start..3 * end].to_vec(),
             dirs: rays.dirs[3 * start..3 * end].to_vec(),
         };
-        let r = render_eval(dev, model, &tc, &tf, rc, &part, near, far);
+        let r = render_eval(coarse, fine, rc, &part, near, far);
         out.coarse.extend(r.coarse);
         out.fine.extend(r.fine);
     }
     out
+}
+
+/// Renders rays with the model's training-time (dfdx) forward pass.
+pub fn render_rays(
+    dev: &Cpu,
+    model: &Model,
+    rc: &RenderConfig,
+    rays: &Rays,
+    near: f32,
+    far: f32,
+) -> Rendered {
+    render_rays_with(
+        &DfField::new(dev, &model.coarse),
+        &DfField::new(dev, &model.fine),
+        rc,
+        rays,
+        near,
+        far,
+    )
 }
 
 /// Loss and gradients of one training batch.
