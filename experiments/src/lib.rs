@@ -3,3 +3,4 @@
 pub mod alloc;
 pub mod cli;
 pub mod commands;
+pub mod record;
