@@ -47,8 +47,87 @@ pub struct ConfigArgs {
     pub seed: Option<u64>,
 }
 
+/// Where a replay runs and what it covers.
+#[derive(Args, Debug, Clone)]
+pub struct ReplayArgs {
+    /// smoke, reduced or paper.
+    #[arg(long, default_value = "reduced")]
+    pub preset: String,
+    /// The scene.
+    #[arg(long, default_value = "data/lego_100")]
+    pub data: PathBuf,
+    /// Output folder (default: results/<preset>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Repeat every cell with seeds 0..N.
+    #[arg(long, default_value_t = 1)]
+    pub seeds: u64,
+    /// Only these tables, comma-separated: dense, A1, A2, A3, A4, CFP, table1 (= A1-A4).
+    #[arg(long, value_delimiter = ',')]
+    pub only: Option<Vec<String>>,
+}
+
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// Replay the paper's study (the default with no subcommand): pretrain, run every cell,
+    /// merge the tables, plots and report.
+    Replay {
+        #[command(flatten)]
+        replay: ReplayArgs,
+    },
+    /// Print one command per cell (pretraining first), for a scheduler.
+    Plan {
+        #[command(flatten)]
+        replay: ReplayArgs,
+        /// Plan the stability study instead.
+        #[arg(long)]
+        stability: bool,
+    },
+    /// Pretrain the dense model of a seed (cached).
+    Pretrain {
+        #[command(flatten)]
+        replay: ReplayArgs,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Run one cell by id (as printed by `plan`).
+    RunCell {
+        id: String,
+        #[command(flatten)]
+        replay: ReplayArgs,
+    },
+    /// Build the tables, plots and report from the cells' files.
+    Merge {
+        #[command(flatten)]
+        replay: ReplayArgs,
+    },
+    /// Repeat the cells where the paper sees failure (fine >= 70%, both methods) and CFP
+    /// over several seeds.
+    Stability {
+        #[command(flatten)]
+        replay: ReplayArgs,
+    },
+    /// Prune a trained checkpoint, retrain it and evaluate it (one cell by hand).
+    Prune {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(long)]
+        data: PathBuf,
+        /// Fraction of the coarse network's weights to prune, in [0, 1].
+        #[arg(long, default_value_t = 0.0)]
+        coarse: f64,
+        /// Fraction of the fine network's weights to prune, in [0, 1].
+        #[arg(long, default_value_t = 0.0)]
+        fine: f64,
+        /// one-shot or iterative.
+        #[arg(long, default_value = "one-shot")]
+        method: String,
+        /// Preset whose time scale sets the retraining length.
+        #[arg(long, default_value = "reduced")]
+        preset: String,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Train a dense NeRF (resumes from OUT/checkpoint.safetensors if present).
     Train {
         #[arg(long)]

@@ -1,8 +1,9 @@
 //! The `experiments` binary: parses arguments and dispatches to [`experiments::commands`].
 
 use clap::Parser;
+use experiments::cli::ReplayArgs;
 use experiments::cli::{Cli, Command};
-use experiments::commands;
+use experiments::{commands, sweep};
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     experiments::alloc::keep_freed_memory();
@@ -11,7 +12,40 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         .build_global()?;
     let progress = !cli.quiet;
     match cli.command {
-        None => anyhow::bail!("the replay is not built yet; see `experiments --help`"),
+        None => {
+            let args = ReplayArgs {
+                preset: "reduced".into(),
+                data: "data/lego_100".into(),
+                out: None,
+                seeds: 1,
+                only: None,
+            };
+            sweep::replay(&args, progress)
+        }
+        Some(Command::Replay { replay }) => sweep::replay(&replay, progress),
+        Some(Command::Plan { replay, stability }) => sweep::plan(&replay, stability),
+        Some(Command::Pretrain { replay, seed }) => sweep::pretrain_cmd(&replay, seed, progress),
+        Some(Command::RunCell { id, replay }) => sweep::run_one(&id, &replay, progress),
+        Some(Command::Merge { replay }) => sweep::merge(&replay),
+        Some(Command::Stability { replay }) => sweep::stability(&replay, progress),
+        Some(Command::Prune {
+            checkpoint,
+            data,
+            coarse,
+            fine,
+            method,
+            preset,
+            out,
+        }) => sweep::prune_cmd(
+            &checkpoint,
+            &data,
+            coarse,
+            fine,
+            &method,
+            &preset,
+            &out,
+            progress,
+        ),
         Some(Command::Train {
             data,
             out,

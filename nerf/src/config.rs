@@ -148,6 +148,8 @@ impl Preset {
                     checkpoint_every: 100,
                     ..paper.train
                 },
+                // 50x50 images: the smoke replay renders hundreds of them.
+                downscale: 2,
                 ..paper
             },
         }

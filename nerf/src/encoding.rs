@@ -22,16 +22,18 @@ pub fn encode_into(x: &[f32], n_freqs: usize, out: &mut [f32]) {
     );
     for (p, o) in x.chunks_exact(3).zip(out.chunks_exact_mut(d)) {
         o[..3].copy_from_slice(p);
-        let mut scale = 1.0f32;
-        for k in 0..n_freqs {
-            let base = 3 + 6 * k;
-            for c in 0..3 {
-                // 2^k * p is exact in f32, so this matches sin(2^k p) of the reference.
-                let (s, co) = (scale * p[c]).sin_cos();
-                o[base + c] = s;
-                o[base + 3 + c] = co;
+        for c in 0..3 {
+            // One sin/cos in f64, then the double-angle formulas: after 9 doublings the
+            // f64 error is ~1e-13, far below f32 resolution, so each value equals
+            // sin(2^k p) rounded to f32 (within an ulp of `f32::sin`) at a fraction of the
+            // cost of 2L single-precision sin/cos calls.
+            let (mut s, mut co) = (p[c] as f64).sin_cos();
+            for k in 0..n_freqs {
+                let base = 3 + 6 * k;
+                o[base + c] = s as f32;
+                o[base + 3 + c] = co as f32;
+                (s, co) = (2.0 * s * co, (co - s) * (co + s));
             }
-            scale *= 2.0;
         }
     }
 }
@@ -52,6 +54,30 @@ mod tests {
         // 3 + 3*2*10 = 63 for positions, 3 + 3*2*4 = 27 for directions.
         assert_eq!(encoded_dim(10), 63);
         assert_eq!(encoded_dim(4), 27);
+    }
+
+    #[test]
+    fn matches_direct_sin_cos() {
+        // Against f64 sin/cos of 2^k p, the reference value of nerf-pytorch's encoding.
+        let pts: Vec<f32> = (0..300).map(|i| (i as f32 * 0.37).sin() * 4.0).collect();
+        let e = encode(&pts, 10);
+        for (p, o) in pts.chunks(3).zip(e.chunks(63)) {
+            for k in 0..10 {
+                for c in 0..3 {
+                    let a = (p[c] as f64) * 2f64.powi(k as i32);
+                    assert!(
+                        (o[3 + 6 * k + c] as f64 - a.sin()).abs() < 2e-7,
+                        "sin 2^{k} {}",
+                        p[c]
+                    );
+                    assert!(
+                        (o[6 + 6 * k + c] as f64 - a.cos()).abs() < 2e-7,
+                        "cos 2^{k} {}",
+                        p[c]
+                    );
+                }
+            }
+        }
     }
 
     #[test]

@@ -42,7 +42,7 @@ pub fn encode_samples(cfg: &FieldConfig, rays: &Rays, z: &[f32], n: usize) -> (V
     let n_rays = rays.len();
     let (dx, dd) = (encoded_dim(cfg.pos_freqs), encoded_dim(cfg.dir_freqs));
     let mut pts = Vec::with_capacity(n_rays * n * 3);
-    let mut vd = Vec::with_capacity(n_rays * n * 3);
+    let mut vd = Vec::with_capacity(n_rays * 3);
     for r in 0..n_rays {
         let (o, d) = (
             &rays.origins[3 * r..3 * r + 3],
@@ -51,13 +51,19 @@ pub fn encode_samples(cfg: &FieldConfig, rays: &Rays, z: &[f32], n: usize) -> (V
         let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
         for &t in &z[r * n..(r + 1) * n] {
             pts.extend((0..3).map(|k| o[k] + d[k] * t));
-            vd.extend((0..3).map(|k| d[k] / norm));
         }
+        vd.extend((0..3).map(|k| d[k] / norm));
     }
     let mut x = vec![0.0; n_rays * n * dx];
-    let mut v = vec![0.0; n_rays * n * dd];
     encode_chunks(&pts, cfg.pos_freqs, &mut x);
-    encode_chunks(&vd, cfg.dir_freqs, &mut v);
+    // The view direction is the same at every sample of a ray: encode it once per ray.
+    let per_ray = crate::encoding::encode(&vd, cfg.dir_freqs);
+    let mut v = Vec::with_capacity(n_rays * n * dd);
+    for e in per_ray.chunks_exact(dd) {
+        for _ in 0..n {
+            v.extend_from_slice(e);
+        }
+    }
     (x, v)
 }
 

@@ -1,0 +1,67 @@
+//! The replay's configuration: the NeRF preset plus how the paper's schedule is scaled.
+
+use serde::{Deserialize, Serialize};
+
+use nerf::{NerfConfig, Preset};
+
+/// Everything a replay run depends on; its hash keys the cached cells.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReplayConfig {
+    pub preset: Preset,
+    /// Pretraining (its `train.steps`) and rendering of the dense model.
+    pub nerf: NerfConfig,
+    /// Preset steps per paper step: the paper pretrains 200k steps, retrains 20k (one-shot)
+    /// or 30k (iterative) and evaluates every 5k; all are multiplied by this.
+    pub time_scale: f64,
+    /// Views of `test` and of `val` rendered at each checkpoint (all when larger than the split).
+    pub eval_views: usize,
+    /// The paper's sparsity levels.
+    pub sparsities: Vec<f64>,
+    /// CFP's (coarse, fine) sparsities.
+    pub cfp: (f64, f64),
+}
+
+/// The paper's pretraining length, the unit the time scale is measured against.
+pub const PAPER_PRETRAIN_STEPS: usize = 200_000;
+
+impl ReplayConfig {
+    /// The replay of a preset: the time scale follows from its pretraining length.
+    pub fn for_preset(preset: Preset) -> Self {
+        let nerf = preset.config();
+        let eval_views = match preset {
+            Preset::Smoke => 2,
+            // 5 of the 10 test and 5 of the 10 val views at every checkpoint: rendering all
+            // of them would take about as long as the retraining itself on 2 cores.
+            Preset::Reduced => 5,
+            Preset::Paper => usize::MAX,
+        };
+        Self {
+            preset,
+            time_scale: nerf.train.steps as f64 / PAPER_PRETRAIN_STEPS as f64,
+            nerf,
+            eval_views,
+            sparsities: vec![0.5, 0.6, 0.7, 0.8, 0.9, 0.95],
+            cfp: (0.9, 0.5),
+        }
+    }
+
+    /// A paper step count in preset steps (at least 1).
+    pub fn scaled(&self, paper_steps: usize) -> usize {
+        ((paper_steps as f64 * self.time_scale).round() as usize).max(1)
+    }
+
+    /// A stable hash of the config (FNV-1a over its JSON), naming caches.
+    pub fn hash(&self) -> String {
+        fnv(&serde_json::to_string(self).expect("config serialises"))
+    }
+}
+
+/// FNV-1a 64 of a string, as 16 hex digits.
+pub fn fnv(s: &str) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in s.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}

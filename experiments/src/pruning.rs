@@ -1,0 +1,124 @@
+//! Where `nerf` meets `prune`: a field's weights lent to `prune` as named tensors, the
+//! scope that treats each of NeRF's split layers as one matrix, and the hook that holds
+//! masks at zero through training.
+
+use anyhow::Result;
+use nerf::{Field, FieldConfig, Model, StepHook};
+use prune::{MaskSet, PruneError, Report, Scope, TensorMut, TensorRef};
+
+/// The field's tensors as `prune` views.
+pub fn tensors_mut(field: &mut Field) -> Vec<TensorMut<'_>> {
+    field
+        .params
+        .params
+        .iter_mut()
+        .map(|p| {
+            TensorMut::new(&p.name, &p.shape, &mut p.data).expect("param shapes match their data")
+        })
+        .collect()
+}
+
+/// Read-only views of the field's tensors.
+pub fn tensors(field: &Field) -> Vec<TensorRef<'_>> {
+    field
+        .params
+        .params
+        .iter()
+        .map(|p| TensorRef::new(&p.name, &p.shape, &p.data).expect("param shapes match their data"))
+        .collect()
+}
+
+/// Per-layer magnitude pruning of every weight matrix (biases kept), as the paper's
+/// "weights pruned (%)". The skip layer's two halves (`pts.<k>.h/x.weight`) and the view
+/// layer's (`view.h/d.weight`) are one matrix each in nerf-pytorch, so each pair is one group.
+pub fn field_scope(cfg: &FieldConfig) -> Scope {
+    let mut scope = Scope::per_layer();
+    if let Some(k) = cfg.skip {
+        let (h, x) = (format!("pts.{k}.h.weight"), format!("pts.{k}.x.weight"));
+        scope = scope.with_group(format!("pts.{k}"), &[&h, &x]);
+    }
+    scope.with_group("view", &["view.h.weight", "view.d.weight"])
+}
+
+/// Grows `masks` so each layer of `field` is pruned to `sparsity`, and zeroes those weights.
+pub fn prune_field(
+    field: &mut Field,
+    sparsity: f64,
+    masks: &mut MaskSet,
+) -> Result<(), PruneError> {
+    let scope = field_scope(&field.config);
+    scope.prune(&mut tensors_mut(field), sparsity, masks)
+}
+
+/// Zeroes the pruned weights of `field` again.
+pub fn apply_masks(field: &mut Field, masks: &MaskSet) -> Result<(), PruneError> {
+    if masks.is_empty() {
+        return Ok(());
+    }
+    let mut views = tensors_mut(field);
+    // `MaskSet::apply` wants exactly the masked tensors.
+    views.retain(|t| masks.get(t.name()).is_some());
+    masks.apply(&mut views)
+}
+
+/// The masks of both networks; re-applied after every optimizer step, since Adam's moments
+/// move zeroed weights otherwise.
+#[derive(Clone, Debug, Default)]
+pub struct MaskHook {
+    pub coarse: MaskSet,
+    pub fine: MaskSet,
+    /// The first error met while applying (a mask that no longer fits its tensor).
+    pub error: Option<String>,
+}
+
+impl StepHook for MaskHook {
+    fn after_update(&mut self, _step: usize, model: &mut Model) {
+        for (masks, field) in [
+            (&self.coarse, &mut model.coarse),
+            (&self.fine, &mut model.fine),
+        ] {
+            if let Err(e) = apply_masks(field, masks) {
+                self.error.get_or_insert_with(|| e.to_string());
+            }
+        }
+    }
+}
+
+/// Sparsity and cost of a model as it stands (counted from the values, not the masks).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Cost {
+    /// Fraction of zero weights (weight matrices) in each network.
+    pub sparsity_coarse: f64,
+    pub sparsity_fine: f64,
+    /// Nonzero weights and biases of both networks.
+    pub nonzero_params: usize,
+    /// Fraction of all weights of both networks that are zero.
+    pub removed_frac: f64,
+    /// Nonzero multiply-adds per ray: coarse at `n_coarse` samples, fine at `n_coarse + n_fine`.
+    pub nonzero_macs_per_ray: u64,
+    /// The same for the dense model.
+    pub dense_macs_per_ray: u64,
+}
+
+/// Measures `model`'s cost for the given samples per ray.
+pub fn cost(model: &Model, n_coarse: usize, n_fine: usize) -> Cost {
+    let weights = |r: &Report| {
+        r.tensors
+            .iter()
+            .filter(|t| t.name.ends_with("weight"))
+            .fold((0u64, 0u64), |a, t| (a.0 + t.params, a.1 + t.nonzero))
+    };
+    let evals = |n: u64| move |name: &str| if name.ends_with("weight") { n } else { 0 };
+    let rc = Report::new(&tensors(&model.coarse), evals(n_coarse as u64));
+    let rf = Report::new(&tensors(&model.fine), evals((n_coarse + n_fine) as u64));
+    let (wc, nc) = weights(&rc);
+    let (wf, nf) = weights(&rf);
+    Cost {
+        sparsity_coarse: 1.0 - nc as f64 / wc as f64,
+        sparsity_fine: 1.0 - nf as f64 / wf as f64,
+        nonzero_params: (rc.nonzero + rf.nonzero) as usize,
+        removed_frac: 1.0 - (nc + nf) as f64 / (wc + wf) as f64,
+        nonzero_macs_per_ray: rc.nonzero_macs + rf.nonzero_macs,
+        dense_macs_per_ray: rc.dense_macs + rf.dense_macs,
+    }
+}
