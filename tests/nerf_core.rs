@@ -28,10 +28,7 @@ fn loss_of(sigma: &[f32], rgb: &[f32], z: &[f32], norms: &[f32], n: usize, gc: &
     let mut col = vec![0.0; 6];
     let mut w = vec![0.0; 2 * n];
     composite(sigma, rgb, z, norms, n, &mut col, &mut w);
-    col.iter()
-        .zip(gc)
-        .map(|(c, g)| (*c as f64) * (*g as f64))
-        .sum()
+    col.iter().zip(gc).map(|(c, g)| (*c as f64) * (*g as f64)).sum()
 }
 
 #[test]
@@ -47,8 +44,7 @@ fn composite_gradient_matches_finite_differences() {
         let (mut p, mut m) = (sigma.clone(), sigma.clone());
         p[i] += h;
         m[i] -= h;
-        let fd = (loss_of(&p, &rgb, &z, &norms, n, &gc) - loss_of(&m, &rgb, &z, &norms, n, &gc))
-            / (2.0 * h as f64);
+        let fd = (loss_of(&p, &rgb, &z, &norms, n, &gc) - loss_of(&m, &rgb, &z, &norms, n, &gc)) / (2.0 * h as f64);
         assert!(
             (fd - gs[i] as f64).abs() < 2e-3 + 2e-2 * fd.abs(),
             "dsigma[{i}]: fd {fd} analytic {}",
@@ -59,9 +55,7 @@ fn composite_gradient_matches_finite_differences() {
         let (mut p, mut m) = (rgb.clone(), rgb.clone());
         p[i] += h;
         m[i] -= h;
-        let fd = (loss_of(&sigma, &p, &z, &norms, n, &gc)
-            - loss_of(&sigma, &m, &z, &norms, n, &gc))
-            / (2.0 * h as f64);
+        let fd = (loss_of(&sigma, &p, &z, &norms, n, &gc) - loss_of(&sigma, &m, &z, &norms, n, &gc)) / (2.0 * h as f64);
         assert!(
             (fd - gr[i] as f64).abs() < 2e-3 + 2e-2 * fd.abs(),
             "drgb[{i}]: fd {fd} analytic {}",
@@ -78,10 +72,7 @@ fn weights_sum_to_at_most_one_and_empty_scene_is_white() {
     composite(&sigma, &rgb, &z, &norms, n, &mut col, &mut w);
     for r in w.chunks(n) {
         let s: f32 = r.iter().sum();
-        assert!(
-            s <= 1.0 + 1e-5 && r.iter().all(|v| *v >= 0.0),
-            "weights sum {s}"
-        );
+        assert!(s <= 1.0 + 1e-5 && r.iter().all(|v| *v >= 0.0), "weights sum {s}");
     }
     // Zero density everywhere: no weight, the white background shows.
     let zero = vec![0.0; 2 * n];
@@ -98,13 +89,7 @@ fn weights_sum_to_at_most_one_and_empty_scene_is_white() {
 
 fn field_loss(field: &Field, x: &[f32], d: &[f32], gs: &[f32], gr: &[f32]) -> f64 {
     let dev = device();
-    let (s, c) = eval(
-        &dev,
-        &field.config,
-        &to_tensors(&dev, field),
-        x.to_vec(),
-        d.to_vec(),
-    );
+    let (s, c) = eval(&dev, &field.config, &to_tensors(&dev, field), x.to_vec(), d.to_vec());
     s.iter()
         .zip(gs)
         .chain(c.iter().zip(gr))
@@ -141,12 +126,7 @@ fn field_gradient_matches_finite_differences() {
     let tensors = to_tensors(&dev, &field);
     let xt = Node::new(&dev, x.clone(), (n, 15));
     let dt = Node::new(&dev, d.clone(), (n, 9));
-    let out = forward(
-        &cfg,
-        Weights::<OwnedTape<f32, Cpu>>::new(&tensors),
-        &xt,
-        &dt,
-    );
+    let out = forward(&cfg, Weights::<OwnedTape<f32, Cpu>>::new(&tensors), &xt, &dt);
     let gst = dev.tensor_from_vec(gs.clone(), (n, 1));
     let grt = dev.tensor_from_vec(gr.clone(), (n, 3));
     let grads = ((out.sigma.t * gst).sum::<(), _>() + (out.rgb.t * grt).sum::<(), _>()).backward();
@@ -181,10 +161,7 @@ fn field_gradient_matches_finite_differences() {
             checked += 1;
         }
     }
-    assert!(
-        kinks * 10 < checked,
-        "{kinks} kinks among {checked} entries"
-    );
+    assert!(kinks * 10 < checked, "{kinks} kinks among {checked} entries");
     assert!(checked > 100, "checked {checked} entries");
 }
 

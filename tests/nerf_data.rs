@@ -15,11 +15,7 @@ fn loads_the_shipped_scene() {
     assert_eq!((s.len(), s.camera.width, s.camera.height), (70, 100, 100));
     // focal = 0.5 W / tan(0.5 camera_angle_x); camera_angle_x = 0.6911112070083618 for lego.
     let want = 0.5 * 100.0 / (0.5f32 * 0.691_111_2).tan();
-    assert!(
-        (s.camera.focal - want).abs() < 1e-3,
-        "focal {}",
-        s.camera.focal
-    );
+    assert!((s.camera.focal - want).abs() < 1e-3, "focal {}", s.camera.focal);
     assert!(s
         .images
         .iter()
@@ -28,11 +24,7 @@ fn loads_the_shipped_scene() {
     assert_eq!(&s.images[0][..3], &[1.0, 1.0, 1.0]);
     // All-white scores 9.50 dB on test (shared/peers/README.md).
     let t = Scene::load(&lego(), "test", 1).unwrap();
-    assert!(
-        (t.white_psnr() - 9.50).abs() < 0.05,
-        "white psnr {}",
-        t.white_psnr()
-    );
+    assert!((t.white_psnr() - 9.50).abs() < 0.05, "white psnr {}", t.white_psnr());
     // Downscale by 2 halves the size and the focal.
     let h = Scene::load(&lego(), "val", 2).unwrap();
     assert_eq!((h.camera.width, h.len()), (50, 10));
@@ -70,8 +62,7 @@ fn bad_inputs_name_the_problem() {
     let d = scratch();
     let e = err(d.path(), "train");
     assert!(
-        matches!(e, NerfError::MissingSplit { .. })
-            && e.to_string().contains("transforms_train.json"),
+        matches!(e, NerfError::MissingSplit { .. }) && e.to_string().contains("transforms_train.json"),
         "{e}"
     );
 
@@ -96,9 +87,7 @@ fn bad_inputs_name_the_problem() {
     std::fs::remove_file(&first).unwrap();
     let e = err(d.path(), "val");
     assert!(
-        matches!(e, NerfError::MissingImage(_))
-            && e.to_string()
-                .contains(first.file_name().unwrap().to_str().unwrap()),
+        matches!(e, NerfError::MissingImage(_)) && e.to_string().contains(first.file_name().unwrap().to_str().unwrap()),
         "{e}"
     );
 
@@ -108,9 +97,7 @@ fn bad_inputs_name_the_problem() {
         .map(|e| e.unwrap().path())
         .collect();
     names.sort();
-    image::RgbaImage::new(64, 64)
-        .save(&names[names.len() - 1])
-        .unwrap();
+    image::RgbaImage::new(64, 64).save(&names[names.len() - 1]).unwrap();
     let e = err(d.path(), "val");
     assert!(matches!(e, NerfError::ImageSize { got_w: 64, .. }), "{e}");
 

@@ -19,8 +19,7 @@ fn smoke_training_raises_psnr() {
     let mut t = Trainer::new(cfg, &train).unwrap();
     let dev = device();
     let (before, _) = evaluate(&dev, &t.model, &cfg.render, &test, Some(3), false);
-    t.train_until(cfg.train.steps, &mut NoHook, None, false)
-        .unwrap();
+    t.train_until(cfg.train.steps, &mut NoHook, None, false).unwrap();
     let (after, _) = evaluate(&dev, &t.model, &cfg.render, &test, Some(3), false);
     // The all-white image scores 9.50 dB; a learning run must clear it by a margin.
     assert!(
@@ -55,14 +54,8 @@ fn resumed_run_equals_uninterrupted_run() {
     let mut second = Trainer::resume(Checkpoint::load(&ck).unwrap(), &train);
     assert_eq!(second.step, 5);
     second.train_until(12, &mut NoHook, None, false).unwrap();
-    assert_eq!(
-        second.model, whole.model,
-        "parameters differ after resuming"
-    );
-    assert_eq!(
-        second.adam, whole.adam,
-        "optimizer state differs after resuming"
-    );
+    assert_eq!(second.model, whole.model, "parameters differ after resuming");
+    assert_eq!(second.adam, whole.adam, "optimizer state differs after resuming");
 }
 
 #[test]
@@ -74,10 +67,7 @@ fn checkpoint_round_trips_and_refuses_other_architectures() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("a.safetensors");
     t.checkpoint().save(&p).unwrap();
-    assert!(
-        !dir.path().join("a.safetensors.tmp").exists(),
-        "temp file left behind"
-    );
+    assert!(!dir.path().join("a.safetensors.tmp").exists(), "temp file left behind");
     assert_eq!(Checkpoint::load(&p).unwrap(), t.checkpoint());
 
     // A checkpoint whose tensors do not match the architecture its config names.

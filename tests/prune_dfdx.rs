@@ -78,10 +78,7 @@ fn run(hold: Hold) -> (Vec<f32>, bool) {
     let mut pruned_at = Vec::new();
     for step in 0..PRETRAIN + STEPS {
         if step == PRETRAIN {
-            with_weights(&mut model, |ts| {
-                Scope::per_layer().prune(ts, SPARSITY, &mut masks)
-            })
-            .unwrap();
+            with_weights(&mut model, |ts| Scope::per_layer().prune(ts, SPARSITY, &mut masks)).unwrap();
             pruned_at = [model.0.weight.as_vec(), model.2.weight.as_vec()].concat();
         }
         let out = model.forward_mut(x.trace(grads));
@@ -119,10 +116,7 @@ fn reapplied_mask_holds_pruned_weights_at_zero() {
 fn without_reapplication_adam_moves_pruned_weights() {
     let (pruned, _) = run(Hold::Nothing);
     // Adam moves every weight whose moments are nonzero: all 96 with seed 0; most is enough.
-    assert!(
-        pruned.iter().filter(|&&x| x != 0.0).count() > 48,
-        "{pruned:?}"
-    );
+    assert!(pruned.iter().filter(|&&x| x != 0.0).count() > 48, "{pruned:?}");
 }
 
 #[test]
@@ -130,8 +124,5 @@ fn masked_gradients_alone_do_not_hold_the_mask() {
     // Moments from the 20 pre-training steps still push the pruned weights.
     let (pruned, _) = run(Hold::MaskGradientsOnly);
     // As above: all 96 move with seed 0.
-    assert!(
-        pruned.iter().filter(|&&x| x != 0.0).count() > 48,
-        "{pruned:?}"
-    );
+    assert!(pruned.iter().filter(|&&x| x != 0.0).count() > 48, "{pruned:?}");
 }

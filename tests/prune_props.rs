@@ -3,8 +3,8 @@
 
 use proptest::prelude::*;
 use prune::{
-    bake, load_masks, load_tensors, save_masks, save_tensors, views, views_mut, Mask, MaskSet,
-    NameFilter, NamedTensor, PruneError, Report, Schedule, Scope, TensorRef,
+    bake, load_masks, load_tensors, save_masks, save_tensors, views, views_mut, Mask, MaskSet, NameFilter, NamedTensor,
+    PruneError, Report, Schedule, Scope, TensorRef,
 };
 
 const CASES: u32 = 64;
@@ -359,9 +359,7 @@ fn error_cases_are_typed_and_name_the_value() {
 
     for bad in [-0.1, 1.0 + 1e-9, f64::NAN] {
         let err = Scope::per_layer().masks(&v, bad, &none).unwrap_err();
-        assert!(
-            matches!(err, PruneError::SparsityOutOfRange { value } if value.to_bits() == bad.to_bits())
-        );
+        assert!(matches!(err, PruneError::SparsityOutOfRange { value } if value.to_bits() == bad.to_bits()));
     }
     assert!(
         PruneError::SparsityOutOfRange { value: 1.5 }
@@ -400,9 +398,7 @@ fn error_cases_are_typed_and_name_the_value() {
 
     let mut stray = MaskSet::new();
     stray.insert("b.weight", Mask::dense(&[2]));
-    assert!(
-        matches!(bake(&v, &stray), Err(PruneError::UnknownTensor { name }) if name == "b.weight")
-    );
+    assert!(matches!(bake(&v, &stray), Err(PruneError::UnknownTensor { name }) if name == "b.weight"));
 
     let data = [1.0f32; 3];
     assert!(matches!(
@@ -419,10 +415,7 @@ fn error_cases_are_typed_and_name_the_value() {
 
     let garbage = tmp("garbage.safetensors");
     std::fs::write(&garbage, b"not a safetensors file").unwrap();
-    assert!(matches!(
-        load_masks(&garbage),
-        Err(PruneError::Safetensors { .. })
-    ));
+    assert!(matches!(load_masks(&garbage), Err(PruneError::Safetensors { .. })));
 
     // A float tensor is weights, not a mask: typed, and the message names the tensor.
     let not_mask = tmp("not_mask.safetensors");
@@ -435,10 +428,7 @@ fn error_cases_are_typed_and_name_the_value() {
     // Right name, wrong dtype (F32).
     let two = NamedTensor::new("mask.a.weight", vec![1], vec![0.0]).unwrap();
     save_tensors(&not_mask, &[two]).unwrap();
-    assert!(matches!(
-        load_masks(&not_mask),
-        Err(PruneError::BadMaskFile { .. })
-    ));
+    assert!(matches!(load_masks(&not_mask), Err(PruneError::BadMaskFile { .. })));
     // Right name and dtype but a value of 2: rejected, not read as "kept".
     let mut bytes = Vec::new();
     {

@@ -36,8 +36,7 @@ pub fn pruning_event(method: Method, target: f64, cfg: &ReplayConfig, step: usiz
         Method::OneShot => (step == 0).then_some(target),
         Method::Iterative => {
             let every = cfg.scaled(1_000);
-            (step > 0 && step % every == 0 && step / every <= 10)
-                .then(|| target * (step / every) as f64 / 10.0)
+            (step > 0 && step % every == 0 && step / every <= 10).then(|| target * (step / every) as f64 / 10.0)
         }
     }
 }
@@ -53,13 +52,7 @@ pub struct CellOutput {
 ///
 /// A non-finite loss or PSNR ends the cell early with [`Status::Diverged`] and a message
 /// naming the step; it never panics the replay.
-pub fn run_cell(
-    spec: &CellSpec,
-    cfg: &ReplayConfig,
-    pre: &Checkpoint,
-    scenes: &Scenes,
-    progress: bool,
-) -> CellOutput {
+pub fn run_cell(spec: &CellSpec, cfg: &ReplayConfig, pre: &Checkpoint, scenes: &Scenes, progress: bool) -> CellOutput {
     let t0 = Instant::now();
     let dev = device();
     let mut trainer = Trainer::resume(pre.clone(), &scenes.train);
@@ -77,45 +70,22 @@ pub fn run_cell(
     for step in 0..=total {
         for (net, target) in [(Network::Coarse, spec.coarse), (Network::Fine, spec.fine)] {
             let pruned = spec.network == net || spec.network == Network::Both;
-            if let Some(s) = pruned
-                .then(|| pruning_event(spec.method, target, cfg, step))
-                .flatten()
-            {
+            if let Some(s) = pruned.then(|| pruning_event(spec.method, target, cfg, step)).flatten() {
                 let (field, masks) = match net {
                     Network::Coarse => (&mut trainer.model.coarse, &mut hook.coarse),
                     _ => (&mut trainer.model.fine, &mut hook.fine),
                 };
                 if s > 0.0 {
                     if let Err(e) = prune_field(field, s, masks) {
-                        return failed(
-                            spec,
-                            cfg,
-                            rows,
-                            renders,
-                            format!("pruning at step {step}: {e}"),
-                        );
+                        return failed(spec, cfg, rows, renders, format!("pruning at step {step}: {e}"));
                     }
                 }
             }
         }
         if let Some(&(_, paper_step)) = evals.iter().find(|e| e.0 == step) {
-            let (test, mut images) = evaluate(
-                &dev,
-                &trainer.model,
-                &rc,
-                &scenes.test,
-                Some(cfg.eval_views),
-                false,
-            );
+            let (test, mut images) = evaluate(&dev, &trainer.model, &rc, &scenes.test, Some(cfg.eval_views), false);
             renders.push((step, test.views[0].psnr, images.swap_remove(0)));
-            let (val, _) = evaluate(
-                &dev,
-                &trainer.model,
-                &rc,
-                &scenes.val,
-                Some(cfg.eval_views),
-                false,
-            );
+            let (val, _) = evaluate(&dev, &trainer.model, &rc, &scenes.val, Some(cfg.eval_views), false);
             let c = cost(&trainer.model, rc.n_coarse, rc.n_fine);
             rows.push(Row {
                 cell: spec.id.clone(),
@@ -158,13 +128,7 @@ pub fn run_cell(
             }
         }
         if let Some(e) = &hook.error {
-            return failed(
-                spec,
-                cfg,
-                rows,
-                renders,
-                format!("holding masks at step {step}: {e}"),
-            );
+            return failed(spec, cfg, rows, renders, format!("holding masks at step {step}: {e}"));
         }
     }
     bar.finish_and_clear();

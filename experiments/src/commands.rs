@@ -5,9 +5,7 @@ use std::time::Instant;
 
 use crate::cli::ConfigArgs;
 use anyhow::{bail, Context, Result};
-use nerf::{
-    evaluate, save_png, Checkpoint, FieldConfig, NerfConfig, NoHook, Preset, Scene, Trainer,
-};
+use nerf::{evaluate, save_png, Checkpoint, FieldConfig, NerfConfig, NoHook, Preset, Scene, Trainer};
 
 /// The preset named in `args` with the overrides applied.
 ///
@@ -62,10 +60,7 @@ pub fn train(data: &Path, cfg: NerfConfig, out: &Path, eval: bool, progress: boo
         Trainer::new(cfg, &scene)?
     };
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    nerf::write_atomic(
-        &out.join("config.json"),
-        serde_json::to_string_pretty(&cfg)?.as_bytes(),
-    )?;
+    nerf::write_atomic(&out.join("config.json"), serde_json::to_string_pretty(&cfg)?.as_bytes())?;
     let t0 = Instant::now();
     let start = trainer.step;
     trainer.train_until(cfg.train.steps, &mut NoHook, Some(&ck_path), progress)?;
@@ -108,13 +103,7 @@ pub fn eval(checkpoint: &Path, data: &Path, split: &str, progress: bool) -> Resu
 }
 
 /// `render`: writes `out/<split>_<view>.png` for every view, with PSNR in a caption file.
-pub fn render(
-    checkpoint: &Path,
-    data: &Path,
-    split: &str,
-    out: &Path,
-    progress: bool,
-) -> Result<()> {
+pub fn render(checkpoint: &Path, data: &Path, split: &str, out: &Path, progress: bool) -> Result<()> {
     let ck = Checkpoint::load(checkpoint)?;
     let scene = Scene::load(data, split, ck.config.downscale)?;
     let (res, images) = evaluate(

@@ -1,6 +1,17 @@
 //! Composes `nerf` and `prune` into the paper's experiments: presets, tables, figures, CSV.
 
 pub mod alloc;
+pub mod cell;
+pub mod claims;
 pub mod cli;
 pub mod commands;
+pub mod merge;
+pub mod paper;
+pub mod plots;
+pub mod preset;
+pub mod pruning;
 pub mod record;
+pub mod replay;
+pub mod report;
+pub mod sweep;
+pub mod tables;

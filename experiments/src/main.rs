@@ -36,16 +36,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             method,
             preset,
             out,
-        }) => sweep::prune_cmd(
-            &checkpoint,
-            &data,
-            coarse,
-            fine,
-            &method,
-            &preset,
-            &out,
-            progress,
-        ),
+        }) => sweep::prune_cmd(&checkpoint, &data, coarse, fine, &method, &preset, &out, progress),
         Some(Command::Train {
             data,
             out,
@@ -63,11 +54,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             split,
             out,
         }) => commands::render(&checkpoint, &data, &split, &out, progress),
-        Some(Command::Bench {
-            data,
-            config,
-            timed,
-        }) => commands::bench_train(&data, commands::config_from(&config)?, timed),
+        Some(Command::Bench { data, config, timed }) => {
+            commands::bench_train(&data, commands::config_from(&config)?, timed)
+        }
     }
 }
 

@@ -5,9 +5,12 @@ use std::path::Path;
 use anyhow::Result;
 use nerf::write_atomic;
 
+use crate::claims::Protocol;
+use crate::plots::{self, Chart};
 use crate::preset::ReplayConfig;
+use crate::record::{CellResult, Method, Network};
 use crate::replay::{load_cells, Layout};
-use crate::tables::{self, Protocol};
+use crate::tables;
 
 /// Writes the tables, tidy CSV, config and manifest under `layout.root`.
 pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
@@ -16,29 +19,49 @@ pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
     let root = &layout.root;
     tables::write_tidy(&root.join("tidy.csv"), &rows)?;
     for t in ["A1", "A2", "A3", "A4"] {
-        tables::write_step_table(
-            &root.join(format!("table{t}.csv")),
-            &tables::step_table(&rows, t),
-        )?;
+        tables::write_step_table(&root.join(format!("table{t}.csv")), &tables::step_table(&rows, t))?;
     }
-    let sums = tables::summaries(&rows);
     tables::write_table1(
         &root.join("table1.csv"),
-        &tables::table1(&sums, Protocol::Max),
+        &tables::table1(&rows, Protocol::MaxOverCheckpoints),
     )?;
-    tables::write_table1(
-        &root.join("table1_final.csv"),
-        &tables::table1(&sums, Protocol::Final),
-    )?;
+    tables::write_table1(&root.join("table1_final.csv"), &tables::table1(&rows, Protocol::Final))?;
     tables::write_table1(
         &root.join("table1_val_selected.csv"),
-        &tables::table1(&sums, Protocol::ValSelected),
+        &tables::table1(&rows, Protocol::ValSelected),
     )?;
-    tables::write_summaries(&root.join("summary.csv"), &sums)?;
+    tables::write_summaries(&root.join("summary.csv"), &rows)?;
+    let mut charts: Vec<(String, Chart)> = vec![
+        ("fig6".into(), plots::fig6(&rows, Protocol::MaxOverCheckpoints)),
+        (
+            "fig6_vs_paper".into(),
+            plots::fig6_vs_paper(&rows, Protocol::MaxOverCheckpoints),
+        ),
+        ("fig6_val_selected".into(), plots::fig6(&rows, Protocol::ValSelected)),
+        (
+            "psnr_vs_removed".into(),
+            plots::psnr_vs_removed(&rows, Protocol::MaxOverCheckpoints),
+        ),
+    ];
+    for t in ["A1", "A2", "A3", "A4"] {
+        charts.push((format!("retraining_{t}"), plots::retraining_curves(&rows, t)));
+    }
+    for (name, chart) in &charts {
+        write_atomic(
+            &root.join("plots").join(format!("{name}.svg")),
+            plots::to_svg(chart).as_bytes(),
+        )?;
+        write_atomic(
+            &root.join("plots").join(format!("{name}.png")),
+            &plots::to_png(chart, 960, 640)?,
+        )?;
+    }
+    figures(layout, &cells)?;
     write_atomic(
-        &root.join("config.json"),
-        serde_json::to_string_pretty(cfg)?.as_bytes(),
+        &root.join("report.md"),
+        crate::report::report(cfg, &cells, &rows).as_bytes(),
     )?;
+    write_atomic(&root.join("config.json"), serde_json::to_string_pretty(cfg)?.as_bytes())?;
     let manifest = serde_json::json!({
         "git_revision": git_revision(),
         "threads": rayon::current_num_threads(),
@@ -58,6 +81,71 @@ pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
         rows.len(),
         root.display()
     );
+    Ok(())
+}
+
+/// Figs. 7-9 as image files named with their PSNR, copied from the cells' renders of the
+/// first test view: Fig. 7, coarse and fine at 60% and 95% one-shot at the first, middle
+/// and last checkpoint; Fig. 8, fine at 70% and 95%, one-shot beside iterative, final;
+/// Fig. 9, the dense control beside CFP, final.
+fn figures(layout: &Layout, cells: &[CellResult]) -> Result<()> {
+    let find = |table: &str, net: Network, method: Method, pct: u32| {
+        cells.iter().find(|c| {
+            let s = &c.spec;
+            let t = if net == Network::Fine { s.fine } else { s.coarse };
+            s.table == table
+                && s.network == net
+                && s.method == method
+                && s.seed == 0
+                && (t * 100.0).round() as u32 == pct
+        })
+    };
+    let copy = |cell: &CellResult, fig: &str, which: &[usize]| -> Result<()> {
+        let dir = layout.renders(&cell.spec.id);
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            return Ok(());
+        };
+        let mut files: Vec<std::path::PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        files.sort();
+        let n = files.len();
+        for &i in which {
+            let idx = if i == usize::MAX {
+                n.wrapping_sub(1)
+            } else {
+                i.min(n.saturating_sub(1))
+            };
+            if let Some(src) = files.get(idx) {
+                let name = format!(
+                    "{}_{}",
+                    cell.spec.id,
+                    src.file_name().and_then(|s| s.to_str()).unwrap_or("render.png")
+                );
+                write_atomic(&layout.root.join("figures").join(fig).join(name), &std::fs::read(src)?)?;
+            }
+        }
+        Ok(())
+    };
+    for (t, net) in [("A1", Network::Coarse), ("A2", Network::Fine)] {
+        for pct in [60, 95] {
+            if let Some(c) = find(t, net, Method::OneShot, pct) {
+                let n = c.rows.len();
+                copy(c, "fig7", &[0, n / 2, usize::MAX])?;
+            }
+        }
+    }
+    for pct in [70, 95] {
+        for (t, m) in [("A2", Method::OneShot), ("A4", Method::Iterative)] {
+            if let Some(c) = find(t, Network::Fine, m, pct) {
+                copy(c, "fig8", &[usize::MAX])?;
+            }
+        }
+    }
+    for c in cells
+        .iter()
+        .filter(|c| (c.spec.table == "dense" || c.spec.table == "CFP") && c.spec.seed == 0)
+    {
+        copy(c, "fig9", &[usize::MAX])?;
+    }
     Ok(())
 }
 
@@ -92,8 +180,6 @@ fn machine() -> String {
     let simd = "n/a";
     format!(
         "{cpu} ({simd}, {} logical cpus)",
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
     )
 }

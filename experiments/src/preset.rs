@@ -45,8 +45,11 @@ impl ReplayConfig {
         }
     }
 
-    /// A paper step count in preset steps (at least 1).
+    /// A paper step count in preset steps (at least 1 for a positive count).
     pub fn scaled(&self, paper_steps: usize) -> usize {
+        if paper_steps == 0 {
+            return 0;
+        }
         ((paper_steps as f64 * self.time_scale).round() as usize).max(1)
     }
 

@@ -12,9 +12,7 @@ pub fn tensors_mut(field: &mut Field) -> Vec<TensorMut<'_>> {
         .params
         .params
         .iter_mut()
-        .map(|p| {
-            TensorMut::new(&p.name, &p.shape, &mut p.data).expect("param shapes match their data")
-        })
+        .map(|p| TensorMut::new(&p.name, &p.shape, &mut p.data).expect("param shapes match their data"))
         .collect()
 }
 
@@ -41,11 +39,7 @@ pub fn field_scope(cfg: &FieldConfig) -> Scope {
 }
 
 /// Grows `masks` so each layer of `field` is pruned to `sparsity`, and zeroes those weights.
-pub fn prune_field(
-    field: &mut Field,
-    sparsity: f64,
-    masks: &mut MaskSet,
-) -> Result<(), PruneError> {
+pub fn prune_field(field: &mut Field, sparsity: f64, masks: &mut MaskSet) -> Result<(), PruneError> {
     let scope = field_scope(&field.config);
     scope.prune(&mut tensors_mut(field), sparsity, masks)
 }
@@ -73,10 +67,7 @@ pub struct MaskHook {
 
 impl StepHook for MaskHook {
     fn after_update(&mut self, _step: usize, model: &mut Model) {
-        for (masks, field) in [
-            (&self.coarse, &mut model.coarse),
-            (&self.fine, &mut model.fine),
-        ] {
+        for (masks, field) in [(&self.coarse, &mut model.coarse), (&self.fine, &mut model.fine)] {
             if let Err(e) = apply_masks(field, masks) {
                 self.error.get_or_insert_with(|| e.to_string());
             }

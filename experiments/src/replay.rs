@@ -21,24 +21,13 @@ fn pct(s: f64) -> String {
 }
 
 /// A cell's spec; its id names the table, network, method, target(s) and seed.
-pub fn cell(
-    table: &str,
-    network: Network,
-    method: Method,
-    coarse: f64,
-    fine: f64,
-    seed: u64,
-) -> CellSpec {
+pub fn cell(table: &str, network: Network, method: Method, coarse: f64, fine: f64, seed: u64) -> CellSpec {
     let target = match network {
         Network::Coarse => pct(coarse),
         Network::Fine => pct(fine),
         Network::Both => format!("{}-{}", pct(coarse), pct(fine)),
     };
-    let id = format!(
-        "{table}-{}-{}-{target}-s{seed}",
-        network.name(),
-        method.name()
-    );
+    let id = format!("{table}-{}-{}-{target}-s{seed}", network.name(), method.name());
     CellSpec {
         id,
         table: table.into(),
@@ -53,11 +42,7 @@ pub fn cell(
 /// Every cell of the paper's study for each seed: the dense control (retrained as long as
 /// the iterative cells), Tables A1-A4 and CFP. `only` keeps the named tables (`table1`
 /// stands for A1-A4).
-pub fn replay_cells(
-    cfg: &ReplayConfig,
-    seeds: &[u64],
-    only: Option<&[String]>,
-) -> Result<Vec<CellSpec>> {
+pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) -> Result<Vec<CellSpec>> {
     let wanted: Vec<String> = match only {
         None => TABLES.iter().map(|s| s.to_string()).collect(),
         Some(list) => {
@@ -95,14 +80,7 @@ pub fn replay_cells(
                     continue;
                 }
                 _ => {
-                    cells.push(cell(
-                        "dense",
-                        Network::Both,
-                        Method::Iterative,
-                        0.0,
-                        0.0,
-                        seed,
-                    ));
+                    cells.push(cell("dense", Network::Both, Method::Iterative, 0.0, 0.0, seed));
                     continue;
                 }
             };
@@ -119,14 +97,7 @@ pub fn replay_cells(
 pub fn stability_cells(cfg: &ReplayConfig, seeds: &[u64]) -> Vec<CellSpec> {
     let mut cells = Vec::new();
     for &seed in seeds {
-        cells.push(cell(
-            "dense",
-            Network::Both,
-            Method::Iterative,
-            0.0,
-            0.0,
-            seed,
-        ));
+        cells.push(cell("dense", Network::Both, Method::Iterative, 0.0, 0.0, seed));
         for (t, method) in [("A2", Method::OneShot), ("A4", Method::Iterative)] {
             for &s in cfg.sparsities.iter().filter(|s| **s >= 0.7 - 1e-9) {
                 cells.push(cell(t, Network::Fine, method, s, s, seed));
@@ -185,13 +156,7 @@ pub fn load_scenes(data: &Path, cfg: &ReplayConfig) -> Result<Scenes> {
 
 /// The pretrained dense model of `seed`: loaded from the cache when finished, resumed when
 /// interrupted, trained otherwise.
-pub fn pretrain(
-    cfg: &ReplayConfig,
-    layout: &Layout,
-    scenes: &Scenes,
-    seed: u64,
-    progress: bool,
-) -> Result<Checkpoint> {
+pub fn pretrain(cfg: &ReplayConfig, layout: &Layout, scenes: &Scenes, seed: u64, progress: bool) -> Result<Checkpoint> {
     let dir = layout.pretrain_dir(cfg, seed);
     let path = dir.join("checkpoint.safetensors");
     let want = pretrain_config(cfg, seed);
@@ -217,14 +182,7 @@ pub fn pretrain(
         .train_until(want.train.steps, &mut NoHook, Some(&path), progress)
         .with_context(|| format!("pretraining seed {seed}"))?;
     let secs = t0.elapsed().as_secs_f64();
-    let (test, _) = evaluate(
-        &device(),
-        &trainer.model,
-        &want.render,
-        &scenes.test,
-        None,
-        false,
-    );
+    let (test, _) = evaluate(&device(), &trainer.model, &want.render, &scenes.test, None, false);
     let summary = serde_json::json!({
         "seed": seed, "steps": want.train.steps, "trained_steps_this_run": want.train.steps - start,
         "train_seconds_this_run": secs, "test_mean_psnr": test.mean_psnr, "test_mean_ssim": test.mean_ssim,
@@ -248,8 +206,7 @@ pub fn finished(layout: &Layout, cfg: &ReplayConfig, id: &str) -> Result<Option<
         return Ok(None);
     }
     let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-    let r: CellResult = serde_json::from_str(&text)
-        .with_context(|| format!("malformed cell file {}", p.display()))?;
+    let r: CellResult = serde_json::from_str(&text).with_context(|| format!("malformed cell file {}", p.display()))?;
     Ok((r.config_hash == cfg.hash()).then_some(r))
 }
 
@@ -290,18 +247,10 @@ pub fn run_cells(
         let dir = layout.renders(&spec.id);
         let (w, h) = (scenes.test.camera.width, scenes.test.camera.height);
         for (step, psnr, img) in &out.renders {
-            save_png(
-                &dir.join(format!("test0_step{step:06}_psnr{psnr:.2}.png")),
-                img,
-                w,
-                h,
-            )?;
+            save_png(&dir.join(format!("test0_step{step:06}_psnr{psnr:.2}.png")), img, w, h)?;
         }
         if !out.result.message.is_empty() {
-            eprintln!(
-                "cell {}: {:?}: {}",
-                spec.id, out.result.status, out.result.message
-            );
+            eprintln!("cell {}: {:?}: {}", spec.id, out.result.status, out.result.message);
         }
         write_atomic(
             &layout.cell_file(&spec.id),
@@ -321,11 +270,7 @@ pub fn load_cells(layout: &Layout, cfg: &ReplayConfig) -> Result<Vec<CellResult>
         for e in std::fs::read_dir(&dir).with_context(|| format!("listing {}", dir.display()))? {
             let p = e?.path();
             if p.extension().is_some_and(|x| x == "json") {
-                let id = p
-                    .file_stem()
-                    .and_then(|s| s.to_str())
-                    .unwrap_or_default()
-                    .to_string();
+                let id = p.file_stem().and_then(|s| s.to_str()).unwrap_or_default().to_string();
                 if let Some(r) = finished(layout, cfg, &id)? {
                     out.push(r);
                 }

@@ -9,9 +9,7 @@ use crate::cell::run_cell;
 use crate::cli::ReplayArgs;
 use crate::preset::ReplayConfig;
 use crate::record::{Method, Network};
-use crate::replay::{
-    self, load_scenes, pretrain, replay_cells, run_cells, stability_cells, Layout,
-};
+use crate::replay::{self, load_scenes, pretrain, replay_cells, run_cells, stability_cells, Layout};
 
 /// The config and output layout of a replay's arguments.
 pub fn setup(args: &ReplayArgs) -> Result<(ReplayConfig, Layout)> {
@@ -50,10 +48,7 @@ pub fn replay(args: &ReplayArgs, progress: bool) -> Result<()> {
 pub fn stability(args: &ReplayArgs, progress: bool) -> Result<()> {
     let (cfg, layout) = setup(args)?;
     if args.seeds < 3 {
-        bail!(
-            "the stability study needs --seeds 3 or more (got {})",
-            args.seeds
-        );
+        bail!("the stability study needs --seeds 3 or more (got {})", args.seeds);
     }
     let cells = stability_cells(&cfg, &seeds(args));
     let scenes = load_scenes(&args.data, &cfg)?;
@@ -106,10 +101,7 @@ pub fn run_one(id: &str, args: &ReplayArgs, progress: bool) -> Result<()> {
     let mut cells = replay_cells(&cfg, &all, None)?;
     cells.extend(stability_cells(&cfg, &all));
     let Some(spec) = cells.into_iter().find(|c| c.id == id) else {
-        bail!(
-            "no cell '{id}' in the {} replay (see `experiments plan`)",
-            args.preset
-        );
+        bail!("no cell '{id}' in the {} replay (see `experiments plan`)", args.preset);
     };
     let scenes = load_scenes(&args.data, &cfg)?;
     run_cells(&cfg, &layout, &scenes, &[spec], progress)
@@ -160,20 +152,10 @@ pub fn prune_cmd(
         (false, true) => Network::Fine,
         _ => Network::Both,
     };
-    let spec = replay::cell(
-        "manual",
-        network,
-        method,
-        coarse,
-        fine,
-        pre.config.train.seed,
-    );
+    let spec = replay::cell("manual", network, method, coarse, fine, pre.config.train.seed);
     let res = run_cell(&spec, &cfg, &pre, &scenes, progress).result;
     crate::tables::write_tidy(&out.join("rows.csv"), &res.rows)?;
-    nerf::write_atomic(
-        &out.join("cell.json"),
-        serde_json::to_string_pretty(&res)?.as_bytes(),
-    )?;
+    nerf::write_atomic(&out.join("cell.json"), serde_json::to_string_pretty(&res)?.as_bytes())?;
     let last = res.rows.last().context("the cell produced no rows")?;
     println!(
         "{}",

@@ -6,7 +6,8 @@ use std::path::Path;
 
 use anyhow::Result;
 
-use crate::record::{Method, Network, Row};
+use crate::claims::{curves, CellKey, Protocol, Summary};
+use crate::record::{Network, Row};
 
 /// Mean and sample standard deviation (0 for one value).
 pub fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -83,136 +84,16 @@ pub fn write_step_table(path: &Path, t: &StepTable) -> Result<()> {
     write_csv(path, w)
 }
 
-/// How a cell's checkpoints become one number.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
-pub enum Protocol {
-    /// The paper's: the maximum test PSNR over the cell's checkpoints (selects on test).
-    Max,
-    /// The last checkpoint's test PSNR.
-    Final,
-    /// The test PSNR of the checkpoint with the best val PSNR.
-    ValSelected,
-}
-
-impl Protocol {
-    pub const ALL: [Protocol; 3] = [Protocol::Max, Protocol::Final, Protocol::ValSelected];
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Max => "max_test",
-            Self::Final => "final",
-            Self::ValSelected => "val_selected",
-        }
-    }
-    /// Applies the protocol to one cell's rows (one seed), in step order.
-    pub fn apply(self, cell: &[&Row]) -> f64 {
-        match self {
-            Self::Max => cell.iter().map(|r| r.psnr_test).fold(f64::NAN, f64::max),
-            Self::Final => cell
-                .iter()
-                .max_by_key(|r| r.step)
-                .map_or(f64::NAN, |r| r.psnr_test),
-            Self::ValSelected => cell
-                .iter()
-                .max_by(|a, b| a.psnr_val.total_cmp(&b.psnr_val))
-                .map_or(f64::NAN, |r| r.psnr_test),
-        }
-    }
-}
-
-/// One number per (table, target, protocol): mean and std over seeds of the protocol's value.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Summary {
-    pub table: String,
-    pub network: Network,
-    pub method: Method,
-    pub target_coarse: f64,
-    pub target_fine: f64,
-    pub protocol: Protocol,
-    pub mean: f64,
-    pub std: f64,
-    pub seeds: usize,
-    /// Fraction of all weights removed at the cell's end (mean over seeds).
-    pub removed_frac: f64,
-}
-
-/// Summaries of every cell under every protocol.
-pub fn summaries(rows: &[Row]) -> Vec<Summary> {
-    let mut cells: BTreeMap<String, Vec<&Row>> = BTreeMap::new();
-    for r in rows {
-        cells.entry(r.cell.clone()).or_default().push(r);
-    }
-    // Group cells that differ only by seed.
-    let mut groups: BTreeMap<(String, i64, i64), Vec<Vec<&Row>>> = BTreeMap::new();
-    for (_, mut c) in cells {
-        c.sort_by_key(|r| r.step);
-        let r0 = c[0];
-        let key = (
-            r0.table.clone(),
-            (r0.target_coarse * 1000.0).round() as i64,
-            (r0.target_fine * 1000.0).round() as i64,
-        );
-        groups.entry(key).or_default().push(c);
-    }
-    let mut out = Vec::new();
-    for ((table, _, _), cells) in groups {
-        let r0 = cells[0][0];
-        let removed: Vec<f64> = cells
-            .iter()
-            .map(|c| c.last().map_or(0.0, |r| r.removed_frac))
-            .collect();
-        for p in Protocol::ALL {
-            let v: Vec<f64> = cells.iter().map(|c| p.apply(c)).collect();
-            let (mean, std) = mean_std(&v);
-            out.push(Summary {
-                table: table.clone(),
-                network: r0.network,
-                method: r0.method,
-                target_coarse: r0.target_coarse,
-                target_fine: r0.target_fine,
-                protocol: p,
-                mean,
-                std,
-                seeds: v.len(),
-                removed_frac: mean_std(&removed).0,
-            });
-        }
-    }
-    out
-}
-
-/// Table 1 in the paper's layout: max PSNR per sparsity for one-shot coarse, one-shot fine,
-/// iterative coarse, iterative fine, under `protocol`.
-pub fn table1(sums: &[Summary], protocol: Protocol) -> Vec<(f64, [f64; 4])> {
-    let mut levels: Vec<i64> = sums
-        .iter()
-        .filter(|s| s.table.starts_with('A'))
-        .map(|s| key(s))
-        .collect();
-    levels.sort();
-    levels.dedup();
-    levels
+/// Table 1 in the paper's layout under `protocol` (NaN where a cell is missing): per
+/// sparsity, one-shot coarse, one-shot fine, iterative coarse, iterative fine. Seeds are
+/// averaged per checkpoint first; only checkpoints after pruning is complete count
+/// (see [`crate::claims`]).
+pub fn table1(rows: &[Row], protocol: Protocol) -> Vec<(f64, [f64; 4])> {
+    Summary::from_rows(rows, protocol)
+        .table1()
         .into_iter()
-        .map(|l| {
-            let get = |t: &str| {
-                sums.iter()
-                    .find(|s| s.table == t && s.protocol == protocol && key(s) == l)
-                    .map_or(f64::NAN, |s| s.mean)
-            };
-            (
-                l as f64 / 1000.0,
-                [get("A1"), get("A2"), get("A3"), get("A4")],
-            )
-        })
+        .map(|(s, v)| (s, v.map(|x| x.unwrap_or(f64::NAN))))
         .collect()
-}
-
-fn key(s: &Summary) -> i64 {
-    let t = if s.network == Network::Fine {
-        s.target_fine
-    } else {
-        s.target_coarse
-    };
-    (t * 1000.0).round() as i64
 }
 
 /// Writes Table 1 (`weights_pruned_pct,one_shot_coarse,one_shot_fine,iterative_coarse,iterative_fine`).
@@ -233,34 +114,52 @@ pub fn write_table1(path: &Path, t: &[(f64, [f64; 4])]) -> Result<()> {
     write_csv(path, w)
 }
 
-/// Writes every summary (all protocols, mean and std over seeds).
-pub fn write_summaries(path: &Path, sums: &[Summary]) -> Result<()> {
+/// Writes one line per (cell without seed, protocol): mean and sample std over seeds of
+/// the protocol's test PSNR, the number of seeds, and the fraction of all weights removed.
+pub fn write_summaries(path: &Path, rows: &[Row]) -> Result<()> {
     let mut w = csv::Writer::from_writer(Vec::new());
     w.write_record([
         "table",
         "network",
         "method",
-        "target_coarse",
-        "target_fine",
+        "target_coarse_pct",
+        "target_fine_pct",
         "protocol",
         "psnr_mean",
         "psnr_std",
         "seeds",
         "removed_frac",
     ])?;
-    for s in sums {
-        w.write_record([
-            s.table.clone(),
-            s.network.name().into(),
-            s.method.name().into(),
-            s.target_coarse.to_string(),
-            s.target_fine.to_string(),
-            s.protocol.name().into(),
-            fmt(s.mean),
-            fmt(s.std),
-            s.seeds.to_string(),
-            format!("{:.4}", s.removed_frac),
-        ])?;
+    let mut by_seed: BTreeMap<u64, Vec<Row>> = BTreeMap::new();
+    for r in rows {
+        by_seed.entry(r.seed).or_default().push(r.clone());
+    }
+    for p in Protocol::ALL {
+        let mut per_key: BTreeMap<CellKey, (Vec<f64>, Vec<f64>)> = BTreeMap::new();
+        for rs in by_seed.values() {
+            for c in curves(rs) {
+                if let Some(pt) = c.selected(p) {
+                    let e = per_key.entry(c.key.clone()).or_default();
+                    e.0.push(pt.psnr_test);
+                    e.1.push(pt.removed_frac);
+                }
+            }
+        }
+        for (k, (v, removed)) in per_key {
+            let (m, sd) = mean_std(&v);
+            w.write_record([
+                k.table.clone(),
+                k.network.name().into(),
+                k.method.name().into(),
+                k.coarse_pct.to_string(),
+                k.fine_pct.to_string(),
+                p.name().into(),
+                fmt(m),
+                if v.len() > 1 { fmt(sd) } else { String::new() },
+                v.len().to_string(),
+                format!("{:.4}", mean_std(&removed).0),
+            ])?;
+        }
     }
     write_csv(path, w)
 }

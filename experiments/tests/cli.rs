@@ -16,11 +16,7 @@ fn fails_with(out: &Output, needle: &str) {
     assert!(!out.status.success(), "expected failure, stderr: {err}");
     let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
     assert_eq!(lines.len(), 1, "expected one line, got: {err}");
-    assert!(
-        lines[0].contains(needle),
-        "'{}' does not name '{needle}'",
-        lines[0]
-    );
+    assert!(lines[0].contains(needle), "'{}' does not name '{needle}'", lines[0]);
     assert!(!err.contains("panicked"), "{err}");
 }
 
@@ -36,49 +32,21 @@ fn bad_inputs_give_one_line_and_nonzero_exit() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().to_string_lossy().into_owned();
     fails_with(
-        &exp(&[
-            "train",
-            "--data",
-            "/no/such/scene",
-            "--preset",
-            "smoke",
-            "--out",
-            &out,
-        ]),
+        &exp(&["train", "--data", "/no/such/scene", "--preset", "smoke", "--out", &out]),
         "/no/such/scene",
     );
     fails_with(
-        &exp(&[
-            "train",
-            "--data",
-            &lego(),
-            "--preset",
-            "huge",
-            "--out",
-            &out,
-        ]),
+        &exp(&["train", "--data", &lego(), "--preset", "huge", "--out", &out]),
         "huge",
     );
     fails_with(
-        &exp(&[
-            "eval",
-            "--checkpoint",
-            "/no/such.safetensors",
-            "--data",
-            &lego(),
-        ]),
+        &exp(&["eval", "--checkpoint", "/no/such.safetensors", "--data", &lego()]),
         "/no/such.safetensors",
     );
     let junk = dir.path().join("junk.safetensors");
     std::fs::write(&junk, b"garbage").unwrap();
     fails_with(
-        &exp(&[
-            "eval",
-            "--checkpoint",
-            &junk.to_string_lossy(),
-            "--data",
-            &lego(),
-        ]),
+        &exp(&["eval", "--checkpoint", &junk.to_string_lossy(), "--data", &lego()]),
         "junk.safetensors",
     );
 }
@@ -99,35 +67,15 @@ fn train_then_eval_prints_json_and_rejects_a_missing_split() {
         &out,
     ]);
     assert!(t.status.success(), "{}", String::from_utf8_lossy(&t.stderr));
-    let ck = dir
-        .path()
-        .join("checkpoint.safetensors")
-        .to_string_lossy()
-        .into_owned();
-    let e = exp(&[
-        "eval",
-        "--checkpoint",
-        &ck,
-        "--data",
-        &lego(),
-        "--split",
-        "val",
-    ]);
+    let ck = dir.path().join("checkpoint.safetensors").to_string_lossy().into_owned();
+    let e = exp(&["eval", "--checkpoint", &ck, "--data", &lego(), "--split", "val"]);
     assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
     let stdout = String::from_utf8_lossy(&e.stdout);
     let last: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
     assert!(last["mean_psnr"].as_f64().unwrap() > 5.0);
     assert_eq!(last["views"].as_array().unwrap().len(), 10);
     fails_with(
-        &exp(&[
-            "eval",
-            "--checkpoint",
-            &ck,
-            "--data",
-            &lego(),
-            "--split",
-            "holdout",
-        ]),
+        &exp(&["eval", "--checkpoint", &ck, "--data", &lego(), "--split", "holdout"]),
         "holdout",
     );
 }

@@ -34,11 +34,7 @@ pub struct AdamState {
 impl AdamState {
     /// Zero moments shaped like `store`.
     pub fn new(store: &ParamStore) -> Self {
-        let z: Vec<Vec<f32>> = store
-            .params
-            .iter()
-            .map(|p| vec![0.0; p.data.len()])
-            .collect();
+        let z: Vec<Vec<f32>> = store.params.iter().map(|p| vec![0.0; p.data.len()]).collect();
         Self {
             m: z.clone(),
             v: z,
@@ -48,15 +44,7 @@ impl AdamState {
 }
 
 /// One Adam step on a tensor. param, grad, m, v: (n).
-pub fn adam_step(
-    cfg: &AdamConfig,
-    lr: f32,
-    t: u64,
-    param: &mut [f32],
-    grad: &[f32],
-    m: &mut [f32],
-    v: &mut [f32],
-) {
+pub fn adam_step(cfg: &AdamConfig, lr: f32, t: u64, param: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]) {
     let bc1 = 1.0 - cfg.beta1.powi(t as i32);
     let bc2 = 1.0 - cfg.beta2.powi(t as i32);
     let step = lr / bc1;
@@ -71,13 +59,7 @@ pub fn adam_step(
 }
 
 /// Applies one Adam step to every tensor of `store`. grads: one (n) slice per tensor, in order.
-pub fn adam_update(
-    cfg: &AdamConfig,
-    lr: f32,
-    state: &mut AdamState,
-    store: &mut ParamStore,
-    grads: &[Vec<f32>],
-) {
+pub fn adam_update(cfg: &AdamConfig, lr: f32, state: &mut AdamState, store: &mut ParamStore, grads: &[Vec<f32>]) {
     state.t += 1;
     for (i, p) in store.params.iter_mut().enumerate() {
         adam_step(
@@ -102,9 +84,6 @@ mod tests {
         let cfg = AdamConfig::default();
         let (mut p, mut m, mut v) = (vec![1.0, 1.0], vec![0.0; 2], vec![0.0; 2]);
         adam_step(&cfg, 0.1, 1, &mut p, &[3.0, -0.5], &mut m, &mut v);
-        assert!(
-            (p[0] - 0.9).abs() < 1e-6 && (p[1] - 1.1).abs() < 1e-6,
-            "{p:?}"
-        );
+        assert!((p[0] - 0.9).abs() < 1e-6 && (p[1] - 1.1).abs() < 1e-6, "{p:?}");
     }
 }

@@ -53,11 +53,7 @@ impl Checkpoint {
         let mut named: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
         for (k, (net, f)) in self.model.fields().iter().enumerate() {
             for (i, p) in f.params.params.iter().enumerate() {
-                named.push((
-                    format!("{net}.{}", p.name),
-                    p.shape.clone(),
-                    to_bytes(&p.data),
-                ));
+                named.push((format!("{net}.{}", p.name), p.shape.clone(), to_bytes(&p.data)));
                 named.push((
                     format!("adam.m.{net}.{}", p.name),
                     p.shape.clone(),
@@ -86,18 +82,13 @@ impl Checkpoint {
                 serde_json::to_string(&self.config).expect("config serialises"),
             ),
             ("step".to_string(), self.step.to_string()),
-            (
-                "adam_t".to_string(),
-                format!("{},{}", self.adam[0].t, self.adam[1].t),
-            ),
+            ("adam_t".to_string(), format!("{},{}", self.adam[0].t, self.adam[1].t)),
         ]
         .into_iter()
         .collect();
-        let bytes = safetensors::tensor::serialize(views, &Some(meta)).map_err(|e| {
-            NerfError::Checkpoint {
-                path: path.to_path_buf(),
-                msg: e.to_string(),
-            }
+        let bytes = safetensors::tensor::serialize(views, &Some(meta)).map_err(|e| NerfError::Checkpoint {
+            path: path.to_path_buf(),
+            msg: e.to_string(),
         })?;
         write_atomic(path, &bytes)
     }
@@ -116,19 +107,14 @@ impl Checkpoint {
             return Err(ck("file not found".into()));
         }
         let bytes = std::fs::read(path).map_err(io_err(path))?;
-        let (_, meta) = SafeTensors::read_metadata(&bytes)
-            .map_err(|e| ck(format!("not a safetensors file ({e})")))?;
+        let (_, meta) = SafeTensors::read_metadata(&bytes).map_err(|e| ck(format!("not a safetensors file ({e})")))?;
         let meta = meta.metadata().clone().unwrap_or_default();
         if meta.get("format").map(String::as_str) != Some(FORMAT) {
-            return Err(ck(format!(
-                "not a {FORMAT} checkpoint (no or other 'format' metadata)"
-            )));
+            return Err(ck(format!("not a {FORMAT} checkpoint (no or other 'format' metadata)")));
         }
-        let config: NerfConfig = serde_json::from_str(
-            meta.get("config")
-                .ok_or_else(|| ck("no config metadata".into()))?,
-        )
-        .map_err(|e| ck(format!("malformed config metadata: {e}")))?;
+        let config: NerfConfig =
+            serde_json::from_str(meta.get("config").ok_or_else(|| ck("no config metadata".into()))?)
+                .map_err(|e| ck(format!("malformed config metadata: {e}")))?;
         let step: usize = meta
             .get("step")
             .and_then(|s| s.parse().ok())

@@ -25,21 +25,13 @@ pub fn composite(
     let n_rays = dir_norm.len();
     debug_assert_eq!(sigma.len(), n_rays * n);
     for r in 0..n_rays {
-        let (s, c, zr) = (
-            &sigma[r * n..][..n],
-            &rgb[r * 3 * n..][..3 * n],
-            &z[r * n..][..n],
-        );
+        let (s, c, zr) = (&sigma[r * n..][..n], &rgb[r * 3 * n..][..3 * n], &z[r * n..][..n]);
         let w = &mut weights[r * n..][..n];
         let mut t = 1.0f32;
         let mut out = [0.0f32; 3];
         let mut acc = 0.0f32;
         for i in 0..n {
-            let delta = if i + 1 < n {
-                zr[i + 1] - zr[i]
-            } else {
-                LAST_DELTA
-            } * dir_norm[r];
+            let delta = if i + 1 < n { zr[i + 1] - zr[i] } else { LAST_DELTA } * dir_norm[r];
             let alpha = 1.0 - (-s[i] * delta).exp();
             w[i] = alpha * t;
             acc += w[i];
@@ -77,19 +69,11 @@ pub fn composite_backward(
     let mut trans = vec![0.0f32; n];
     let mut dalpha_dsigma = vec![0.0f32; n];
     for r in 0..n_rays {
-        let (s, c, zr) = (
-            &sigma[r * n..][..n],
-            &rgb[r * 3 * n..][..3 * n],
-            &z[r * n..][..n],
-        );
+        let (s, c, zr) = (&sigma[r * n..][..n], &rgb[r * 3 * n..][..3 * n], &z[r * n..][..n]);
         let gc = &grad_color[3 * r..3 * r + 3];
         let mut t = 1.0f32;
         for i in 0..n {
-            let delta = if i + 1 < n {
-                zr[i + 1] - zr[i]
-            } else {
-                LAST_DELTA
-            } * dir_norm[r];
+            let delta = if i + 1 < n { zr[i + 1] - zr[i] } else { LAST_DELTA } * dir_norm[r];
             decay[i] = (-s[i] * delta).exp();
             alpha[i] = 1.0 - decay[i];
             dalpha_dsigma[i] = delta * decay[i];

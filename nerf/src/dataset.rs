@@ -77,12 +77,7 @@ impl Scene {
                 }
                 _ => {}
             }
-            images.push(box_downscale(
-                &rgb,
-                w as usize,
-                h as usize,
-                downscale.max(1),
-            ));
+            images.push(box_downscale(&rgb, w as usize, h as usize, downscale.max(1)));
         }
         let (w, h) = size.expect("at least one frame");
         let ds = downscale.max(1);
@@ -119,11 +114,7 @@ impl Scene {
     /// Mean PSNR of rendering every view as pure white (the collapsed solution).
     pub fn white_psnr(&self) -> f32 {
         let white: Vec<f32> = vec![1.0; self.pixels() * 3];
-        let v: Vec<f32> = self
-            .images
-            .iter()
-            .map(|im| crate::metrics::psnr(&white, im))
-            .collect();
+        let v: Vec<f32> = self.images.iter().map(|im| crate::metrics::psnr(&white, im)).collect();
         v.iter().sum::<f32>() / v.len() as f32
     }
 }

@@ -15,11 +15,7 @@ pub const fn encoded_dim(n_freqs: usize) -> usize {
 pub fn encode_into(x: &[f32], n_freqs: usize, out: &mut [f32]) {
     let d = encoded_dim(n_freqs);
     assert_eq!(x.len() % 3, 0, "encode_into: x must be (n, 3)");
-    assert_eq!(
-        out.len(),
-        x.len() / 3 * d,
-        "encode_into: out must be (n, {d})"
-    );
+    assert_eq!(out.len(), x.len() / 3 * d, "encode_into: out must be (n, {d})");
     for (p, o) in x.chunks_exact(3).zip(out.chunks_exact_mut(d)) {
         o[..3].copy_from_slice(p);
         for c in 0..3 {
@@ -65,16 +61,8 @@ mod tests {
             for k in 0..10 {
                 for c in 0..3 {
                     let a = (p[c] as f64) * 2f64.powi(k as i32);
-                    assert!(
-                        (o[3 + 6 * k + c] as f64 - a.sin()).abs() < 2e-7,
-                        "sin 2^{k} {}",
-                        p[c]
-                    );
-                    assert!(
-                        (o[6 + 6 * k + c] as f64 - a.cos()).abs() < 2e-7,
-                        "cos 2^{k} {}",
-                        p[c]
-                    );
+                    assert!((o[3 + 6 * k + c] as f64 - a.sin()).abs() < 2e-7, "sin 2^{k} {}", p[c]);
+                    assert!((o[6 + 6 * k + c] as f64 - a.cos()).abs() < 2e-7, "cos 2^{k} {}", p[c]);
                 }
             }
         }

@@ -30,25 +30,9 @@ pub struct EvalResult {
 }
 
 /// Renders one view. Returns the fine image, (H, W, 3).
-pub fn render_view(
-    dev: &Cpu,
-    model: &Model,
-    rc: &RenderConfig,
-    scene: &Scene,
-    view: usize,
-) -> (Vec<f32>, Vec<f32>) {
+pub fn render_view(dev: &Cpu, model: &Model, rc: &RenderConfig, scene: &Scene, view: usize) -> (Vec<f32>, Vec<f32>) {
     let (o, d) = scene.camera.rays(&scene.poses[view]);
-    let r = render_rays(
-        dev,
-        model,
-        rc,
-        &Rays {
-            origins: o,
-            dirs: d,
-        },
-        scene.near,
-        scene.far,
-    );
+    let r = render_rays(dev, model, rc, &Rays { origins: o, dirs: d }, scene.near, scene.far);
     (r.fine, r.coarse)
 }
 
@@ -81,8 +65,7 @@ pub fn evaluate(
         bar.set_message(format!("psnr {:.2}", views.last().map_or(0.0, |m| m.psnr)));
     }
     bar.finish_and_clear();
-    let mean =
-        |f: fn(&ViewMetrics) -> f32| views.iter().map(f).sum::<f32>() / views.len().max(1) as f32;
+    let mean = |f: fn(&ViewMetrics) -> f32| views.iter().map(f).sum::<f32>() / views.len().max(1) as f32;
     (
         EvalResult {
             mean_psnr: mean(|m| m.psnr),
@@ -95,20 +78,14 @@ pub fn evaluate(
 
 /// Writes an (H, W, 3) image in [0, 1] as an 8-bit PNG, atomically.
 pub fn save_png(path: &Path, img: &[f32], w: usize, h: usize) -> Result<()> {
-    let bytes: Vec<u8> = img
-        .iter()
-        .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
-        .collect();
+    let bytes: Vec<u8> = img.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
     let buf = image::RgbImage::from_raw(w as u32, h as u32, bytes)
         .ok_or_else(|| NerfError::Config(format!("image buffer is not {w}x{h}x3")))?;
     let mut png = Vec::new();
-    buf.write_to(
-        &mut std::io::Cursor::new(&mut png),
-        image::ImageOutputFormat::Png,
-    )
-    .map_err(|e| NerfError::Image {
-        path: path.to_path_buf(),
-        msg: e.to_string(),
-    })?;
+    buf.write_to(&mut std::io::Cursor::new(&mut png), image::ImageOutputFormat::Png)
+        .map_err(|e| NerfError::Image {
+            path: path.to_path_buf(),
+            msg: e.to_string(),
+        })?;
     crate::checkpoint::write_atomic(path, &png)
 }

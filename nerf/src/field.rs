@@ -87,11 +87,7 @@ impl FieldConfig {
 
     /// Weight and bias tensors in forward order: (name, shape).
     pub fn layout(&self) -> Vec<(String, Vec<usize>)> {
-        let (w, dx, dd) = (
-            self.width,
-            encoded_dim(self.pos_freqs),
-            encoded_dim(self.dir_freqs),
-        );
+        let (w, dx, dd) = (self.width, encoded_dim(self.pos_freqs), encoded_dim(self.dir_freqs));
         let mut l = Vec::new();
         for i in 0..self.depth {
             if i == 0 {
@@ -163,11 +159,7 @@ impl Field {
                 .trim_end_matches(".d");
             layout
                 .iter()
-                .filter(|(n, _)| {
-                    n.ends_with("weight")
-                        && n.starts_with(layer)
-                        && n[layer.len()..].starts_with('.')
-                })
+                .filter(|(n, _)| n.ends_with("weight") && n.starts_with(layer) && n[layer.len()..].starts_with('.'))
                 .map(|(_, s)| s[1])
                 .sum()
         };
@@ -229,16 +221,10 @@ impl<T: Tape<f32, Cpu>> Weights<T> {
         }
     }
     fn w(&mut self) -> Node<T> {
-        self.items
-            .next()
-            .and_then(|p| p.0)
-            .expect("layout: weight expected")
+        self.items.next().and_then(|p| p.0).expect("layout: weight expected")
     }
     fn b(&mut self) -> Node<T, (usize,)> {
-        self.items
-            .next()
-            .and_then(|p| p.1)
-            .expect("layout: bias expected")
+        self.items.next().and_then(|p| p.1).expect("layout: bias expected")
     }
 }
 
@@ -247,12 +233,7 @@ impl<T: Tape<f32, Cpu>> Weights<T> {
 /// x: gamma(positions), (n, 63); d: gamma(directions), (n, 27); neither gets a gradient.
 /// Tensors are consumed in [`FieldConfig::layout`] order. Each layer is one fused op
 /// ([`crate::fused::dense`]).
-pub fn forward<T: Tape<f32, Cpu>>(
-    cfg: &FieldConfig,
-    mut p: Weights<T>,
-    x: &Node,
-    d: &Node,
-) -> FieldOut<T> {
+pub fn forward<T: Tape<f32, Cpu>>(cfg: &FieldConfig, mut p: Weights<T>, x: &Node, d: &Node) -> FieldOut<T> {
     let mut h: Option<Node<T>> = None;
     for i in 0..cfg.depth {
         h = Some(if i == 0 {
@@ -265,13 +246,7 @@ pub fn forward<T: Tape<f32, Cpu>>(
         });
     }
     let h = h.expect("depth >= 1");
-    let sigma = dense(
-        Some(h.with_empty_tape()),
-        &[],
-        vec![p.w()],
-        p.b(),
-        Act::Relu,
-    );
+    let sigma = dense(Some(h.with_empty_tape()), &[], vec![p.w()], p.b(), Act::Relu);
     let feat = dense(Some(h), &[], vec![p.w()], p.b(), Act::Identity);
     let ws = vec![p.w(), p.w()];
     let v = dense(Some(feat), &[d], ws, p.b(), Act::Relu);
@@ -281,21 +256,12 @@ pub fn forward<T: Tape<f32, Cpu>>(
 
 /// Evaluates a field without gradients. x: (n, 63) and d: (n, 27) row-major.
 /// Returns (sigma (n), rgb (n, 3)).
-pub fn eval(
-    dev: &Cpu,
-    cfg: &FieldConfig,
-    tensors: &[DfTensor],
-    x: Vec<f32>,
-    d: Vec<f32>,
-) -> (Vec<f32>, Vec<f32>) {
+pub fn eval(dev: &Cpu, cfg: &FieldConfig, tensors: &[DfTensor], x: Vec<f32>, d: Vec<f32>) -> (Vec<f32>, Vec<f32>) {
     let n = x.len() / encoded_dim(cfg.pos_freqs);
     let xt = Node::new(dev, x, (n, encoded_dim(cfg.pos_freqs)));
     let dt = Node::new(dev, d, (n, encoded_dim(cfg.dir_freqs)));
     let out = forward::<NoneTape>(cfg, Weights::new(tensors), &xt, &dt);
-    (
-        out.sigma.buf.as_slice().to_vec(),
-        out.rgb.buf.as_slice().to_vec(),
-    )
+    (out.sigma.buf.as_slice().to_vec(), out.rgb.buf.as_slice().to_vec())
 }
 
 /// The dfdx CPU device the crate runs on.

@@ -88,13 +88,7 @@ impl<T: Tape<f32, Cpu>, S: Shape> Node<T, S> {
 }
 
 /// Forward kernel: y (n, out) = act(sum_k x_k W_k^T + b). inputs: (x_k (n, in_k), W_k (out, in_k)).
-pub fn dense_forward(
-    n: usize,
-    out: usize,
-    inputs: &[(&[f32], &[f32])],
-    bias: &[f32],
-    act: Act,
-) -> Vec<f32> {
+pub fn dense_forward(n: usize, out: usize, inputs: &[(&[f32], &[f32])], bias: &[f32], act: Act) -> Vec<f32> {
     let mut y = vec![0.0f32; n * out];
     for (k, (x, w)) in inputs.iter().enumerate() {
         let d_in = w.len() / out;
@@ -106,11 +100,7 @@ pub fn dense_forward(
         let rows = rows.chunks_exact_mut(out);
         match act {
             Act::Identity => rows.for_each(|r| r.iter_mut().zip(bias).for_each(|(v, b)| *v += b)),
-            Act::Relu => rows.for_each(|r| {
-                r.iter_mut()
-                    .zip(bias)
-                    .for_each(|(v, b)| *v = (*v + b).max(0.0))
-            }),
+            Act::Relu => rows.for_each(|r| r.iter_mut().zip(bias).for_each(|(v, b)| *v = (*v + b).max(0.0))),
             Act::Sigmoid => rows.for_each(|r| {
                 r.iter_mut()
                     .zip(bias)
@@ -177,9 +167,7 @@ pub fn dense<T: Tape<f32, Cpu>>(
                                 .iter_mut()
                                 .zip(yy)
                                 .for_each(|(g, y)| *g = if *y > 0.0 { *g } else { 0.0 }),
-                            Act::Sigmoid => {
-                                gg.iter_mut().zip(yy).for_each(|(g, y)| *g *= y * (1.0 - y))
-                            }
+                            Act::Sigmoid => gg.iter_mut().zip(yy).for_each(|(g, y)| *g *= y * (1.0 - y)),
                         }
                         db.iter_mut().zip(gg.iter()).for_each(|(d, g)| *d += g);
                     }
@@ -198,18 +186,7 @@ pub fn dense<T: Tape<f32, Cpu>>(
                 let d_in = w.t.shape().1;
                 let gw = grads.get_or_alloc_mut(wg)?;
                 // dW (out, in) += dpre^T (out, n) x (n, in).
-                matmul(
-                    out,
-                    d_in,
-                    n,
-                    gw,
-                    d_in,
-                    true,
-                    &g,
-                    (1, out),
-                    x.as_slice(),
-                    (d_in, 1),
-                );
+                matmul(out, d_in, n, gw, d_in, true, &g, (1, out), x.as_slice(), (d_in, 1));
             }
             if let Some(hg) = &h_ghost {
                 let d_in = ws[0].t.shape().1;

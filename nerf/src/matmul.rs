@@ -227,18 +227,7 @@ mod avx512 {
                 );
             } else {
                 pack_b(b, b_s, kk, kc, n, packed);
-                block(
-                    m,
-                    n,
-                    kc,
-                    c,
-                    c_rs,
-                    load_c,
-                    &a[kk * a_s.1..],
-                    a_s,
-                    packed,
-                    (NR, kc * NR),
-                );
+                block(m, n, kc, c, c_rs, load_c, &a[kk * a_s.1..], a_s, packed, (NR, kc * NR));
             }
             kk += kc;
         }
@@ -306,20 +295,7 @@ mod avx512 {
         let threads = rayon::current_num_threads().max(1);
         let work = m * n * k;
         if threads == 1 || work < 1 << 18 {
-            serial(
-                m,
-                n,
-                0,
-                k,
-                c,
-                c_rs,
-                accumulate,
-                a,
-                a_s,
-                b,
-                b_s,
-                &mut Vec::new(),
-            );
+            serial(m, n, 0, k, c, c_rs, accumulate, a, a_s, b, b_s, &mut Vec::new());
         } else if m >= 4 * MR * threads {
             // Tall C: split rows across threads, B packed per thread.
             let rows_per = m.div_ceil(threads).div_ceil(MR) * MR;
@@ -354,20 +330,7 @@ mod avx512 {
                     let (k0, k1) = (t * k_per, ((t + 1) * k_per).min(k));
                     let mut part = vec![0.0f32; m * n];
                     if k0 < k1 {
-                        serial(
-                            m,
-                            n,
-                            k0,
-                            k1,
-                            &mut part,
-                            n,
-                            false,
-                            a,
-                            a_s,
-                            b,
-                            b_s,
-                            &mut Vec::new(),
-                        );
+                        serial(m, n, k0, k1, &mut part, n, false, a, a_s, b, b_s, &mut Vec::new());
                     }
                     part
                 })
@@ -378,9 +341,7 @@ mod avx512 {
                     row.fill(0.0);
                 }
                 for p in &partials {
-                    row.iter_mut()
-                        .zip(&p[i * n..(i + 1) * n])
-                        .for_each(|(x, y)| *x += y);
+                    row.iter_mut().zip(&p[i * n..(i + 1) * n]).for_each(|(x, y)| *x += y);
                 }
             }
         }
@@ -391,15 +352,7 @@ mod avx512 {
 mod tests {
     use super::*;
 
-    fn naive(
-        m: usize,
-        n: usize,
-        k: usize,
-        a: &[f32],
-        a_s: (usize, usize),
-        b: &[f32],
-        b_s: (usize, usize),
-    ) -> Vec<f32> {
+    fn naive(m: usize, n: usize, k: usize, a: &[f32], a_s: (usize, usize), b: &[f32], b_s: (usize, usize)) -> Vec<f32> {
         let mut c = vec![0.0f32; m * n];
         for i in 0..m {
             for j in 0..n {
@@ -413,23 +366,10 @@ mod tests {
 
     #[test]
     fn matches_naive_on_odd_shapes_and_strides() {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(2)
-            .build()
-            .unwrap();
-        for &(m, n, k) in &[
-            (1, 1, 1),
-            (9, 33, 7),
-            (70, 17, 300),
-            (5, 64, 1000),
-            (300, 40, 63),
-        ] {
-            let a: Vec<f32> = (0..m * k)
-                .map(|i| ((i * 7919 % 101) as f32 - 50.0) / 50.0)
-                .collect();
-            let b: Vec<f32> = (0..k * n)
-                .map(|i| ((i * 104_729 % 97) as f32 - 48.0) / 48.0)
-                .collect();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        for &(m, n, k) in &[(1, 1, 1), (9, 33, 7), (70, 17, 300), (5, 64, 1000), (300, 40, 63)] {
+            let a: Vec<f32> = (0..m * k).map(|i| ((i * 7919 % 101) as f32 - 50.0) / 50.0).collect();
+            let b: Vec<f32> = (0..k * n).map(|i| ((i * 104_729 % 97) as f32 - 48.0) / 48.0).collect();
             // A row-major and transposed-in-memory; B row-major and transposed.
             for (a_s, b_s) in [((k, 1), (n, 1)), ((1, m), (1, k))] {
                 let want = naive(m, n, k, &a, a_s, &b, b_s);
@@ -445,10 +385,7 @@ mod tests {
                 let mut p = vec![0.0f32; m * n];
                 portable(m, n, k, &mut p, n, false, &a, a_s, &b, b_s);
                 for ((x, y), q) in c.iter().zip(&want).zip(&p) {
-                    assert!(
-                        (x - y).abs() < 1e-3 * (1.0 + y.abs())
-                            && (q - y).abs() < 1e-3 * (1.0 + y.abs())
-                    );
+                    assert!((x - y).abs() < 1e-3 * (1.0 + y.abs()) && (q - y).abs() < 1e-3 * (1.0 + y.abs()));
                 }
             }
         }

@@ -31,8 +31,7 @@ pub fn ssim(a: &[f32], b: &[f32], w: usize, h: usize) -> f32 {
     let (ow, oh) = (w - size + 1, h - size + 1);
     let mut acc = 0.0f64;
     for c in 0..3 {
-        let chan =
-            |img: &[f32]| -> Vec<f64> { (0..w * h).map(|i| img[3 * i + c] as f64).collect() };
+        let chan = |img: &[f32]| -> Vec<f64> { (0..w * h).map(|i| img[3 * i + c] as f64).collect() };
         let (x, y) = (chan(a), chan(b));
         let xx: Vec<f64> = x.iter().map(|v| v * v).collect();
         let yy: Vec<f64> = y.iter().map(|v| v * v).collect();
@@ -56,11 +55,7 @@ pub fn ssim(a: &[f32], b: &[f32], w: usize, h: usize) -> f32 {
         let (mx, my, sxx, syy, sxy) = (filt(&x), filt(&y), filt(&xx), filt(&yy), filt(&xy));
         let mut s = 0.0;
         for i in 0..ow * oh {
-            let (vx, vy, cxy) = (
-                sxx[i] - mx[i] * mx[i],
-                syy[i] - my[i] * my[i],
-                sxy[i] - mx[i] * my[i],
-            );
+            let (vx, vy, cxy) = (sxx[i] - mx[i] * mx[i], syy[i] - my[i] * my[i], sxy[i] - mx[i] * my[i]);
             s += ((2.0 * mx[i] * my[i] + c1) * (2.0 * cxy + c2))
                 / ((mx[i] * mx[i] + my[i] * my[i] + c1) * (vx + vy + c2));
         }
@@ -84,9 +79,7 @@ mod tests {
     #[test]
     fn ssim_identity_and_constant_shift() {
         let (w, h) = (16, 16);
-        let a: Vec<f32> = (0..w * h * 3)
-            .map(|i| ((i * 37 % 101) as f32) / 100.0)
-            .collect();
+        let a: Vec<f32> = (0..w * h * 3).map(|i| ((i * 37 % 101) as f32) / 100.0).collect();
         assert!((ssim(&a, &a, w, h) - 1.0).abs() < 1e-6);
         // Two constant images c1, c2 have zero variance, so SSIM is the luminance term
         // (2 c1 c2 + C1) / (c1^2 + c2^2 + C1): for 0.5 and 0.7, (0.7 + 1e-4) / (0.74 + 1e-4).

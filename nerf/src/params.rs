@@ -21,13 +21,7 @@ pub struct ParamStore {
 impl ParamStore {
     /// Adds a tensor filled with U(-bound, bound), PyTorch's `nn.Linear` default
     /// (bound = 1/sqrt(fan_in)); returns its index.
-    pub fn push_uniform<R: Rng>(
-        &mut self,
-        name: String,
-        shape: Vec<usize>,
-        bound: f32,
-        rng: &mut R,
-    ) -> usize {
+    pub fn push_uniform<R: Rng>(&mut self, name: String, shape: Vec<usize>, bound: f32, rng: &mut R) -> usize {
         let n = shape.iter().product();
         let data = (0..n).map(|_| rng.gen_range(-bound..bound)).collect();
         self.params.push(Param { name, shape, data });

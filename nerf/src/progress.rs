@@ -13,10 +13,8 @@ pub fn bar(len: u64, visible: bool, prefix: &str) -> ProgressBar {
         },
     );
     b.set_style(
-        ProgressStyle::with_template(
-            "{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} ({per_sec}, ETA {eta}) {msg}",
-        )
-        .expect("valid template"),
+        ProgressStyle::with_template("{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} ({per_sec}, ETA {eta}) {msg}")
+            .expect("valid template"),
     );
     b.set_prefix(prefix.to_string());
     b

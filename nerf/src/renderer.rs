@@ -44,10 +44,7 @@ pub fn encode_samples(cfg: &FieldConfig, rays: &Rays, z: &[f32], n: usize) -> (V
     let mut pts = Vec::with_capacity(n_rays * n * 3);
     let mut vd = Vec::with_capacity(n_rays * 3);
     for r in 0..n_rays {
-        let (o, d) = (
-            &rays.origins[3 * r..3 * r + 3],
-            &rays.dirs[3 * r..3 * r + 3],
-        );
+        let (o, d) = (&rays.origins[3 * r..3 * r + 3], &rays.dirs[3 * r..3 * r + 3]);
         let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
         for &t in &z[r * n..(r + 1) * n] {
             pts.extend((0..3).map(|k| o[k] + d[k] * t));
@@ -174,14 +171,7 @@ pub fn render_rays_with(
 }
 
 /// Renders rays with the model's training-time (dfdx) forward pass.
-pub fn render_rays(
-    dev: &Cpu,
-    model: &Model,
-    rc: &RenderConfig,
-    rays: &Rays,
-    near: f32,
-    far: f32,
-) -> Rendered {
+pub fn render_rays(dev: &Cpu, model: &Model, rc: &RenderConfig, rays: &Rays, near: f32, far: f32) -> Rendered {
     render_rays_with(
         &DfField::new(dev, &model.coarse),
         &DfField::new(dev, &model.fine),
@@ -206,13 +196,7 @@ pub struct StepGrads {
 
 type Traced = Node<OwnedTape<f32, Cpu>>;
 
-fn traced_field(
-    dev: &Cpu,
-    cfg: &FieldConfig,
-    tensors: &[DfTensor],
-    x: Vec<f32>,
-    d: Vec<f32>,
-) -> (Traced, Traced) {
+fn traced_field(dev: &Cpu, cfg: &FieldConfig, tensors: &[DfTensor], x: Vec<f32>, d: Vec<f32>) -> (Traced, Traced) {
     let n = x.len() / encoded_dim(cfg.pos_freqs);
     let xt = Node::new(dev, x, (n, encoded_dim(cfg.pos_freqs)));
     let dt = Node::new(dev, d, (n, encoded_dim(cfg.dir_freqs)));
@@ -259,22 +243,14 @@ pub fn train_grads<R: Rng>(
     composite(s_f, c_f, &z2, &norms, nf, &mut col_f, &mut w_f);
 
     let m = (3 * n) as f32;
-    let grad_of = |col: &[f32]| -> Vec<f32> {
-        col.iter()
-            .zip(target)
-            .map(|(c, t)| 2.0 * (c - t) / m)
-            .collect()
-    };
+    let grad_of = |col: &[f32]| -> Vec<f32> { col.iter().zip(target).map(|(c, t)| 2.0 * (c - t) / m).collect() };
     let mse_c = crate::metrics::mse(&col_c, target);
     let mse_f = crate::metrics::mse(&col_f, target);
 
     let vjp = |s: &[f32], c: &[f32], zz: &[f32], k: usize, col: &[f32]| {
         let (mut gs, mut gr) = (vec![0.0; n * k], vec![0.0; n * k * 3]);
         composite_backward(s, c, zz, &norms, k, &grad_of(col), &mut gs, &mut gr);
-        (
-            dev.tensor_from_vec(gs, (n * k, 1)),
-            dev.tensor_from_vec(gr, (n * k, 3)),
-        )
+        (dev.tensor_from_vec(gs, (n * k, 1)), dev.tensor_from_vec(gr, (n * k, 3)))
     };
     let (gs_c, gr_c) = vjp(s_c, c_c, &z, nc, &col_c);
     let (gs_f, gr_f) = vjp(s_f, c_f, &z2, nf, &col_f);

@@ -8,20 +8,10 @@ use rand::Rng;
 /// Evenly spaced (`linspace(near, far, n)`) when `rng` is `None`; otherwise stratified:
 /// one uniform draw inside each interval between the midpoints of the even grid, as
 /// nerf-pytorch's `perturb`. Returns (n_rays, n), sorted along each ray, in [near, far].
-pub fn coarse_depths<R: Rng>(
-    n_rays: usize,
-    n: usize,
-    near: f32,
-    far: f32,
-    rng: Option<&mut R>,
-) -> Vec<f32> {
+pub fn coarse_depths<R: Rng>(n_rays: usize, n: usize, near: f32, far: f32, rng: Option<&mut R>) -> Vec<f32> {
     let grid: Vec<f32> = (0..n)
         .map(|i| {
-            let t = if n > 1 {
-                i as f32 / (n - 1) as f32
-            } else {
-                0.0
-            };
+            let t = if n > 1 { i as f32 / (n - 1) as f32 } else { 0.0 };
             near * (1.0 - t) + far * t
         })
         .collect();
@@ -31,11 +21,7 @@ pub fn coarse_depths<R: Rng>(
         Some(rng) => {
             for _ in 0..n_rays {
                 for i in 0..n {
-                    let lo = if i == 0 {
-                        grid[0]
-                    } else {
-                        0.5 * (grid[i - 1] + grid[i])
-                    };
+                    let lo = if i == 0 { grid[0] } else { 0.5 * (grid[i - 1] + grid[i]) };
                     let hi = if i + 1 == n {
                         grid[n - 1]
                     } else {
@@ -54,13 +40,7 @@ pub fn coarse_depths<R: Rng>(
 /// bins: (m + 1) edges, sorted; weights: (m); returns (n) depths in [bins[0], bins[m]].
 /// As nerf-pytorch's `sample_pdf`: 1e-5 is added to every weight; `u` is
 /// `linspace(0, 1, n)` when `rng` is `None` (deterministic, for evaluation), else uniform.
-pub fn sample_pdf<R: Rng>(
-    bins: &[f32],
-    weights: &[f32],
-    n: usize,
-    rng: Option<&mut R>,
-    out: &mut Vec<f32>,
-) {
+pub fn sample_pdf<R: Rng>(bins: &[f32], weights: &[f32], n: usize, rng: Option<&mut R>, out: &mut Vec<f32>) {
     let m = weights.len();
     debug_assert_eq!(bins.len(), m + 1);
     let total: f32 = weights.iter().map(|w| w + 1e-5).sum();
@@ -86,11 +66,7 @@ pub fn sample_pdf<R: Rng>(
     match rng {
         None => {
             for i in 0..n {
-                let u = if n > 1 {
-                    i as f32 / (n - 1) as f32
-                } else {
-                    0.0
-                };
+                let u = if n > 1 { i as f32 / (n - 1) as f32 } else { 0.0 };
                 out.push(draw(u));
             }
         }
@@ -107,13 +83,7 @@ pub fn sample_pdf<R: Rng>(
 /// z: (n_rays, nc) coarse depths; w: (n_rays, nc) coarse weights. As nerf-pytorch, the
 /// pdf is over the midpoints of the coarse depths with the interior weights `w[1..nc-1]`.
 /// Returns (n_rays, nc + n_fine), sorted along each ray.
-pub fn fine_depths<R: Rng>(
-    z: &[f32],
-    w: &[f32],
-    nc: usize,
-    n_fine: usize,
-    mut rng: Option<&mut R>,
-) -> Vec<f32> {
+pub fn fine_depths<R: Rng>(z: &[f32], w: &[f32], nc: usize, n_fine: usize, mut rng: Option<&mut R>) -> Vec<f32> {
     let n_rays = z.len() / nc;
     let mut out = Vec::with_capacity(n_rays * (nc + n_fine));
     let mut mids = Vec::with_capacity(nc);

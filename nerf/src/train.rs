@@ -55,10 +55,7 @@ impl<'a> Trainer<'a> {
     /// A fresh run from the config's seed.
     pub fn new(config: NerfConfig, scene: &'a Scene) -> Result<Self> {
         let model = Model::new(config.field, config.train.seed)?;
-        let adam = [
-            AdamState::new(&model.coarse.params),
-            AdamState::new(&model.fine.params),
-        ];
+        let adam = [AdamState::new(&model.coarse.params), AdamState::new(&model.fine.params)];
         Ok(Self::assemble(config, model, adam, 0, scene))
     }
 
@@ -67,13 +64,7 @@ impl<'a> Trainer<'a> {
         Self::assemble(ck.config, ck.model, ck.adam, ck.step, scene)
     }
 
-    fn assemble(
-        config: NerfConfig,
-        model: Model,
-        adam: [AdamState; 2],
-        step: usize,
-        scene: &'a Scene,
-    ) -> Self {
+    fn assemble(config: NerfConfig, model: Model, adam: [AdamState; 2], step: usize, scene: &'a Scene) -> Self {
         let white_psnr = scene.white_psnr();
         Self {
             config,
@@ -123,12 +114,7 @@ impl<'a> Trainer<'a> {
                 (cam.height as f32 * t.precrop_frac * 0.5) as usize,
             );
             let (cx, cy) = (cam.width / 2, cam.height / 2);
-            (
-                cx - hw,
-                (cx + hw).max(cx - hw + 1),
-                cy - hh,
-                (cy + hh).max(cy - hh + 1),
-            )
+            (cx - hw, (cx + hw).max(cx - hw + 1), cy - hh, (cy + hh).max(cy - hh + 1))
         } else {
             (0, cam.width, 0, cam.height)
         };
@@ -232,10 +218,7 @@ impl<'a> Trainer<'a> {
             let s = self.step(hook)?;
             bar.set_position(s.step as u64);
             if s.step % 10 == 0 {
-                bar.set_message(format!(
-                    "loss {:.4} psnr {:.2} lr {:.1e}",
-                    s.loss, s.psnr_fine, s.lr
-                ));
+                bar.set_message(format!("loss {:.4} psnr {:.2} lr {:.1e}", s.loss, s.psnr_fine, s.lr));
             }
             if let Some(p) = ckpt {
                 if every > 0 && s.step % every == 0 && s.step < until {

@@ -35,8 +35,6 @@ pub use report::{weights_once, Report, TensorReport};
 pub use schedule::{Event, Schedule};
 pub use scope::{Group, NameFilter, Scope, ScopeKind, Unit};
 pub use select::{grow_pruned, magnitude_order, prune_count, smallest, smallest_among};
-pub use serialize::{
-    bake, load_masks, load_tensors, save_masks, save_tensors, write_atomic, MASK_PREFIX,
-};
+pub use serialize::{bake, load_masks, load_tensors, save_masks, save_tensors, write_atomic, MASK_PREFIX};
 pub use structured::{Block, Layer, NeuronMask, Source, Structure};
 pub use tensor::{views, views_mut, NamedTensor, TensorMut, TensorRef};

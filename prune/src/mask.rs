@@ -104,12 +104,7 @@ impl Mask {
 
     /// Whether this mask prunes every entry that `earlier` prunes (masks only grow).
     pub fn contains(&self, earlier: &Mask) -> bool {
-        self.shape == earlier.shape
-            && self
-                .keep
-                .iter()
-                .zip(&earlier.keep)
-                .all(|(&now, &was)| was || !now)
+        self.shape == earlier.shape && self.keep.iter().zip(&earlier.keep).all(|(&now, &was)| was || !now)
     }
 
     fn check_shape(&self, name: &str, shape: &[usize]) -> Result<(), PruneError> {
@@ -234,10 +229,7 @@ impl MaskSet {
         self.check(tensors.iter().map(|t| (t.name(), t.shape())))
     }
 
-    fn check<'a>(
-        &self,
-        tensors: impl Iterator<Item = (&'a str, &'a [usize])>,
-    ) -> Result<(), PruneError> {
+    fn check<'a>(&self, tensors: impl Iterator<Item = (&'a str, &'a [usize])>) -> Result<(), PruneError> {
         let mut seen = std::collections::BTreeSet::new();
         for (name, shape) in tensors {
             if let Some(mask) = self.masks.get(name) {
@@ -264,10 +256,7 @@ mod tests {
         m.apply(&mut t.view_mut()).unwrap();
         assert_eq!(t.data, vec![1.0, 0.0, 0.0, 4.0]);
         // 2 of 4 pruned.
-        assert_eq!(
-            (m.kept_count(), m.pruned_count(), m.sparsity()),
-            (2, 2, 0.5)
-        );
+        assert_eq!((m.kept_count(), m.pruned_count(), m.sparsity()), (2, 2, 0.5));
     }
 
     #[test]
@@ -283,20 +272,15 @@ mod tests {
     #[test]
     fn set_apply_checks_before_writing() {
         let mut set = MaskSet::new();
-        set.insert(
-            "a",
-            Mask::from_keep("a", vec![2], vec![false, true]).unwrap(),
-        );
+        set.insert("a", Mask::from_keep("a", vec![2], vec![false, true]).unwrap());
         set.insert("b", Mask::dense(&[3]));
         let mut ts = vec![
             NamedTensor::new("a", vec![2], vec![1.0, 2.0]).unwrap(),
             NamedTensor::new("b", vec![2], vec![1.0, 2.0]).unwrap(),
         ];
         let err = set.apply(&mut views_mut(&mut ts)).unwrap_err();
-        assert!(
-            matches!(&err, PruneError::ShapeMismatch { name, mask, tensor }
-            if name == "b" && mask == &[3] && tensor == &[2])
-        );
+        assert!(matches!(&err, PruneError::ShapeMismatch { name, mask, tensor }
+            if name == "b" && mask == &[3] && tensor == &[2]));
         assert_eq!(ts[0].data, vec![1.0, 2.0], "nothing written on error");
         // A mask whose tensor is missing is an error, not a silent no-op.
         let err = set.apply(&mut views_mut(&mut ts[..1])).unwrap_err();

@@ -246,11 +246,7 @@ impl Schedule {
     /// # Errors
     /// Those of [`Schedule::validate`].
     pub fn round_at(&self, t: u64) -> Result<Option<f64>, PruneError> {
-        Ok(self
-            .events()?
-            .iter()
-            .find(|e| e.step == t)
-            .map(|e| e.sparsity))
+        Ok(self.events()?.iter().find(|e| e.step == t).map(|e| e.sparsity))
     }
 
     /// The sparsity after the last round.
@@ -343,11 +339,7 @@ mod tests {
         let ev = s.events().unwrap();
         for (j, (e, w)) in ev.iter().zip(want).enumerate() {
             assert_eq!(e.step, 100 + 10 * j as u64);
-            assert!(
-                (e.sparsity - w).abs() < 1e-12,
-                "j={j}: {} vs {w}",
-                e.sparsity
-            );
+            assert!((e.sparsity - w).abs() < 1e-12, "j={j}: {} vs {w}", e.sparsity);
         }
         assert_eq!(s.sparsity_at(99).unwrap(), 0.0);
         assert_eq!(s.sparsity_at(1_000).unwrap(), 0.8);
@@ -368,10 +360,7 @@ mod tests {
             every: 1,
             retrain: 0,
         };
-        assert!(matches!(
-            zero_rounds.events(),
-            Err(PruneError::InvalidSchedule { .. })
-        ));
+        assert!(matches!(zero_rounds.events(), Err(PruneError::InvalidSchedule { .. })));
         let shrinking = Schedule::Gradual {
             initial: 0.5,
             final_sparsity: 0.2,
@@ -380,10 +369,7 @@ mod tests {
             every: 1,
             retrain: 0,
         };
-        assert!(matches!(
-            shrinking.validate(),
-            Err(PruneError::InvalidSchedule { .. })
-        ));
+        assert!(matches!(shrinking.validate(), Err(PruneError::InvalidSchedule { .. })));
     }
 
     #[test]

@@ -210,15 +210,9 @@ impl Scope {
                 members,
             }];
         }
-        let total: usize = units
-            .iter()
-            .flat_map(|u| &u.members)
-            .map(|&i| tensors[i].numel())
-            .sum();
+        let total: usize = units.iter().flat_map(|u| &u.members).map(|&i| tensors[i].numel()).sum();
         if total == 0 {
-            return Err(PruneError::EmptyScope {
-                scope: self.describe(),
-            });
+            return Err(PruneError::EmptyScope { scope: self.describe() });
         }
         Ok(units)
     }
@@ -233,12 +227,7 @@ impl Scope {
     /// # Errors
     /// [`PruneError::SparsityOutOfRange`]; those of [`Scope::units`];
     /// [`PruneError::ShapeMismatch`] when a mask in `previous` differs from its tensor.
-    pub fn masks(
-        &self,
-        tensors: &[TensorRef<'_>],
-        sparsity: f64,
-        previous: &MaskSet,
-    ) -> Result<MaskSet, PruneError> {
+    pub fn masks(&self, tensors: &[TensorRef<'_>], sparsity: f64, previous: &MaskSet) -> Result<MaskSet, PruneError> {
         check_sparsity(sparsity)?;
         let mut out = previous.clone();
         for unit in self.units(tensors)? {
@@ -265,10 +254,7 @@ impl Scope {
             for t in members {
                 let part = &pruned[offset..offset + t.numel()];
                 offset += t.numel();
-                out.insert(
-                    t.name(),
-                    Mask::from_pruned(t.name(), t.shape().to_vec(), part)?,
-                );
+                out.insert(t.name(), Mask::from_pruned(t.name(), t.shape().to_vec(), part)?);
             }
         }
         Ok(out)
@@ -280,12 +266,7 @@ impl Scope {
     ///
     /// # Errors
     /// Those of [`Scope::masks`] and [`MaskSet::apply`].
-    pub fn prune(
-        &self,
-        tensors: &mut [TensorMut<'_>],
-        sparsity: f64,
-        masks: &mut MaskSet,
-    ) -> Result<(), PruneError> {
+    pub fn prune(&self, tensors: &mut [TensorMut<'_>], sparsity: f64, masks: &mut MaskSet) -> Result<(), PruneError> {
         let views: Vec<TensorRef<'_>> = tensors.iter().map(TensorMut::view).collect();
         let next = self.masks(&views, sparsity, masks)?;
         next.apply(tensors)?;
@@ -321,10 +302,7 @@ mod tests {
     fn group_is_ranked_as_one_matrix() {
         // h holds the 3 largest |w|, x the 3 smallest: as one unit of 6, round(0.5 * 6) = 3
         // prunes all of x and none of h.
-        let ts = [
-            t("skip.h", vec![4.0, 5.0, 6.0]),
-            t("skip.x", vec![1.0, 2.0, 3.0]),
-        ];
+        let ts = [t("skip.h", vec![4.0, 5.0, 6.0]), t("skip.x", vec![1.0, 2.0, 3.0])];
         let v: Vec<_> = ts.iter().map(NamedTensor::view).collect();
         let scope = Scope::per_layer().with_group("skip", &["skip.h", "skip.x"]);
         let m = scope.masks(&v, 0.5, &MaskSet::new()).unwrap();
@@ -342,15 +320,11 @@ mod tests {
         let ts = [t("a.weight", vec![1.0]), t("b.weight", vec![2.0])];
         let v: Vec<_> = ts.iter().map(NamedTensor::view).collect();
         let missing = Scope::per_layer().with_group("g", &["a.weight", "nope"]);
-        assert!(
-            matches!(missing.units(&v), Err(PruneError::UnknownTensor { name }) if name == "nope")
-        );
+        assert!(matches!(missing.units(&v), Err(PruneError::UnknownTensor { name }) if name == "nope"));
         let twice = Scope::per_layer()
             .with_group("g1", &["a.weight"])
             .with_group("g2", &["a.weight"]);
-        assert!(
-            matches!(twice.units(&v), Err(PruneError::DuplicateTensor { name }) if name == "a.weight")
-        );
+        assert!(matches!(twice.units(&v), Err(PruneError::DuplicateTensor { name }) if name == "a.weight"));
         let none = Scope::per_layer().with_filter(NameFilter::StartsWith("fine.".into()));
         assert!(matches!(none.units(&v), Err(PruneError::EmptyScope { .. })));
         let dup = [t("a.weight", vec![1.0]), t("a.weight", vec![2.0])];
@@ -375,10 +349,8 @@ mod tests {
 
     #[test]
     fn filter_serde_reads_as_config() {
-        let f: NameFilter = serde_json::from_str(
-            r#"{"all_of":[{"starts_with":"coarse."},{"ends_with":"weight"}]}"#,
-        )
-        .unwrap();
+        let f: NameFilter =
+            serde_json::from_str(r#"{"all_of":[{"starts_with":"coarse."},{"ends_with":"weight"}]}"#).unwrap();
         assert!(f.matches("coarse.layers.0.weight"));
         assert!(!f.matches("fine.layers.0.weight"));
         assert!(!f.matches("coarse.layers.0.bias"));

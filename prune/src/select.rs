@@ -63,11 +63,7 @@ pub fn smallest(values: &[f32], k: usize) -> Vec<usize> {
 /// # Panics
 /// If `values` and `pruned` differ in length.
 pub fn grow_pruned(values: &[f32], pruned: &mut [bool], target: usize) {
-    assert_eq!(
-        values.len(),
-        pruned.len(),
-        "values and pruned differ in length"
-    );
+    assert_eq!(values.len(), pruned.len(), "values and pruned differ in length");
     let already = pruned.iter().filter(|&&p| p).count();
     if already >= target {
         return;

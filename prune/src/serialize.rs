@@ -112,22 +112,14 @@ pub fn load_masks(path: &Path) -> Result<MaskSet, PruneError> {
             .strip_prefix(MASK_PREFIX)
             .ok_or_else(|| bad(&stored, format!("name does not start with `{MASK_PREFIX}`")))?;
         if view.dtype() != Dtype::U8 {
-            return Err(bad(
-                &stored,
-                format!("dtype {:?}, expected U8", view.dtype()),
-            ));
+            return Err(bad(&stored, format!("dtype {:?}, expected U8", view.dtype())));
         }
         let mut keep = Vec::with_capacity(view.data().len());
         for (i, &b) in view.data().iter().enumerate() {
             match b {
                 0 => keep.push(false),
                 1 => keep.push(true),
-                v => {
-                    return Err(bad(
-                        &stored,
-                        format!("value {v} at index {i} is not 0 or 1"),
-                    ))
-                }
+                v => return Err(bad(&stored, format!("value {v} at index {i} is not 0 or 1"))),
             }
         }
         masks.insert(name, Mask::from_keep(name, view.shape().to_vec(), keep)?);
@@ -169,9 +161,7 @@ pub fn save_tensors(path: &Path, tensors: &[NamedTensor]) -> Result<(), PruneErr
     let mut views = Vec::with_capacity(tensors.len());
     for (t, data) in tensors.iter().zip(&bytes) {
         if views.iter().any(|(n, _)| *n == t.name.as_str()) {
-            return Err(PruneError::DuplicateTensor {
-                name: t.name.clone(),
-            });
+            return Err(PruneError::DuplicateTensor { name: t.name.clone() });
         }
         views.push((
             t.name.as_str(),

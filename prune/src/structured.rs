@@ -98,16 +98,11 @@ fn structure_error(layer: &str, reason: String) -> PruneError {
     }
 }
 
-fn lookup<'t, 'a>(
-    tensors: &'t [TensorRef<'a>],
-    name: &str,
-) -> Result<&'t TensorRef<'a>, PruneError> {
+fn lookup<'t, 'a>(tensors: &'t [TensorRef<'a>], name: &str) -> Result<&'t TensorRef<'a>, PruneError> {
     tensors
         .iter()
         .find(|t| t.name() == name)
-        .ok_or_else(|| PruneError::UnknownTensor {
-            name: name.to_string(),
-        })
+        .ok_or_else(|| PruneError::UnknownTensor { name: name.to_string() })
 }
 
 fn expect_shape(t: &TensorRef<'_>, shape: &[usize]) -> Result<(), PruneError> {
@@ -150,10 +145,7 @@ impl Structure {
                     if !seen.contains(src.as_str()) {
                         return Err(structure_error(
                             &layer.name,
-                            format!(
-                                "block `{}` reads `{src}`, not an earlier layer",
-                                block.tensor
-                            ),
+                            format!("block `{}` reads `{src}`, not an earlier layer", block.tensor),
                         ));
                     }
                 }
@@ -164,10 +156,7 @@ impl Structure {
                 expect_shape(lookup(tensors, bias)?, &[layer.out])?;
             }
             if !seen.insert(layer.name.as_str()) {
-                return Err(structure_error(
-                    &layer.name,
-                    "layer name repeated".to_string(),
-                ));
+                return Err(structure_error(&layer.name, "layer name repeated".to_string()));
             }
         }
         Ok(())
@@ -179,10 +168,7 @@ impl Structure {
     ///
     /// # Errors
     /// Those of [`Structure::validate`].
-    pub fn neuron_norms(
-        &self,
-        tensors: &[TensorRef<'_>],
-    ) -> Result<BTreeMap<String, Vec<f32>>, PruneError> {
+    pub fn neuron_norms(&self, tensors: &[TensorRef<'_>]) -> Result<BTreeMap<String, Vec<f32>>, PruneError> {
         self.validate(tensors)?;
         let mut norms = BTreeMap::new();
         for layer in &self.layers {
@@ -197,10 +183,7 @@ impl Structure {
                         .sum::<f64>();
                 }
             }
-            norms.insert(
-                layer.name.clone(),
-                sq.into_iter().map(|s| s.sqrt() as f32).collect(),
-            );
+            norms.insert(layer.name.clone(), sq.into_iter().map(|s| s.sqrt() as f32).collect());
         }
         Ok(norms)
     }
@@ -211,11 +194,7 @@ impl Structure {
     ///
     /// # Errors
     /// [`PruneError::SparsityOutOfRange`]; those of [`Structure::validate`].
-    pub fn select(
-        &self,
-        tensors: &[TensorRef<'_>],
-        sparsity: f64,
-    ) -> Result<NeuronMask, PruneError> {
+    pub fn select(&self, tensors: &[TensorRef<'_>], sparsity: f64) -> Result<NeuronMask, PruneError> {
         check_sparsity(sparsity)?;
         let norms = self.neuron_norms(tensors)?;
         let mut keep = BTreeMap::new();
@@ -241,10 +220,7 @@ impl Structure {
                     &l.name,
                     format!("neuron mask has {} entries, layer has {}", k.len(), l.out),
                 )),
-                None => Err(structure_error(
-                    &l.name,
-                    "no neuron mask for this layer".to_string(),
-                )),
+                None => Err(structure_error(&l.name, "no neuron mask for this layer".to_string())),
             })
             .collect()
     }
@@ -281,29 +257,16 @@ impl Structure {
     /// # Errors
     /// Those of [`Structure::validate`]; [`PruneError::InvalidStructure`] when `mask`
     /// lacks a layer or has the wrong length for one.
-    pub fn mask_set(
-        &self,
-        tensors: &[TensorRef<'_>],
-        mask: &NeuronMask,
-    ) -> Result<MaskSet, PruneError> {
+    pub fn mask_set(&self, tensors: &[TensorRef<'_>], mask: &NeuronMask) -> Result<MaskSet, PruneError> {
         self.validate(tensors)?;
         let mut set = MaskSet::new();
         for BlockKeep { tensor, rows, cols } in self.block_keeps(mask)? {
-            let keep = rows
-                .iter()
-                .flat_map(|&r| cols.iter().map(move |&c| r && c))
-                .collect();
-            set.insert(
-                tensor,
-                Mask::from_keep(tensor, vec![rows.len(), cols.len()], keep)?,
-            );
+            let keep = rows.iter().flat_map(|&r| cols.iter().map(move |&c| r && c)).collect();
+            set.insert(tensor, Mask::from_keep(tensor, vec![rows.len(), cols.len()], keep)?);
         }
         for (layer, rows) in self.layers.iter().zip(self.keeps(mask)?) {
             if let Some(bias) = &layer.bias {
-                set.insert(
-                    bias.as_str(),
-                    Mask::from_keep(bias, vec![layer.out], rows.to_vec())?,
-                );
+                set.insert(bias.as_str(), Mask::from_keep(bias, vec![layer.out], rows.to_vec())?);
             }
         }
         Ok(set)
@@ -317,11 +280,7 @@ impl Structure {
     ///
     /// # Errors
     /// As [`Structure::mask_set`].
-    pub fn compact(
-        &self,
-        tensors: &[TensorRef<'_>],
-        mask: &NeuronMask,
-    ) -> Result<Vec<NamedTensor>, PruneError> {
+    pub fn compact(&self, tensors: &[TensorRef<'_>], mask: &NeuronMask) -> Result<Vec<NamedTensor>, PruneError> {
         self.validate(tensors)?;
         let mut out = Vec::new();
         for BlockKeep { tensor, rows, cols } in self.block_keeps(mask)? {
@@ -332,22 +291,13 @@ impl Structure {
                 let row = &t.data()[r * width..(r + 1) * width];
                 data.extend(row.iter().zip(&cols).filter(|(_, &c)| c).map(|(&w, _)| w));
             }
-            let shape = vec![
-                rows.iter().filter(|&&k| k).count(),
-                cols.iter().filter(|&&k| k).count(),
-            ];
+            let shape = vec![rows.iter().filter(|&&k| k).count(), cols.iter().filter(|&&k| k).count()];
             out.push(NamedTensor::new(tensor, shape, data)?);
         }
         for (layer, rows) in self.layers.iter().zip(self.keeps(mask)?) {
             if let Some(bias) = &layer.bias {
                 let t = lookup(tensors, bias)?;
-                let data: Vec<f32> = t
-                    .data()
-                    .iter()
-                    .zip(rows)
-                    .filter(|(_, &k)| k)
-                    .map(|(&b, _)| b)
-                    .collect();
+                let data: Vec<f32> = t.data().iter().zip(rows).filter(|(_, &k)| k).map(|(&b, _)| b).collect();
                 out.push(NamedTensor::new(bias.as_str(), vec![data.len()], data)?);
             }
         }

@@ -130,11 +130,7 @@ impl NamedTensor {
     ///
     /// # Errors
     /// [`PruneError::DataLength`] when `data.len()` is not the product of `shape`.
-    pub fn new(
-        name: impl Into<String>,
-        shape: Vec<usize>,
-        data: Vec<f32>,
-    ) -> Result<Self, PruneError> {
+    pub fn new(name: impl Into<String>, shape: Vec<usize>, data: Vec<f32>) -> Result<Self, PruneError> {
         let name = name.into();
         check_len(&name, &shape, data.len())?;
         Ok(Self { name, shape, data })

@@ -36,20 +36,10 @@ fn structure() -> Structure {
         layers: vec![
             layer("l0", 4, &[("l0.weight", input("x", X))], true),
             layer("l1", 5, &[("l1.weight", l("l0"))], true),
-            layer(
-                "skip",
-                4,
-                &[("skip.h", l("l1")), ("skip.x", input("x", X))],
-                true,
-            ),
+            layer("skip", 4, &[("skip.h", l("l1")), ("skip.x", input("x", X))], true),
             layer("sigma", 1, &[("sigma.weight", l("skip"))], false),
             layer("feat", 3, &[("feat.weight", l("skip"))], true),
-            layer(
-                "rgb",
-                3,
-                &[("rgb.f", l("feat")), ("rgb.d", input("d", D))],
-                false,
-            ),
+            layer("rgb", 3, &[("rgb.f", l("feat")), ("rgb.d", input("d", D))], false),
         ],
     }
 }
@@ -59,9 +49,7 @@ fn lcg(seed: u64, n: usize) -> Vec<f32> {
     let mut s = seed;
     (0..n)
         .map(|_| {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
         })
         .collect()
@@ -133,17 +121,11 @@ fn forward(ts: &[NamedTensor], x: &[f32], d: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let lin = |w: &str, b: &str, v: &[f32]| add(matvec(get(ts, w), v), &get(ts, b).data);
     let h0 = relu(lin("l0.weight", "l0.bias", x));
     let h1 = sigmoid(lin("l1.weight", "l1.bias", &h0));
-    let s = add(
-        matvec(get(ts, "skip.h"), &h1),
-        &matvec(get(ts, "skip.x"), x),
-    );
+    let s = add(matvec(get(ts, "skip.h"), &h1), &matvec(get(ts, "skip.x"), x));
     let h2 = relu(add(s, &get(ts, "skip.bias").data));
     let sigma = lin("sigma.weight", "sigma.bias", &h2);
     let feat = lin("feat.weight", "feat.bias", &h2);
-    let c = add(
-        matvec(get(ts, "rgb.f"), &feat),
-        &matvec(get(ts, "rgb.d"), d),
-    );
+    let c = add(matvec(get(ts, "rgb.f"), &feat), &matvec(get(ts, "rgb.d"), d));
     (sigma, sigmoid(add(c, &get(ts, "rgb.bias").data)))
 }
 
@@ -163,17 +145,10 @@ fn compacted_outputs_equal_masked_outputs() {
             .apply(&mut prune::views_mut(&mut masked))
             .unwrap();
         let compact = st.compact(&views(&p), &mask).unwrap();
-        st.compacted(&mask)
-            .unwrap()
-            .validate(&views(&compact))
-            .unwrap();
+        st.compacted(&mask).unwrap().validate(&views(&compact)).unwrap();
         for (x, d) in inputs() {
             // Exact: the compacted sums skip only terms that are exactly 0 * finite.
-            assert_eq!(
-                forward(&masked, &x, &d),
-                forward(&compact, &x, &d),
-                "s = {s}"
-            );
+            assert_eq!(forward(&masked, &x, &d), forward(&compact, &x, &d), "s = {s}");
         }
     }
 }
@@ -219,11 +194,7 @@ fn removed_neurons_have_the_smallest_norms() {
             .filter(|(_, &k)| !k)
             .map(|(&v, _)| v)
             .fold(0.0, f32::max);
-        assert!(
-            removed_max <= kept_min,
-            "{}: {removed_max} > {kept_min}",
-            layer.name
-        );
+        assert!(removed_max <= kept_min, "{}: {removed_max} > {kept_min}", layer.name);
         if !layer.prunable {
             assert!(k.iter().all(|&k| k), "{} is a head", layer.name);
         }

@@ -1,0 +1,135 @@
+//! The replay at the smoke preset: end to end with snapshotted tables, resume, and merge of
+//! separately run cells.
+
+mod common;
+
+use experiments::preset::ReplayConfig;
+use experiments::record::Row;
+use experiments::replay::{load_cells, load_scenes, replay_cells, run_cells, Layout};
+use nerf::Preset;
+
+fn rows_without_time(layout: &Layout, cfg: &ReplayConfig) -> Vec<Row> {
+    let mut rows: Vec<Row> = load_cells(layout, cfg)
+        .unwrap()
+        .into_iter()
+        .flat_map(|c| c.rows)
+        .collect();
+    rows.iter_mut().for_each(|r| r.wall_s = 0.0);
+    rows
+}
+
+/// Rounds every number of a CSV table to `step` dB, so the snapshot holds on this machine
+/// across runs and across CPUs whose kernels round differently (see the note in golden/).
+fn rounded(csv: &str, step: f64) -> String {
+    csv.lines()
+        .enumerate()
+        .map(|(i, line)| {
+            if i == 0 {
+                return line.to_string();
+            }
+            let mut cells = line.split(',');
+            let first = cells.next().unwrap_or("").to_string();
+            let rest: Vec<String> = cells
+                .map(|c| {
+                    c.parse::<f64>()
+                        .map(|v| format!("{:.1}", (v / step).round() * step))
+                        .unwrap_or_else(|_| c.into())
+                })
+                .collect();
+            std::iter::once(first).chain(rest).collect::<Vec<_>>().join(",")
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn smoke_replay_end_to_end() {
+    let cfg = ReplayConfig::for_preset(Preset::Smoke);
+    let dir = tempfile::tempdir().unwrap();
+    let layout = Layout {
+        root: dir.path().to_path_buf(),
+    };
+    let scenes = load_scenes(&common::lego(), &cfg).unwrap();
+    let cells = replay_cells(&cfg, &[0], None).unwrap();
+    // dense control + 4 tables x 6 sparsities + CFP.
+    assert_eq!(cells.len(), 26);
+    run_cells(&cfg, &layout, &scenes, &cells, false).unwrap();
+    experiments::merge::merge(&cfg, &layout, &common::lego()).unwrap();
+    let read = |f: &str| std::fs::read_to_string(dir.path().join(f)).unwrap();
+    for t in ["table1", "tableA1", "tableA2", "tableA3", "tableA4"] {
+        common::golden(&format!("smoke_{t}"), &rounded(&read(&format!("{t}.csv")), 0.5));
+    }
+    // The sparsity actually reached is exact, whatever the machine.
+    let rows = rows_without_time(&layout, &cfg);
+    for r in rows.iter().filter(|r| r.table == "A3" && r.paper_step == 30_000) {
+        assert!(
+            (r.sparsity_coarse - r.target_coarse).abs() < 1e-3 && r.sparsity_fine == 0.0,
+            "{r:?}"
+        );
+    }
+    let cfp = rows.iter().filter(|r| r.table == "CFP").max_by_key(|r| r.step).unwrap();
+    assert!((cfp.sparsity_coarse - 0.9).abs() < 1e-3 && (cfp.sparsity_fine - 0.5).abs() < 1e-3);
+    // 90% of one network and 50% of the other remove 70% of all weights, not 90%.
+    assert!((cfp.removed_frac - 0.7).abs() < 0.01, "removed {}", cfp.removed_frac);
+    for f in [
+        "tidy.csv",
+        "summary.csv",
+        "config.json",
+        "manifest.json",
+        "table1_final.csv",
+        "table1_val_selected.csv",
+    ] {
+        assert!(dir.path().join(f).is_file(), "{f} missing");
+    }
+}
+
+#[test]
+fn resumed_and_separately_run_cells_equal_one_run() {
+    let cfg = ReplayConfig::for_preset(Preset::Smoke);
+    let scenes = load_scenes(&common::lego(), &cfg).unwrap();
+    let only = vec!["A2".to_string(), "CFP".to_string()];
+    let cells = replay_cells(&cfg, &[0], Some(&only)).unwrap();
+    assert_eq!(cells.len(), 7);
+
+    let whole = tempfile::tempdir().unwrap();
+    let whole = Layout {
+        root: whole.path().to_path_buf(),
+    };
+    run_cells(&cfg, &whole, &scenes, &cells, false).unwrap();
+
+    // Interrupted after three cells (a fourth left half-written), then rerun.
+    let resumed_dir = tempfile::tempdir().unwrap();
+    let resumed = Layout {
+        root: resumed_dir.path().to_path_buf(),
+    };
+    run_cells(&cfg, &resumed, &scenes, &cells[..3], false).unwrap();
+    std::fs::write(resumed.cells().join(format!("{}.json.tmp", cells[3].id)), b"{ half").unwrap();
+    let before = std::fs::metadata(resumed.cell_file(&cells[0].id))
+        .unwrap()
+        .modified()
+        .unwrap();
+    run_cells(&cfg, &resumed, &scenes, &cells, false).unwrap();
+    let after = std::fs::metadata(resumed.cell_file(&cells[0].id))
+        .unwrap()
+        .modified()
+        .unwrap();
+    assert_eq!(before, after, "a finished cell was redone");
+    assert_eq!(rows_without_time(&resumed, &cfg), rows_without_time(&whole, &cfg));
+
+    // Each cell run on its own (as `run-cell` from a job array), then merged.
+    let sep_dir = tempfile::tempdir().unwrap();
+    let sep = Layout {
+        root: sep_dir.path().to_path_buf(),
+    };
+    for c in cells.iter().rev() {
+        run_cells(&cfg, &sep, &scenes, std::slice::from_ref(c), false).unwrap();
+    }
+    assert_eq!(rows_without_time(&sep, &cfg), rows_without_time(&whole, &cfg));
+    experiments::merge::merge(&cfg, &sep, &common::lego()).unwrap();
+    experiments::merge::merge(&cfg, &whole, &common::lego()).unwrap();
+    for f in ["tableA2.csv", "table1.csv", "summary.csv"] {
+        let a = std::fs::read_to_string(sep.root.join(f)).unwrap();
+        let b = std::fs::read_to_string(whole.root.join(f)).unwrap();
+        assert_eq!(a, b, "{f} differs");
+    }
+}
