@@ -126,7 +126,7 @@ pub fn prune_cmd(
     progress: bool,
 ) -> Result<()> {
     for (name, s) in [("--coarse", coarse), ("--fine", fine)] {
-        prune::check_sparsity(s).with_context(|| format!("{name}"))?;
+        prune::check_sparsity(s).with_context(|| name.to_string())?;
     }
     let method = match method {
         "one-shot" => Method::OneShot,

@@ -150,7 +150,6 @@ impl Preset {
                 },
                 // 50x50 images: the smoke replay renders hundreds of them.
                 downscale: 2,
-                ..paper
             },
         }
     }
