@@ -120,11 +120,13 @@ mod tests {
 
     #[test]
     fn pdf_inversion_on_a_known_density() {
-        // All mass in the second of two bins [0,1], [1,2]: every draw lands in [1, 2],
-        // and u = 0.5 maps to about the bin's middle (cdf ~ (0, ~0, 1)).
+        // All mass in the second of two bins [0,1], [1,2]: cdf = (0, 1e-5/(1+2e-5), 1).
+        // Every u > 0 lands in [1, 2], u = 0.5 at about the bin's middle; u = 0 maps to
+        // bins[0] (the first bin's cdf step is below nerf-pytorch's 1e-5 floor).
         let mut out = vec![];
         sample_pdf::<ChaCha8Rng>(&[0.0, 1.0, 2.0], &[0.0, 1.0], 3, None, &mut out);
-        assert!(out.iter().all(|&t| (0.99..=2.0).contains(&t)), "{out:?}");
+        assert_eq!(out[0], 0.0, "{out:?}");
+        assert!(out[1..].iter().all(|&t| (0.99..=2.0).contains(&t)), "{out:?}");
         assert!((out[1] - 1.5).abs() < 1e-3, "{out:?}");
         // Uniform weights: the inverse CDF is the identity map on [0, 2].
         out.clear();
