@@ -46,6 +46,8 @@ pub struct CellOutput {
     pub result: CellResult,
     /// (step, test PSNR of that view, image (H, W, 3)).
     pub renders: Vec<(usize, f32, Vec<f32>)>,
+    /// The retrained model at the cell's end (None when the cell failed).
+    pub checkpoint: Option<Checkpoint>,
 }
 
 /// Runs one cell from the pretrained checkpoint `pre`.
@@ -141,6 +143,7 @@ pub fn run_cell(spec: &CellSpec, cfg: &ReplayConfig, pre: &Checkpoint, scenes: &
             rows,
         },
         renders,
+        checkpoint: Some(trainer.checkpoint()),
     }
 }
 
@@ -158,5 +161,5 @@ fn failed(
         message,
         rows,
     };
-    CellOutput { result, renders }
+    CellOutput { result, renders, checkpoint: None }
 }

@@ -252,10 +252,12 @@ pub fn run_cells(
         if !out.result.message.is_empty() {
             eprintln!("cell {}: {:?}: {}", spec.id, out.result.status, out.result.message);
         }
-        write_atomic(
-            &layout.cell_file(&spec.id),
-            serde_json::to_string_pretty(&out.result)?.as_bytes(),
-        )?;
+        if let Some(ck) = &out.checkpoint {
+            // The retrained model, for `eval`, `render` and `bench`; written before the cell's
+            // file, whose existence marks the cell finished.
+            ck.save(&dir.join("model.safetensors"))?;
+        }
+        write_atomic(&layout.cell_file(&spec.id), serde_json::to_string_pretty(&out.result)?.as_bytes())?;
         bar.inc(1);
     }
     bar.finish_and_clear();
