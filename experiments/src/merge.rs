@@ -105,7 +105,8 @@ fn figures(layout: &Layout, cells: &[CellResult]) -> Result<()> {
         let Ok(entries) = std::fs::read_dir(&dir) else {
             return Ok(());
         };
-        let mut files: Vec<std::path::PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        let mut files: Vec<std::path::PathBuf> =
+            entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "png")).collect();
         files.sort();
         let n = files.len();
         for &i in which {
