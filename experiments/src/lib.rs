@@ -5,6 +5,7 @@ pub mod cell;
 pub mod claims;
 pub mod cli;
 pub mod commands;
+pub mod infer;
 pub mod merge;
 pub mod paper;
 pub mod plots;
