@@ -36,7 +36,8 @@ pub fn pruning_event(method: Method, target: f64, cfg: &ReplayConfig, step: usiz
         Method::OneShot => (step == 0).then_some(target),
         Method::Iterative => {
             let every = cfg.scaled(1_000);
-            (step > 0 && step.is_multiple_of(every) && step / every <= 10).then(|| target * (step / every) as f64 / 10.0)
+            (step > 0 && step.is_multiple_of(every) && step / every <= 10)
+                .then(|| target * (step / every) as f64 / 10.0)
         }
     }
 }
@@ -161,5 +162,9 @@ fn failed(
         message,
         rows,
     };
-    CellOutput { result, renders, checkpoint: None }
+    CellOutput {
+        result,
+        renders,
+        checkpoint: None,
+    }
 }

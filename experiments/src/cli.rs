@@ -161,7 +161,7 @@ pub enum Command {
         out: PathBuf,
     },
     /// Measure training throughput (rays per second) at a config.
-    Bench {
+    BenchTrain {
         #[arg(long, default_value = "data/lego_100")]
         data: PathBuf,
         #[command(flatten)]
@@ -169,5 +169,21 @@ pub enum Command {
         /// Steps to time (after 3 warm-up steps).
         #[arg(long, default_value_t = 20)]
         timed: usize,
+    },
+    /// Render benchmark of the replay's models (dense, sparse and dfdx paths) and the
+    /// kernel benchmark: writes bench.csv, kernels.csv, charts and speed.md.
+    Bench {
+        /// smoke, reduced or paper: whose replay's models are timed.
+        #[arg(long, default_value = "reduced")]
+        preset: String,
+        /// The replay folder holding the models (default: results/<preset>).
+        #[arg(long)]
+        models: Option<PathBuf>,
+        /// Output folder (default: the models' folder, so `merge` adds speed.md to report.md).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Scenes to render, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "data/lego_100,data/lego_200")]
+        scenes: Vec<PathBuf>,
     },
 }

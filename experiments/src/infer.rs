@@ -36,7 +36,11 @@ impl Weight {
         if csr.density() <= max_sparse_density {
             Self::Sparse(csr)
         } else {
-            Self::Dense { out, cols, w: w.to_vec() }
+            Self::Dense {
+                out,
+                cols,
+                w: w.to_vec(),
+            }
         }
     }
     /// Multiply-adds per sample actually performed.
@@ -55,7 +59,9 @@ impl Weight {
     /// y (out, n) [+]= W x (cols, n).
     fn apply(&self, x: &[f32], n: usize, y: &mut [f32], accumulate: bool) {
         match self {
-            Self::Dense { out, cols, w } => nerf::matmul::matmul(*out, n, *cols, y, n, accumulate, w, (*cols, 1), x, (n, 1)),
+            Self::Dense { out, cols, w } => {
+                nerf::matmul::matmul(*out, n, *cols, y, n, accumulate, w, (*cols, 1), x, (n, 1))
+            }
             Self::Sparse(c) => spmm(c, x, n, y, accumulate),
         }
     }
@@ -99,15 +105,33 @@ impl Engine {
             let inputs = if i == 0 {
                 vec![(Source::X, w("pts.0.weight"))]
             } else if Some(i) == cfg.skip {
-                vec![(Source::Op(i - 1), w(&format!("pts.{i}.h.weight"))), (Source::X, w(&format!("pts.{i}.x.weight")))]
+                vec![
+                    (Source::Op(i - 1), w(&format!("pts.{i}.h.weight"))),
+                    (Source::X, w(&format!("pts.{i}.x.weight"))),
+                ]
             } else {
                 vec![(Source::Op(i - 1), w(&format!("pts.{i}.weight")))]
             };
-            ops.push(Op { out: cfg.width, inputs, bias: b(&format!("pts.{i}.bias")), act: Act::Relu });
+            ops.push(Op {
+                out: cfg.width,
+                inputs,
+                bias: b(&format!("pts.{i}.bias")),
+                act: Act::Relu,
+            });
         }
         let trunk = Source::Op(cfg.depth - 1);
-        ops.push(Op { out: 1, inputs: vec![(trunk, w("sigma.weight"))], bias: b("sigma.bias"), act: Act::Relu });
-        ops.push(Op { out: cfg.width, inputs: vec![(trunk, w("feature.weight"))], bias: b("feature.bias"), act: Act::Identity });
+        ops.push(Op {
+            out: 1,
+            inputs: vec![(trunk, w("sigma.weight"))],
+            bias: b("sigma.bias"),
+            act: Act::Relu,
+        });
+        ops.push(Op {
+            out: cfg.width,
+            inputs: vec![(trunk, w("feature.weight"))],
+            bias: b("feature.bias"),
+            act: Act::Identity,
+        });
         let feat = Source::Op(cfg.depth + 1);
         ops.push(Op {
             out: cfg.width / 2,
@@ -115,13 +139,27 @@ impl Engine {
             bias: b("view.bias"),
             act: Act::Relu,
         });
-        ops.push(Op { out: 3, inputs: vec![(Source::Op(cfg.depth + 2), w("rgb.weight"))], bias: b("rgb.bias"), act: Act::Sigmoid });
-        Self { config: cfg, sigma: cfg.depth, rgb: cfg.depth + 3, ops }
+        ops.push(Op {
+            out: 3,
+            inputs: vec![(Source::Op(cfg.depth + 2), w("rgb.weight"))],
+            bias: b("rgb.bias"),
+            act: Act::Sigmoid,
+        });
+        Self {
+            config: cfg,
+            sigma: cfg.depth,
+            rgb: cfg.depth + 3,
+            ops,
+        }
     }
 
     /// Multiply-adds per sample actually performed.
     pub fn macs_per_sample(&self) -> usize {
-        self.ops.iter().flat_map(|o| o.inputs.iter()).map(|(_, w)| w.macs()).sum()
+        self.ops
+            .iter()
+            .flat_map(|o| o.inputs.iter())
+            .map(|(_, w)| w.macs())
+            .sum()
     }
 
     /// How many weight matrices are stored sparse, of how many.
@@ -174,7 +212,10 @@ impl FieldEval for Engine {
     }
 
     fn eval(&self, x: Vec<f32>, d: Vec<f32>) -> (Vec<f32>, Vec<f32>) {
-        let (dx, dd) = (nerf::encoding::encoded_dim(self.config.pos_freqs), nerf::encoding::encoded_dim(self.config.dir_freqs));
+        let (dx, dd) = (
+            nerf::encoding::encoded_dim(self.config.pos_freqs),
+            nerf::encoding::encoded_dim(self.config.dir_freqs),
+        );
         let n = x.len() / dx;
         let blocks: Vec<(Vec<f32>, Vec<f32>)> = (0..n.div_ceil(BLOCK))
             .into_par_iter()

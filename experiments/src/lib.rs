@@ -1,6 +1,7 @@
 //! Composes `nerf` and `prune` into the paper's experiments: presets, tables, figures, CSV.
 
 pub mod alloc;
+pub mod bench;
 pub mod cell;
 pub mod claims;
 pub mod cli;
@@ -14,5 +15,6 @@ pub mod pruning;
 pub mod record;
 pub mod replay;
 pub mod report;
+pub mod speed;
 pub mod sweep;
 pub mod tables;

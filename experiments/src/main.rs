@@ -22,6 +22,27 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             };
             sweep::replay(&args, progress)
         }
+        Some(Command::Bench {
+            preset,
+            models,
+            out,
+            scenes,
+        }) => {
+            let cfg = experiments::preset::ReplayConfig::for_preset(preset.parse()?);
+            let root = models.unwrap_or_else(|| std::path::PathBuf::from("results").join(cfg.preset.name()));
+            let out = out.unwrap_or_else(|| root.clone());
+            let named: Vec<(String, std::path::PathBuf)> = scenes
+                .iter()
+                .map(|p| {
+                    (
+                        p.file_name()
+                            .map_or("scene".into(), |n| n.to_string_lossy().into_owned()),
+                        p.clone(),
+                    )
+                })
+                .collect();
+            experiments::speed::bench(&cfg, &experiments::replay::Layout { root }, &named, &out, progress)
+        }
         Some(Command::Replay { replay }) => sweep::replay(&replay, progress),
         Some(Command::Plan { replay, stability }) => sweep::plan(&replay, stability),
         Some(Command::Pretrain { replay, seed }) => sweep::pretrain_cmd(&replay, seed, progress),
@@ -54,7 +75,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             split,
             out,
         }) => commands::render(&checkpoint, &data, &split, &out, progress),
-        Some(Command::Bench { data, config, timed }) => {
+        Some(Command::BenchTrain { data, config, timed }) => {
             commands::bench_train(&data, commands::config_from(&config)?, timed)
         }
     }

@@ -57,10 +57,13 @@ pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
         )?;
     }
     figures(layout, &cells)?;
-    write_atomic(
-        &root.join("report.md"),
-        crate::report::report(cfg, &cells, &rows).as_bytes(),
-    )?;
+    let mut report = crate::report::report(cfg, &cells, &rows);
+    if let Ok(speed) = std::fs::read_to_string(root.join("speed.md")) {
+        // Written by `experiments bench` into the same folder.
+        report.push('\n');
+        report.push_str(&speed);
+    }
+    write_atomic(&root.join("report.md"), report.as_bytes())?;
     write_atomic(&root.join("config.json"), serde_json::to_string_pretty(cfg)?.as_bytes())?;
     let manifest = serde_json::json!({
         "git_revision": git_revision(),
@@ -105,8 +108,10 @@ fn figures(layout: &Layout, cells: &[CellResult]) -> Result<()> {
         let Ok(entries) = std::fs::read_dir(&dir) else {
             return Ok(());
         };
-        let mut files: Vec<std::path::PathBuf> =
-            entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "png")).collect();
+        let mut files: Vec<std::path::PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "png"))
+            .collect();
         files.sort();
         let n = files.len();
         for &i in which {

@@ -257,7 +257,10 @@ pub fn run_cells(
             // file, whose existence marks the cell finished.
             ck.save(&dir.join("model.safetensors"))?;
         }
-        write_atomic(&layout.cell_file(&spec.id), serde_json::to_string_pretty(&out.result)?.as_bytes())?;
+        write_atomic(
+            &layout.cell_file(&spec.id),
+            serde_json::to_string_pretty(&out.result)?.as_bytes(),
+        )?;
         bar.inc(1);
     }
     bar.finish_and_clear();

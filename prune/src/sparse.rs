@@ -36,7 +36,13 @@ impl Csr {
             }
             indptr.push(indices.len() as u32);
         }
-        Self { rows, cols, indptr, indices, values }
+        Self {
+            rows,
+            cols,
+            indptr,
+            indices,
+            values,
+        }
     }
 
     /// Number of stored nonzeros.
@@ -161,7 +167,15 @@ mod tests {
     fn matches_dense_product() {
         let (rows, cols, n) = (13, 29, 1500);
         // Every third weight zero.
-        let w: Vec<f32> = (0..rows * cols).map(|i| if i % 3 == 0 { 0.0 } else { ((i * 31 % 17) as f32 + 1.0) / 8.0 }).collect();
+        let w: Vec<f32> = (0..rows * cols)
+            .map(|i| {
+                if i % 3 == 0 {
+                    0.0
+                } else {
+                    ((i * 31 % 17) as f32 + 1.0) / 8.0
+                }
+            })
+            .collect();
         let x: Vec<f32> = (0..cols * n).map(|i| ((i * 7 % 23) as f32 - 11.0) / 11.0).collect();
         let csr = Csr::from_dense(rows, cols, &w);
         assert_eq!(csr.to_dense(), w);
@@ -172,7 +186,11 @@ mod tests {
         for r in 0..rows {
             for s in 0..n {
                 let want: f32 = 1.0 + (0..cols).map(|c| w[r * cols + c] * x[c * n + s]).sum::<f32>();
-                assert!((y[r * n + s] - want).abs() < 1e-4, "({r},{s}) {} vs {want}", y[r * n + s]);
+                assert!(
+                    (y[r * n + s] - want).abs() < 1e-4,
+                    "({r},{s}) {} vs {want}",
+                    y[r * n + s]
+                );
             }
         }
     }
