@@ -108,8 +108,14 @@ fn paper_preset_is_the_papers_setting_and_starts_and_checkpoints() {
     // The paper (Sec. 4.1) and nerf-pytorch: 8x256 with the skip at 4, 64 + 128 samples,
     // 4096 rays, 200k steps, lr 5e-4 decayed 10x over 250k steps, full resolution.
     assert_eq!((cfg.field.depth, cfg.field.width, cfg.field.skip), (8, 256, Some(4)));
-    assert_eq!((cfg.render.n_coarse, cfg.render.n_fine, cfg.train.rays_per_step), (64, 128, 4096));
-    assert_eq!((cfg.train.steps, cfg.train.lr_decay_steps, cfg.downscale), (200_000, 250_000, 1));
+    assert_eq!(
+        (cfg.render.n_coarse, cfg.render.n_fine, cfg.train.rays_per_step),
+        (64, 128, 4096)
+    );
+    assert_eq!(
+        (cfg.train.steps, cfg.train.lr_decay_steps, cfg.downscale),
+        (200_000, 250_000, 1)
+    );
     assert_eq!(cfg.train.lr, 5e-4);
     // One step of the 8x256 networks (on 32 rays, to stay fast), then a checkpoint round trip.
     let mut small = cfg;

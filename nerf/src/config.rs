@@ -112,7 +112,12 @@ impl Preset {
         let paper = NerfConfig::default();
         match self {
             Self::Paper => paper,
-            // A 100x100 scene on 2 cores. See the note on issue 2 for the measured trade-off.
+            // Sized for a 100x100 scene on 2 cores, measured on this workspace's machine:
+            // 4x64 fields reach 18.8 dB (test) after 1,000 steps and 20.0 dB after 2,000 at
+            // 0.29 s/step; 8x64 (the peer's default) costs 0.43 s/step and, at seed 0 with a
+            // 100-step precrop, collapsed into the all-white image; 512 rays halve the step
+            // (0.14 s) but also the rays seen. 2,000 steps keep the whole replay (26 cells,
+            // ~8,600 steps and ~150 evaluations) under an hour.
             Self::Reduced => NerfConfig {
                 field: FieldConfig::sized(4, 64),
                 render: RenderConfig {
