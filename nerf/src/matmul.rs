@@ -52,6 +52,16 @@ pub fn matmul(
     portable(m, n, k, c, c_rs, accumulate, a, a_s, b, b_s);
 }
 
+/// Threads a product may split over: one when already running inside a rayon task (the
+/// caller parallelises at a coarser grain, e.g. over blocks of samples), else the pool's.
+pub fn threads_here() -> usize {
+    if rayon::current_thread_index().is_some() {
+        1
+    } else {
+        rayon::current_num_threads().max(1)
+    }
+}
+
 /// `CFP_PORTABLE_GEMM=1` forces the `gemm` crate path (for comparing the two).
 fn force_portable() -> bool {
     static FLAG: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
@@ -72,7 +82,7 @@ pub fn portable(
     b: &[f32],
     b_s: (usize, usize),
 ) {
-    let threads = rayon::current_num_threads();
+    let threads = threads_here();
     let par = if threads > 1 && m * n * k > 1 << 16 {
         gemm::Parallelism::Rayon(threads)
     } else {
@@ -292,7 +302,7 @@ mod avx512 {
         b: &[f32],
         b_s: (usize, usize),
     ) {
-        let threads = rayon::current_num_threads().max(1);
+        let threads = threads_here();
         let work = m * n * k;
         if threads == 1 || work < 1 << 18 {
             serial(m, n, 0, k, c, c_rs, accumulate, a, a_s, b, b_s, &mut Vec::new());
@@ -366,7 +376,6 @@ mod tests {
 
     #[test]
     fn matches_naive_on_odd_shapes_and_strides() {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
         for &(m, n, k) in &[(1, 1, 1), (9, 33, 7), (70, 17, 300), (5, 64, 1000), (300, 40, 63)] {
             let a: Vec<f32> = (0..m * k).map(|i| ((i * 7919 % 101) as f32 - 50.0) / 50.0).collect();
             let b: Vec<f32> = (0..k * n).map(|i| ((i * 104_729 % 97) as f32 - 48.0) / 48.0).collect();
@@ -374,14 +383,15 @@ mod tests {
             for (a_s, b_s) in [((k, 1), (n, 1)), ((1, m), (1, k))] {
                 let want = naive(m, n, k, &a, a_s, &b, b_s);
                 let mut c = vec![1.0f32; m * n];
-                pool.install(|| matmul(m, n, k, &mut c, n, true, &a, a_s, &b, b_s));
+                // Called outside any rayon task, so the parallel splits run (on a multi-core machine).
+                matmul(m, n, k, &mut c, n, true, &a, a_s, &b, b_s);
                 for (x, y) in c.iter().zip(&want) {
                     assert!(
                         (x - 1.0 - y).abs() < 1e-3 * (1.0 + y.abs()),
                         "{m}x{n}x{k}: {x} vs 1 + {y}"
                     );
                 }
-                pool.install(|| matmul(m, n, k, &mut c, n, false, &a, a_s, &b, b_s));
+                matmul(m, n, k, &mut c, n, false, &a, a_s, &b, b_s);
                 let mut p = vec![0.0f32; m * n];
                 portable(m, n, k, &mut p, n, false, &a, a_s, &b, b_s);
                 for ((x, y), q) in c.iter().zip(&want).zip(&p) {

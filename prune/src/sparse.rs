@@ -80,6 +80,12 @@ pub fn spmm(w: &Csr, x: &[f32], n: usize, y: &mut [f32], accumulate: bool) {
     if n == 0 {
         return;
     }
+    if rayon::current_thread_index().is_some() {
+        // Already inside a parallel task: the caller splits the work.
+        // SAFETY: the whole range of y, written by this thread alone.
+        unsafe { dispatch(w, x, n, y.as_mut_ptr(), 0, n, accumulate) };
+        return;
+    }
     // Split the sample axis: every task writes its own column range of every output row.
     let tasks: Vec<usize> = (0..n).step_by(CHUNK).collect();
     let yp = SendPtr(y.as_mut_ptr());
