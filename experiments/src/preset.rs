@@ -30,9 +30,10 @@ impl ReplayConfig {
         let nerf = preset.config();
         let eval_views = match preset {
             Preset::Smoke => 2,
-            // 5 of the 10 test and 5 of the 10 val views at every checkpoint: rendering all
-            // of them would take about as long as the retraining itself on 2 cores.
-            Preset::Reduced => 5,
+            // 3 of the 10 test and 3 of the 10 val views at every checkpoint: rendering one
+            // 100x100 view of the reduced model takes ~0.6 s on 2 cores, and the replay has
+            // ~150 checkpoints; all 10 + 10 would take longer than the retraining itself.
+            Preset::Reduced => 3,
             Preset::Paper => usize::MAX,
         };
         Self {
