@@ -241,7 +241,8 @@ pub struct ModelRow {
     pub psnr_view0: f64,
 }
 
-/// Benchmarks one model on one scene through the three paths.
+/// Benchmarks one model on one scene through the engine's dense and auto paths, and
+/// through dfdx's forward when `with_dfdx` (NaN otherwise: it only needs measuring once).
 #[allow(clippy::too_many_arguments)]
 pub fn model_row(
     name: &str,
@@ -254,6 +255,7 @@ pub fn model_row(
     sparse_below: f64,
     reps: usize,
     psnr_test: f64,
+    with_dfdx: bool,
 ) -> ModelRow {
     let rc = ck.config.render;
     let c = crate::pruning::cost(&ck.model, rc.n_coarse, rc.n_fine);
@@ -261,6 +263,10 @@ pub fn model_row(
     let mut ms = Vec::new();
     let mut auto = None;
     for path in [Path::Dfdx, Path::Dense, Path::Auto] {
+        if path == Path::Dfdx && !with_dfdx {
+            ms.push(f64::NAN);
+            continue;
+        }
         let (ce, fe) = evaluators(path, ck, sparse_below);
         let (t, img) = time_render(ce.as_ref(), fe.as_ref(), ck, scene, reps);
         ms.push(t.total.median_ms);

@@ -12,11 +12,14 @@ use crate::plots::{self, Chart, Series};
 use crate::preset::ReplayConfig;
 use crate::replay::{load_cells, Layout};
 
+/// A model to time: (name, table, method, (coarse, fine) targets, checkpoint, test PSNR).
+type Entry = (String, String, String, (f64, f64), PathBuf, f64);
+
 /// Benchmark settings of a preset: (kernel samples, repetitions).
 fn settings(cfg: &ReplayConfig) -> (usize, usize) {
     match cfg.preset {
         nerf::Preset::Smoke => (4096, 3),
-        _ => (16384, 5),
+        _ => (16384, 3),
     }
 }
 
@@ -57,7 +60,7 @@ pub fn bench(
             dense_ck.display()
         );
     }
-    let mut list: Vec<(String, String, String, (f64, f64), PathBuf, f64)> = Vec::new();
+    let mut list: Vec<Entry> = Vec::new();
     let dense_psnr = std::fs::read_to_string(dense_ck.with_file_name("summary.json"))
         .ok()
         .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
@@ -99,6 +102,8 @@ pub fn bench(
     for (name, table, method, targets, path, psnr) in &list {
         let ck = Checkpoint::load(path)?;
         for (sn, scene) in &loaded {
+            // dfdx's forward is timed on the dense model only, for the comparison of paths.
+            let with_dfdx = table == "dense";
             mrows.push(model_row(
                 name,
                 table,
@@ -110,6 +115,7 @@ pub fn bench(
                 sparse_below,
                 reps,
                 *psnr,
+                with_dfdx,
             ));
             bar.inc(1);
         }
