@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use crate::cli::ConfigArgs;
 use anyhow::{bail, Context, Result};
-use nerf::{evaluate, save_png, Checkpoint, FieldConfig, NerfConfig, NoHook, Preset, Scene, Trainer};
+use nerf::{evaluate, save_png, Checkpoint, EvalResult, FieldConfig, NerfConfig, NoHook, Preset, Scene, Trainer};
 
 /// The preset named in `args` with the overrides applied.
 ///
@@ -86,24 +86,13 @@ pub fn train(data: &Path, cfg: NerfConfig, out: &Path, eval: bool, progress: boo
     Ok(())
 }
 
-/// `eval`: scores a checkpoint on a split; prints one JSON line.
-pub fn eval(checkpoint: &Path, data: &Path, split: &str, progress: bool) -> Result<()> {
-    let ck = Checkpoint::load(checkpoint)?;
-    let scene = Scene::load(data, split, ck.config.downscale)?;
-    let (res, _) = evaluate(
-        &nerf::field::device(),
-        &ck.model,
-        &ck.config.render,
-        &scene,
-        None,
-        progress,
-    );
-    println!("{}", serde_json::to_string(&res)?);
-    Ok(())
-}
-
-/// `render`: writes `out/<split>_<view>.png` for every view, with PSNR in a caption file.
-pub fn render(checkpoint: &Path, data: &Path, split: &str, out: &Path, progress: bool) -> Result<()> {
+/// Loads a checkpoint and a split of the scene it was trained at, and evaluates it.
+fn load_and_evaluate(
+    checkpoint: &Path,
+    data: &Path,
+    split: &str,
+    progress: bool,
+) -> Result<(Scene, EvalResult, Vec<Vec<f32>>)> {
     let ck = Checkpoint::load(checkpoint)?;
     let scene = Scene::load(data, split, ck.config.downscale)?;
     let (res, images) = evaluate(
@@ -114,6 +103,19 @@ pub fn render(checkpoint: &Path, data: &Path, split: &str, out: &Path, progress:
         None,
         progress,
     );
+    Ok((scene, res, images))
+}
+
+/// `eval`: scores a checkpoint on a split; prints one JSON line.
+pub fn eval(checkpoint: &Path, data: &Path, split: &str, progress: bool) -> Result<()> {
+    let (_, res, _) = load_and_evaluate(checkpoint, data, split, progress)?;
+    println!("{}", serde_json::to_string(&res)?);
+    Ok(())
+}
+
+/// `render`: writes `out/<split>_<view>.png` for every view, with PSNR in a caption file.
+pub fn render(checkpoint: &Path, data: &Path, split: &str, out: &Path, progress: bool) -> Result<()> {
+    let (scene, res, images) = load_and_evaluate(checkpoint, data, split, progress)?;
     let (w, h) = (scene.camera.width, scene.camera.height);
     let mut captions = String::new();
     for (m, img) in res.views.iter().zip(&images) {

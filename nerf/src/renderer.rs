@@ -130,20 +130,23 @@ pub fn render_eval(
     let norms = rays.dir_norms();
     let (nc, nf) = (rc.n_coarse, rc.n_coarse + rc.n_fine);
     let z = coarse_depths::<rand::rngs::ThreadRng>(n, nc, near, far, None);
-    let (x, d) = encode_samples(coarse.config(), rays, &z, nc);
-    let (sigma, rgb) = coarse.eval(x, d);
-    let mut out = Rendered {
-        coarse: vec![0.0; 3 * n],
-        fine: vec![0.0; 3 * n],
-    };
-    let mut w = vec![0.0; n * nc];
-    composite(&sigma, &rgb, &z, &norms, nc, &mut out.coarse, &mut w);
+    let (coarse_rgb, w) = shade(coarse, rays, &z, nc, &norms);
     let z2 = fine_depths::<rand::rngs::ThreadRng>(&z, &w, nc, rc.n_fine, None);
-    let (x, d) = encode_samples(fine.config(), rays, &z2, nf);
-    let (sigma, rgb) = fine.eval(x, d);
-    let mut w2 = vec![0.0; n * nf];
-    composite(&sigma, &rgb, &z2, &norms, nf, &mut out.fine, &mut w2);
-    out
+    let (fine_rgb, _) = shade(fine, rays, &z2, nf, &norms);
+    Rendered {
+        coarse: coarse_rgb,
+        fine: fine_rgb,
+    }
+}
+
+/// One field at depths `z` (n_rays, n), composited: (colours (n_rays, 3), weights (n_rays, n)).
+fn shade(field: &dyn FieldEval, rays: &Rays, z: &[f32], n: usize, norms: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let (x, d) = encode_samples(field.config(), rays, z, n);
+    let (sigma, rgb) = field.eval(x, d);
+    let mut color = vec![0.0; 3 * rays.len()];
+    let mut w = vec![0.0; rays.len() * n];
+    composite(&sigma, &rgb, z, norms, n, &mut color, &mut w);
+    (color, w)
 }
 
 /// Renders any number of rays in chunks of `rc.chunk` with the given evaluators.
