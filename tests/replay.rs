@@ -53,7 +53,7 @@ fn smoke_replay_end_to_end() {
     let cells = replay_cells(&cfg, &[0], None).unwrap();
     // dense control + 4 tables x 6 sparsities + CFP.
     assert_eq!(cells.len(), 26);
-    run_cells(&cfg, &layout, &scenes, &cells, false).unwrap();
+    run_cells(&cfg, &layout, &scenes, &cells, false, 2).unwrap();
     experiments::merge::merge(&cfg, &layout, &common::lego()).unwrap();
     let read = |f: &str| std::fs::read_to_string(dir.path().join(f)).unwrap();
     for t in ["table1", "tableA1", "tableA2", "tableA3", "tableA4"] {
@@ -95,20 +95,20 @@ fn resumed_and_separately_run_cells_equal_one_run() {
     let whole = Layout {
         root: whole.path().to_path_buf(),
     };
-    run_cells(&cfg, &whole, &scenes, &cells, false).unwrap();
+    run_cells(&cfg, &whole, &scenes, &cells, false, 2).unwrap();
 
     // Interrupted after three cells (a fourth left half-written), then rerun.
     let resumed_dir = tempfile::tempdir().unwrap();
     let resumed = Layout {
         root: resumed_dir.path().to_path_buf(),
     };
-    run_cells(&cfg, &resumed, &scenes, &cells[..3], false).unwrap();
+    run_cells(&cfg, &resumed, &scenes, &cells[..3], false, 2).unwrap();
     std::fs::write(resumed.cells().join(format!("{}.json.tmp", cells[3].id)), b"{ half").unwrap();
     let before = std::fs::metadata(resumed.cell_file(&cells[0].id))
         .unwrap()
         .modified()
         .unwrap();
-    run_cells(&cfg, &resumed, &scenes, &cells, false).unwrap();
+    run_cells(&cfg, &resumed, &scenes, &cells, false, 2).unwrap();
     let after = std::fs::metadata(resumed.cell_file(&cells[0].id))
         .unwrap()
         .modified()
@@ -122,7 +122,7 @@ fn resumed_and_separately_run_cells_equal_one_run() {
         root: sep_dir.path().to_path_buf(),
     };
     for c in cells.iter().rev() {
-        run_cells(&cfg, &sep, &scenes, std::slice::from_ref(c), false).unwrap();
+        run_cells(&cfg, &sep, &scenes, std::slice::from_ref(c), false, 2).unwrap();
     }
     assert_eq!(rows_without_time(&sep, &cfg), rows_without_time(&whole, &cfg));
     experiments::merge::merge(&cfg, &sep, &common::lego()).unwrap();

@@ -3,10 +3,10 @@
 
 use std::time::Instant;
 
-use nerf::eval::evaluate;
-use nerf::field::device;
+use nerf::eval::evaluate_with;
 use nerf::{Checkpoint, Scene, Trainer};
 
+use crate::infer::Engine;
 use crate::preset::ReplayConfig;
 use crate::pruning::{cost, prune_field, MaskHook};
 use crate::record::{CellResult, CellSpec, Method, Network, Row, Status};
@@ -42,6 +42,11 @@ pub fn pruning_event(method: Method, target: f64, cfg: &ReplayConfig, step: usiz
     }
 }
 
+/// Layers at most this dense are evaluated with the sparse kernel. At width 64 the kernel
+/// breaks even near 80% sparsity (`kernels.csv` of the recorded run), so only layers pruned
+/// to 85% and more go sparse; either way the image matches the dense forward to 1e-4.
+const EVAL_SPARSE_BELOW: f64 = 0.15;
+
 /// A cell's result and its render of the first test view at every checkpoint.
 pub struct CellOutput {
     pub result: CellResult,
@@ -55,9 +60,14 @@ pub struct CellOutput {
 ///
 /// A non-finite loss or PSNR ends the cell early with [`Status::Diverged`] and a message
 /// naming the step; it never panics the replay.
-pub fn run_cell(spec: &CellSpec, cfg: &ReplayConfig, pre: &Checkpoint, scenes: &Scenes, progress: bool) -> CellOutput {
+pub fn run_cell(
+    spec: &CellSpec,
+    cfg: &ReplayConfig,
+    pre: &Checkpoint,
+    scenes: &Scenes,
+    bars: &indicatif::MultiProgress,
+) -> CellOutput {
     let t0 = Instant::now();
-    let dev = device();
     let mut trainer = Trainer::resume(pre.clone(), &scenes.train);
     trainer.config.train.seed = spec.seed;
     let mut hook = MaskHook::default();
@@ -66,7 +76,7 @@ pub fn run_cell(spec: &CellSpec, cfg: &ReplayConfig, pre: &Checkpoint, scenes: &
         .map(|p| (cfg.scaled(p), p))
         .collect();
     let total = evals.last().map_or(0, |e| e.0);
-    let bar = nerf::progress::bar(total as u64, progress, &spec.id);
+    let bar = bars.add(nerf::progress::bar(total as u64, true, &spec.id));
     let (mut rows, mut status, mut message) = (Vec::new(), Status::Ok, String::new());
     let mut renders = Vec::new();
     let rc = cfg.nerf.render;
@@ -86,9 +96,14 @@ pub fn run_cell(spec: &CellSpec, cfg: &ReplayConfig, pre: &Checkpoint, scenes: &
             }
         }
         if let Some(&(_, paper_step)) = evals.iter().find(|e| e.0 == step) {
-            let (test, mut images) = evaluate(&dev, &trainer.model, &rc, &scenes.test, Some(cfg.eval_views), false);
+            // The inference engine renders what the training-time forward pass does (tested
+            // to 1e-4), faster.
+            let coarse = Engine::from_field(&trainer.model.coarse, EVAL_SPARSE_BELOW);
+            let fine = Engine::from_field(&trainer.model.fine, EVAL_SPARSE_BELOW);
+            let views = Some(cfg.eval_views);
+            let (test, mut images) = evaluate_with(&coarse, &fine, &rc, &scenes.test, views, false);
             renders.push((step, test.views[0].psnr, images.swap_remove(0)));
-            let (val, _) = evaluate(&dev, &trainer.model, &rc, &scenes.val, Some(cfg.eval_views), false);
+            let (val, _) = evaluate_with(&coarse, &fine, &rc, &scenes.val, views, false);
             let c = cost(&trainer.model, rc.n_coarse, rc.n_fine);
             rows.push(Row {
                 cell: spec.id.clone(),
@@ -142,6 +157,7 @@ pub fn run_cell(spec: &CellSpec, cfg: &ReplayConfig, pre: &Checkpoint, scenes: &
             status,
             message,
             rows,
+            threads: rayon::current_num_threads(),
         },
         renders,
         checkpoint: Some(trainer.checkpoint()),
@@ -161,6 +177,7 @@ fn failed(
         status: Status::Diverged,
         message,
         rows,
+        threads: rayon::current_num_threads(),
     };
     CellOutput {
         result,

@@ -65,6 +65,10 @@ pub struct ReplayArgs {
     /// Only these tables, comma-separated: dense, A1, A2, A3, A4, CFP, table1 (= A1-A4).
     #[arg(long, value_delimiter = ',')]
     pub only: Option<Vec<String>>,
+    /// Cells run at once, each on threads / jobs worker threads (default: one cell per
+    /// thread). A cell's numbers depend on its thread count, so keep it fixed across a study.
+    #[arg(long)]
+    pub jobs: Option<usize>,
 }
 
 #[derive(Subcommand, Debug)]

@@ -19,6 +19,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 out: None,
                 seeds: 1,
                 only: None,
+                jobs: None,
             };
             sweep::replay(&args, progress)
         }

@@ -106,4 +106,7 @@ pub struct CellResult {
     pub status: Status,
     pub message: String,
     pub rows: Vec<Row>,
+    /// Worker threads the cell ran on: results are deterministic for a given count.
+    #[serde(default)]
+    pub threads: usize,
 }

@@ -9,7 +9,7 @@ use nerf::eval::{evaluate, save_png};
 use nerf::field::device;
 use nerf::{write_atomic, Checkpoint, NoHook, Scene, Trainer};
 
-use crate::cell::{run_cell, Scenes};
+use crate::cell::{run_cell, CellOutput, Scenes};
 use crate::preset::{fnv, ReplayConfig};
 use crate::record::{CellResult, CellSpec, Method, Network};
 
@@ -212,12 +212,19 @@ pub fn finished(layout: &Layout, cfg: &ReplayConfig, id: &str) -> Result<Option<
 
 /// Runs every cell not yet finished, writing each atomically as it ends; an overall bar
 /// shows the ETA.
+///
+/// Pretraining (one seed at a time) gets every worker thread; then `jobs` cells run at once,
+/// each on `threads / jobs` of them (at least one). Small layers scale poorly over threads,
+/// so on two cores two single-threaded cells finish more cells per hour than one cell on
+/// both. A cell's numbers depend on its thread count (it is in each cell's file), never on
+/// which cells ran beside it or in what order.
 pub fn run_cells(
     cfg: &ReplayConfig,
     layout: &Layout,
     scenes: &Scenes,
     cells: &[CellSpec],
     progress: bool,
+    jobs: usize,
 ) -> Result<()> {
     let todo: Vec<&CellSpec> = cells
         .iter()
@@ -230,40 +237,81 @@ pub fn run_cells(
             cells.len()
         );
     }
-    let bar = nerf::progress::bar(todo.len() as u64, progress, "cells");
-    let mut pretrained: Vec<(u64, Checkpoint)> = Vec::new();
-    for spec in todo {
-        if !pretrained.iter().any(|p| p.0 == spec.seed) {
-            let ck = pretrain(cfg, layout, scenes, spec.seed, progress)?;
-            pretrained.push((spec.seed, ck));
+    let mut seeds: Vec<u64> = todo.iter().map(|c| c.seed).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    let pretrained = seeds
+        .iter()
+        .map(|&seed| Ok((seed, pretrain(cfg, layout, scenes, seed, progress)?)))
+        .collect::<Result<Vec<(u64, Checkpoint)>>>()?;
+    let jobs = jobs.max(1);
+    let per_cell = (rayon::current_num_threads() / jobs).max(1);
+    let bars = nerf::progress::multi(progress);
+    let overall = bars.add(nerf::progress::bar(todo.len() as u64, true, "cells"));
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let lane = || -> Result<()> {
+        use std::sync::atomic::Ordering::SeqCst;
+        // jobs = 1 runs on the caller's pool, where the matmuls spread over every thread.
+        let pool = (jobs > 1)
+            .then(|| rayon::ThreadPoolBuilder::new().num_threads(per_cell).build())
+            .transpose()?;
+        while !stop.load(SeqCst) {
+            let Some(&spec) = todo.get(next.fetch_add(1, SeqCst)) else {
+                break;
+            };
+            let pre = &pretrained
+                .iter()
+                .find(|p| p.0 == spec.seed)
+                .expect("pretrained above")
+                .1;
+            let run = || run_cell(spec, cfg, pre, scenes, &bars);
+            let out = match &pool {
+                Some(p) => p.install(run),
+                None => run(),
+            };
+            if let Err(e) = save_cell(layout, scenes, spec, &out) {
+                stop.store(true, SeqCst);
+                return Err(e);
+            }
+            if !out.result.message.is_empty() {
+                bars.suspend(|| eprintln!("cell {}: {:?}: {}", spec.id, out.result.status, out.result.message));
+            }
+            overall.inc(1);
         }
-        let pre = &pretrained
-            .iter()
-            .find(|p| p.0 == spec.seed)
-            .expect("pretrained above")
-            .1;
-        bar.set_message(spec.id.clone());
-        let out = run_cell(spec, cfg, pre, scenes, progress);
-        let dir = layout.renders(&spec.id);
-        let (w, h) = (scenes.test.camera.width, scenes.test.camera.height);
-        for (step, psnr, img) in &out.renders {
-            save_png(&dir.join(format!("test0_step{step:06}_psnr{psnr:.2}.png")), img, w, h)?;
-        }
-        if !out.result.message.is_empty() {
-            eprintln!("cell {}: {:?}: {}", spec.id, out.result.status, out.result.message);
-        }
-        if let Some(ck) = &out.checkpoint {
-            // The retrained model, for `eval`, `render` and `bench`; written before the cell's
-            // file, whose existence marks the cell finished.
-            ck.save(&dir.join("model.safetensors"))?;
-        }
-        write_atomic(
-            &layout.cell_file(&spec.id),
-            serde_json::to_string_pretty(&out.result)?.as_bytes(),
-        )?;
-        bar.inc(1);
+        Ok(())
+    };
+    let lanes = jobs.min(todo.len()).max(1);
+    let results: Vec<Result<()>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..lanes).map(|_| s.spawn(lane)).collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("a cell's worker panicked")))
+            })
+            .collect()
+    });
+    overall.finish_and_clear();
+    results.into_iter().collect()
+}
+
+/// Writes a cell's renders, its retrained model and, last, its file (whose existence marks
+/// the cell finished), each atomically.
+fn save_cell(layout: &Layout, scenes: &Scenes, spec: &CellSpec, out: &CellOutput) -> Result<()> {
+    let dir = layout.renders(&spec.id);
+    let (w, h) = (scenes.test.camera.width, scenes.test.camera.height);
+    for (step, psnr, img) in &out.renders {
+        save_png(&dir.join(format!("test0_step{step:06}_psnr{psnr:.2}.png")), img, w, h)?;
     }
-    bar.finish_and_clear();
+    if let Some(ck) = &out.checkpoint {
+        // The retrained model, for `eval`, `render` and `bench`.
+        ck.save(&dir.join("model.safetensors"))?;
+    }
+    write_atomic(
+        &layout.cell_file(&spec.id),
+        serde_json::to_string_pretty(&out.result)?.as_bytes(),
+    )?;
     Ok(())
 }
 

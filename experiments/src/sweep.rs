@@ -25,6 +25,11 @@ pub fn setup(args: &ReplayArgs) -> Result<(ReplayConfig, Layout)> {
     Ok((cfg, Layout { root }))
 }
 
+/// Cells at once: `--jobs`, or one per worker thread.
+fn jobs(args: &ReplayArgs) -> usize {
+    args.jobs.unwrap_or_else(rayon::current_num_threads).max(1)
+}
+
 fn seeds(args: &ReplayArgs) -> Vec<u64> {
     (0..args.seeds).collect()
 }
@@ -35,7 +40,7 @@ pub fn replay(args: &ReplayArgs, progress: bool) -> Result<()> {
     let cells = replay_cells(&cfg, &seeds(args), args.only.as_deref())?;
     let scenes = load_scenes(&args.data, &cfg)?;
     let t0 = std::time::Instant::now();
-    run_cells(&cfg, &layout, &scenes, &cells, progress)?;
+    run_cells(&cfg, &layout, &scenes, &cells, progress, jobs(args))?;
     eprintln!(
         "replay: {} cells done in {:.0} s this run",
         cells.len(),
@@ -52,7 +57,7 @@ pub fn stability(args: &ReplayArgs, progress: bool) -> Result<()> {
     }
     let cells = stability_cells(&cfg, &seeds(args));
     let scenes = load_scenes(&args.data, &cfg)?;
-    run_cells(&cfg, &layout, &scenes, &cells, progress)?;
+    run_cells(&cfg, &layout, &scenes, &cells, progress, jobs(args))?;
     crate::merge::merge(&cfg, &layout, &args.data)
 }
 
@@ -104,7 +109,7 @@ pub fn run_one(id: &str, args: &ReplayArgs, progress: bool) -> Result<()> {
         bail!("no cell '{id}' in the {} replay (see `experiments plan`)", args.preset);
     };
     let scenes = load_scenes(&args.data, &cfg)?;
-    run_cells(&cfg, &layout, &scenes, &[spec], progress)
+    run_cells(&cfg, &layout, &scenes, &[spec], progress, jobs(args))
 }
 
 /// `merge`: tables, plots and report from the cells' files.
@@ -153,7 +158,7 @@ pub fn prune_cmd(
         _ => Network::Both,
     };
     let spec = replay::cell("manual", network, method, coarse, fine, pre.config.train.seed);
-    let res = run_cell(&spec, &cfg, &pre, &scenes, progress).result;
+    let res = run_cell(&spec, &cfg, &pre, &scenes, &nerf::progress::multi(progress)).result;
     crate::tables::write_tidy(&out.join("rows.csv"), &res.rows)?;
     nerf::write_atomic(&out.join("cell.json"), serde_json::to_string_pretty(&res)?.as_bytes())?;
     let last = res.rows.last().context("the cell produced no rows")?;

@@ -10,7 +10,7 @@ use crate::dataset::Scene;
 use crate::error::{NerfError, Result};
 use crate::metrics::{psnr, ssim};
 use crate::model::{Model, RenderConfig};
-use crate::renderer::{render_rays, Rays};
+use crate::renderer::{render_rays_with, DfField, FieldEval, Rays};
 
 /// Metrics of one view (fine network's image; the coarse one's PSNR beside it).
 #[derive(Clone, Debug, Serialize)]
@@ -31,8 +31,26 @@ pub struct EvalResult {
 
 /// Renders one view. Returns the fine image, (H, W, 3).
 pub fn render_view(dev: &Cpu, model: &Model, rc: &RenderConfig, scene: &Scene, view: usize) -> (Vec<f32>, Vec<f32>) {
+    render_view_with(
+        &DfField::new(dev, &model.coarse),
+        &DfField::new(dev, &model.fine),
+        rc,
+        scene,
+        view,
+    )
+}
+
+/// Renders one view with the given evaluators of the coarse and fine fields. Returns the
+/// fine image and the coarse one, (H, W, 3) each.
+pub fn render_view_with(
+    coarse: &dyn FieldEval,
+    fine: &dyn FieldEval,
+    rc: &RenderConfig,
+    scene: &Scene,
+    view: usize,
+) -> (Vec<f32>, Vec<f32>) {
     let (o, d) = scene.camera.rays(&scene.poses[view]);
-    let r = render_rays(dev, model, rc, &Rays { origins: o, dirs: d }, scene.near, scene.far);
+    let r = render_rays_with(coarse, fine, rc, &Rays { origins: o, dirs: d }, scene.near, scene.far);
     (r.fine, r.coarse)
 }
 
@@ -46,21 +64,35 @@ pub fn evaluate(
     max_views: Option<usize>,
     progress: bool,
 ) -> (EvalResult, Vec<Vec<f32>>) {
+    let (coarse, fine) = (DfField::new(dev, &model.coarse), DfField::new(dev, &model.fine));
+    evaluate_with(&coarse, &fine, rc, scene, max_views, progress)
+}
+
+/// [`evaluate`] with the given evaluators of the coarse and fine fields (e.g. a faster
+/// inference engine than the training-time forward pass).
+pub fn evaluate_with(
+    coarse: &dyn FieldEval,
+    fine: &dyn FieldEval,
+    rc: &RenderConfig,
+    scene: &Scene,
+    max_views: Option<usize>,
+    progress: bool,
+) -> (EvalResult, Vec<Vec<f32>>) {
     let n = max_views.map_or(scene.len(), |m| m.min(scene.len()));
     let bar = crate::progress::bar(n as u64, progress, "eval");
     let (w, h) = (scene.camera.width, scene.camera.height);
     let mut views = Vec::with_capacity(n);
     let mut images = Vec::with_capacity(n);
     for v in 0..n {
-        let (fine, coarse) = render_view(dev, model, rc, scene, v);
+        let (img, img_coarse) = render_view_with(coarse, fine, rc, scene, v);
         let gt = &scene.images[v];
         views.push(ViewMetrics {
             view: v,
-            psnr: psnr(&fine, gt),
-            ssim: ssim(&fine, gt, w, h),
-            psnr_coarse: psnr(&coarse, gt),
+            psnr: psnr(&img, gt),
+            ssim: ssim(&img, gt, w, h),
+            psnr_coarse: psnr(&img_coarse, gt),
         });
-        images.push(fine);
+        images.push(img);
         bar.inc(1);
         bar.set_message(format!("psnr {:.2}", views.last().map_or(0.0, |m| m.psnr)));
     }

@@ -30,7 +30,7 @@ pub use checkpoint::{write_atomic, Checkpoint};
 pub use config::{NerfConfig, Preset, TrainConfig};
 pub use dataset::Scene;
 pub use error::{NerfError, Result};
-pub use eval::{evaluate, save_png, EvalResult, ViewMetrics};
+pub use eval::{evaluate, evaluate_with, save_png, EvalResult, ViewMetrics};
 pub use field::{Field, FieldConfig};
 pub use model::{Model, RenderConfig};
 pub use params::{Param, ParamStore};

@@ -1,6 +1,6 @@
 //! Progress bars (indicatif), hidden when not wanted or not on a terminal.
 
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 /// A bar of `len` steps showing position, rate, ETA and a message.
 pub fn bar(len: u64, visible: bool, prefix: &str) -> ProgressBar {
@@ -18,4 +18,13 @@ pub fn bar(len: u64, visible: bool, prefix: &str) -> ProgressBar {
     );
     b.set_prefix(prefix.to_string());
     b
+}
+
+/// A set of bars drawn together (one per job running at once), hidden when not wanted.
+pub fn multi(visible: bool) -> MultiProgress {
+    MultiProgress::with_draw_target(if visible {
+        ProgressDrawTarget::stderr()
+    } else {
+        ProgressDrawTarget::hidden()
+    })
 }
