@@ -164,6 +164,17 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Write an analytic scene (sphere, boxes, checker; or all, at 64 and 100 pixels) in the
+    /// Blender layout.
+    Scene {
+        /// sphere, boxes, checker, or all (each at 64 and 100 pixels, in OUT/NAME_SIZE).
+        name: String,
+        /// Image width and height in pixels.
+        #[arg(long, default_value_t = 64)]
+        size: usize,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Measure training throughput (rays per second) at a config.
     BenchTrain {
         #[arg(long, default_value = "data/lego_100")]

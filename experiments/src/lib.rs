@@ -15,6 +15,7 @@ pub mod pruning;
 pub mod record;
 pub mod replay;
 pub mod report;
+pub mod scene;
 pub mod speed;
 pub mod sweep;
 pub mod tables;

@@ -76,6 +76,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             split,
             out,
         }) => commands::render(&checkpoint, &data, &split, &out, progress),
+        Some(Command::Scene { name, size, out }) => experiments::scene::scene_cmd(&name, size, &out),
         Some(Command::BenchTrain { data, config, timed }) => {
             commands::bench_train(&data, commands::config_from(&config)?, timed)
         }

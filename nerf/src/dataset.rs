@@ -21,16 +21,56 @@ pub struct Scene {
     pub far: f32,
 }
 
-#[derive(serde::Deserialize)]
+#[derive(serde::Deserialize, serde::Serialize)]
 struct Transforms {
     camera_angle_x: f32,
     frames: Vec<Frame>,
 }
 
-#[derive(serde::Deserialize)]
+#[derive(serde::Deserialize, serde::Serialize)]
 struct Frame {
     file_path: String,
     transform_matrix: [[f32; 4]; 4],
+}
+
+/// Writes split `split` of a scene in the Blender layout: `transforms_{split}.json` and one
+/// RGBA PNG per view under `{split}/r_{i}.png`, each file atomically.
+///
+/// images: one (H, W, 4) image in [0, 1] per pose, row-major.
+///
+/// # Errors
+/// An image of the wrong length, or a file that cannot be written.
+pub fn write_split(
+    dir: &Path,
+    split: &str,
+    camera_angle_x: f32,
+    poses: &[Pose],
+    images: &[Vec<f32>],
+    (w, h): (usize, usize),
+) -> Result<()> {
+    let mut frames = Vec::with_capacity(poses.len());
+    for (i, (pose, img)) in poses.iter().zip(images).enumerate() {
+        let rel = format!("./{split}/r_{i}");
+        let path = dir.join(format!("{split}/r_{i}.png"));
+        let bytes: Vec<u8> = img.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
+        let buf = image::RgbaImage::from_raw(w as u32, h as u32, bytes).ok_or_else(|| NerfError::Image {
+            path: path.clone(),
+            msg: format!("buffer of {} values is not {w}x{h}x4", img.len()),
+        })?;
+        let mut png = Vec::new();
+        buf.write_to(&mut std::io::Cursor::new(&mut png), image::ImageOutputFormat::Png)
+            .map_err(|e| NerfError::Image {
+                path: path.clone(),
+                msg: e.to_string(),
+            })?;
+        crate::checkpoint::write_atomic(&path, &png)?;
+        frames.push(Frame {
+            file_path: rel,
+            transform_matrix: *pose,
+        });
+    }
+    let json = serde_json::to_string_pretty(&Transforms { camera_angle_x, frames }).expect("serialises");
+    crate::checkpoint::write_atomic(&dir.join(format!("transforms_{split}.json")), json.as_bytes())
 }
 
 impl Scene {

@@ -39,6 +39,8 @@ pub enum NerfError {
         found: String,
         expected: String,
     },
+    #[error("unknown scene {name:?}; known: {known}")]
+    UnknownScene { name: String, known: String },
     #[error("invalid config: {0}")]
     Config(String),
     #[error("training diverged at step {step}: loss is {loss}")]

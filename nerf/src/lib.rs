@@ -6,6 +6,7 @@
 //! other crates may edit between steps through a [`StepHook`].
 
 pub mod adam;
+pub mod analytic;
 pub mod checkpoint;
 pub mod composite;
 pub mod config;
@@ -18,6 +19,7 @@ pub mod fused;
 pub mod matmul;
 pub mod metrics;
 pub mod model;
+pub mod orbit;
 pub mod params;
 pub mod progress;
 pub mod ray;
