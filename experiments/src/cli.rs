@@ -71,6 +71,26 @@ pub struct ReplayArgs {
     pub jobs: Option<usize>,
 }
 
+/// What a capacity sweep trains and where it writes.
+#[derive(Args, Debug, Clone)]
+pub struct SweepArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// full (45 sizes) or axes (9: the reduced preset's 4x64 32+64 with one of width,
+    /// depth or samples changed).
+    #[arg(long, default_value = "axes")]
+    pub grid: String,
+    /// Test views scored per model.
+    #[arg(long, default_value_t = 5)]
+    pub eval_views: usize,
+    /// Output folder (default: results/capacity-<preset>, or results/size-<scene> for `size`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Models trained at once, each on threads / jobs threads (default: one per thread).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+}
+
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// Replay the paper's study (the default with no subcommand): pretrain, run every cell,
@@ -174,6 +194,31 @@ pub enum Command {
         size: usize,
         #[arg(long)]
         out: PathBuf,
+    },
+    /// The capacity sweep: dense models of every size on each scene, the same steps and rays
+    /// per step; writes capacity.csv, capacity_choice.csv, capacity.md and charts.
+    Capacity {
+        #[command(flatten)]
+        sweep: SweepArgs,
+        /// Scene folders, comma-separated (`experiments scene all` writes the analytic ones).
+        #[arg(long, value_delimiter = ',')]
+        scenes: Vec<PathBuf>,
+        /// Print one command per cell (for a scheduler) instead of running.
+        #[arg(long)]
+        plan: bool,
+        /// Run only this cell (as `--plan` prints them).
+        #[arg(long)]
+        cell: Option<String>,
+    },
+    /// Recommend a width, depth and sample count for a scene from a short sweep.
+    Size {
+        #[arg(long)]
+        data: PathBuf,
+        /// How far below the best PSNR the recommended model may be.
+        #[arg(long, default_value_t = 0.5)]
+        tolerance_db: f64,
+        #[command(flatten)]
+        sweep: SweepArgs,
     },
     /// Measure training throughput (rays per second) at a config.
     BenchTrain {

@@ -2,11 +2,13 @@
 
 pub mod alloc;
 pub mod bench;
+pub mod capacity;
 pub mod cell;
 pub mod claims;
 pub mod cli;
 pub mod commands;
 pub mod infer;
+pub mod lanes;
 pub mod merge;
 pub mod paper;
 pub mod plots;
@@ -16,6 +18,7 @@ pub mod record;
 pub mod replay;
 pub mod report;
 pub mod scene;
+pub mod size;
 pub mod speed;
 pub mod sweep;
 pub mod tables;

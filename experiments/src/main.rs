@@ -76,11 +76,60 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             split,
             out,
         }) => commands::render(&checkpoint, &data, &split, &out, progress),
+        Some(Command::Capacity {
+            sweep,
+            scenes,
+            plan,
+            cell,
+        }) => {
+            let out = sweep
+                .out
+                .clone()
+                .unwrap_or_else(|| format!("results/capacity-{}", sweep.config.preset).into());
+            experiments::size::capacity_cmd(&sweep_args(&sweep, scenes, out, plan, cell)?, progress)
+        }
+        Some(Command::Size {
+            data,
+            tolerance_db,
+            sweep,
+        }) => {
+            let name = data
+                .file_name()
+                .map_or("scene".into(), |n| n.to_string_lossy().into_owned());
+            let out = sweep
+                .out
+                .clone()
+                .unwrap_or_else(|| format!("results/size-{name}").into());
+            experiments::size::size_cmd(
+                &sweep_args(&sweep, vec![data], out, false, None)?,
+                tolerance_db,
+                progress,
+            )
+        }
         Some(Command::Scene { name, size, out }) => experiments::scene::scene_cmd(&name, size, &out),
         Some(Command::BenchTrain { data, config, timed }) => {
             commands::bench_train(&data, commands::config_from(&config)?, timed)
         }
     }
+}
+
+fn sweep_args(
+    s: &experiments::cli::SweepArgs,
+    scenes: Vec<std::path::PathBuf>,
+    out: std::path::PathBuf,
+    plan: bool,
+    cell: Option<String>,
+) -> anyhow::Result<experiments::size::CapacityArgs> {
+    Ok(experiments::size::CapacityArgs {
+        config: s.config.clone(),
+        scenes,
+        out,
+        grid: s.grid.parse()?,
+        eval_views: s.eval_views,
+        jobs: s.jobs.unwrap_or_else(rayon::current_num_threads),
+        plan,
+        cell,
+    })
 }
 
 fn main() {

@@ -47,14 +47,7 @@ pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
         charts.push((format!("retraining_{t}"), plots::retraining_curves(&rows, t)));
     }
     for (name, chart) in &charts {
-        write_atomic(
-            &root.join("plots").join(format!("{name}.svg")),
-            plots::to_svg(chart).as_bytes(),
-        )?;
-        write_atomic(
-            &root.join("plots").join(format!("{name}.png")),
-            &plots::to_png(chart, 960, 640)?,
-        )?;
+        plots::save(chart, &root.join("plots"), name)?;
     }
     figures(layout, &cells)?;
     let mut report = crate::report::report(cfg, &cells, &rows);

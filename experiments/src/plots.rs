@@ -18,6 +18,13 @@ pub use pareto::pareto_front;
 pub use png::to_png;
 pub use svg::{to_svg, to_svg_sized, SVG_SIZE};
 
+/// Writes `chart` as `dir/name.svg` and `dir/name.png` (960 x 640), each atomically.
+pub fn save(chart: &Chart, dir: &std::path::Path, name: &str) -> anyhow::Result<()> {
+    nerf::write_atomic(&dir.join(format!("{name}.svg")), to_svg(chart).as_bytes())?;
+    nerf::write_atomic(&dir.join(format!("{name}.png")), &to_png(chart, 960, 640)?)?;
+    Ok(())
+}
+
 /// An RGB colour.
 pub type Rgb = [u8; 3];
 

@@ -213,11 +213,9 @@ pub fn finished(layout: &Layout, cfg: &ReplayConfig, id: &str) -> Result<Option<
 /// Runs every cell not yet finished, writing each atomically as it ends; an overall bar
 /// shows the ETA.
 ///
-/// Pretraining (one seed at a time) gets every worker thread; then `jobs` cells run at once,
-/// each on `threads / jobs` of them (at least one). Small layers scale poorly over threads,
-/// so on two cores two single-threaded cells finish more cells per hour than one cell on
-/// both. A cell's numbers depend on its thread count (it is in each cell's file), never on
-/// which cells ran beside it or in what order.
+/// Pretraining (one seed at a time) gets every worker thread; then `jobs` cells run at once
+/// ([`crate::lanes::run_in_lanes`]). A cell's numbers depend on its thread count (it is in
+/// each cell's file), never on which cells ran beside it or in what order.
 pub fn run_cells(
     cfg: &ReplayConfig,
     layout: &Layout,
@@ -244,56 +242,24 @@ pub fn run_cells(
         .iter()
         .map(|&seed| Ok((seed, pretrain(cfg, layout, scenes, seed, progress)?)))
         .collect::<Result<Vec<(u64, Checkpoint)>>>()?;
-    let jobs = jobs.max(1);
-    let per_cell = (rayon::current_num_threads() / jobs).max(1);
     let bars = nerf::progress::multi(progress);
     let overall = bars.add(nerf::progress::bar(todo.len() as u64, true, "cells"));
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let stop = std::sync::atomic::AtomicBool::new(false);
-    let lane = || -> Result<()> {
-        use std::sync::atomic::Ordering::SeqCst;
-        // jobs = 1 runs on the caller's pool, where the matmuls spread over every thread.
-        let pool = (jobs > 1)
-            .then(|| rayon::ThreadPoolBuilder::new().num_threads(per_cell).build())
-            .transpose()?;
-        while !stop.load(SeqCst) {
-            let Some(&spec) = todo.get(next.fetch_add(1, SeqCst)) else {
-                break;
-            };
-            let pre = &pretrained
-                .iter()
-                .find(|p| p.0 == spec.seed)
-                .expect("pretrained above")
-                .1;
-            let run = || run_cell(spec, cfg, pre, scenes, &bars);
-            let out = match &pool {
-                Some(p) => p.install(run),
-                None => run(),
-            };
-            if let Err(e) = save_cell(layout, scenes, spec, &out) {
-                stop.store(true, SeqCst);
-                return Err(e);
-            }
-            if !out.result.message.is_empty() {
-                bars.suspend(|| eprintln!("cell {}: {:?}: {}", spec.id, out.result.status, out.result.message));
-            }
-            overall.inc(1);
+    let done = crate::lanes::run_in_lanes(&todo, jobs, |&spec| {
+        let pre = &pretrained
+            .iter()
+            .find(|p| p.0 == spec.seed)
+            .expect("pretrained above")
+            .1;
+        let out = run_cell(spec, cfg, pre, scenes, &bars);
+        save_cell(layout, scenes, spec, &out)?;
+        if !out.result.message.is_empty() {
+            bars.suspend(|| eprintln!("cell {}: {:?}: {}", spec.id, out.result.status, out.result.message));
         }
+        overall.inc(1);
         Ok(())
-    };
-    let lanes = jobs.min(todo.len()).max(1);
-    let results: Vec<Result<()>> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..lanes).map(|_| s.spawn(lane)).collect();
-        handles
-            .into_iter()
-            .map(|h| {
-                h.join()
-                    .unwrap_or_else(|_| Err(anyhow::anyhow!("a cell's worker panicked")))
-            })
-            .collect()
     });
     overall.finish_and_clear();
-    results.into_iter().collect()
+    done
 }
 
 /// Writes a cell's renders, its retrained model and, last, its file (whose existence marks

@@ -202,8 +202,7 @@ fn charts(out: &Path, rows: &[ModelRow], scene: &str) -> Result<()> {
             ),
         ),
     ] {
-        write_atomic(&out.join(format!("{name}.svg")), plots::to_svg(&chart).as_bytes())?;
-        write_atomic(&out.join(format!("{name}.png")), &plots::to_png(&chart, 960, 640)?)?;
+        plots::save(&chart, out, name)?;
     }
     Ok(())
 }

@@ -166,6 +166,11 @@ pub fn write_summaries(path: &Path, rows: &[Row]) -> Result<()> {
 
 /// Writes the tidy CSV: one line per (cell, seed, step).
 pub fn write_tidy(path: &Path, rows: &[Row]) -> Result<()> {
+    write_rows(path, rows)
+}
+
+/// Writes serialisable rows as a CSV with a header, atomically.
+pub fn write_rows<T: serde::Serialize>(path: &Path, rows: &[T]) -> Result<()> {
     let mut w = csv::Writer::from_writer(Vec::new());
     for r in rows {
         w.serialize(r)?;

@@ -1,0 +1,112 @@
+//! The capacity sweep at the smoke preset on generated scenes: a snapshot of its table, the
+//! choice it makes, and resume.
+
+mod common;
+
+use experiments::capacity::{Size, Sweep, SweepScene};
+use experiments::cli::ConfigArgs;
+
+fn smoke(steps: usize) -> ConfigArgs {
+    ConfigArgs {
+        preset: "smoke".into(),
+        steps: Some(steps),
+        width: None,
+        depth: None,
+        nc: None,
+        nf: None,
+        rays: None,
+        seed: None,
+    }
+}
+
+fn size(depth: usize, width: usize) -> Size {
+    Size {
+        width,
+        depth,
+        n_coarse: 16,
+        n_fine: 32,
+    }
+}
+
+#[test]
+fn smoke_capacity_sweep_snapshot_and_resume() {
+    let data = tempfile::tempdir().unwrap();
+    let scenes: Vec<SweepScene> = ["sphere", "checker"]
+        .iter()
+        .map(|n| {
+            let dir = data.path().join(format!("{n}_32"));
+            experiments::scene::generate(n, 32, &dir).unwrap();
+            // The smoke preset halves images: 16 x 16 pixels.
+            SweepScene::load(&dir, 2).unwrap()
+        })
+        .collect();
+    let out = tempfile::tempdir().unwrap();
+    let sweep = Sweep {
+        base: smoke(150),
+        eval_views: 2,
+        root: out.path().to_path_buf(),
+    };
+    let sizes = [size(2, 16), size(2, 32), size(4, 32)];
+    let rows = sweep.run(&scenes, &sizes, 2, false).unwrap();
+    assert_eq!(rows.len(), 6);
+    // Multiply-adds: every weight once per sample, the coarse field at 16 samples and the fine
+    // one at 16 + 32, on 16 x 16 pixels; both fields hold the same weights.
+    for r in &rows {
+        assert_eq!(r.macs_per_image % (256 * 64), 0, "{}", r.cell);
+        let weights = r.macs_per_image / (256 * 64);
+        assert!(
+            weights < r.params as u64 / 2 && 2 * weights > r.params as u64 * 9 / 10,
+            "{}",
+            r.cell
+        );
+    }
+    assert!(rows[0].params < rows[1].params && rows[1].params < rows[2].params);
+    let choices = experiments::size::write_outputs(out.path(), &rows).unwrap();
+    for c in &choices {
+        assert!(c.psnr_test >= c.best_psnr_test - c.tolerance_db - 1e-9, "{c:?}");
+    }
+    for f in [
+        "capacity.csv",
+        "capacity_choice.csv",
+        "capacity.md",
+        "plots/capacity_sphere_32.svg",
+    ] {
+        assert!(out.path().join(f).is_file(), "{f} missing");
+    }
+    // Every model learns something of every scene: above the all-white image.
+    for (r, s) in rows.iter().zip(scenes.iter().flat_map(|s| std::iter::repeat_n(s, 3))) {
+        assert_eq!(r.status, "ok");
+        assert!(
+            r.psnr_test > s.test.white_psnr() as f64,
+            "{} {:.2} dB",
+            r.cell,
+            r.psnr_test
+        );
+    }
+    let table: Vec<String> = rows
+        .iter()
+        .map(|r| {
+            format!(
+                "{} params {} macs {} psnr {:.1}",
+                r.cell,
+                r.params,
+                r.macs_per_image,
+                (r.psnr_test * 2.0).round() / 2.0
+            )
+        })
+        .collect();
+    common::golden("smoke_capacity", &table.join("\n"));
+
+    // A rerun finds every cell finished and redoes none.
+    let before = std::fs::metadata(out.path().join("cells/sphere_32-2x16-16+32.json"))
+        .unwrap()
+        .modified()
+        .unwrap();
+    let again = sweep.run(&scenes, &sizes, 2, false).unwrap();
+    let after = std::fs::metadata(out.path().join("cells/sphere_32-2x16-16+32.json"))
+        .unwrap()
+        .modified()
+        .unwrap();
+    assert_eq!(before, after);
+    assert_eq!(again, rows);
+}
