@@ -51,3 +51,44 @@ fn fast_paths_render_the_training_forward_image() {
     );
     assert_eq!(Engine::from_field(&model.fine, 0.0).sparse_layers().0, 0);
 }
+
+/// The sparse export reads back as the model it was written from, shrinks with sparsity
+/// (the dense model-only file does not), and refuses a file of another kind.
+#[test]
+fn sparse_export_round_trips_and_shrinks_with_sparsity() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = Preset::Smoke.config();
+    cfg.field = FieldConfig::sized(4, 64);
+    let mut sizes = Vec::new();
+    for s in [0.0, 0.5, 0.9, 0.95] {
+        let mut model = Model::new(cfg.field, 1).unwrap();
+        if s > 0.0 {
+            for net in ["coarse", "fine"] {
+                prune_field(model.field_mut(net).unwrap(), s, &mut MaskSet::new()).unwrap();
+            }
+        }
+        let p = dir.path().join(format!("m{s}.safetensors"));
+        let sparse = experiments::export::save_sparse(&model, &cfg, &p).unwrap();
+        let dense = experiments::export::save_dense(&model, &dir.path().join(format!("d{s}.safetensors"))).unwrap();
+        let (back_cfg, back) = experiments::export::load_sparse(&p).unwrap();
+        assert_eq!((back_cfg, &back), (cfg, &model));
+        sizes.push((sparse, dense));
+    }
+    // Dense weights: the sparse file is no larger than the dense one (plus its config).
+    assert!(sizes[0].0 < sizes[0].1 + 2048, "{sizes:?}");
+    // The dense file is the same size at every sparsity; the sparse one falls with it:
+    // at 90%, CSR with u16 indices is 6 bytes a nonzero + 4 a row against 4 a weight,
+    // about 0.1 * 6 / 4 = 15% of the weights' bytes (biases and rows add a little).
+    assert!(sizes.iter().all(|s| s.1 == sizes[0].1));
+    assert!(sizes.windows(2).all(|w| w[1].0 < w[0].0), "{sizes:?}");
+    let ratio90 = sizes[2].0 as f64 / sizes[2].1 as f64;
+    assert!(
+        ratio90 > 0.12 && ratio90 < 0.25,
+        "90% sparse file is {ratio90:.3} of dense"
+    );
+    // A file without the export's metadata (here the dense model-only file) is refused.
+    let e = experiments::export::load_sparse(&dir.path().join("d0.safetensors"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("not an exported model"), "{e}");
+}

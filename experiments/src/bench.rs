@@ -239,6 +239,12 @@ pub struct ModelRow {
     pub psnr_test: f64,
     /// PSNR of the benchmarked image against the scene's view 0.
     pub psnr_view0: f64,
+    /// The training checkpoint (weights and Adam moments), bytes on disk.
+    pub checkpoint_bytes: u64,
+    /// The model alone, dense F32 (zeros cost as much as weights).
+    pub dense_bytes: u64,
+    /// The model alone, sparse export (`experiments export`), which the timed paths loaded.
+    pub sparse_bytes: u64,
 }
 
 /// Benchmarks one model on one scene through the engine's dense and auto paths, and
@@ -307,6 +313,9 @@ pub fn model_row(
         speedup_vs_dense: f64::NAN,
         psnr_test,
         psnr_view0: nerf::metrics::psnr(&img, &scene.images[0]) as f64,
+        checkpoint_bytes: 0,
+        dense_bytes: 0,
+        sparse_bytes: 0,
     }
 }
 

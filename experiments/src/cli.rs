@@ -220,6 +220,17 @@ pub enum Command {
         #[command(flatten)]
         sweep: SweepArgs,
     },
+    /// Export a checkpoint's model without optimizer state: sparse (pruned weights take no
+    /// space; loadable by the inference engine) or --dense.
+    Export {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// Every weight as F32, zeros included (for comparison).
+        #[arg(long)]
+        dense: bool,
+    },
     /// Measure training throughput (rays per second) at a config.
     BenchTrain {
         #[arg(long, default_value = "data/lego_100")]

@@ -7,6 +7,7 @@ pub mod cell;
 pub mod claims;
 pub mod cli;
 pub mod commands;
+pub mod export;
 pub mod infer;
 pub mod lanes;
 pub mod merge;

@@ -100,7 +100,21 @@ pub fn bench(
     let bar = nerf::progress::bar((list.len() * loaded.len()) as u64, progress, "models");
     let mut mrows: Vec<ModelRow> = Vec::new();
     for (name, table, method, targets, path, psnr) in &list {
-        let ck = Checkpoint::load(path)?;
+        let mut ck = Checkpoint::load(path)?;
+        // Bytes on disk, and the model the timed paths use read back from its sparse export.
+        let exports = out.join("exports");
+        let sparse_path = exports.join(format!("{name}.sparse.safetensors"));
+        let sparse_bytes = crate::export::save_sparse(&ck.model, &ck.config, &sparse_path)?;
+        let dense_bytes = crate::export::save_dense(&ck.model, &exports.join(format!("{name}.dense.safetensors")))?;
+        let checkpoint_bytes = std::fs::metadata(path)?.len();
+        let (_, model) = crate::export::load_sparse(&sparse_path)?;
+        if model != ck.model {
+            bail!(
+                "{} does not read back as the model it was written from",
+                sparse_path.display()
+            );
+        }
+        ck.model = model;
         for (sn, scene) in &loaded {
             // dfdx's forward is timed on the dense model only, for the comparison of paths.
             let with_dfdx = table == "dense";
@@ -117,6 +131,8 @@ pub fn bench(
                 *psnr,
                 with_dfdx,
             ));
+            let r = mrows.last_mut().expect("pushed above");
+            (r.checkpoint_bytes, r.dense_bytes, r.sparse_bytes) = (checkpoint_bytes, dense_bytes, sparse_bytes);
             bar.inc(1);
         }
     }
@@ -234,6 +250,24 @@ pub fn speed_md(k: &[KernelRow], m: &[ModelRow], sparse_below: f64, width: usize
             o,
             "| {} | {} | {:.2} | {:.2e} | {:.2}x | {:.1} | {:.1} | {:.1} ({:.1}-{:.1}) | {:.1} / {:.1} / {:.1} | {:.2}x | {} |",
             r.model, r.scene, r.psnr_test, r.nonzero_macs_per_image as f64, r.bound_speedup, r.dfdx_ms, r.dense_path_ms, r.auto_ms, r.auto_min_ms, r.auto_max_ms, r.coarse_ms, r.fine_ms, r.rest_ms, r.speedup_vs_dense, r.sparse_layers
+        );
+    }
+    let _ = writeln!(o, "\n### Bytes on disk\n\nThe training checkpoint holds weights and Adam moments; the dense model alone stores zeros like any weight; the sparse export (`experiments export`) stores each matrix as CSR (u16 indices) where that is smaller. The timed paths above read their model back from the sparse export.\n\n| model | nonzero params | checkpoint bytes | dense model bytes | sparse export bytes | sparse / dense |\n|---|---|---|---|---|---|");
+    let mut seen = Vec::new();
+    for r in m.iter().filter(|r| {
+        let new = !seen.contains(&r.model);
+        seen.push(r.model.clone());
+        new
+    }) {
+        let _ = writeln!(
+            o,
+            "| {} | {} | {} | {} | {} | {:.2} |",
+            r.model,
+            r.nonzero_params,
+            r.checkpoint_bytes,
+            r.dense_bytes,
+            r.sparse_bytes,
+            r.sparse_bytes as f64 / r.dense_bytes as f64
         );
     }
     o
