@@ -52,6 +52,38 @@ fn fast_paths_render_the_training_forward_image() {
     assert_eq!(Engine::from_field(&model.fine, 0.0).sparse_layers().0, 0);
 }
 
+/// A structured-pruned field compacted to smaller dense layers renders the masked field's
+/// image, with the multiply-adds the removed neurons no longer cost.
+#[test]
+fn compacted_structured_field_renders_the_masked_image() {
+    let mut cfg = Preset::Smoke.config();
+    cfg.field = FieldConfig::sized(4, 64);
+    let scene = Scene::load(&common::lego(), "test", 2).unwrap();
+    let (o, d) = scene.camera.rays(&scene.poses[1]);
+    let rays = Rays { origins: o, dirs: d };
+    let mut model = Model::new(cfg.field, 5).unwrap();
+    for net in ["coarse", "fine"] {
+        experiments::structured::prune_neurons(model.field_mut(net).unwrap(), 0.5, &mut MaskSet::new()).unwrap();
+    }
+    let want = render_rays(&device(), &model, &cfg.render, &rays, scene.near, scene.far);
+    let (c, f) = (
+        Engine::compacted(&model.coarse, 0.0),
+        Engine::compacted(&model.fine, 0.0),
+    );
+    let got = render_rays_with(&c, &f, &cfg.render, &rays, scene.near, scene.far);
+    let diff = got
+        .fine
+        .iter()
+        .zip(&want.fine)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(diff < 1e-4, "max |diff| {diff}");
+    // Half the neurons of 64-wide layers: hidden-to-hidden matrices shrink to a quarter.
+    let dense = Engine::from_field(&model.coarse, 0.0).macs_per_sample();
+    let small = c.macs_per_sample();
+    assert!(small * 3 < dense && small * 5 > dense, "{small} of {dense} MACs");
+}
+
 /// The sparse export reads back as the model it was written from, shrinks with sparsity
 /// (the dense model-only file does not), and refuses a file of another kind.
 #[test]

@@ -51,8 +51,8 @@ fn smoke_replay_end_to_end() {
     };
     let scenes = load_scenes(&common::lego(), &cfg).unwrap();
     let cells = replay_cells(&cfg, &[0], None).unwrap();
-    // dense control + 4 tables x 6 sparsities + CFP.
-    assert_eq!(cells.len(), 26);
+    // dense control + 4 tables x 6 sparsities + CFP + 2 structured cells.
+    assert_eq!(cells.len(), 28);
     run_cells(&cfg, &layout, &scenes, &cells, false, 2).unwrap();
     experiments::merge::merge(&cfg, &layout, &common::lego()).unwrap();
     let read = |f: &str| std::fs::read_to_string(dir.path().join(f)).unwrap();
@@ -69,6 +69,12 @@ fn smoke_replay_end_to_end() {
     }
     let cfp = rows.iter().filter(|r| r.table == "CFP").max_by_key(|r| r.step).unwrap();
     assert!((cfp.sparsity_coarse - 0.9).abs() < 1e-3 && (cfp.sparsity_fine - 0.5).abs() < 1e-3);
+    // Removing a fraction s of the neurons removes between s (layers reading the unpruned
+    // encodings) and 1 - (1 - s)^2 (hidden-to-hidden layers) of the weights.
+    for r in rows.iter().filter(|r| r.table == "S") {
+        let s = r.target_coarse;
+        assert!(r.removed_frac > s && r.removed_frac < 1.0 - (1.0 - s).powi(2), "{r:?}");
+    }
     // 90% of one network and 50% of the other remove 70% of all weights, not 90%.
     assert!((cfp.removed_frac - 0.7).abs() < 0.01, "removed {}", cfp.removed_frac);
     for f in [

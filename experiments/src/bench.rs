@@ -185,7 +185,8 @@ pub enum Path {
     Dfdx,
     /// [`Engine`] with every layer dense.
     Dense,
-    /// [`Engine`] with each layer dense or sparse by the measured break-even.
+    /// [`Engine`] on the field with its dead neurons removed, each layer dense or sparse by
+    /// the measured break-even.
     Auto,
 }
 
@@ -201,9 +202,10 @@ pub fn evaluators(path: Path, ck: &Checkpoint, sparse_below: f64) -> (Box<dyn Fi
             Box::new(Engine::from_field(&ck.model.coarse, 0.0)),
             Box::new(Engine::from_field(&ck.model.fine, 0.0)),
         ),
+        // Dead neurons (structured pruning) removed, then each layer dense or sparse.
         Path::Auto => (
-            Box::new(Engine::from_field(&ck.model.coarse, sparse_below)),
-            Box::new(Engine::from_field(&ck.model.fine, sparse_below)),
+            Box::new(Engine::compacted(&ck.model.coarse, sparse_below)),
+            Box::new(Engine::compacted(&ck.model.fine, sparse_below)),
         ),
     }
 }
@@ -282,8 +284,8 @@ pub fn model_row(
     }
     let (t, img) = auto.expect("auto path timed");
     let engine = (
-        Engine::from_field(&ck.model.coarse, sparse_below),
-        Engine::from_field(&ck.model.fine, sparse_below),
+        Engine::compacted(&ck.model.coarse, sparse_below),
+        Engine::compacted(&ck.model.fine, sparse_below),
     );
     let (sc, nc) = engine.0.sparse_layers();
     let (sf, nf) = engine.1.sparse_layers();

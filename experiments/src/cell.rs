@@ -89,7 +89,12 @@ pub fn run_cell(
                     _ => (&mut trainer.model.fine, &mut hook.fine),
                 };
                 if s > 0.0 {
-                    if let Err(e) = prune_field(field, s, masks) {
+                    let pruned = if spec.table == "S" {
+                        crate::structured::prune_neurons(field, s, masks)
+                    } else {
+                        prune_field(field, s, masks)
+                    };
+                    if let Err(e) = pruned {
                         return failed(spec, cfg, rows, renders, format!("pruning at step {step}: {e}"));
                     }
                 }

@@ -62,7 +62,8 @@ pub struct ReplayArgs {
     /// Repeat every cell with seeds 0..N.
     #[arg(long, default_value_t = 1)]
     pub seeds: u64,
-    /// Only these tables, comma-separated: dense, A1, A2, A3, A4, CFP, table1 (= A1-A4).
+    /// Only these tables, comma-separated: dense, A1, A2, A3, A4, CFP, S (structured, beyond
+    /// the paper), table1 (= A1-A4).
     #[arg(long, value_delimiter = ',')]
     pub only: Option<Vec<String>>,
     /// Cells run at once, each on threads / jobs worker threads (default: one cell per

@@ -86,6 +86,9 @@ pub struct Engine {
     pub rgb: usize,
 }
 
+/// Finds a tensor by name: (shape, row-major values).
+type Lookup<'a> = dyn Fn(&str) -> (&'a [usize], &'a [f32]) + 'a;
+
 /// Samples per block: small enough that a block's activations stay in cache.
 const BLOCK: usize = 2048;
 
@@ -93,13 +96,47 @@ impl Engine {
     /// Builds the engine of a field; each weight matrix is stored sparse when its density is
     /// at most `max_sparse_density` (0 keeps everything dense).
     pub fn from_field(field: &Field, max_sparse_density: f64) -> Self {
-        let cfg = field.config;
-        let p = |name: &str| field.params.get(name).unwrap_or_else(|| panic!("field has no {name}"));
-        let w = |name: &str| {
-            let t = p(name);
-            Weight::choose(t.shape[0], t.shape[1], &t.data, max_sparse_density)
+        let get = |name: &str| -> (&[usize], &[f32]) {
+            let t = field.params.get(name).unwrap_or_else(|| panic!("field has no {name}"));
+            (&t.shape, &t.data)
         };
-        let b = |name: &str| p(name).data.clone();
+        Self::from_tensors(field.config, &get, max_sparse_density)
+    }
+
+    /// The engine of a field with its dead neurons removed (`structured::compact`): smaller
+    /// dense (or sparse) layers that compute the same field. A field without dead neurons
+    /// gives the same engine as [`Engine::from_field`].
+    pub fn compacted(field: &Field, max_sparse_density: f64) -> Self {
+        let tensors = crate::structured::compact(field).expect("a field's own structure fits it");
+        let tensors = &tensors;
+        let get = |name: &str| -> (&[usize], &[f32]) {
+            let t = tensors
+                .iter()
+                .find(|t| t.name == name)
+                .unwrap_or_else(|| panic!("no {name}"));
+            (&t.shape, &t.data)
+        };
+        Self::from_tensors(field.config, &get, max_sparse_density)
+    }
+
+    /// Builds the engine from tensors named as in `FieldConfig::layout`, of any widths that
+    /// chain (each layer's width is its bias's length).
+    fn from_tensors<'a>(
+        cfg: FieldConfig,
+        get: &Lookup<'a>,
+        max_sparse_density: f64,
+    ) -> Self {
+        let w = |name: &str| {
+            let (shape, data) = get(name);
+            Weight::choose(shape[0], shape[1], data, max_sparse_density)
+        };
+        let b = |name: &str| get(name).1.to_vec();
+        let op = |inputs: Vec<(Source, Weight)>, bias: Vec<f32>, act: Act| Op {
+            out: bias.len(),
+            inputs,
+            bias,
+            act,
+        };
         let mut ops = Vec::new();
         for i in 0..cfg.depth {
             let inputs = if i == 0 {
@@ -112,39 +149,22 @@ impl Engine {
             } else {
                 vec![(Source::Op(i - 1), w(&format!("pts.{i}.weight")))]
             };
-            ops.push(Op {
-                out: cfg.width,
-                inputs,
-                bias: b(&format!("pts.{i}.bias")),
-                act: Act::Relu,
-            });
+            ops.push(op(inputs, b(&format!("pts.{i}.bias")), Act::Relu));
         }
         let trunk = Source::Op(cfg.depth - 1);
-        ops.push(Op {
-            out: 1,
-            inputs: vec![(trunk, w("sigma.weight"))],
-            bias: b("sigma.bias"),
-            act: Act::Relu,
-        });
-        ops.push(Op {
-            out: cfg.width,
-            inputs: vec![(trunk, w("feature.weight"))],
-            bias: b("feature.bias"),
-            act: Act::Identity,
-        });
+        ops.push(op(vec![(trunk, w("sigma.weight"))], b("sigma.bias"), Act::Relu));
+        ops.push(op(vec![(trunk, w("feature.weight"))], b("feature.bias"), Act::Identity));
         let feat = Source::Op(cfg.depth + 1);
-        ops.push(Op {
-            out: cfg.width / 2,
-            inputs: vec![(feat, w("view.h.weight")), (Source::D, w("view.d.weight"))],
-            bias: b("view.bias"),
-            act: Act::Relu,
-        });
-        ops.push(Op {
-            out: 3,
-            inputs: vec![(Source::Op(cfg.depth + 2), w("rgb.weight"))],
-            bias: b("rgb.bias"),
-            act: Act::Sigmoid,
-        });
+        ops.push(op(
+            vec![(feat, w("view.h.weight")), (Source::D, w("view.d.weight"))],
+            b("view.bias"),
+            Act::Relu,
+        ));
+        ops.push(op(
+            vec![(Source::Op(cfg.depth + 2), w("rgb.weight"))],
+            b("rgb.bias"),
+            Act::Sigmoid,
+        ));
         Self {
             config: cfg,
             sigma: cfg.depth,

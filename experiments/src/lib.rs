@@ -21,5 +21,6 @@ pub mod report;
 pub mod scene;
 pub mod size;
 pub mod speed;
+pub mod structured;
 pub mod sweep;
 pub mod tables;

@@ -14,7 +14,11 @@ use crate::preset::{fnv, ReplayConfig};
 use crate::record::{CellResult, CellSpec, Method, Network};
 
 /// The tables a cell can belong to, in run order.
-pub const TABLES: [&str; 6] = ["dense", "A1", "A2", "A3", "A4", "CFP"];
+pub const TABLES: [&str; 7] = ["dense", "A1", "A2", "A3", "A4", "CFP", "S"];
+
+/// Table S (beyond the paper): structured one-shot pruning of both networks, removing these
+/// fractions of the neurons of every hidden layer (about 1 - (1 - s)^2 of the weights).
+pub const STRUCTURED_LEVELS: [f64; 2] = [0.25, 0.5];
 
 fn pct(s: f64) -> String {
     format!("{}", (s * 100.0).round() as i64)
@@ -68,6 +72,12 @@ pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) 
                 "A2" => (Network::Fine, Method::OneShot),
                 "A3" => (Network::Coarse, Method::Iterative),
                 "A4" => (Network::Fine, Method::Iterative),
+                "S" => {
+                    for &s in &STRUCTURED_LEVELS {
+                        cells.push(cell("S", Network::Both, Method::OneShot, s, s, seed));
+                    }
+                    continue;
+                }
                 "CFP" => {
                     cells.push(cell(
                         "CFP",

@@ -168,6 +168,7 @@ fn series_of(r: &ModelRow) -> &'static str {
         "dense" => "dense",
         "CFP" => "CFP",
         "A1" | "A2" => "one-shot",
+        "S" => "structured",
         _ => "iterative",
     }
 }
@@ -179,7 +180,7 @@ fn charts(out: &Path, rows: &[ModelRow], scene: &str) -> Result<()> {
         .collect();
     let mk = |x: fn(&ModelRow) -> f64, title: &str, xl: &str, log_x: bool| {
         let mut series = Vec::new();
-        for name in ["dense", "CFP", "one-shot", "iterative"] {
+        for name in ["dense", "CFP", "one-shot", "iterative", "structured"] {
             let pts: Vec<(f64, f64)> = rows
                 .iter()
                 .filter(|r| series_of(r) == name)
