@@ -99,7 +99,8 @@ fn sparse_export_round_trips_and_shrinks_with_sparsity() {
                 prune_field(model.field_mut(net).unwrap(), s, &mut MaskSet::new()).unwrap();
             }
         }
-        let p = dir.path().join(format!("m{s}.safetensors"));
+        // In a folder that does not exist yet.
+        let p = dir.path().join("exports").join(format!("m{s}.safetensors"));
         let sparse = experiments::export::save_sparse(&model, &cfg, &p).unwrap();
         let dense = experiments::export::save_dense(&model, &dir.path().join(format!("d{s}.safetensors"))).unwrap();
         let (back_cfg, back) = experiments::export::load_sparse(&p).unwrap();

@@ -45,11 +45,16 @@ fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{file}.{}.{n}.tmp", std::process::id()))
 }
 
-/// Writes `bytes` to `path` atomically: temporary file, `fsync`, rename.
+/// Writes `bytes` to `path` atomically: temporary file, `fsync`, rename. Creates the
+/// parent folder when missing.
 ///
 /// # Errors
-/// [`PruneError::Io`] naming the file that could not be written or renamed.
+/// [`PruneError::Io`] naming the folder or file that could not be created, written or
+/// renamed.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PruneError> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        fs::create_dir_all(dir).map_err(io_error(dir))?;
+    }
     let tmp = temp_path(path);
     let written = (|| {
         let mut f = fs::File::create(&tmp).map_err(io_error(&tmp))?;
