@@ -77,6 +77,8 @@ fn smoke_replay_end_to_end() {
     }
     // 90% of one network and 50% of the other remove 70% of all weights, not 90%.
     assert!((cfp.removed_frac - 0.7).abs() < 0.01, "removed {}", cfp.removed_frac);
+    let report = read("report.md");
+    assert!(report.contains("## Table S") && report.contains("| S-both-one-shot-50-50-s0 | 50% |"));
     for f in [
         "tidy.csv",
         "summary.csv",

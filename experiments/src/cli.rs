@@ -257,5 +257,8 @@ pub enum Command {
         /// Scenes to render, comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "data/lego_100,data/lego_200")]
         scenes: Vec<PathBuf>,
+        /// Timed repetitions of every kernel and render (medians and spreads are over them).
+        #[arg(long, default_value_t = 3)]
+        reps: usize,
     },
 }

@@ -121,11 +121,7 @@ impl Engine {
 
     /// Builds the engine from tensors named as in `FieldConfig::layout`, of any widths that
     /// chain (each layer's width is its bias's length).
-    fn from_tensors<'a>(
-        cfg: FieldConfig,
-        get: &Lookup<'a>,
-        max_sparse_density: f64,
-    ) -> Self {
+    fn from_tensors<'a>(cfg: FieldConfig, get: &Lookup<'a>, max_sparse_density: f64) -> Self {
         let w = |name: &str| {
             let (shape, data) = get(name);
             Weight::choose(shape[0], shape[1], data, max_sparse_density)

@@ -28,6 +28,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             models,
             out,
             scenes,
+            reps,
         }) => {
             let cfg = experiments::preset::ReplayConfig::for_preset(preset.parse()?);
             let root = models.unwrap_or_else(|| std::path::PathBuf::from("results").join(cfg.preset.name()));
@@ -42,7 +43,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     )
                 })
                 .collect();
-            experiments::speed::bench(&cfg, &experiments::replay::Layout { root }, &named, &out, progress)
+            experiments::speed::bench(
+                &cfg,
+                &experiments::replay::Layout { root },
+                &named,
+                &out,
+                reps,
+                progress,
+            )
         }
         Some(Command::Replay { replay }) => sweep::replay(&replay, progress),
         Some(Command::Plan { replay, stability }) => sweep::plan(&replay, stability),

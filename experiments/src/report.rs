@@ -142,6 +142,8 @@ pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row]) -> String 
         );
     }
 
+    o.push_str(&structured_section(rows));
+
     for p in Protocol::ALL {
         let s = Summary::from_rows(rows, p);
         let _ = writeln!(o, "## The paper's claims, protocol `{}`\n", p.name());
@@ -161,6 +163,57 @@ pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row]) -> String 
     if seeds.len() > 1 {
         o.push_str(&stability_section(rows));
     }
+    o
+}
+
+/// Table S: structured (neuron) pruning beside CFP and the dense control, seed 0, final
+/// checkpoint: what a smaller dense network keeps.
+fn structured_section(rows: &[Row]) -> String {
+    let last = |table: &str| -> Vec<&Row> {
+        let mut cells: Vec<&Row> = Vec::new();
+        for r in rows.iter().filter(|r| r.table == table && r.seed == 0) {
+            match cells.iter_mut().find(|c| c.cell == r.cell) {
+                Some(c) if c.step < r.step => *c = r,
+                Some(_) => {}
+                None => cells.push(r),
+            }
+        }
+        cells
+    };
+    let s = last("S");
+    if s.is_empty() {
+        return String::new();
+    }
+    let mut o = String::from(
+        "## Table S (beyond the paper): structured pruning, one-shot, both networks\n\n\
+         A fraction of the neurons of every hidden layer is removed by L2 norm and the networks are \
+         retrained like the one-shot cells; the result is a smaller dense network (`experiments bench` \
+         times it compacted). Final checkpoint, seed 0.\n\n\
+         | cell | neurons removed | weights removed | nonzero MACs per ray | PSNR step 0 | PSNR final |\n\
+         |---|---|---|---|---|---|\n",
+    );
+    for r in s.iter().chain(last("CFP").iter()).chain(last("dense").iter()) {
+        let step0 = rows
+            .iter()
+            .find(|x| x.cell == r.cell && x.step == 0)
+            .map_or(f64::NAN, |x| x.psnr_test);
+        let neurons = if r.table == "S" {
+            format!("{:.0}%", r.target_coarse * 100.0)
+        } else {
+            "-".into()
+        };
+        let _ = writeln!(
+            o,
+            "| {} | {} | {:.1}% | {} | {} | {} |",
+            r.cell,
+            neurons,
+            r.removed_frac * 100.0,
+            r.nonzero_macs_per_ray,
+            f(step0),
+            f(r.psnr_test)
+        );
+    }
+    o.push('\n');
     o
 }
 

@@ -15,24 +15,29 @@ use crate::replay::{load_cells, Layout};
 /// A model to time: (name, table, method, (coarse, fine) targets, checkpoint, test PSNR).
 type Entry = (String, String, String, (f64, f64), PathBuf, f64);
 
-/// Benchmark settings of a preset: (kernel samples, repetitions).
-fn settings(cfg: &ReplayConfig) -> (usize, usize) {
+/// Samples per kernel call of a preset's benchmark.
+fn kernel_samples(cfg: &ReplayConfig) -> usize {
     match cfg.preset {
-        nerf::Preset::Smoke => (4096, 3),
-        _ => (16384, 3),
+        nerf::Preset::Smoke => 4096,
+        _ => 16384,
     }
 }
 
 /// Runs the benchmark. `models`: the replay folder whose pretrained and cell models are
-/// timed; `scenes`: (name, folder) pairs rendered at the preset's downscale.
+/// timed; `scenes`: (name, folder) pairs rendered at the preset's downscale; `reps` timed
+/// repetitions of everything.
 pub fn bench(
     cfg: &ReplayConfig,
     models: &Layout,
     scenes: &[(String, PathBuf)],
     out: &Path,
+    reps: usize,
     progress: bool,
 ) -> Result<()> {
-    let (samples, reps) = settings(cfg);
+    if reps == 0 {
+        bail!("--reps must be at least 1");
+    }
+    let samples = kernel_samples(cfg);
     let width = cfg.nerf.field.width;
     let mut widths = vec![64, 256];
     if !widths.contains(&width) {
