@@ -260,5 +260,8 @@ pub enum Command {
         /// Timed repetitions of every kernel and render (medians and spreads are over them).
         #[arg(long, default_value_t = 3)]
         reps: usize,
+        /// Time the kernels only (kernels.csv and speed.md; no models needed).
+        #[arg(long)]
+        kernels_only: bool,
     },
 }

@@ -29,6 +29,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             out,
             scenes,
             reps,
+            kernels_only,
         }) => {
             let cfg = experiments::preset::ReplayConfig::for_preset(preset.parse()?);
             let root = models.unwrap_or_else(|| std::path::PathBuf::from("results").join(cfg.preset.name()));
@@ -48,7 +49,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 &experiments::replay::Layout { root },
                 &named,
                 &out,
-                reps,
+                experiments::speed::BenchOpts { reps, kernels_only },
                 progress,
             )
         }

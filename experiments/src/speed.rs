@@ -23,6 +23,15 @@ fn kernel_samples(cfg: &ReplayConfig) -> usize {
     }
 }
 
+/// How much a benchmark measures.
+#[derive(Clone, Copy, Debug)]
+pub struct BenchOpts {
+    /// Timed repetitions of every kernel and render.
+    pub reps: usize,
+    /// Time the kernels only (no models needed).
+    pub kernels_only: bool,
+}
+
 /// Runs the benchmark. `models`: the replay folder whose pretrained and cell models are
 /// timed; `scenes`: (name, folder) pairs rendered at the preset's downscale; `reps` timed
 /// repetitions of everything.
@@ -31,9 +40,10 @@ pub fn bench(
     models: &Layout,
     scenes: &[(String, PathBuf)],
     out: &Path,
-    reps: usize,
+    opts: BenchOpts,
     progress: bool,
 ) -> Result<()> {
+    let reps = opts.reps;
     if reps == 0 {
         bail!("--reps must be at least 1");
     }
@@ -56,6 +66,12 @@ pub fn bench(
     let own: Vec<KernelRow> = krows.iter().filter(|r| r.width == width).cloned().collect();
     let sparse_below = break_even_density(&own);
     write_csv(&out.join("kernels.csv"), &krows)?;
+    if opts.kernels_only {
+        let md = speed_md(&krows, &[], sparse_below, width);
+        write_atomic(&out.join("speed.md"), md.as_bytes())?;
+        print!("{md}");
+        return Ok(());
+    }
 
     // The models: the pretrained dense model (seed 0) and every finished cell of seed 0.
     let dense_ck = models.pretrain_dir(cfg, 0).join("checkpoint.safetensors");
