@@ -3,8 +3,9 @@
 
 mod common;
 
-use experiments::capacity::{Size, Sweep, SweepScene};
+use experiments::capacity::{Job, Pruned, Size, Sweep, SweepScene};
 use experiments::cli::ConfigArgs;
+use experiments::record::Method;
 
 fn smoke(steps: usize) -> ConfigArgs {
     ConfigArgs {
@@ -28,6 +29,10 @@ fn size(depth: usize, width: usize) -> Size {
     }
 }
 
+fn dense(depth: usize, width: usize) -> Job {
+    Job::Dense(size(depth, width))
+}
+
 #[test]
 fn smoke_capacity_sweep_snapshot_and_resume() {
     let data = tempfile::tempdir().unwrap();
@@ -46,9 +51,25 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
         eval_views: 2,
         root: out.path().to_path_buf(),
     };
-    let sizes = [size(2, 16), size(2, 32), size(4, 32)];
-    let rows = sweep.run(&scenes, &sizes, 2, false).unwrap();
-    assert_eq!(rows.len(), 6);
+    // Three dense sizes, and the widest pruned one-shot to 75% (a large-sparse model).
+    let pruned = Job::Pruned(Pruned {
+        from: size(4, 32),
+        method: Method::OneShot,
+        sparsity: 0.75,
+    });
+    let work = [dense(2, 16), dense(2, 32), dense(4, 32), pruned];
+    let rows = sweep.run(&scenes, &work, 2, false).unwrap();
+    assert_eq!(rows.len(), 8);
+    let (dense_rows, pruned_rows): (Vec<_>, Vec<_>) = rows.iter().cloned().partition(|r| r.kind == "dense");
+    for p in &pruned_rows {
+        assert_eq!(p.from, format!("{}-4x32-16+32", p.scene));
+        let from = dense_rows.iter().find(|d| d.cell == p.from).unwrap();
+        assert_eq!(p.params, from.params);
+        // 75% of every weight matrix is zero; biases are kept.
+        let removed = 1.0 - p.nonzero_macs_per_image as f64 / p.macs_per_image as f64;
+        assert!((removed - 0.75).abs() < 0.01, "{removed}");
+    }
+    let rows = dense_rows;
     // Multiply-adds: every weight once per sample, the coarse field at 16 samples and the fine
     // one at 16 + 32, on 16 x 16 pixels; both fields hold the same weights.
     for r in &rows {
@@ -61,15 +82,20 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
         );
     }
     assert!(rows[0].params < rows[1].params && rows[1].params < rows[2].params);
-    let choices = experiments::size::write_outputs(out.path(), &rows).unwrap();
+    let all = sweep.rows(scenes.iter().map(|s| s.name.as_str()), &work).unwrap();
+    let choices = experiments::size::write_outputs(out.path(), &all).unwrap();
     for c in &choices {
         assert!(c.psnr_test >= c.best_psnr_test - c.tolerance_db - 1e-9, "{c:?}");
     }
+    let md = std::fs::read_to_string(out.path().join("capacity.md")).unwrap();
+    assert!(md.contains("## Small dense against large sparse") && md.contains("sphere_32-4x32-16+32-one-shot-75"));
     for f in [
         "capacity.csv",
         "capacity_choice.csv",
         "capacity.md",
         "plots/capacity_sphere_32.svg",
+        "plots/large_vs_small_checker_32.svg",
+        "plots/large_vs_small_ms_checker_32.png",
     ] {
         assert!(out.path().join(f).is_file(), "{f} missing");
     }
@@ -77,7 +103,7 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
     for (r, s) in rows.iter().zip(scenes.iter().flat_map(|s| std::iter::repeat_n(s, 3))) {
         assert_eq!(r.status, "ok");
         assert!(
-            r.psnr_test > s.test.white_psnr() as f64,
+            r.psnr_test > s.scenes.test.white_psnr() as f64,
             "{} {:.2} dB",
             r.cell,
             r.psnr_test
@@ -102,7 +128,12 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
         .unwrap()
         .modified()
         .unwrap();
-    let again = sweep.run(&scenes, &sizes, 2, false).unwrap();
+    let again: Vec<_> = sweep
+        .run(&scenes, &work, 2, false)
+        .unwrap()
+        .into_iter()
+        .filter(|r| r.kind == "dense")
+        .collect();
     let after = std::fs::metadata(out.path().join("cells/sphere_32-2x16-16+32.json"))
         .unwrap()
         .modified()

@@ -11,9 +11,11 @@ use nerf::metrics::{psnr, ssim};
 use nerf::{write_atomic, NerfConfig, NoHook, Scene, Trainer};
 use serde::{Deserialize, Serialize};
 
+use crate::cell::{run_cell, Scenes};
 use crate::cli::ConfigArgs;
 use crate::infer::Engine;
-use crate::preset::fnv;
+use crate::preset::{fnv, ReplayConfig, PAPER_PRETRAIN_STEPS};
+use crate::record::{Method, Network};
 
 /// Widths, depths and (coarse, fine) samples of the sweep.
 pub const WIDTHS: [usize; 5] = [16, 32, 64, 128, 256];
@@ -97,15 +99,26 @@ pub struct CapacityRow {
     pub seed: u64,
     pub steps: usize,
     pub rays_per_step: usize,
-    /// Parameters of both fields (all nonzero: the sweep's models are dense).
+    /// `dense`, or how a large model was pruned: `one-shot` or `iterative`.
+    pub kind: String,
+    /// The dense cell a pruned model was pruned from (empty for dense models).
+    pub from: String,
+    /// Target fraction of weights pruned per layer (0 for dense models).
+    pub target_sparsity: f64,
+    /// Parameters of both fields.
     pub params: usize,
+    /// Of which nonzero.
+    pub nonzero_params: usize,
     /// Multiply-adds per image: coarse field at the coarse samples, fine at both.
     pub macs_per_image: u64,
+    /// Of which with a nonzero weight.
+    pub nonzero_macs_per_image: u64,
     /// NaN when training failed (see `status`).
     pub psnr_test: f64,
     pub ssim_test: f64,
     pub train_s: f64,
-    /// Median over the scored test views of one view's render (inference engine).
+    /// Median over the scored test views of one view's render (inference engine; pruned
+    /// models compacted and with layers at most 30% dense sparse).
     pub render_ms: f64,
     pub threads: usize,
     /// `ok`, or why training stopped (collapse to white, divergence).
@@ -132,24 +145,92 @@ pub struct Sweep {
 /// A scene of the sweep, loaded once for all its cells.
 pub struct SweepScene {
     pub name: String,
-    pub train: Scene,
-    pub test: Scene,
+    pub scenes: Scenes,
 }
 
 impl SweepScene {
-    /// Loads `dir`'s train and test splits at the preset's downscale; the scene is named by
-    /// its folder.
+    /// Loads `dir`'s splits at the preset's downscale; the scene is named by its folder.
     pub fn load(dir: &Path, downscale: usize) -> Result<Self> {
         let name = dir
             .file_name()
             .map_or_else(|| "scene".into(), |n| n.to_string_lossy().into_owned());
+        let load = |split: &str| Scene::load(dir, split, downscale);
         Ok(Self {
             name,
-            train: Scene::load(dir, "train", downscale)?,
-            test: Scene::load(dir, "test", downscale)?,
+            scenes: Scenes {
+                train: load("train")?,
+                val: load("val")?,
+                test: load("test")?,
+            },
         })
     }
 }
+
+/// A large-sparse model of the sweep: a trained dense size magnitude-pruned (per layer, as
+/// the paper, both networks) to `sparsity` and retrained on the paper's schedule scaled to
+/// the sweep's steps (one-shot: a tenth of them; iterative: 15%, the first third pruning).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pruned {
+    pub from: Size,
+    pub method: Method,
+    pub sparsity: f64,
+}
+
+impl Pruned {
+    /// `4x256-32+64-one-shot-90`.
+    pub fn id(&self) -> String {
+        format!("{}-{}-{:.0}", self.from.id(), self.method.name(), self.sparsity * 100.0)
+    }
+}
+
+/// The large-sparse models: every size of `sizes` at width 128 or 256 with the base depth
+/// and samples, pruned one-shot and iteratively to 50, 75, 90 and 95%.
+pub fn pruned_grid(sizes: &[Size]) -> Vec<Pruned> {
+    let mut out = Vec::new();
+    for from in sizes
+        .iter()
+        .filter(|s| [128, 256].contains(&s.width) && s.depth == BASE.depth && s.n_coarse == BASE.n_coarse)
+    {
+        for method in [Method::OneShot, Method::Iterative] {
+            for sparsity in [0.5, 0.75, 0.9, 0.95] {
+                out.push(Pruned {
+                    from: *from,
+                    method,
+                    sparsity,
+                });
+            }
+        }
+    }
+    out
+}
+
+/// One unit of work of a sweep: a dense size, or a large model pruned.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Job {
+    Dense(Size),
+    Pruned(Pruned),
+}
+
+impl Job {
+    fn id(&self) -> String {
+        match self {
+            Job::Dense(s) => s.id(),
+            Job::Pruned(p) => p.id(),
+        }
+    }
+    /// A rough cost, to run the biggest first so that small ones fill the lanes at the end.
+    fn cost(&self) -> usize {
+        let size = |s: &Size| s.width * s.width * s.depth * (2 * s.n_coarse + s.n_fine);
+        match self {
+            Job::Dense(s) => size(s) * 10,
+            Job::Pruned(p) => size(&p.from),
+        }
+    }
+}
+
+/// Layers at most this dense render through the sparse kernel (break-even of 64-wide layers
+/// measured near 70-80% sparsity, lower for wider ones).
+const RENDER_SPARSE_BELOW: f64 = 0.3;
 
 impl Sweep {
     /// The full config of a size.
@@ -163,66 +244,58 @@ impl Sweep {
         })
     }
 
-    /// The cell id of a size on a scene.
-    pub fn cell_id(scene: &str, size: &Size) -> String {
-        format!("{scene}-{}", size.id())
+    /// The cell id of a job on a scene.
+    pub fn cell_id(scene: &str, job: &Job) -> String {
+        format!("{scene}-{}", job.id())
     }
 
     fn cell_file(&self, id: &str) -> PathBuf {
         self.root.join("cells").join(format!("{id}.json"))
     }
 
-    fn hash(&self, cfg: &NerfConfig, scene: &str) -> String {
-        fnv(&format!(
-            "{}|{scene}|{}",
-            serde_json::to_string(cfg).expect("serialises"),
-            self.eval_views
-        ))
+    fn model_file(&self, id: &str) -> PathBuf {
+        self.root.join("models").join(format!("{id}.safetensors"))
     }
 
-    /// The cell's row if it finished under this config.
-    pub fn finished(&self, scene: &str, size: &Size) -> Result<Option<CapacityRow>> {
-        let p = self.cell_file(&Self::cell_id(scene, size));
+    fn hash(&self, job: &Job, scene: &str) -> Result<String> {
+        let size = match job {
+            Job::Dense(s) => s,
+            Job::Pruned(p) => &p.from,
+        };
+        Ok(fnv(&format!(
+            "{}|{scene}|{}|{}",
+            serde_json::to_string(&self.config(size)?).expect("serialises"),
+            self.eval_views,
+            job.id()
+        )))
+    }
+
+    /// The job's row if it finished under this config.
+    pub fn finished(&self, scene: &str, job: &Job) -> Result<Option<CapacityRow>> {
+        let p = self.cell_file(&Self::cell_id(scene, job));
         if !p.is_file() {
             return Ok(None);
         }
         let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
         let f: CellFile =
             serde_json::from_str(&text).with_context(|| format!("malformed cell file {}", p.display()))?;
-        Ok((f.config_hash == self.hash(&self.config(size)?, scene)).then_some(f.row))
+        Ok((f.config_hash == self.hash(job, scene)?).then_some(f.row))
     }
 
-    /// Trains, scores and times one size on one scene, and writes its cell file.
-    pub fn run_cell(&self, scene: &SweepScene, size: &Size, bars: &indicatif::MultiProgress) -> Result<CapacityRow> {
-        let cfg = self.config(size)?;
-        let id = Self::cell_id(&scene.name, size);
-        let mut trainer = Trainer::new(cfg, &scene.train)?;
-        let bar = bars.add(nerf::progress::bar(cfg.train.steps as u64, true, &id));
-        let t0 = Instant::now();
-        let mut status = "ok".to_string();
-        for _ in 0..cfg.train.steps {
-            if let Err(e) = trainer.step(&mut NoHook) {
-                status = e.to_string();
-                break;
-            }
-            bar.inc(1);
-        }
-        bar.finish_and_clear();
-        let train_s = t0.elapsed().as_secs_f64();
+    /// Scores a model on the first test views: (mean PSNR, mean SSIM, median render ms).
+    fn score(&self, model: &nerf::Model, rc: &nerf::RenderConfig, test: &Scene) -> (f64, f64, f64) {
         let (coarse, fine) = (
-            Engine::from_field(&trainer.model.coarse, 0.0),
-            Engine::from_field(&trainer.model.fine, 0.0),
+            Engine::compacted(&model.coarse, RENDER_SPARSE_BELOW),
+            Engine::compacted(&model.fine, RENDER_SPARSE_BELOW),
         );
-        let (w, h) = (scene.test.camera.width, scene.test.camera.height);
+        let (w, h) = (test.camera.width, test.camera.height);
         let (mut psnrs, mut ssims, mut ms) = (Vec::new(), Vec::new(), Vec::new());
-        if status == "ok" {
-            for v in 0..self.eval_views.min(scene.test.len()) {
-                let t = Instant::now();
-                let (img, _) = render_view_with(&coarse, &fine, &cfg.render, &scene.test, v);
-                ms.push(t.elapsed().as_secs_f64() * 1e3);
-                psnrs.push(psnr(&img, &scene.test.images[v]) as f64);
-                ssims.push(ssim(&img, &scene.test.images[v], w, h) as f64);
-            }
+        for v in 0..self.eval_views.min(test.len()) {
+            let t = Instant::now();
+            let (img, _) = render_view_with(&coarse, &fine, rc, test, v);
+            ms.push(t.elapsed().as_secs_f64() * 1e3);
+            psnrs.push(psnr(&img, &test.images[v]) as f64);
+            ssims.push(ssim(&img, &test.images[v], w, h) as f64);
         }
         let mean = |v: &[f64]| {
             if v.is_empty() {
@@ -232,74 +305,154 @@ impl Sweep {
             }
         };
         ms.sort_by(f64::total_cmp);
-        let c = crate::pruning::cost(&trainer.model, size.n_coarse, size.n_fine);
+        (
+            mean(&psnrs),
+            mean(&ssims),
+            ms.get(ms.len() / 2).copied().unwrap_or(f64::NAN),
+        )
+    }
+
+    /// Runs one job on one scene and writes its cell file (and, for a dense size, its model,
+    /// which the pruned jobs start from).
+    ///
+    /// # Errors
+    /// A pruned job whose dense model has not been trained, or a file that cannot be written.
+    pub fn run_job(&self, scene: &SweepScene, job: &Job, bars: &indicatif::MultiProgress) -> Result<CapacityRow> {
+        let id = Self::cell_id(&scene.name, job);
+        let t0 = Instant::now();
+        let (model, cfg, status, kind, from, target) = match job {
+            Job::Dense(size) => {
+                let cfg = self.config(size)?;
+                let mut trainer = Trainer::new(cfg, &scene.scenes.train)?;
+                let bar = bars.add(nerf::progress::bar(cfg.train.steps as u64, true, &id));
+                let mut status = "ok".to_string();
+                for _ in 0..cfg.train.steps {
+                    if let Err(e) = trainer.step(&mut NoHook) {
+                        status = e.to_string();
+                        break;
+                    }
+                    bar.inc(1);
+                }
+                bar.finish_and_clear();
+                trainer.checkpoint().save(&self.model_file(&id))?;
+                (trainer.model, cfg, status, "dense".to_string(), String::new(), 0.0)
+            }
+            Job::Pruned(p) => {
+                let from = Self::cell_id(&scene.name, &Job::Dense(p.from));
+                let path = self.model_file(&from);
+                if !path.is_file() {
+                    bail!(
+                        "pruned cell {id} needs the dense model {} (run the dense sizes first)",
+                        path.display()
+                    );
+                }
+                let pre = nerf::Checkpoint::load(&path)?;
+                let mut rc = ReplayConfig::for_preset(self.base.preset.parse()?);
+                rc.nerf = pre.config;
+                rc.time_scale = pre.config.train.steps as f64 / PAPER_PRETRAIN_STEPS as f64;
+                rc.eval_views = self.eval_views;
+                let spec = crate::replay::cell(
+                    "capacity",
+                    Network::Both,
+                    p.method,
+                    p.sparsity,
+                    p.sparsity,
+                    pre.config.train.seed,
+                );
+                let out = run_cell(&spec, &rc, &pre, &scene.scenes, bars);
+                let status = if out.result.message.is_empty() {
+                    "ok".into()
+                } else {
+                    out.result.message.clone()
+                };
+                let model = out.checkpoint.map_or(pre.model, |c| c.model);
+                (model, pre.config, status, p.method.name().to_string(), from, p.sparsity)
+            }
+        };
+        let train_s = t0.elapsed().as_secs_f64();
+        let (psnr_test, ssim_test, render_ms) = if status == "ok" {
+            self.score(&model, &cfg.render, &scene.scenes.test)
+        } else {
+            (f64::NAN, f64::NAN, f64::NAN)
+        };
+        let c = crate::pruning::cost(&model, cfg.render.n_coarse, cfg.render.n_fine);
+        let pixels = scene.scenes.test.pixels() as u64;
+        let params = model.coarse.params.len() + model.fine.params.len();
         let row = CapacityRow {
             scene: scene.name.clone(),
             cell: id.clone(),
-            width: size.width,
-            depth: size.depth,
-            n_coarse: size.n_coarse,
-            n_fine: size.n_fine,
+            width: cfg.field.width,
+            depth: cfg.field.depth,
+            n_coarse: cfg.render.n_coarse,
+            n_fine: cfg.render.n_fine,
             seed: cfg.train.seed,
             steps: cfg.train.steps,
             rays_per_step: cfg.train.rays_per_step,
-            params: c.nonzero_params,
-            macs_per_image: c.dense_macs_per_ray * (w * h) as u64,
-            psnr_test: mean(&psnrs),
-            ssim_test: mean(&ssims),
+            kind,
+            from,
+            target_sparsity: target,
+            params,
+            nonzero_params: c.nonzero_params,
+            macs_per_image: c.dense_macs_per_ray * pixels,
+            nonzero_macs_per_image: c.nonzero_macs_per_ray * pixels,
+            psnr_test,
+            ssim_test,
             train_s,
-            render_ms: ms.get(ms.len() / 2).copied().unwrap_or(f64::NAN),
+            render_ms,
             threads: rayon::current_num_threads(),
             status,
         };
         let file = CellFile {
-            config_hash: self.hash(&cfg, &scene.name),
+            config_hash: self.hash(job, &scene.name)?,
             row: row.clone(),
         };
         write_atomic(&self.cell_file(&id), serde_json::to_string_pretty(&file)?.as_bytes())?;
         Ok(row)
     }
 
-    /// Runs every unfinished (scene, size), `jobs` at a time, then returns all rows in grid
-    /// order.
-    pub fn run(&self, scenes: &[SweepScene], sizes: &[Size], jobs: usize, progress: bool) -> Result<Vec<CapacityRow>> {
-        let mut todo = Vec::new();
-        for (i, s) in scenes.iter().enumerate() {
-            for size in sizes {
-                if self.finished(&s.name, size)?.is_none() {
-                    todo.push((i, *size));
+    /// Runs every unfinished job on every scene, `jobs` at a time (dense sizes first: the
+    /// pruned jobs start from them), then returns all rows in the given order.
+    pub fn run(&self, scenes: &[SweepScene], work: &[Job], jobs: usize, progress: bool) -> Result<Vec<CapacityRow>> {
+        let bars = nerf::progress::multi(progress);
+        let mut done = 0;
+        for pruned in [false, true] {
+            let mut todo = Vec::new();
+            for (i, s) in scenes.iter().enumerate() {
+                for job in work.iter().filter(|j| matches!(j, Job::Pruned(_)) == pruned) {
+                    if self.finished(&s.name, job)?.is_none() {
+                        todo.push((i, *job));
+                    } else {
+                        done += 1;
+                    }
                 }
             }
+            todo.sort_by_key(|(_, j)| std::cmp::Reverse(j.cost()));
+            let overall = bars.add(nerf::progress::bar(todo.len() as u64, true, "capacity"));
+            crate::lanes::run_in_lanes(&todo, jobs, |(i, job)| {
+                let row = self.run_job(&scenes[*i], job, &bars)?;
+                if row.status != "ok" {
+                    bars.suspend(|| eprintln!("cell {}: {}", row.cell, row.status));
+                }
+                overall.inc(1);
+                Ok(())
+            })?;
+            overall.finish_and_clear();
         }
-        let total = scenes.len() * sizes.len();
-        if todo.len() < total {
+        if done > 0 {
             eprintln!(
-                "{} of {total} capacity cells already finished, skipped",
-                total - todo.len()
+                "{done} of {} capacity cells already finished, skipped",
+                scenes.len() * work.len()
             );
         }
-        // The biggest first, so that the small ones fill the lanes at the end.
-        todo.sort_by_key(|(_, s)| std::cmp::Reverse(s.width * s.width * s.depth * (2 * s.n_coarse + s.n_fine)));
-        let bars = nerf::progress::multi(progress);
-        let overall = bars.add(nerf::progress::bar(todo.len() as u64, true, "capacity"));
-        crate::lanes::run_in_lanes(&todo, jobs, |(i, size)| {
-            let row = self.run_cell(&scenes[*i], size, &bars)?;
-            if row.status != "ok" {
-                bars.suspend(|| eprintln!("cell {}: {}", row.cell, row.status));
-            }
-            overall.inc(1);
-            Ok(())
-        })?;
-        overall.finish_and_clear();
-        self.rows(scenes.iter().map(|s| s.name.as_str()), sizes)
+        self.rows(scenes.iter().map(|s| s.name.as_str()), work)
     }
 
-    /// The finished rows of the given scenes and sizes, in that order.
-    pub fn rows<'a>(&self, scenes: impl Iterator<Item = &'a str>, sizes: &[Size]) -> Result<Vec<CapacityRow>> {
+    /// The finished rows of the given scenes and jobs, in that order.
+    pub fn rows<'a>(&self, scenes: impl Iterator<Item = &'a str>, work: &[Job]) -> Result<Vec<CapacityRow>> {
         let mut rows = Vec::new();
         for s in scenes {
-            for size in sizes {
-                rows.extend(self.finished(s, size)?);
+            for job in work {
+                rows.extend(self.finished(s, job)?);
             }
         }
         Ok(rows)

@@ -210,6 +210,10 @@ pub enum Command {
         /// Run only this cell (as `--plan` prints them).
         #[arg(long)]
         cell: Option<String>,
+        /// Also prune the 128- and 256-wide models (one-shot and iterative, 50-95%) and set
+        /// them against the small dense ones.
+        #[arg(long)]
+        large_sparse: bool,
     },
     /// Recommend a width, depth and sample count for a scene from a short sweep.
     Size {

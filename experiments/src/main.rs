@@ -90,12 +90,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             scenes,
             plan,
             cell,
+            large_sparse,
         }) => {
             let out = sweep
                 .out
                 .clone()
                 .unwrap_or_else(|| format!("results/capacity-{}", sweep.config.preset).into());
-            experiments::size::capacity_cmd(&sweep_args(&sweep, scenes, out, plan, cell)?, progress)
+            let mut args = sweep_args(&sweep, scenes, out, plan, cell)?;
+            args.large_sparse = large_sparse;
+            experiments::size::capacity_cmd(&args, progress)
         }
         Some(Command::Size {
             data,
@@ -139,6 +142,7 @@ fn sweep_args(
         jobs: s.jobs.unwrap_or_else(rayon::current_num_threads),
         plan,
         cell,
+        large_sparse: false,
     })
 }
 

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Result};
 use serde::Serialize;
 
-use crate::capacity::{grid, CapacityRow, Grid, Size, Sweep, SweepScene};
+use crate::capacity::{grid, pruned_grid, CapacityRow, Grid, Job, Sweep, SweepScene};
 use crate::cli::ConfigArgs;
 use crate::plots::{self, Chart, Series};
 
@@ -30,9 +30,9 @@ pub struct Choice {
     pub params: usize,
 }
 
-/// Per scene (in order of first appearance), the model with the fewest multiply-adds per
-/// image (then fewest parameters) whose PSNR is within `tolerance_db` of the scene's best.
-/// Rows whose training failed or whose PSNR is not finite are ignored.
+/// Per scene (in order of first appearance), the dense model with the fewest multiply-adds
+/// per image (then fewest parameters) whose PSNR is within `tolerance_db` of the scene's best
+/// dense model. Pruned rows, rows whose training failed and non-finite PSNRs are ignored.
 pub fn choose(rows: &[CapacityRow], tolerance_db: f64) -> Vec<Choice> {
     let mut scenes: Vec<&str> = Vec::new();
     for r in rows {
@@ -45,7 +45,7 @@ pub fn choose(rows: &[CapacityRow], tolerance_db: f64) -> Vec<Choice> {
         .filter_map(|scene| {
             let ok: Vec<&CapacityRow> = rows
                 .iter()
-                .filter(|r| r.scene == scene && r.status == "ok" && r.psnr_test.is_finite())
+                .filter(|r| r.scene == scene && r.kind == "dense" && r.status == "ok" && r.psnr_test.is_finite())
                 .collect();
             let best = *ok.iter().max_by(|a, b| a.psnr_test.total_cmp(&b.psnr_test))?;
             let chosen = *ok
@@ -91,17 +91,22 @@ pub fn report(rows: &[CapacityRow], choices: &[Choice]) -> String {
             c.params
         ));
     }
-    md.push_str("\n| scene | size | params | GMAC/image | PSNR | SSIM | train s | render ms | status |\n|---|---|---|---|---|---|---|---|---|\n");
+    md.push_str("\n| scene | size | kind | nonzero params | nonzero GMAC/image | PSNR | SSIM | train s | render ms | status |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         md.push_str(&format!(
-            "| {} | {}x{} {}+{} | {} | {:.3} | {:.2} | {:.3} | {:.0} | {:.0} | {} |\n",
+            "| {} | {}x{} {}+{} | {} | {} | {:.3} | {:.2} | {:.3} | {:.0} | {:.0} | {} |\n",
             r.scene,
             r.depth,
             r.width,
             r.n_coarse,
             r.n_fine,
-            r.params,
-            r.macs_per_image as f64 / 1e9,
+            if r.kind == "dense" {
+                "dense".to_string()
+            } else {
+                format!("{} {:.0}%", r.kind, 100.0 * r.target_sparsity)
+            },
+            r.nonzero_params,
+            r.nonzero_macs_per_image as f64 / 1e9,
             r.psnr_test,
             r.ssim_test,
             r.train_s,
@@ -133,17 +138,146 @@ pub fn chart(rows: &[CapacityRow], scene: &str) -> Chart {
     c
 }
 
+/// A large-sparse model against the best small dense model of its scene that costs no more:
+/// at most its nonzero parameters, and at most its render time.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Versus {
+    pub scene: String,
+    pub pruned: String,
+    pub psnr: f64,
+    pub nonzero_params: usize,
+    pub render_ms: f64,
+    /// The best dense model with at most `nonzero_params` parameters, and its PSNR.
+    pub dense_at_params: Option<(String, f64)>,
+    /// The best dense model rendering in at most `render_ms`, and its PSNR.
+    pub dense_at_ms: Option<(String, f64)>,
+}
+
+impl Versus {
+    /// Whether the pruned model beats the dense one at equal parameters (None: no dense model
+    /// is that small).
+    pub fn wins_at_params(&self) -> Option<bool> {
+        self.dense_at_params.as_ref().map(|d| self.psnr > d.1)
+    }
+    /// Whether it beats the dense one at equal render time.
+    pub fn wins_at_ms(&self) -> Option<bool> {
+        self.dense_at_ms.as_ref().map(|d| self.psnr > d.1)
+    }
+}
+
+/// Every successful pruned row set against the dense rows of its scene.
+pub fn large_vs_small(rows: &[CapacityRow]) -> Vec<Versus> {
+    let ok = |r: &&CapacityRow| r.status == "ok" && r.psnr_test.is_finite();
+    let best = |scene: &str, fits: &dyn Fn(&CapacityRow) -> bool| {
+        rows.iter()
+            .filter(ok)
+            .filter(|r| r.scene == scene && r.kind == "dense" && fits(r))
+            .max_by(|a, b| a.psnr_test.total_cmp(&b.psnr_test))
+            .map(|r| (r.cell.clone(), r.psnr_test))
+    };
+    rows.iter()
+        .filter(ok)
+        .filter(|r| r.kind != "dense")
+        .map(|p| Versus {
+            scene: p.scene.clone(),
+            pruned: p.cell.clone(),
+            psnr: p.psnr_test,
+            nonzero_params: p.nonzero_params,
+            render_ms: p.render_ms,
+            dense_at_params: best(&p.scene, &|d| d.nonzero_params <= p.nonzero_params),
+            dense_at_ms: best(&p.scene, &|d| d.render_ms <= p.render_ms),
+        })
+        .collect()
+}
+
+/// PSNR against nonzero parameters (or render ms) of one scene: small dense against large
+/// pruned models.
+pub fn versus_chart(rows: &[CapacityRow], scene: &str, by_ms: bool) -> Chart {
+    let (what, x_label) = if by_ms {
+        ("render time", "ms per image")
+    } else {
+        ("nonzero parameters", "nonzero parameters")
+    };
+    let mut c = Chart::new(
+        format!("Small dense against large sparse, by {what} ({scene})"),
+        x_label,
+        "test PSNR (dB)",
+    );
+    c.log_x = true;
+    for (kind, name) in [
+        ("dense", "dense"),
+        ("one-shot", "pruned one-shot"),
+        ("iterative", "pruned iterative"),
+    ] {
+        let pts: Vec<(f64, f64)> = rows
+            .iter()
+            .filter(|r| r.scene == scene && r.kind == kind && r.psnr_test.is_finite())
+            .map(|r| (if by_ms { r.render_ms } else { r.nonzero_params as f64 }, r.psnr_test))
+            .collect();
+        if !pts.is_empty() {
+            c.series.push(Series::scatter(name, pts));
+        }
+    }
+    c
+}
+
+fn versus_md(v: &[Versus]) -> String {
+    if v.is_empty() {
+        return String::new();
+    }
+    let mut md = String::from("\n## Small dense against large sparse\n\nEach pruned model beside the best dense model of its scene with at most its nonzero parameters, and the best rendering at most as fast.\n\n| pruned model | PSNR | nonzero params | ms | best dense at <= params | best dense at <= ms |\n|---|---|---|---|---|---|\n");
+    let show = |d: &Option<(String, f64)>| {
+        d.as_ref()
+            .map_or("none that small".into(), |(c, p)| format!("{c} {p:.2}"))
+    };
+    for x in v {
+        md.push_str(&format!(
+            "| {} | {:.2} | {} | {:.0} | {} | {} |\n",
+            x.pruned,
+            x.psnr,
+            x.nonzero_params,
+            x.render_ms,
+            show(&x.dense_at_params),
+            show(&x.dense_at_ms)
+        ));
+    }
+    let count = |f: &dyn Fn(&Versus) -> Option<bool>| {
+        let c: Vec<bool> = v.iter().filter_map(f).collect();
+        (c.iter().filter(|w| **w).count(), c.len())
+    };
+    let (p, pn) = count(&|x| x.wins_at_params());
+    let (m, mn) = count(&|x| x.wins_at_ms());
+    md.push_str(&format!(
+        "\nLarge-sparse beats small-dense in {p} of {pn} comparisons at equal nonzero parameters, and in {m} of {mn} at equal render time.\n"
+    ));
+    md
+}
+
 /// Writes `capacity.csv`, `capacity_choice.csv`, `capacity.md` and one chart per scene.
 pub fn write_outputs(root: &Path, rows: &[CapacityRow]) -> Result<Vec<Choice>> {
     let mut choices = choose(rows, 0.5);
     choices.extend(choose(rows, 1.0));
     crate::tables::write_rows(&root.join("capacity.csv"), rows)?;
     crate::tables::write_rows(&root.join("capacity_choice.csv"), &choices)?;
-    nerf::write_atomic(&root.join("capacity.md"), report(rows, &choices).as_bytes())?;
+    let versus = large_vs_small(rows);
+    let md = report(rows, &choices) + &versus_md(&versus);
+    nerf::write_atomic(&root.join("capacity.md"), md.as_bytes())?;
     let mut scenes: Vec<&str> = rows.iter().map(|r| r.scene.as_str()).collect();
     scenes.dedup();
     for s in scenes {
         plots::save(&chart(rows, s), &root.join("plots"), &format!("capacity_{s}"))?;
+        if versus.iter().any(|v| v.scene == s) {
+            plots::save(
+                &versus_chart(rows, s, false),
+                &root.join("plots"),
+                &format!("large_vs_small_{s}"),
+            )?;
+            plots::save(
+                &versus_chart(rows, s, true),
+                &root.join("plots"),
+                &format!("large_vs_small_ms_{s}"),
+            )?;
+        }
     }
     Ok(choices)
 }
@@ -160,6 +294,20 @@ pub struct CapacityArgs {
     pub plan: bool,
     /// Run only this cell (`SCENE-SIZE`, as `--plan` prints them).
     pub cell: Option<String>,
+    /// Also prune the 128- and 256-wide base-depth models (large-sparse against small-dense).
+    pub large_sparse: bool,
+}
+
+impl CapacityArgs {
+    /// The jobs of the sweep: the grid's dense sizes, then (with `large_sparse`) the pruned.
+    pub fn work(&self) -> Vec<Job> {
+        let sizes = grid(self.grid);
+        let mut work: Vec<Job> = sizes.iter().map(|s| Job::Dense(*s)).collect();
+        if self.large_sparse {
+            work.extend(pruned_grid(&sizes).into_iter().map(Job::Pruned));
+        }
+        work
+    }
 }
 
 /// `capacity`: the sweep (or its plan, or one cell), then its tables, report and charts.
@@ -167,7 +315,7 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
     if args.scenes.is_empty() {
         bail!("no scenes: pass --scenes DIR[,DIR...] (experiments scene all --out DIR writes the analytic ones)");
     }
-    let sizes = grid(args.grid);
+    let work = args.work();
     let downscale = crate::commands::config_from(&args.config)?.downscale;
     let sweep = Sweep {
         base: args.config.clone(),
@@ -180,7 +328,7 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
             let name = dir
                 .file_name()
                 .map_or("scene".into(), |n| n.to_string_lossy().into_owned());
-            for s in &sizes {
+            for s in &work {
                 println!(
                     "experiments capacity --cell {} --scenes {} --preset {} --out {}",
                     Sweep::cell_id(&name, s),
@@ -206,10 +354,10 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
     let t0 = std::time::Instant::now();
     let rows = match &args.cell {
         Some(id) => {
-            let (scene, size) = find_cell(&scenes, &sizes, id)?;
-            vec![sweep.run_cell(scene, &size, &nerf::progress::multi(progress))?]
+            let (scene, job) = find_cell(&scenes, &work, id)?;
+            vec![sweep.run_job(scene, &job, &nerf::progress::multi(progress))?]
         }
-        None => sweep.run(&scenes, &sizes, args.jobs, progress)?,
+        None => sweep.run(&scenes, &work, args.jobs, progress)?,
     };
     eprintln!(
         "capacity: {} cells in {:.0} s this run",
@@ -233,11 +381,11 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
     Ok(())
 }
 
-fn find_cell<'a>(scenes: &'a [SweepScene], sizes: &[Size], id: &str) -> Result<(&'a SweepScene, Size)> {
+fn find_cell<'a>(scenes: &'a [SweepScene], work: &[Job], id: &str) -> Result<(&'a SweepScene, Job)> {
     for s in scenes {
-        for size in sizes {
-            if Sweep::cell_id(&s.name, size) == id {
-                return Ok((s, *size));
+        for job in work {
+            if Sweep::cell_id(&s.name, job) == id {
+                return Ok((s, *job));
             }
         }
     }
@@ -256,7 +404,7 @@ pub fn size_cmd(args: &CapacityArgs, tolerance_db: f64, progress: bool) -> Resul
         eval_views: args.eval_views,
         root: args.out.clone(),
     };
-    let rows = sweep.run(std::slice::from_ref(&scene), &grid(args.grid), args.jobs, progress)?;
+    let rows = sweep.run(std::slice::from_ref(&scene), &args.work(), args.jobs, progress)?;
     write_outputs(&args.out, &rows)?;
     println!(
         "{:<16} {:>10} {:>12} {:>8} {:>10}",
@@ -306,8 +454,13 @@ mod tests {
             seed: 0,
             steps: 0,
             rays_per_step: 0,
+            kind: "dense".into(),
+            from: String::new(),
+            target_sparsity: 0.0,
             params: macs as usize,
+            nonzero_params: macs as usize,
             macs_per_image: macs,
+            nonzero_macs_per_image: macs,
             psnr_test: psnr,
             ssim_test: 0.0,
             train_s: 0.0,
@@ -341,6 +494,28 @@ mod tests {
         assert_eq!(choose(&rows, 0.0)[0].chosen, "big");
         // A scene whose runs all failed gets no choice.
         assert!(choose(&rows[5..6], 0.5).is_empty());
+    }
+
+    #[test]
+    fn pruned_models_meet_the_best_dense_model_that_costs_no_more() {
+        let mut small = row("s", "small", 10, 20.0);
+        (small.nonzero_params, small.render_ms) = (100, 5.0);
+        let mut mid = row("s", "mid", 20, 22.0);
+        (mid.nonzero_params, mid.render_ms) = (300, 9.0);
+        let mut pruned = row("s", "big-90", 50, 21.0);
+        (pruned.kind, pruned.nonzero_params, pruned.render_ms) = ("one-shot".into(), 320, 6.0);
+        let mut tiny = row("s", "big-99", 50, 19.0);
+        (tiny.kind, tiny.nonzero_params, tiny.render_ms) = ("iterative".into(), 50, 4.0);
+        let v = large_vs_small(&[small, mid, pruned, tiny]);
+        assert_eq!(v.len(), 2);
+        // At <= 320 nonzero parameters the best dense is `mid` (22 dB): the pruned one loses;
+        // at <= 6 ms only `small` (20 dB) renders as fast: there it wins.
+        assert_eq!(v[0].dense_at_params, Some(("mid".into(), 22.0)));
+        assert_eq!((v[0].wins_at_params(), v[0].wins_at_ms()), (Some(false), Some(true)));
+        // Nothing dense is as small as 50 parameters or as fast as 4 ms.
+        assert_eq!((v[1].wins_at_params(), v[1].wins_at_ms()), (None, None));
+        // Pruned rows never become the recommendation.
+        assert_eq!(choose(&[row("s", "a", 10, 20.0)], 0.5)[0].chosen, "a");
     }
 
     #[test]
