@@ -465,8 +465,13 @@ fn atomic_write_leaves_no_temp_file() {
         .map(|e| e.unwrap().file_name())
         .collect();
     assert_eq!(names, vec![std::ffi::OsString::from("m.safetensors")]);
-    // A write into a missing directory is an Io error naming the temporary file's path.
-    let err = save_masks(&dir.join("missing").join("m.safetensors"), &masks).unwrap_err();
-    assert!(matches!(err, PruneError::Io { .. }), "{err}");
+    // A missing folder is created; a folder that cannot exist (its parent is a file) is an
+    // Io error naming it.
+    save_masks(&dir.join("missing").join("m.safetensors"), &masks).unwrap();
+    let err = save_masks(&path.join("under_a_file.safetensors"), &masks).unwrap_err();
+    assert!(
+        matches!(err, PruneError::Io { .. }) && err.to_string().contains("m.safetensors"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
