@@ -79,3 +79,36 @@ fn train_then_eval_prints_json_and_rejects_a_missing_split() {
         "holdout",
     );
 }
+
+#[test]
+fn new_commands_refuse_bad_input_in_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_string_lossy().into_owned();
+    fails_with(&exp(&["scene", "teapot", "--out", &out]), "teapot");
+    fails_with(&exp(&["scene", "sphere", "--size", "4", "--out", &out]), "--size");
+    fails_with(
+        &exp(&["export", "--checkpoint", "/no/such.safetensors", "--out", &out]),
+        "/no/such.safetensors",
+    );
+    fails_with(
+        &exp(&["size", "--data", &lego(), "--tolerance-db=-1", "--out", &out]),
+        "--tolerance-db",
+    );
+    fails_with(
+        &exp(&["capacity", "--grid", "diagonal", "--scenes", &lego(), "--out", &out]),
+        "diagonal",
+    );
+    fails_with(
+        &exp(&[
+            "capacity",
+            "--scenes",
+            "/no/such/scene",
+            "--preset",
+            "smoke",
+            "--out",
+            &out,
+        ]),
+        "/no/such/scene",
+    );
+    fails_with(&exp(&["bench", "--reps", "0", "--out", &out]), "--reps");
+}
