@@ -52,18 +52,7 @@ pub fn write_split(
     for (i, (pose, img)) in poses.iter().zip(images).enumerate() {
         let rel = format!("./{split}/r_{i}");
         let path = dir.join(format!("{split}/r_{i}.png"));
-        let bytes: Vec<u8> = img.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
-        let buf = image::RgbaImage::from_raw(w as u32, h as u32, bytes).ok_or_else(|| NerfError::Image {
-            path: path.clone(),
-            msg: format!("buffer of {} values is not {w}x{h}x4", img.len()),
-        })?;
-        let mut png = Vec::new();
-        buf.write_to(&mut std::io::Cursor::new(&mut png), image::ImageOutputFormat::Png)
-            .map_err(|e| NerfError::Image {
-                path: path.clone(),
-                msg: e.to_string(),
-            })?;
-        crate::checkpoint::write_atomic(&path, &png)?;
+        crate::eval::write_png(&path, img, w, h, 4)?;
         frames.push(Frame {
             file_path: rel,
             transform_matrix: *pose,
