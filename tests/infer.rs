@@ -9,13 +9,23 @@ use nerf::renderer::{render_rays, render_rays_with};
 use nerf::{FieldConfig, Model, Preset, Rays, Scene};
 use prune::MaskSet;
 
-#[test]
-fn fast_paths_render_the_training_forward_image() {
+/// The smoke preset with 4x64 fields, lego_100's test split at half size, and the rays of
+/// one of its views.
+fn setup(view: usize) -> (nerf::NerfConfig, Scene, Rays) {
     let mut cfg = Preset::Smoke.config();
     cfg.field = FieldConfig::sized(4, 64);
     let scene = Scene::load(&common::lego(), "test", 2).unwrap();
-    let (o, d) = scene.camera.rays(&scene.poses[0]);
-    let rays = Rays { origins: o, dirs: d };
+    let (o, d) = scene.camera.rays(&scene.poses[view]);
+    (cfg, scene, Rays { origins: o, dirs: d })
+}
+
+fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max)
+}
+
+#[test]
+fn fast_paths_render_the_training_forward_image() {
+    let (cfg, scene, rays) = setup(0);
     let mut model = Model::new(cfg.field, 3).unwrap();
     for (s, net) in [(0.9, "coarse"), (0.5, "fine")] {
         prune_field(model.field_mut(net).unwrap(), s, &mut MaskSet::new()).unwrap();
@@ -28,19 +38,9 @@ fn fast_paths_render_the_training_forward_image() {
             Engine::from_field(&model.fine, max_density),
         );
         let got = render_rays_with(&c, &f, &cfg.render, &rays, scene.near, scene.far);
-        let diff = got
-            .fine
-            .iter()
-            .zip(&want.fine)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
+        let diff = max_abs_diff(&got.fine, &want.fine);
         assert!(diff < 1e-4, "max |diff| {diff} at max density {max_density}");
-        let diff_c = got
-            .coarse
-            .iter()
-            .zip(&want.coarse)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
+        let diff_c = max_abs_diff(&got.coarse, &want.coarse);
         assert!(diff_c < 1e-4, "coarse max |diff| {diff_c}");
     }
     // At 90% the coarse network's weight matrices are stored sparse, the fine's (50%) too
@@ -56,11 +56,7 @@ fn fast_paths_render_the_training_forward_image() {
 /// image, with the multiply-adds the removed neurons no longer cost.
 #[test]
 fn compacted_structured_field_renders_the_masked_image() {
-    let mut cfg = Preset::Smoke.config();
-    cfg.field = FieldConfig::sized(4, 64);
-    let scene = Scene::load(&common::lego(), "test", 2).unwrap();
-    let (o, d) = scene.camera.rays(&scene.poses[1]);
-    let rays = Rays { origins: o, dirs: d };
+    let (cfg, scene, rays) = setup(1);
     let mut model = Model::new(cfg.field, 5).unwrap();
     for net in ["coarse", "fine"] {
         experiments::structured::prune_neurons(model.field_mut(net).unwrap(), 0.5, &mut MaskSet::new()).unwrap();
@@ -71,12 +67,7 @@ fn compacted_structured_field_renders_the_masked_image() {
         Engine::compacted(&model.fine, 0.0),
     );
     let got = render_rays_with(&c, &f, &cfg.render, &rays, scene.near, scene.far);
-    let diff = got
-        .fine
-        .iter()
-        .zip(&want.fine)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f32, f32::max);
+    let diff = max_abs_diff(&got.fine, &want.fine);
     assert!(diff < 1e-4, "max |diff| {diff}");
     // Half the neurons of 64-wide layers: hidden-to-hidden matrices shrink to a quarter.
     let dense = Engine::from_field(&model.coarse, 0.0).macs_per_sample();

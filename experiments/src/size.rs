@@ -30,6 +30,25 @@ pub struct Choice {
     pub params: usize,
 }
 
+impl Choice {
+    /// One line: the scene, the chosen model against the best, and what it saves.
+    pub fn summary(&self) -> String {
+        format!(
+            "{} (within {:.1} dB): {} at {:.2} dB (best {} at {:.2} dB), {:.3} GMAC/image ({:.0}% of the best's), {:.0} ms/image, {} params",
+            self.scene,
+            self.tolerance_db,
+            self.chosen,
+            self.psnr_test,
+            self.best,
+            self.best_psnr_test,
+            self.macs_per_image as f64 / 1e9,
+            100.0 * self.macs_vs_best,
+            self.render_ms,
+            self.params
+        )
+    }
+}
+
 /// Per scene (in order of first appearance), the dense model with the fewest multiply-adds
 /// per image (then fewest parameters) whose PSNR is within `tolerance_db` of the scene's best
 /// dense model. Pruned rows, rows whose training failed and non-finite PSNRs are ignored.
@@ -77,19 +96,7 @@ pub fn report(rows: &[CapacityRow], choices: &[Choice]) -> String {
     let mut md = String::from("# Capacity sweep\n\n");
     md.push_str("Dense models of each size trained for the same steps with the same rays per step; PSNR is the mean over the scored test views.\n\n");
     for c in choices {
-        md.push_str(&format!(
-            "- **{}** (within {:.1} dB): {} at {:.2} dB (best {} at {:.2} dB), {:.3} GMAC/image ({:.0}% of the best's), {:.0} ms/image, {} params\n",
-            c.scene,
-            c.tolerance_db,
-            c.chosen,
-            c.psnr_test,
-            c.best,
-            c.best_psnr_test,
-            c.macs_per_image as f64 / 1e9,
-            100.0 * c.macs_vs_best,
-            c.render_ms,
-            c.params
-        ));
+        md.push_str(&format!("- {}\n", c.summary()));
     }
     md.push_str("\n| scene | size | kind | nonzero params | nonzero GMAC/image | PSNR | SSIM | train s | render ms | status |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
@@ -366,16 +373,7 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
     );
     if args.cell.is_none() {
         for c in write_outputs(&args.out, &rows)? {
-            println!(
-                "{}: within {:.1} dB of the best ({}, {:.2} dB): {} at {:.2} dB, {:.0}% of its multiply-adds",
-                c.scene,
-                c.tolerance_db,
-                c.best,
-                c.best_psnr_test,
-                c.chosen,
-                c.psnr_test,
-                100.0 * c.macs_vs_best
-            );
+            println!("{}", c.summary());
         }
     }
     Ok(())
