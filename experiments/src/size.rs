@@ -306,6 +306,31 @@ pub struct CapacityArgs {
 }
 
 impl CapacityArgs {
+    /// The command-line flags that make a cell what this sweep's cell is (preset, budget,
+    /// grid, scored views, large-sparse, output folder), each with a leading space: `--plan`
+    /// prints them so that a scheduled cell hashes like the cell a whole run would make.
+    pub fn flags(&self) -> String {
+        let c = &self.config;
+        let mut f = format!(" --preset {}", c.preset);
+        for (name, v) in [("steps", c.steps), ("rays", c.rays)] {
+            if let Some(v) = v {
+                f += &format!(" --{name} {v}");
+            }
+        }
+        if let Some(seed) = c.seed {
+            f += &format!(" --seed {seed}");
+        }
+        let grid = match self.grid {
+            Grid::Full => "full",
+            Grid::Axes => "axes",
+        };
+        f += &format!(" --grid {grid} --eval-views {}", self.eval_views);
+        if self.large_sparse {
+            f += " --large-sparse";
+        }
+        f + &format!(" --out {}", self.out.display())
+    }
+
     /// The jobs of the sweep: the grid's dense sizes, then (with `large_sparse`) the pruned.
     pub fn work(&self) -> Vec<Job> {
         let sizes = grid(self.grid);
@@ -331,26 +356,20 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
     };
     if args.plan {
         let scenes: Vec<String> = args.scenes.iter().map(|p| p.display().to_string()).collect();
+        let flags = args.flags();
         for dir in &args.scenes {
             let name = dir
                 .file_name()
                 .map_or("scene".into(), |n| n.to_string_lossy().into_owned());
             for s in &work {
                 println!(
-                    "experiments capacity --cell {} --scenes {} --preset {} --out {}",
+                    "experiments capacity --cell {} --scenes {}{flags}",
                     Sweep::cell_id(&name, s),
                     dir.display(),
-                    args.config.preset,
-                    args.out.display()
                 );
             }
         }
-        println!(
-            "experiments capacity --scenes {} --preset {} --out {}",
-            scenes.join(","),
-            args.config.preset,
-            args.out.display()
-        );
+        println!("experiments capacity --scenes {}{flags}", scenes.join(","));
         return Ok(());
     }
     let scenes = args

@@ -112,3 +112,51 @@ fn new_commands_refuse_bad_input_in_one_line() {
     );
     fails_with(&exp(&["bench", "--reps", "0", "--out", &out]), "--reps");
 }
+
+/// A planned cell must be the cell a whole run makes: the plan repeats the sweep's budget,
+/// grid, scored views and large-sparse flag (a cell run without them hashes differently and
+/// a later whole run would retrain it).
+#[test]
+fn capacity_plan_carries_the_sweeps_flags() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_string_lossy().into_owned();
+    let flags = [
+        "--preset",
+        "smoke",
+        "--steps",
+        "30",
+        "--rays",
+        "64",
+        "--seed",
+        "3",
+        "--eval-views",
+        "2",
+        "--large-sparse",
+    ];
+    let lego = lego();
+    let mut args = vec!["capacity", "--plan", "--scenes", &lego, "--out", &out];
+    args.extend(flags);
+    let o = exp(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    let lines: Vec<&str> = text.lines().collect();
+    // 9 dense sizes, 2 wide ones x 2 methods x 4 sparsities, and the closing merge.
+    assert_eq!(lines.len(), 9 + 16 + 1, "{text}");
+    assert!(lines
+        .iter()
+        .any(|l| l.contains("--cell lego_100-4x256-32+64-iterative-90 ")));
+    for l in &lines {
+        for want in [
+            "--preset smoke",
+            "--steps 30",
+            "--rays 64",
+            "--seed 3",
+            "--grid axes",
+            "--eval-views 2",
+            "--large-sparse",
+        ] {
+            assert!(l.contains(want), "{l:?} lacks {want:?}");
+        }
+        assert!(l.ends_with(&format!("--out {out}")), "{l}");
+    }
+}
