@@ -52,6 +52,41 @@ fn fast_paths_render_the_training_forward_image() {
     assert_eq!(Engine::from_field(&model.fine, 0.0).sparse_layers().0, 0);
 }
 
+/// The engine's block-wise encoding gives exactly what encoding first and evaluating gives,
+/// over block edges (700 samples: blocks of 256 and a partial one) and rays of 7 samples.
+#[test]
+fn engine_encodes_block_by_block_exactly() {
+    use nerf::renderer::{encode_points, FieldEval};
+    let (cfg, _, _) = setup(0);
+    let mut model = Model::new(cfg.field, 11).unwrap();
+    prune_field(model.field_mut("coarse").unwrap(), 0.9, &mut MaskSet::new()).unwrap();
+    let (per_ray, n_rays) = (7, 100);
+    let pts: Vec<f32> = (0..per_ray * n_rays * 3)
+        .map(|i| (i as f32 * 0.37).sin() * 1.5)
+        .collect();
+    let view: Vec<f32> = (0..n_rays)
+        .flat_map(|r| {
+            let a = r as f32 * 0.1;
+            [a.cos() * 0.6, a.sin() * 0.6, 0.8]
+        })
+        .collect();
+    for (field, density) in [(&model.coarse, 0.5), (&model.fine, 0.0)] {
+        let e = Engine::from_field(field, density);
+        let (x, d) = encode_points(&field.config, &pts, &view, per_ray);
+        let (s1, c1) = e.eval(x, d);
+        let (s2, c2) = e.eval_points(&pts, &view, per_ray);
+        assert_eq!(s1.len(), per_ray * n_rays);
+        assert!(
+            s1.iter().zip(&s2).all(|(a, b)| a.to_bits() == b.to_bits()),
+            "sigma differs"
+        );
+        assert!(
+            c1.iter().zip(&c2).all(|(a, b)| a.to_bits() == b.to_bits()),
+            "rgb differs"
+        );
+    }
+}
+
 /// A structured-pruned field compacted to smaller dense layers renders the masked field's
 /// image, with the multiply-adds the removed neurons no longer cost.
 #[test]

@@ -124,10 +124,18 @@ impl FieldEval for Timed<'_> {
         self.spent.set(self.spent.get() + t.elapsed());
         out
     }
+    /// Forwarded, so that an engine's own block-wise encoding is what gets timed.
+    fn eval_points(&self, pts: &[f32], view: &[f32], per_ray: usize) -> (Vec<f32>, Vec<f32>) {
+        let t = Instant::now();
+        let out = self.inner.eval_points(pts, view, per_ray);
+        self.spent.set(self.spent.get() + t.elapsed());
+        out
+    }
 }
 
-/// Milliseconds to render one image, split into the coarse network, the fine network and
-/// the rest (rays, sampling, encoding, compositing); medians over `reps` renders.
+/// Milliseconds to render one image, split into the coarse network, the fine network (each
+/// with the encoding of its samples) and the rest (rays, sample positions, importance
+/// sampling, compositing); medians over `reps` renders.
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct RenderTiming {
     pub total: Timing,

@@ -6,7 +6,7 @@ use std::time::Instant;
 use nerf::eval::evaluate_with;
 use nerf::{Checkpoint, Scene, Trainer};
 
-use crate::infer::Engine;
+use crate::infer::{Engine, EVAL_SPARSE_BELOW};
 use crate::preset::ReplayConfig;
 use crate::pruning::{cost, prune_field, MaskHook};
 use crate::record::{CellResult, CellSpec, Method, Network, Row, Status};
@@ -41,11 +41,6 @@ pub fn pruning_event(method: Method, target: f64, cfg: &ReplayConfig, step: usiz
         }
     }
 }
-
-/// Layers at most this dense are evaluated with the sparse kernel. At width 64 the kernel
-/// breaks even near 80% sparsity (`kernels.csv` of the recorded run), so only layers pruned
-/// to 85% and more go sparse; either way the image matches the dense forward to 1e-4.
-const EVAL_SPARSE_BELOW: f64 = 0.15;
 
 /// A cell's result and its render of the first test view at every checkpoint.
 pub struct CellOutput {

@@ -4,8 +4,9 @@ use std::path::Path;
 use std::time::Instant;
 
 use crate::cli::ConfigArgs;
+use crate::infer::evaluate;
 use anyhow::{bail, Context, Result};
-use nerf::{evaluate, save_png, Checkpoint, EvalResult, FieldConfig, NerfConfig, NoHook, Preset, Scene, Trainer};
+use nerf::{save_png, Checkpoint, EvalResult, FieldConfig, NerfConfig, NoHook, Preset, Scene, Trainer};
 
 /// The preset named in `args` with the overrides applied.
 ///
@@ -73,14 +74,7 @@ pub fn train(data: &Path, cfg: NerfConfig, out: &Path, eval: bool, progress: boo
     );
     if eval {
         let test = Scene::load(data, "test", cfg.downscale)?;
-        let (res, _) = evaluate(
-            &nerf::field::device(),
-            &trainer.model,
-            &cfg.render,
-            &test,
-            None,
-            progress,
-        );
+        let (res, _) = evaluate(&trainer.model, &cfg.render, &test, None, progress);
         println!("{}", serde_json::to_string(&res)?);
     }
     Ok(())
@@ -95,14 +89,7 @@ fn load_and_evaluate(
 ) -> Result<(Scene, EvalResult, Vec<Vec<f32>>)> {
     let ck = Checkpoint::load(checkpoint)?;
     let scene = Scene::load(data, split, ck.config.downscale)?;
-    let (res, images) = evaluate(
-        &nerf::field::device(),
-        &ck.model,
-        &ck.config.render,
-        &scene,
-        None,
-        progress,
-    );
+    let (res, images) = evaluate(&ck.model, &ck.config.render, &scene, None, progress);
     Ok((scene, res, images))
 }
 

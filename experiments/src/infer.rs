@@ -7,7 +7,7 @@
 
 use nerf::fused::Act;
 use nerf::renderer::FieldEval;
-use nerf::{Field, FieldConfig};
+use nerf::{EvalResult, Field, FieldConfig, Model, RenderConfig, Scene};
 use prune::{spmm, Csr};
 use rayon::prelude::*;
 
@@ -86,11 +86,34 @@ pub struct Engine {
     pub rgb: usize,
 }
 
+/// Layers at most this dense are evaluated with the sparse kernel. At width 64 the kernel
+/// breaks even near 80% sparsity (`kernels.csv` of the recorded run), so only layers pruned
+/// to 85% and more go sparse; either way the image matches the dense forward to 1e-4.
+pub const EVAL_SPARSE_BELOW: f64 = 0.15;
+
+/// [`nerf::evaluate`] through the engine: each field compacted (dead neurons removed), its
+/// layers sparse at most [`EVAL_SPARSE_BELOW`] dense. The same scores as the training-time
+/// forward pass (to 1e-4 per pixel), in about half the time.
+pub fn evaluate(
+    model: &Model,
+    rc: &RenderConfig,
+    scene: &Scene,
+    max_views: Option<usize>,
+    progress: bool,
+) -> (EvalResult, Vec<Vec<f32>>) {
+    let (coarse, fine) = (
+        Engine::compacted(&model.coarse, EVAL_SPARSE_BELOW),
+        Engine::compacted(&model.fine, EVAL_SPARSE_BELOW),
+    );
+    nerf::eval::evaluate_with(&coarse, &fine, rc, scene, max_views, progress)
+}
+
 /// Finds a tensor by name: (shape, row-major values).
 type Lookup<'a> = dyn Fn(&str) -> (&'a [usize], &'a [f32]) + 'a;
 
-/// Samples per block: small enough that a block's activations stay in cache.
-const BLOCK: usize = 2048;
+/// Samples per block: small enough that a block's activations stay in cache (a 64-wide
+/// layer's output is 64 KB), large enough for the register-blocked products.
+const BLOCK: usize = 256;
 
 impl Engine {
     /// Builds the engine of a field; each weight matrix is stored sparse when its density is
@@ -184,19 +207,24 @@ impl Engine {
         (all.iter().filter(|w| matches!(w, Weight::Sparse(_))).count(), all.len())
     }
 
-    /// Runs one block. x: (dx, n), d: (dd, n) feature-major. Returns (sigma (n), rgb (3, n)).
-    fn run_block(&self, x: &[f32], d: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
-        let mut outs: Vec<Vec<f32>> = Vec::with_capacity(self.ops.len());
-        for op in &self.ops {
-            let mut y = vec![0.0f32; op.out * n];
+    /// Runs one block of `n` samples into `outs` (one buffer per op, reused across blocks:
+    /// every product overwrites its output, so nothing is zeroed). x: (dx, n), d: (dd, n)
+    /// feature-major; afterwards `outs[self.sigma]` holds sigma (1, n), `outs[self.rgb]` rgb
+    /// (3, n).
+    fn run_block(&self, x: &[f32], d: &[f32], n: usize, outs: &mut Vec<Vec<f32>>) {
+        outs.resize_with(self.ops.len(), Vec::new);
+        for (i, op) in self.ops.iter().enumerate() {
+            let (done, rest) = outs.split_at_mut(i);
+            let y = &mut rest[0];
+            y.resize(op.out * n, 0.0);
             for (k, (src, w)) in op.inputs.iter().enumerate() {
                 let input: &[f32] = match src {
                     Source::X => x,
                     Source::D => d,
-                    Source::Op(j) => &outs[*j],
+                    Source::Op(j) => &done[*j][..w.cols() * n],
                 };
                 debug_assert_eq!(input.len(), w.cols() * n);
-                w.apply(input, n, &mut y, k > 0);
+                w.apply(input, n, y, k > 0);
             }
             for (row, b) in y.chunks_exact_mut(n).zip(&op.bias) {
                 match op.act {
@@ -205,11 +233,27 @@ impl Engine {
                     Act::Sigmoid => row.iter_mut().for_each(|v| *v = 1.0 / (1.0 + (-(*v + b)).exp())),
                 }
             }
-            outs.push(y);
         }
-        let rgb = std::mem::take(&mut outs[self.rgb]);
-        (std::mem::take(&mut outs[self.sigma]), rgb)
     }
+
+    /// Copies a finished block's sigma and rgb (feature-major) into row-major outputs.
+    fn write_block(&self, outs: &[Vec<f32>], n: usize, sigma: &mut [f32], rgb: &mut [f32]) {
+        sigma.copy_from_slice(&outs[self.sigma][..n]);
+        let c = &outs[self.rgb];
+        for (j, px) in rgb.chunks_exact_mut(3).enumerate() {
+            for (k, v) in px.iter_mut().enumerate() {
+                *v = c[k * n + j];
+            }
+        }
+    }
+}
+
+/// One worker's buffers, reused from block to block.
+#[derive(Default)]
+struct Scratch {
+    x: Vec<f32>,
+    d: Vec<f32>,
+    outs: Vec<Vec<f32>>,
 }
 
 fn transpose(a: &[f32], rows: usize, cols: usize) -> Vec<f32> {
@@ -233,23 +277,49 @@ impl FieldEval for Engine {
             nerf::encoding::encoded_dim(self.config.dir_freqs),
         );
         let n = x.len() / dx;
-        let blocks: Vec<(Vec<f32>, Vec<f32>)> = (0..n.div_ceil(BLOCK))
-            .into_par_iter()
-            .map(|b| {
-                let (s0, s1) = (b * BLOCK, ((b + 1) * BLOCK).min(n));
-                let m = s1 - s0;
-                let xb = transpose(&x[s0 * dx..s1 * dx], m, dx);
-                let db = transpose(&d[s0 * dd..s1 * dd], m, dd);
-                let (s, c) = self.run_block(&xb, &db, m);
-                (s, transpose(&c, 3, m))
-            })
-            .collect();
-        let mut sigma = Vec::with_capacity(n);
-        let mut rgb = Vec::with_capacity(3 * n);
-        for (s, c) in blocks {
-            sigma.extend(s);
-            rgb.extend(c);
-        }
+        let (mut sigma, mut rgb) = (vec![0.0; n], vec![0.0; 3 * n]);
+        sigma
+            .par_chunks_mut(BLOCK)
+            .zip(rgb.par_chunks_mut(3 * BLOCK))
+            .enumerate()
+            .for_each_init(Scratch::default, |s, (b, (so, co))| {
+                let (s0, m) = (b * BLOCK, so.len());
+                s.x = transpose(&x[s0 * dx..(s0 + m) * dx], m, dx);
+                s.d = transpose(&d[s0 * dd..(s0 + m) * dd], m, dd);
+                self.run_block(&s.x, &s.d, m, &mut s.outs);
+                self.write_block(&s.outs, m, so, co);
+            });
+        (sigma, rgb)
+    }
+
+    /// Encodes each block of samples straight into its feature-major input (no (n, 63)
+    /// array, no transposes): the same values as encoding first, as a test checks.
+    fn eval_points(&self, pts: &[f32], view: &[f32], per_ray: usize) -> (Vec<f32>, Vec<f32>) {
+        let (dx, dd) = (
+            nerf::encoding::encoded_dim(self.config.pos_freqs),
+            nerf::encoding::encoded_dim(self.config.dir_freqs),
+        );
+        let n = pts.len() / 3;
+        let views = nerf::encoding::encode(view, self.config.dir_freqs);
+        let (mut sigma, mut rgb) = (vec![0.0; n], vec![0.0; 3 * n]);
+        sigma
+            .par_chunks_mut(BLOCK)
+            .zip(rgb.par_chunks_mut(3 * BLOCK))
+            .enumerate()
+            .for_each_init(Scratch::default, |s, (b, (so, co))| {
+                let (s0, m) = (b * BLOCK, so.len());
+                s.x.resize(dx * m, 0.0);
+                nerf::encoding::encode_columns(&pts[3 * s0..3 * (s0 + m)], self.config.pos_freqs, &mut s.x);
+                s.d.resize(dd * m, 0.0);
+                for j in 0..m {
+                    let e = &views[(s0 + j) / per_ray * dd..][..dd];
+                    for (f, v) in e.iter().enumerate() {
+                        s.d[f * m + j] = *v;
+                    }
+                }
+                self.run_block(&s.x, &s.d, m, &mut s.outs);
+                self.write_block(&s.outs, m, so, co);
+            });
         (sigma, rgb)
     }
 }

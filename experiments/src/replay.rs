@@ -5,8 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use nerf::eval::{evaluate, save_png};
-use nerf::field::device;
+use nerf::eval::save_png;
 use nerf::{write_atomic, Checkpoint, NoHook, Scene, Trainer};
 
 use crate::cell::{run_cell, CellOutput, Scenes};
@@ -192,7 +191,7 @@ pub fn pretrain(cfg: &ReplayConfig, layout: &Layout, scenes: &Scenes, seed: u64,
         .train_until(want.train.steps, &mut NoHook, Some(&path), progress)
         .with_context(|| format!("pretraining seed {seed}"))?;
     let secs = t0.elapsed().as_secs_f64();
-    let (test, _) = evaluate(&device(), &trainer.model, &want.render, &scenes.test, None, false);
+    let (test, _) = crate::infer::evaluate(&trainer.model, &want.render, &scenes.test, None, false);
     let summary = serde_json::json!({
         "seed": seed, "steps": want.train.steps, "trained_steps_this_run": want.train.steps - start,
         "train_seconds_this_run": secs, "test_mean_psnr": test.mean_psnr, "test_mean_ssim": test.mean_ssim,

@@ -37,31 +37,57 @@ impl Rays {
     }
 }
 
-/// Encoded network inputs for every sample: x (n_rays * n, 63), d (n_rays * n, 27).
-pub fn encode_samples(cfg: &FieldConfig, rays: &Rays, z: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
+/// The samples of a ray batch at depths `z` (n_rays, n): positions (n_rays * n, 3) and the
+/// unit view direction of each ray (n_rays, 3).
+pub fn sample_points(rays: &Rays, z: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
+    use rayon::prelude::*;
     let n_rays = rays.len();
+    let (mut pts, mut vd) = (vec![0.0; n_rays * n * 3], vec![0.0; n_rays * 3]);
+    pts.par_chunks_mut(3 * n.max(1))
+        .zip(vd.par_chunks_mut(3))
+        .enumerate()
+        .with_min_len(RAY_GROUP)
+        .for_each(|(r, (p, v))| {
+            let (o, d) = (&rays.origins[3 * r..3 * r + 3], &rays.dirs[3 * r..3 * r + 3]);
+            let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            for (q, &t) in p.chunks_exact_mut(3).zip(&z[r * n..(r + 1) * n]) {
+                for k in 0..3 {
+                    q[k] = o[k] + d[k] * t;
+                }
+            }
+            for k in 0..3 {
+                v[k] = d[k] / norm;
+            }
+        });
+    (pts, vd)
+}
+
+/// Rays per parallel task of the per-ray stages (sample positions, importance sampling,
+/// compositing); each ray's result depends on that ray alone, so the split changes nothing.
+const RAY_GROUP: usize = 256;
+
+/// Encoded network inputs of samples: x (n_rays * per_ray, 63) from positions `pts`, and
+/// d (n_rays * per_ray, 27) from the rays' unit view directions `view` (n_rays, 3).
+pub fn encode_points(cfg: &FieldConfig, pts: &[f32], view: &[f32], per_ray: usize) -> (Vec<f32>, Vec<f32>) {
     let (dx, dd) = (encoded_dim(cfg.pos_freqs), encoded_dim(cfg.dir_freqs));
-    let mut pts = Vec::with_capacity(n_rays * n * 3);
-    let mut vd = Vec::with_capacity(n_rays * 3);
-    for r in 0..n_rays {
-        let (o, d) = (&rays.origins[3 * r..3 * r + 3], &rays.dirs[3 * r..3 * r + 3]);
-        let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-        for &t in &z[r * n..(r + 1) * n] {
-            pts.extend((0..3).map(|k| o[k] + d[k] * t));
-        }
-        vd.extend((0..3).map(|k| d[k] / norm));
-    }
-    let mut x = vec![0.0; n_rays * n * dx];
-    encode_chunks(&pts, cfg.pos_freqs, &mut x);
+    let n = pts.len() / 3;
+    let mut x = vec![0.0; n * dx];
+    encode_chunks(pts, cfg.pos_freqs, &mut x);
     // The view direction is the same at every sample of a ray: encode it once per ray.
-    let per_ray = crate::encoding::encode(&vd, cfg.dir_freqs);
-    let mut v = Vec::with_capacity(n_rays * n * dd);
-    for e in per_ray.chunks_exact(dd) {
-        for _ in 0..n {
+    let per_ray_enc = crate::encoding::encode(view, cfg.dir_freqs);
+    let mut v = Vec::with_capacity(n * dd);
+    for e in per_ray_enc.chunks_exact(dd) {
+        for _ in 0..per_ray {
             v.extend_from_slice(e);
         }
     }
     (x, v)
+}
+
+/// Encoded network inputs for every sample: x (n_rays * n, 63), d (n_rays * n, 27).
+pub fn encode_samples(cfg: &FieldConfig, rays: &Rays, z: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
+    let (pts, vd) = sample_points(rays, z, n);
+    encode_points(cfg, &pts, &vd, n)
 }
 
 fn encode_chunks(pts: &[f32], freqs: usize, out: &mut [f32]) {
@@ -87,6 +113,14 @@ pub trait FieldEval {
     fn config(&self) -> &FieldConfig;
     /// x: (n, 63), d: (n, 27) row-major -> (sigma (n), rgb (n, 3)).
     fn eval(&self, x: Vec<f32>, d: Vec<f32>) -> (Vec<f32>, Vec<f32>);
+    /// The field at raw samples: positions `pts` (n_rays * per_ray, 3), each ray's unit view
+    /// direction `view` (n_rays, 3) -> (sigma (n), rgb (n, 3)). The default encodes (as
+    /// training does) and calls [`FieldEval::eval`]; an engine may encode block by block
+    /// instead, and must return the same values.
+    fn eval_points(&self, pts: &[f32], view: &[f32], per_ray: usize) -> (Vec<f32>, Vec<f32>) {
+        let (x, d) = encode_points(self.config(), pts, view, per_ray);
+        self.eval(x, d)
+    }
 }
 
 /// A field's parameters uploaded to dfdx, evaluated by the training-time forward pass.
@@ -131,7 +165,14 @@ pub fn render_eval(
     let (nc, nf) = (rc.n_coarse, rc.n_coarse + rc.n_fine);
     let z = coarse_depths::<rand::rngs::ThreadRng>(n, nc, near, far, None);
     let (coarse_rgb, w) = shade(coarse, rays, &z, nc, &norms);
-    let z2 = fine_depths::<rand::rngs::ThreadRng>(&z, &w, nc, rc.n_fine, None);
+    // Deterministic (no random draws), so groups of rays can be sampled in parallel.
+    let z2: Vec<f32> = {
+        use rayon::prelude::*;
+        z.par_chunks(nc * RAY_GROUP)
+            .zip(w.par_chunks(nc * RAY_GROUP))
+            .flat_map_iter(|(zg, wg)| fine_depths::<rand::rngs::ThreadRng>(zg, wg, nc, rc.n_fine, None))
+            .collect()
+    };
     let (fine_rgb, _) = shade(fine, rays, &z2, nf, &norms);
     Rendered {
         coarse: coarse_rgb,
@@ -141,11 +182,20 @@ pub fn render_eval(
 
 /// One field at depths `z` (n_rays, n), composited: (colours (n_rays, 3), weights (n_rays, n)).
 fn shade(field: &dyn FieldEval, rays: &Rays, z: &[f32], n: usize, norms: &[f32]) -> (Vec<f32>, Vec<f32>) {
-    let (x, d) = encode_samples(field.config(), rays, z, n);
-    let (sigma, rgb) = field.eval(x, d);
+    let (pts, view) = sample_points(rays, z, n);
+    let (sigma, rgb) = field.eval_points(&pts, &view, n);
+    use rayon::prelude::*;
     let mut color = vec![0.0; 3 * rays.len()];
     let mut w = vec![0.0; rays.len() * n];
-    composite(&sigma, &rgb, z, norms, n, &mut color, &mut w);
+    color
+        .par_chunks_mut(3 * RAY_GROUP)
+        .zip(w.par_chunks_mut(n * RAY_GROUP))
+        .enumerate()
+        .for_each(|(g, (col, wg))| {
+            let (r0, r1) = (g * RAY_GROUP, g * RAY_GROUP + col.len() / 3);
+            let (s, c) = (&sigma[r0 * n..r1 * n], &rgb[3 * r0 * n..3 * r1 * n]);
+            composite(s, c, &z[r0 * n..r1 * n], &norms[r0..r1], n, col, wg);
+        });
     (color, w)
 }
 
