@@ -140,4 +140,17 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
         .unwrap();
     assert_eq!(before, after);
     assert_eq!(again, rows);
+
+    // --retime renders every kept model (the pruned one's too) again on this pool's
+    // threads, scores it the same, and leaves the cell finished.
+    for s in &scenes {
+        for job in &work {
+            let r = sweep.retime(s, job).unwrap().expect("finished, with its model kept");
+            let was = sweep.rows(std::iter::once(s.name.as_str()), &[*job]).unwrap();
+            assert_eq!(r.render_threads, rayon::current_num_threads());
+            assert_eq!(was[0].psnr_test, r.psnr_test, "{}", r.cell);
+            assert!(r.render_ms > 0.0);
+        }
+    }
+    assert!(sweep.finished("sphere_32", &pruned).unwrap().is_some());
 }

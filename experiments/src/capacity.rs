@@ -120,7 +120,12 @@ pub struct CapacityRow {
     /// Median over the scored test views of one view's render (inference engine; pruned
     /// models compacted and with layers at most 30% dense sparse).
     pub render_ms: f64,
+    /// Threads the cell trained on.
     pub threads: usize,
+    /// Threads `render_ms` was measured on: the cell's own when it was scored beside the
+    /// other lanes, all of them after `capacity --retime` (0 in files from before the field).
+    #[serde(default)]
+    pub render_threads: usize,
     /// `ok`, or why training stopped (collapse to white, divergence).
     pub status: String,
 }
@@ -365,7 +370,14 @@ impl Sweep {
                 } else {
                     out.result.message.clone()
                 };
-                let model = out.checkpoint.map_or(pre.model, |c| c.model);
+                let model = match out.checkpoint {
+                    Some(c) => {
+                        // Kept so that `--retime` can render it again.
+                        c.save(&self.model_file(&id))?;
+                        c.model
+                    }
+                    None => pre.model,
+                };
                 (model, pre.config, status, p.method.name().to_string(), from, p.sparsity)
             }
         };
@@ -400,6 +412,7 @@ impl Sweep {
             train_s,
             render_ms,
             threads: rayon::current_num_threads(),
+            render_threads: rayon::current_num_threads(),
             status,
         };
         let file = CellFile {
@@ -408,6 +421,44 @@ impl Sweep {
         };
         write_atomic(&self.cell_file(&id), serde_json::to_string_pretty(&file)?.as_bytes())?;
         Ok(row)
+    }
+
+    /// Renders a finished cell's model again on every thread of the current pool (alone, not
+    /// beside other lanes) and rewrites its `render_ms`; PSNR and SSIM are scored again and
+    /// must agree with the recorded ones. None when the cell is unfinished or its model was
+    /// not kept.
+    ///
+    /// # Errors
+    /// A model file that cannot be read, a re-score that disagrees, or a cell file that
+    /// cannot be written.
+    pub fn retime(&self, scene: &SweepScene, job: &Job) -> Result<Option<CapacityRow>> {
+        let Some(mut row) = self.finished(&scene.name, job)? else {
+            return Ok(None);
+        };
+        let path = self.model_file(&row.cell);
+        if row.status != "ok" || !path.is_file() {
+            return Ok(None);
+        }
+        let ck = nerf::Checkpoint::load(&path)?;
+        let (psnr, _, ms) = self.score(&ck.model, &ck.config.render, &scene.scenes.test);
+        if (psnr - row.psnr_test).abs() > 1e-3 {
+            bail!(
+                "cell {}: the kept model scores {psnr:.4} dB, the cell recorded {:.4} dB",
+                row.cell,
+                row.psnr_test
+            );
+        }
+        row.render_ms = ms;
+        row.render_threads = rayon::current_num_threads();
+        let file = CellFile {
+            config_hash: self.hash(job, &scene.name)?,
+            row: row.clone(),
+        };
+        write_atomic(
+            &self.cell_file(&row.cell),
+            serde_json::to_string_pretty(&file)?.as_bytes(),
+        )?;
+        Ok(Some(row))
     }
 
     /// Runs every unfinished job on every scene, `jobs` at a time (dense sizes first: the

@@ -214,6 +214,10 @@ pub enum Command {
         /// them against the small dense ones.
         #[arg(long)]
         large_sparse: bool,
+        /// After training, render every kept model again alone on all threads (the sweep's
+        /// own timings ran beside the other lanes, on one thread each) and rewrite render_ms.
+        #[arg(long)]
+        retime: bool,
     },
     /// Recommend a width, depth and sample count for a scene from a short sweep.
     Size {

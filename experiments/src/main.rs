@@ -91,6 +91,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             plan,
             cell,
             large_sparse,
+            retime,
         }) => {
             let out = sweep
                 .out
@@ -98,6 +99,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 .unwrap_or_else(|| format!("results/capacity-{}", sweep.config.preset).into());
             let mut args = sweep_args(&sweep, scenes, out, plan, cell)?;
             args.large_sparse = large_sparse;
+            args.retime = retime;
             experiments::size::capacity_cmd(&args, progress)
         }
         Some(Command::Size {
@@ -143,6 +145,7 @@ fn sweep_args(
         plan,
         cell,
         large_sparse: false,
+        retime: false,
     })
 }
 

@@ -95,6 +95,14 @@ pub fn choose(rows: &[CapacityRow], tolerance_db: f64) -> Vec<Choice> {
 pub fn report(rows: &[CapacityRow], choices: &[Choice]) -> String {
     let mut md = String::from("# Capacity sweep\n\n");
     md.push_str("Dense models of each size trained for the same steps with the same rays per step; PSNR is the mean over the scored test views.\n\n");
+    let mut threads: Vec<usize> = rows.iter().map(|r| r.render_threads).collect();
+    threads.sort_unstable();
+    threads.dedup();
+    let threads: Vec<String> = threads.iter().map(|t| t.to_string()).collect();
+    md.push_str(&format!(
+        "Render times are the median over the scored views of one view, on {} thread(s) (one per lane while the sweep trains; all of them, one model at a time, after `--retime`).\n\n",
+        threads.join(" or ")
+    ));
     for c in choices {
         md.push_str(&format!("- {}\n", c.summary()));
     }
@@ -303,6 +311,8 @@ pub struct CapacityArgs {
     pub cell: Option<String>,
     /// Also prune the 128- and 256-wide base-depth models (large-sparse against small-dense).
     pub large_sparse: bool,
+    /// After training, render every kept model again on all threads, one at a time.
+    pub retime: bool,
 }
 
 impl CapacityArgs {
@@ -369,7 +379,9 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
                 );
             }
         }
-        println!("experiments capacity --scenes {}{flags}", scenes.join(","));
+        // The closing whole run merges the cells (and retimes them, when asked).
+        let retime = if args.retime { " --retime" } else { "" };
+        println!("experiments capacity --scenes {}{flags}{retime}", scenes.join(","));
         return Ok(());
     }
     let scenes = args
@@ -385,6 +397,11 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
         }
         None => sweep.run(&scenes, &work, args.jobs, progress)?,
     };
+    let rows = if args.retime && args.cell.is_none() {
+        retime_all(&sweep, &scenes, &work, progress)?
+    } else {
+        rows
+    };
     eprintln!(
         "capacity: {} cells in {:.0} s this run",
         rows.len(),
@@ -396,6 +413,28 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// `--retime`: every finished cell whose model was kept, rendered again alone on all
+/// threads; then all rows.
+fn retime_all(sweep: &Sweep, scenes: &[SweepScene], work: &[Job], progress: bool) -> Result<Vec<CapacityRow>> {
+    let bar = nerf::progress::bar((scenes.len() * work.len()) as u64, progress, "retime");
+    let (mut done, mut skipped) = (0, 0);
+    for s in scenes {
+        for job in work {
+            match sweep.retime(s, job)? {
+                Some(_) => done += 1,
+                None => skipped += 1,
+            }
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    eprintln!(
+        "retimed {done} cells on {} threads ({skipped} unfinished or without a kept model)",
+        rayon::current_num_threads()
+    );
+    sweep.rows(scenes.iter().map(|s| s.name.as_str()), work)
 }
 
 fn find_cell<'a>(scenes: &'a [SweepScene], work: &[Job], id: &str) -> Result<(&'a SweepScene, Job)> {
@@ -483,6 +522,7 @@ mod tests {
             train_s: 0.0,
             render_ms: 0.0,
             threads: 1,
+            render_threads: 1,
             status: "ok".into(),
         }
     }
