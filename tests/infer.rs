@@ -151,3 +151,36 @@ fn sparse_export_round_trips_and_shrinks_with_sparsity() {
         .to_string();
     assert!(e.contains("not an exported model"), "{e}");
 }
+
+/// The benchmark's interleaved timing: every path renders the same image it would alone, and
+/// the dense-path row of a model is the model's own all-dense engine.
+#[test]
+fn interleaved_paths_time_the_images_they_render() {
+    use experiments::bench::{evaluators, time_paths, Path};
+    use nerf::renderer::FieldEval;
+    let (cfg, scene, _) = setup(0);
+    let mut model = Model::new(cfg.field, 2).unwrap();
+    prune_field(model.field_mut("coarse").unwrap(), 0.9, &mut MaskSet::new()).unwrap();
+    let ck = nerf::Checkpoint {
+        config: cfg,
+        adam: [
+            nerf::AdamState::new(&model.coarse.params),
+            nerf::AdamState::new(&model.fine.params),
+        ],
+        model,
+        step: 0,
+    };
+    let evals: Vec<_> = [Path::Dense, Path::Auto, Path::Dfdx]
+        .iter()
+        .map(|p| evaluators(*p, &ck, 0.5))
+        .collect();
+    let pairs: Vec<(&dyn FieldEval, &dyn FieldEval)> = evals.iter().map(|(c, f)| (c.as_ref(), f.as_ref())).collect();
+    let timed = time_paths(&pairs, &ck, &scene, 2, true);
+    assert_eq!(timed.len(), 3);
+    for (t, img) in &timed {
+        assert_eq!(img.len(), 3 * scene.pixels());
+        assert!(t.total.median_ms > 0.0 && t.coarse_ms > 0.0 && t.fine_ms > 0.0);
+        assert!(t.coarse_ms + t.fine_ms <= t.total.median_ms * 1.5);
+        assert!(max_abs_diff(img, &timed[2].1) < 1e-4);
+    }
+}

@@ -152,11 +152,23 @@ pub fn time_render(
     scene: &Scene,
     reps: usize,
 ) -> (RenderTiming, Vec<f32>) {
+    let mut t = time_paths(&[(coarse, fine)], ck, scene, reps, false);
+    t.pop().expect("one path")
+}
+
+/// Renders test view 0 with each pair of evaluators: one untimed warm-up render each, then
+/// `reps` rounds in which every pair renders once, so that slow drifts of the machine fall
+/// on all paths alike and their ratios compare renders taken side by side.
+pub fn time_paths(
+    paths: &[(&dyn FieldEval, &dyn FieldEval)],
+    ck: &Checkpoint,
+    scene: &Scene,
+    reps: usize,
+    warm_up: bool,
+) -> Vec<(RenderTiming, Vec<f32>)> {
     let (o, d) = scene.camera.rays(&scene.poses[0]);
     let rays = Rays { origins: o, dirs: d };
-    let (mut tot, mut tc, mut tf) = (Vec::new(), Vec::new(), Vec::new());
-    let mut image = Vec::new();
-    for _ in 0..reps {
+    let render = |coarse: &dyn FieldEval, fine: &dyn FieldEval| {
         let c = Timed {
             inner: coarse,
             spent: Cell::new(Duration::ZERO),
@@ -167,22 +179,42 @@ pub fn time_render(
         };
         let t = Instant::now();
         let r = render_rays_with(&c, &f, &ck.config.render, &rays, scene.near, scene.far);
-        tot.push(t.elapsed().as_secs_f64());
-        tc.push(c.spent.get().as_secs_f64());
-        tf.push(f.spent.get().as_secs_f64());
-        image = r.fine;
+        let total = t.elapsed().as_secs_f64();
+        (total, c.spent.get().as_secs_f64(), f.spent.get().as_secs_f64(), r.fine)
+    };
+    if warm_up {
+        for (c, f) in paths {
+            render(*c, *f);
+        }
     }
-    let total = Timing::of(tot.clone());
-    let (cm, fm) = (Timing::of(tc).median_ms, Timing::of(tf).median_ms);
-    (
-        RenderTiming {
-            total,
-            coarse_ms: cm,
-            fine_ms: fm,
-            rest_ms: (total.median_ms - cm - fm).max(0.0),
-        },
-        image,
-    )
+    let mut times = vec![(Vec::new(), Vec::new(), Vec::new()); paths.len()];
+    let mut images = vec![Vec::new(); paths.len()];
+    for _ in 0..reps {
+        for (i, (c, f)) in paths.iter().enumerate() {
+            let (tot, tc, tf, img) = render(*c, *f);
+            times[i].0.push(tot);
+            times[i].1.push(tc);
+            times[i].2.push(tf);
+            images[i] = img;
+        }
+    }
+    times
+        .into_iter()
+        .zip(images)
+        .map(|((tot, tc, tf), img)| {
+            let total = Timing::of(tot);
+            let (cm, fm) = (Timing::of(tc).median_ms, Timing::of(tf).median_ms);
+            (
+                RenderTiming {
+                    total,
+                    coarse_ms: cm,
+                    fine_ms: fm,
+                    rest_ms: (total.median_ms - cm - fm).max(0.0),
+                },
+                img,
+            )
+        })
+        .collect()
 }
 
 /// The inference paths of the benchmark.
@@ -243,7 +275,8 @@ pub struct ModelRow {
     pub coarse_ms: f64,
     pub fine_ms: f64,
     pub rest_ms: f64,
-    /// The dense model's fastest time / this model's auto-path time, same scene.
+    /// This model through the all-dense engine (the dense model's cost: the same shapes) /
+    /// through the auto path, their renders interleaved rep by rep.
     pub speedup_vs_dense: f64,
     /// Test PSNR from the replay (mean over its evaluated views).
     pub psnr_test: f64,
@@ -258,7 +291,8 @@ pub struct ModelRow {
 }
 
 /// Benchmarks one model on one scene through the engine's dense and auto paths, and
-/// through dfdx's forward when `with_dfdx` (NaN otherwise: it only needs measuring once).
+/// through dfdx's forward when `with_dfdx` (NaN otherwise: it only needs measuring once),
+/// after a warm-up render of each, their timed renders interleaved.
 #[allow(clippy::too_many_arguments)]
 pub fn model_row(
     name: &str,
@@ -276,21 +310,18 @@ pub fn model_row(
     let rc = ck.config.render;
     let c = crate::pruning::cost(&ck.model, rc.n_coarse, rc.n_fine);
     let pixels = scene.pixels();
-    let mut ms = Vec::new();
-    let mut auto = None;
-    for path in [Path::Dfdx, Path::Dense, Path::Auto] {
-        if path == Path::Dfdx && !with_dfdx {
-            ms.push(f64::NAN);
-            continue;
-        }
-        let (ce, fe) = evaluators(path, ck, sparse_below);
-        let (t, img) = time_render(ce.as_ref(), fe.as_ref(), ck, scene, reps);
-        ms.push(t.total.median_ms);
-        if path == Path::Auto {
-            auto = Some((t, img));
-        }
+    let mut paths = vec![Path::Dense, Path::Auto];
+    if with_dfdx {
+        paths.insert(0, Path::Dfdx);
     }
+    let evals: Vec<_> = paths.iter().map(|p| evaluators(*p, ck, sparse_below)).collect();
+    let pairs: Vec<(&dyn FieldEval, &dyn FieldEval)> = evals.iter().map(|(c, f)| (c.as_ref(), f.as_ref())).collect();
+    let mut timed = time_paths(&pairs, ck, scene, reps, true);
+    let auto = timed.pop();
+    let dense_ms = timed.pop().map_or(f64::NAN, |t| t.0.total.median_ms);
+    let dfdx_ms = timed.pop().map_or(f64::NAN, |t| t.0.total.median_ms);
     let (t, img) = auto.expect("auto path timed");
+    let ms = [dfdx_ms, dense_ms];
     let engine = (
         Engine::compacted(&ck.model.coarse, sparse_below),
         Engine::compacted(&ck.model.fine, sparse_below),
@@ -320,7 +351,7 @@ pub fn model_row(
         coarse_ms: t.coarse_ms,
         fine_ms: t.fine_ms,
         rest_ms: t.rest_ms,
-        speedup_vs_dense: f64::NAN,
+        speedup_vs_dense: dense_ms / t.total.median_ms,
         psnr_test,
         psnr_view0: nerf::metrics::psnr(&img, &scene.images[0]) as f64,
         checkpoint_bytes: 0,

@@ -271,5 +271,9 @@ pub enum Command {
         /// Time the kernels only (kernels.csv and speed.md; no models needed).
         #[arg(long)]
         kernels_only: bool,
+        /// Time only the cells of these tables, comma-separated (e.g. CFP,S,dense); the
+        /// pretrained model is always timed.
+        #[arg(long, value_delimiter = ',')]
+        only: Vec<String>,
     },
 }

@@ -30,6 +30,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             scenes,
             reps,
             kernels_only,
+            only,
         }) => {
             let cfg = experiments::preset::ReplayConfig::for_preset(preset.parse()?);
             let root = models.unwrap_or_else(|| std::path::PathBuf::from("results").join(cfg.preset.name()));
@@ -49,7 +50,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 &experiments::replay::Layout { root },
                 &named,
                 &out,
-                experiments::speed::BenchOpts { reps, kernels_only },
+                experiments::speed::BenchOpts {
+                    reps,
+                    kernels_only,
+                    only,
+                },
                 progress,
             )
         }

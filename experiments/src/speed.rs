@@ -24,12 +24,15 @@ fn kernel_samples(cfg: &ReplayConfig) -> usize {
 }
 
 /// How much a benchmark measures.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct BenchOpts {
     /// Timed repetitions of every kernel and render.
     pub reps: usize,
     /// Time the kernels only (no models needed).
     pub kernels_only: bool,
+    /// Only the cells of these tables (e.g. `CFP`, `S`, `A1`; the pretrained model is always
+    /// timed); empty: every finished cell.
+    pub only: Vec<String>,
 }
 
 /// Runs the benchmark. `models`: the replay folder whose pretrained and cell models are
@@ -95,7 +98,11 @@ pub fn bench(
         dense_ck,
         dense_psnr,
     ));
-    for c in load_cells(models, cfg)?.into_iter().filter(|c| c.spec.seed == 0) {
+    let wanted = |table: &str| opts.only.is_empty() || opts.only.iter().any(|t| t == table);
+    for c in load_cells(models, cfg)?
+        .into_iter()
+        .filter(|c| c.spec.seed == 0 && wanted(&c.spec.table))
+    {
         let p = models.renders(&c.spec.id).join("model.safetensors");
         if p.is_file() {
             let psnr = c.rows.last().map_or(f64::NAN, |r| r.psnr_test);
@@ -158,15 +165,6 @@ pub fn bench(
         }
     }
     bar.finish_and_clear();
-    for (sn, _) in &loaded {
-        let base = mrows
-            .iter()
-            .find(|r| r.model == "pretrained" && &r.scene == sn)
-            .map(|r| r.dense_path_ms.min(r.auto_ms));
-        for r in mrows.iter_mut().filter(|r| &r.scene == sn) {
-            r.speedup_vs_dense = base.map_or(f64::NAN, |b| b / r.auto_ms);
-        }
-    }
     write_csv(&out.join("bench.csv"), &mrows)?;
     charts(out, &mrows, &loaded[0].0)?;
     let md = speed_md(&krows, &mrows, sparse_below, width);
@@ -266,12 +264,13 @@ pub fn speed_md(k: &[KernelRow], m: &[ModelRow], sparse_below: f64, width: usize
         );
     }
     let _ = writeln!(o, "\nLayers of the {width}-wide models are stored sparse at density <= {sparse_below:.2} (the measured break-even), dense otherwise.\n");
-    let _ = writeln!(o, "### Rendering one test image\n\n| model | scene | PSNR | nonzero MACs | bound | dfdx ms | dense-path ms | auto ms (min-max) | coarse / fine / rest ms | speedup vs dense | sparse layers |\n|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(o, "Each model renders test view 0 through the all-dense engine (the cost of the dense model: the same shapes) and through the auto path (dead neurons removed, layers sparse where that is faster), after one warm-up render each, their timed renders interleaved; *speedup vs dense* is the ratio of the two medians and *of bound* that speedup over the bound its nonzero multiply-adds allow. Coarse and fine times include encoding the samples; *rest* is ray generation, sample positions, importance sampling and compositing.\n");
+    let _ = writeln!(o, "### Rendering one test image\n\n| model | scene | PSNR | nonzero MACs | bound | dfdx ms | dense-path ms | auto ms (min-max) | coarse / fine / rest ms | speedup vs dense | of bound | sparse layers |\n|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in m {
         let _ = writeln!(
             o,
-            "| {} | {} | {:.2} | {:.2e} | {:.2}x | {:.1} | {:.1} | {:.1} ({:.1}-{:.1}) | {:.1} / {:.1} / {:.1} | {:.2}x | {} |",
-            r.model, r.scene, r.psnr_test, r.nonzero_macs_per_image as f64, r.bound_speedup, r.dfdx_ms, r.dense_path_ms, r.auto_ms, r.auto_min_ms, r.auto_max_ms, r.coarse_ms, r.fine_ms, r.rest_ms, r.speedup_vs_dense, r.sparse_layers
+            "| {} | {} | {:.2} | {:.2e} | {:.2}x | {:.1} | {:.1} | {:.1} ({:.1}-{:.1}) | {:.1} / {:.1} / {:.1} | {:.2}x | {:.0}% | {} |",
+            r.model, r.scene, r.psnr_test, r.nonzero_macs_per_image as f64, r.bound_speedup, r.dfdx_ms, r.dense_path_ms, r.auto_ms, r.auto_min_ms, r.auto_max_ms, r.coarse_ms, r.fine_ms, r.rest_ms, r.speedup_vs_dense, 100.0 * r.speedup_vs_dense / r.bound_speedup, r.sparse_layers
         );
     }
     let _ = writeln!(o, "\n### Bytes on disk\n\nThe training checkpoint holds weights and Adam moments; the dense model alone stores zeros like any weight; the sparse export (`experiments export`) stores each matrix as CSR (u16 indices) where that is smaller. The timed paths above read their model back from the sparse export.\n\n| model | nonzero params | checkpoint bytes | dense model bytes | sparse export bytes | sparse / dense |\n|---|---|---|---|---|---|");
