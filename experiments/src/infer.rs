@@ -217,6 +217,12 @@ impl Engine {
             let (done, rest) = outs.split_at_mut(i);
             let y = &mut rest[0];
             y.resize(op.out * n, 0.0);
+            if op.inputs.is_empty() {
+                // Nothing feeds it (every input removed): the layer is its bias.
+                y.fill(0.0);
+            }
+            let last = op.inputs.len().saturating_sub(1);
+            let mut fused = false;
             for (k, (src, w)) in op.inputs.iter().enumerate() {
                 let input: &[f32] = match src {
                     Source::X => x,
@@ -224,13 +230,24 @@ impl Engine {
                     Source::Op(j) => &done[*j][..w.cols() * n],
                 };
                 debug_assert_eq!(input.len(), w.cols() * n);
-                w.apply(input, n, y, k > 0);
+                match (w, op.act) {
+                    // The last dense product adds the bias and applies ReLU in registers.
+                    (Weight::Dense { out, cols, w }, Act::Relu | Act::Identity) if k == last => {
+                        let relu = op.act == Act::Relu;
+                        let (a, b) = ((*cols, 1), (n, 1));
+                        nerf::matmul::matmul_bias_act(*out, n, *cols, y, n, k > 0, w, a, input, b, &op.bias, relu);
+                        fused = true;
+                    }
+                    _ => w.apply(input, n, y, k > 0),
+                }
             }
-            for (row, b) in y.chunks_exact_mut(n).zip(&op.bias) {
-                match op.act {
-                    Act::Identity => row.iter_mut().for_each(|v| *v += b),
-                    Act::Relu => row.iter_mut().for_each(|v| *v = (*v + b).max(0.0)),
-                    Act::Sigmoid => row.iter_mut().for_each(|v| *v = 1.0 / (1.0 + (-(*v + b)).exp())),
+            if !fused {
+                for (row, b) in y.chunks_exact_mut(n).zip(&op.bias) {
+                    match op.act {
+                        Act::Identity => row.iter_mut().for_each(|v| *v += b),
+                        Act::Relu => row.iter_mut().for_each(|v| *v = (*v + b).max(0.0)),
+                        Act::Sigmoid => row.iter_mut().for_each(|v| *v = 1.0 / (1.0 + (-(*v + b)).exp())),
+                    }
                 }
             }
         }

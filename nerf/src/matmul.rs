@@ -161,6 +161,7 @@ mod avx512 {
         a_s: (usize, usize),
         panel: *const f32,
         pst: usize,
+        epi: Epi,
     ) {
         let m0: __mmask16 = if cols >= 16 {
             0xFFFF
@@ -192,10 +193,50 @@ mod avx512 {
                 row[1] = _mm512_fmadd_ps(av, b1, row[1]);
             }
         }
+        if !epi.bias.is_null() {
+            for (r, row) in acc.iter_mut().enumerate() {
+                let b = _mm512_set1_ps(*epi.bias.add(r));
+                row[0] = _mm512_add_ps(row[0], b);
+                row[1] = _mm512_add_ps(row[1], b);
+            }
+        }
+        if epi.relu {
+            let zero = _mm512_setzero_ps();
+            for row in acc.iter_mut() {
+                row[0] = _mm512_max_ps(row[0], zero);
+                row[1] = _mm512_max_ps(row[1], zero);
+            }
+        }
         for (r, row) in acc.iter().enumerate() {
             let cp = c.add(r * c_rs);
             _mm512_mask_storeu_ps(cp, m0, row[0]);
             _mm512_mask_storeu_ps(cp.add(16), m1, row[1]);
+        }
+    }
+
+    /// What a tile does to its sums before storing them: add `bias[row]` (unless null), then
+    /// ReLU. Only the last chunk of the reduction carries one.
+    #[derive(Clone, Copy)]
+    pub(super) struct Epi {
+        pub bias: *const f32,
+        pub relu: bool,
+    }
+
+    impl Epi {
+        pub const NONE: Epi = Epi {
+            bias: std::ptr::null(),
+            relu: false,
+        };
+        fn rows_from(self, i: usize) -> Epi {
+            Epi {
+                // SAFETY (of the later reads): the caller's bias has a value per row of C.
+                bias: if self.bias.is_null() {
+                    self.bias
+                } else {
+                    self.bias.wrapping_add(i)
+                },
+                relu: self.relu,
+            }
         }
     }
 
@@ -214,6 +255,7 @@ mod avx512 {
         b: &[f32],
         b_s: (usize, usize),
         packed: &mut Vec<f32>,
+        epi: Epi,
     ) {
         // Rows of B already hold whole panels when they are contiguous and n is a multiple
         // of NR: read B in place (saves copying a whole activation per weight gradient).
@@ -222,6 +264,7 @@ mod avx512 {
         while kk < k1 {
             let kc = KC.min(k1 - kk);
             let load_c = accumulate || kk > k0;
+            let e = if kk + kc == k1 { epi } else { Epi::NONE };
             if in_place {
                 block(
                     m,
@@ -234,10 +277,23 @@ mod avx512 {
                     a_s,
                     &b[kk * b_s.0..],
                     (b_s.0, NR),
+                    e,
                 );
             } else {
                 pack_b(b, b_s, kk, kc, n, packed);
-                block(m, n, kc, c, c_rs, load_c, &a[kk * a_s.1..], a_s, packed, (NR, kc * NR));
+                block(
+                    m,
+                    n,
+                    kc,
+                    c,
+                    c_rs,
+                    load_c,
+                    &a[kk * a_s.1..],
+                    a_s,
+                    packed,
+                    (NR, kc * NR),
+                    e,
+                );
             }
             kk += kc;
         }
@@ -257,6 +313,7 @@ mod avx512 {
         a_s: (usize, usize),
         panels_data: &[f32],
         ps: (usize, usize),
+        epi: Epi,
     ) {
         assert!(
             panels_data.len() >= (kc - 1) * ps.0 + (n.div_ceil(NR) - 1) * ps.1 + NR,
@@ -274,19 +331,38 @@ mod avx512 {
                     let ap = a.as_ptr().add(i * a_s.0);
                     let pp = panels_data.as_ptr().add(jp * ps.1);
                     let pst = ps.0;
+                    let e = epi.rows_from(i);
                     match rows {
-                        8 => tile::<8>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
-                        7 => tile::<7>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
-                        6 => tile::<6>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
-                        5 => tile::<5>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
-                        4 => tile::<4>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
-                        3 => tile::<3>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
-                        2 => tile::<2>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
-                        _ => tile::<1>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
+                        8 => tile::<8>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst, e),
+                        7 => tile::<7>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst, e),
+                        6 => tile::<6>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst, e),
+                        5 => tile::<5>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst, e),
+                        4 => tile::<4>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst, e),
+                        3 => tile::<3>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst, e),
+                        2 => tile::<2>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst, e),
+                        _ => tile::<1>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst, e),
                     }
                 }
             }
         }
+    }
+
+    /// One thread's product with an epilogue on its last reduction chunk.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn serial_with(
+        m: usize,
+        n: usize,
+        k: usize,
+        c: &mut [f32],
+        c_rs: usize,
+        accumulate: bool,
+        a: &[f32],
+        a_s: (usize, usize),
+        b: &[f32],
+        b_s: (usize, usize),
+        epi: Epi,
+    ) {
+        serial(m, n, 0, k, c, c_rs, accumulate, a, a_s, b, b_s, &mut Vec::new(), epi);
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -305,7 +381,21 @@ mod avx512 {
         let threads = threads_here();
         let work = m * n * k;
         if threads == 1 || work < 1 << 18 {
-            serial(m, n, 0, k, c, c_rs, accumulate, a, a_s, b, b_s, &mut Vec::new());
+            serial(
+                m,
+                n,
+                0,
+                k,
+                c,
+                c_rs,
+                accumulate,
+                a,
+                a_s,
+                b,
+                b_s,
+                &mut Vec::new(),
+                Epi::NONE,
+            );
         } else if m >= 4 * MR * threads {
             // Tall C: split rows across threads, B packed per thread.
             let rows_per = m.div_ceil(threads).div_ceil(MR) * MR;
@@ -329,6 +419,7 @@ mod avx512 {
                         b,
                         b_s,
                         &mut Vec::new(),
+                        Epi::NONE,
                     );
                 });
         } else {
@@ -340,7 +431,21 @@ mod avx512 {
                     let (k0, k1) = (t * k_per, ((t + 1) * k_per).min(k));
                     let mut part = vec![0.0f32; m * n];
                     if k0 < k1 {
-                        serial(m, n, k0, k1, &mut part, n, false, a, a_s, b, b_s, &mut Vec::new());
+                        serial(
+                            m,
+                            n,
+                            k0,
+                            k1,
+                            &mut part,
+                            n,
+                            false,
+                            a,
+                            a_s,
+                            b,
+                            b_s,
+                            &mut Vec::new(),
+                            Epi::NONE,
+                        );
                     }
                     part
                 })
@@ -353,6 +458,56 @@ mod avx512 {
                 for p in &partials {
                     row.iter_mut().zip(&p[i * n..(i + 1) * n]).for_each(|(x, y)| *x += y);
                 }
+            }
+        }
+    }
+}
+
+/// C (m x n) = [C +] A B, then `bias[i]` added to row i and, with `relu`, max(0, .): a
+/// layer of an engine that keeps activations feature-major (rows of C are output features),
+/// with bias and activation applied to the sums in registers (AVX-512, when the product runs
+/// on one thread) instead of in a pass of their own. The same arithmetic either way: each
+/// element is rounded as sum, + bias, max.
+#[allow(clippy::too_many_arguments)]
+pub fn matmul_bias_act(
+    m: usize,
+    n: usize,
+    k: usize,
+    c: &mut [f32],
+    c_rs: usize,
+    accumulate: bool,
+    a: &[f32],
+    a_s: (usize, usize),
+    b: &[f32],
+    b_s: (usize, usize),
+    bias: &[f32],
+    relu: bool,
+) {
+    assert_eq!(bias.len(), m, "matmul_bias_act: one bias per row of C");
+    #[cfg(target_arch = "x86_64")]
+    if m > 0
+        && n > 0
+        && k > 0
+        && threads_here() == 1
+        && std::arch::is_x86_feature_detected!("avx512f")
+        && !force_portable()
+    {
+        assert!(c.len() >= (m - 1) * c_rs + n, "matmul: C too short");
+        assert!(a.len() > (m - 1) * a_s.0 + (k - 1) * a_s.1, "matmul: A too short");
+        assert!(b.len() > (k - 1) * b_s.0 + (n - 1) * b_s.1, "matmul: B too short");
+        let epi = avx512::Epi {
+            bias: bias.as_ptr(),
+            relu,
+        };
+        avx512::serial_with(m, n, k, c, c_rs, accumulate, a, a_s, b, b_s, epi);
+        return;
+    }
+    matmul(m, n, k, c, c_rs, accumulate, a, a_s, b, b_s);
+    for (row, bv) in c.chunks_mut(c_rs).take(m).zip(bias) {
+        for v in &mut row[..n] {
+            *v += bv;
+            if relu {
+                *v = v.max(0.0);
             }
         }
     }
@@ -372,6 +527,37 @@ mod tests {
             }
         }
         c
+    }
+
+    #[test]
+    fn bias_and_relu_in_registers_equal_a_separate_pass() {
+        // Inside a pool thread the fused AVX-512 path runs (where the CPU has it); k = 300
+        // spans two reduction chunks, n = 40 a partial panel, m = 13 a partial row tile.
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        for &(m, n, k) in &[(13, 40, 300), (64, 256, 63), (3, 5, 2)] {
+            let a: Vec<f32> = (0..m * k).map(|i| ((i * 7919 % 101) as f32 - 50.0) / 50.0).collect();
+            let b: Vec<f32> = (0..k * n).map(|i| ((i * 104_729 % 97) as f32 - 48.0) / 48.0).collect();
+            let bias: Vec<f32> = (0..m).map(|i| i as f32 * 0.37 - 2.0).collect();
+            for (accumulate, relu) in [(false, true), (true, true), (false, false)] {
+                let start: Vec<f32> = (0..m * n).map(|i| (i % 7) as f32 * 0.1).collect();
+                let mut want = start.clone();
+                pool.install(|| matmul(m, n, k, &mut want, n, accumulate, &a, (k, 1), &b, (n, 1)));
+                for (row, bv) in want.chunks_mut(n).zip(&bias) {
+                    for v in row {
+                        *v += bv;
+                        if relu {
+                            *v = v.max(0.0);
+                        }
+                    }
+                }
+                let mut got = start.clone();
+                pool.install(|| matmul_bias_act(m, n, k, &mut got, n, accumulate, &a, (k, 1), &b, (n, 1), &bias, relu));
+                assert!(
+                    got.iter().zip(&want).all(|(x, y)| x.to_bits() == y.to_bits()),
+                    "{m}x{n}x{k} accumulate {accumulate} relu {relu}"
+                );
+            }
+        }
     }
 
     #[test]
