@@ -91,6 +91,22 @@ pub fn choose(rows: &[CapacityRow], tolerance_db: f64) -> Vec<Choice> {
         .collect()
 }
 
+/// A warning when a choice says less about the scene than about the budget: the chosen
+/// model is the most expensive dense model of its scene that trained, so the curve had not
+/// flattened within the sizes tried (at this step budget, more capacity still paid).
+pub fn unsaturated(rows: &[CapacityRow], c: &Choice) -> Option<String> {
+    let largest = rows
+        .iter()
+        .filter(|r| r.scene == c.scene && r.kind == "dense" && r.status == "ok" && r.psnr_test.is_finite())
+        .max_by_key(|r| r.macs_per_image)?;
+    (largest.cell == c.chosen).then(|| {
+        format!(
+            "not saturated: {} is the largest model that trained; the scene may need more, or the budget ({} steps x {} rays) may be too short for smaller models to catch up",
+            c.chosen, largest.steps, largest.rays_per_step
+        )
+    })
+}
+
 /// `capacity.md`: per scene, the sweep's table and the chosen sizes at 0.5 and 1 dB.
 pub fn report(rows: &[CapacityRow], choices: &[Choice]) -> String {
     let mut md = String::from("# Capacity sweep\n\n");
@@ -105,6 +121,9 @@ pub fn report(rows: &[CapacityRow], choices: &[Choice]) -> String {
     ));
     for c in choices {
         md.push_str(&format!("- {}\n", c.summary()));
+        if let Some(w) = unsaturated(rows, c) {
+            md.push_str(&format!("  - **{w}**\n"));
+        }
     }
     md.push_str("\n| scene | size | kind | nonzero params | nonzero GMAC/image | PSNR | SSIM | train s | render ms | status |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
@@ -492,6 +511,9 @@ pub fn size_cmd(args: &CapacityArgs, tolerance_db: f64, progress: bool) -> Resul
         ),
         None => bail!("every model of the sweep failed to train; see the table above"),
     }
+    if let Some(w) = choose(&rows, tolerance_db).first().and_then(|c| unsaturated(&rows, c)) {
+        println!("warning: {w}");
+    }
     Ok(())
 }
 
@@ -573,6 +595,19 @@ mod tests {
         assert_eq!((v[1].wins_at_params(), v[1].wins_at_ms()), (None, None));
         // Pruned rows never become the recommendation.
         assert_eq!(choose(&[row("s", "a", 10, 20.0)], 0.5)[0].chosen, "a");
+    }
+
+    #[test]
+    fn a_choice_of_the_largest_model_is_flagged_unsaturated() {
+        let rows = vec![row("a", "big", 1000, 30.0), row("a", "small", 10, 25.0)];
+        let c = &choose(&rows, 0.5)[0];
+        assert_eq!(c.chosen, "big");
+        assert!(unsaturated(&rows, c).unwrap().contains("not saturated"));
+        // With a flat curve the small one is chosen, and nothing is flagged.
+        let flat = vec![row("a", "big", 1000, 30.0), row("a", "small", 10, 29.8)];
+        let c = &choose(&flat, 0.5)[0];
+        assert_eq!(c.chosen, "small");
+        assert!(unsaturated(&flat, c).is_none());
     }
 
     #[test]
