@@ -114,11 +114,15 @@ pub struct CapacityRow {
     /// Of which with a nonzero weight.
     pub nonzero_macs_per_image: u64,
     /// NaN when training failed (see `status`).
+    #[serde(deserialize_with = "nan_if_null")]
     pub psnr_test: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub ssim_test: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub train_s: f64,
     /// Median over the scored test views of one view's render (inference engine; pruned
     /// models compacted and with layers at most 30% dense sparse).
+    #[serde(deserialize_with = "nan_if_null")]
     pub render_ms: f64,
     /// Threads the cell trained on.
     pub threads: usize,
@@ -128,6 +132,12 @@ pub struct CapacityRow {
     pub render_threads: usize,
     /// `ok`, or why training stopped (collapse to white, divergence).
     pub status: String,
+}
+
+/// JSON has no NaN: serde_json writes it as null (a model whose training failed has no
+/// PSNR), and this reads null back as NaN.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// A finished cell's file: the row and the config it was made under.
@@ -513,6 +523,19 @@ impl Sweep {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_failed_cells_nan_scores_read_back() {
+        let text = r#"{"scene":"s","cell":"c","width":4,"depth":2,"n_coarse":8,"n_fine":8,"seed":0,
+            "steps":1,"rays_per_step":1,"kind":"dense","from":"","target_sparsity":0.0,"params":1,
+            "nonzero_params":1,"macs_per_image":1,"nonzero_macs_per_image":1,"psnr_test":null,
+            "ssim_test":null,"train_s":1.5,"render_ms":null,"threads":1,"status":"collapsed"}"#;
+        let r: CapacityRow = serde_json::from_str(text).unwrap();
+        assert!(r.psnr_test.is_nan() && r.ssim_test.is_nan() && r.render_ms.is_nan());
+        assert_eq!((r.train_s, r.render_threads), (1.5, 0));
+        let again: CapacityRow = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+        assert!(again.psnr_test.is_nan());
+    }
 
     #[test]
     fn grids_have_the_issue_sizes() {
