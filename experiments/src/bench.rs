@@ -49,42 +49,70 @@ pub struct KernelRow {
 }
 
 /// Times the dense and the sparse kernel on one random layer (weights pruned by magnitude,
-/// exactly round(s * n) of them), `reps` times each, interleaved, and keeps the medians.
+/// exactly round(s * n) of them) as the engine runs it: the samples in blocks of
+/// [`crate::infer::BLOCK`], blocks in parallel, each product on one thread, with its bias and
+/// ReLU (fused into the dense product, a pass after the sparse one). One warm-up of each,
+/// then `reps` interleaved timings of each; the medians are kept.
 pub fn kernel_row(width: usize, sparsity: f64, samples: usize, reps: usize) -> KernelRow {
+    use rayon::prelude::*;
+    let block = crate::infer::BLOCK;
     let mut rng = ChaCha8Rng::seed_from_u64(width as u64);
     let mut w: Vec<f32> = (0..width * width).map(|_| rng.gen_range(-1.0..1.0)).collect();
     let k = prune::prune_count(sparsity, w.len()).expect("sparsity in [0, 1]");
     for i in prune::smallest(&w, k) {
         w[i] = 0.0;
     }
-    let x: Vec<f32> = (0..width * samples).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    let bias: Vec<f32> = (0..width).map(|_| rng.gen_range(-0.1..0.1)).collect();
+    let blocks = samples.div_ceil(block);
+    // Each block's input (width, block) feature-major, as the engine holds it.
+    let x: Vec<Vec<f32>> = (0..blocks)
+        .map(|_| (0..width * block).map(|_| rng.gen_range(-1.0..1.0)).collect())
+        .collect();
     let csr = Csr::from_dense(width, width, &w);
-    let mut y = vec![0.0f32; width * samples];
+    let mut y: Vec<Vec<f32>> = vec![vec![0.0f32; width * block]; blocks];
+    let dense = |y: &mut Vec<Vec<f32>>| {
+        y.par_iter_mut().zip(&x).for_each(|(yb, xb)| {
+            let s = (width, 1);
+            nerf::matmul::matmul_bias_act(
+                width,
+                block,
+                width,
+                yb,
+                block,
+                false,
+                &w,
+                s,
+                xb,
+                (block, 1),
+                &bias,
+                true,
+            )
+        })
+    };
+    let sparse = |y: &mut Vec<Vec<f32>>| {
+        y.par_iter_mut().zip(&x).for_each(|(yb, xb)| {
+            spmm(&csr, xb, block, yb, false);
+            for (row, b) in yb.chunks_exact_mut(block).zip(&bias) {
+                row.iter_mut().for_each(|v| *v = (*v + b).max(0.0));
+            }
+        })
+    };
+    dense(&mut y);
+    sparse(&mut y);
     let (mut d, mut s) = (Vec::new(), Vec::new());
     for _ in 0..reps {
         let t = Instant::now();
-        nerf::matmul::matmul(
-            width,
-            samples,
-            width,
-            &mut y,
-            samples,
-            false,
-            &w,
-            (width, 1),
-            &x,
-            (samples, 1),
-        );
+        dense(&mut y);
         d.push(t.elapsed().as_secs_f64());
         let t = Instant::now();
-        spmm(&csr, &x, samples, &mut y, false);
+        sparse(&mut y);
         s.push(t.elapsed().as_secs_f64());
     }
     let (d, s) = (Timing::of(d).median_ms, Timing::of(s).median_ms);
     KernelRow {
         width,
         sparsity,
-        samples,
+        samples: blocks * block,
         dense_ms: d,
         sparse_ms: s,
         speedup: d / s,

@@ -265,7 +265,8 @@ pub enum Command {
         /// Scenes to render, comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "data/lego_100,data/lego_200")]
         scenes: Vec<PathBuf>,
-        /// Timed repetitions of every kernel and render (medians and spreads are over them).
+        /// Timed repetitions of every render (medians and spreads are over them); kernels
+        /// take at least 10.
         #[arg(long, default_value_t = 3)]
         reps: usize,
         /// Time the kernels only (kernels.csv and speed.md; no models needed).

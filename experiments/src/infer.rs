@@ -113,7 +113,7 @@ type Lookup<'a> = dyn Fn(&str) -> (&'a [usize], &'a [f32]) + 'a;
 
 /// Samples per block: small enough that a block's activations stay in cache (a 64-wide
 /// layer's output is 64 KB), large enough for the register-blocked products.
-const BLOCK: usize = 256;
+pub const BLOCK: usize = 256;
 
 impl Engine {
     /// Builds the engine of a field; each weight matrix is stored sparse when its density is

@@ -61,7 +61,9 @@ pub fn bench(
     let mut krows: Vec<KernelRow> = Vec::new();
     for &w in &widths {
         for &s in &sparsities {
-            krows.push(kernel_row(w, s, samples, reps));
+            // Kernels take milliseconds: at least 10 reps, so one slow run cannot move the
+            // break-even that decides which layers go sparse.
+            krows.push(kernel_row(w, s, samples, reps.max(10)));
             bar.inc(1);
         }
     }
