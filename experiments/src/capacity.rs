@@ -366,6 +366,8 @@ impl Sweep {
                 rc.nerf = pre.config;
                 rc.time_scale = pre.config.train.steps as f64 / PAPER_PRETRAIN_STEPS as f64;
                 rc.eval_views = self.eval_views;
+                // Only the retrained model is scored (below); no trajectory is kept.
+                rc.final_eval_only = true;
                 let spec = crate::replay::cell(
                     "capacity",
                     Network::Both,

@@ -66,10 +66,13 @@ pub fn run_cell(
     let mut trainer = Trainer::resume(pre.clone(), &scenes.train);
     trainer.config.train.seed = spec.seed;
     let mut hook = MaskHook::default();
-    let evals: Vec<(usize, usize)> = paper_checkpoints(spec.method)
+    let mut evals: Vec<(usize, usize)> = paper_checkpoints(spec.method)
         .into_iter()
         .map(|p| (cfg.scaled(p), p))
         .collect();
+    if cfg.final_eval_only {
+        evals.drain(..evals.len().saturating_sub(1));
+    }
     let total = evals.last().map_or(0, |e| e.0);
     let bar = bars.add(nerf::progress::bar(total as u64, true, &spec.id));
     let (mut rows, mut status, mut message) = (Vec::new(), Status::Ok, String::new());

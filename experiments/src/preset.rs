@@ -19,6 +19,10 @@ pub struct ReplayConfig {
     pub sparsities: Vec<f64>,
     /// CFP's (coarse, fine) sparsities.
     pub cfp: (f64, f64),
+    /// Score a cell only at its last checkpoint (the capacity sweep needs no trajectory).
+    /// Not part of the hash: it changes what is measured along the way, not the model.
+    #[serde(skip, default)]
+    pub final_eval_only: bool,
 }
 
 /// The paper's pretraining length, the unit the time scale is measured against.
@@ -43,6 +47,7 @@ impl ReplayConfig {
             eval_views,
             sparsities: vec![0.5, 0.6, 0.7, 0.8, 0.9, 0.95],
             cfp: (0.9, 0.5),
+            final_eval_only: false,
         }
     }
 
