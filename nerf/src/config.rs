@@ -118,6 +118,20 @@ impl Preset {
             // 100-step precrop, collapsed into the all-white image; 512 rays halve the step
             // (0.14 s) but also the rays seen. 2,000 steps keep the whole replay (26 cells,
             // ~8,600 steps and ~150 evaluations) under an hour.
+            //
+            // The capacity sweep on lego_100 (`experiments capacity`, 1,000 steps x 512 rays,
+            // a quarter of this budget's rays; record in docs/results-capacity-2026-12-15/):
+            // at equal steps PSNR still rose with width up to 256 (4x16 stopped at white,
+            // 4x32 17.19, 4x64 18.39, 4x128 18.91, 4x256 20.22 dB), so no smaller model came
+            // within 0.5 dB of the best and the curve did not saturate: it measures how fast
+            // a size learns, not what the scene needs. Width 256 costs 6.8x per training step
+            // (0.95 against 0.14 s at 512 rays) and 12x per rendered image (424 against
+            // 35 GMAC), for 1.8 dB; 4x64 given this preset's full budget reaches 20.0 dB (all
+            // 20 test views; the sweep scores 5), about what 4x256 reaches at a quarter of it,
+            // in 70% of its training time (676 against 950 s on 2 threads). Depth 2 lost
+            // 1.4 dB and depth 8 stopped at white; 16+32 samples scored within 0.12 dB of
+            // 32+64 and 64+128. So 4x64 stays, at 32+64 samples (CFP is about the coarse/fine
+            // split, which 16 coarse samples would make coarser still).
             Self::Reduced => NerfConfig {
                 field: FieldConfig::sized(4, 64),
                 render: RenderConfig {
