@@ -214,8 +214,9 @@ pub enum Command {
         /// them against the small dense ones.
         #[arg(long)]
         large_sparse: bool,
-        /// After training, render every kept model again alone on all threads (the sweep's
-        /// own timings ran beside the other lanes, on one thread each) and rewrite render_ms.
+        /// Train nothing: render every finished cell's model again alone on all threads (the
+        /// sweep's own timings ran beside the other lanes, on one thread each), rewrite
+        /// render_ms and the outputs. Run it once the sweep is done.
         #[arg(long)]
         retime: bool,
     },

@@ -330,7 +330,8 @@ pub struct CapacityArgs {
     pub cell: Option<String>,
     /// Also prune the 128- and 256-wide base-depth models (large-sparse against small-dense).
     pub large_sparse: bool,
-    /// After training, render every kept model again on all threads, one at a time.
+    /// Train nothing: render every finished cell's kept model again on all threads, one at
+    /// a time, and rewrite the outputs.
     pub retime: bool,
 }
 
@@ -398,9 +399,9 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
                 );
             }
         }
-        // The closing whole run merges the cells (and retimes them, when asked).
-        let retime = if args.retime { " --retime" } else { "" };
-        println!("experiments capacity --scenes {}{flags}{retime}", scenes.join(","));
+        // The closing whole run merges the cells; --retime then times every model alone.
+        println!("experiments capacity --scenes {}{flags}", scenes.join(","));
+        println!("experiments capacity --scenes {}{flags} --retime", scenes.join(","));
         return Ok(());
     }
     let scenes = args
@@ -414,12 +415,8 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
             let (scene, job) = find_cell(&scenes, &work, id)?;
             vec![sweep.run_job(scene, &job, &nerf::progress::multi(progress))?]
         }
+        None if args.retime => retime_all(&sweep, &scenes, &work, progress)?,
         None => sweep.run(&scenes, &work, args.jobs, progress)?,
-    };
-    let rows = if args.retime && args.cell.is_none() {
-        retime_all(&sweep, &scenes, &work, progress)?
-    } else {
-        rows
     };
     eprintln!(
         "capacity: {} cells in {:.0} s this run",
@@ -435,7 +432,7 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
 }
 
 /// `--retime`: every finished cell whose model was kept, rendered again alone on all
-/// threads; then all rows.
+/// threads (unfinished cells are left alone, not trained); then all finished rows.
 fn retime_all(sweep: &Sweep, scenes: &[SweepScene], work: &[Job], progress: bool) -> Result<Vec<CapacityRow>> {
     let bar = nerf::progress::bar((scenes.len() * work.len()) as u64, progress, "retime");
     let (mut done, mut skipped) = (0, 0);

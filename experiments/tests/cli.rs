@@ -140,8 +140,9 @@ fn capacity_plan_carries_the_sweeps_flags() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = String::from_utf8_lossy(&o.stdout);
     let lines: Vec<&str> = text.lines().collect();
-    // 9 dense sizes, 2 wide ones x 2 methods x 4 sparsities, and the closing merge.
-    assert_eq!(lines.len(), 9 + 16 + 1, "{text}");
+    // 9 dense sizes, 2 wide ones x 2 methods x 4 sparsities, the closing merge and retime.
+    assert_eq!(lines.len(), 9 + 16 + 2, "{text}");
+    assert!(lines[lines.len() - 1].ends_with("--retime"));
     assert!(lines
         .iter()
         .any(|l| l.contains("--cell lego_100-4x256-32+64-iterative-90 ")));
@@ -157,6 +158,9 @@ fn capacity_plan_carries_the_sweeps_flags() {
         ] {
             assert!(l.contains(want), "{l:?} lacks {want:?}");
         }
-        assert!(l.ends_with(&format!("--out {out}")), "{l}");
+        assert!(
+            l.trim_end_matches(" --retime").ends_with(&format!("--out {out}")),
+            "{l}"
+        );
     }
 }
