@@ -243,9 +243,10 @@ impl Job {
     }
 }
 
-/// Layers at most this dense render through the sparse kernel (break-even of 64-wide layers
-/// measured near 70-80% sparsity, lower for wider ones).
-const RENDER_SPARSE_BELOW: f64 = 0.3;
+/// Layers at most this dense render through the sparse kernel: the kernel benchmark, timed
+/// as the engine runs (blocks of 256 samples), breaks even at 80% sparsity for 64- and
+/// 256-wide layers alike (docs/results-bench-2026-12-15/kernels.csv).
+const RENDER_SPARSE_BELOW: f64 = 0.2;
 
 impl Sweep {
     /// The full config of a size.

@@ -111,7 +111,11 @@ pub fn unsaturated(rows: &[CapacityRow], c: &Choice) -> Option<String> {
 pub fn report(rows: &[CapacityRow], choices: &[Choice]) -> String {
     let mut md = String::from("# Capacity sweep\n\n");
     md.push_str("Dense models of each size trained for the same steps with the same rays per step; PSNR is the mean over the scored test views.\n\n");
-    let mut threads: Vec<usize> = rows.iter().map(|r| r.render_threads).collect();
+    let mut threads: Vec<usize> = rows
+        .iter()
+        .filter(|r| r.render_ms.is_finite())
+        .map(|r| r.render_threads)
+        .collect();
     threads.sort_unstable();
     threads.dedup();
     let threads: Vec<String> = threads.iter().map(|t| t.to_string()).collect();
