@@ -265,6 +265,34 @@ impl Engine {
     }
 }
 
+impl Engine {
+    /// Widths of the position and direction encodings.
+    fn input_dims(&self) -> (usize, usize) {
+        (
+            nerf::encoding::encoded_dim(self.config.pos_freqs),
+            nerf::encoding::encoded_dim(self.config.dir_freqs),
+        )
+    }
+
+    /// Runs `n` samples in blocks of [`BLOCK`], in parallel: `inputs(scratch, first, len)`
+    /// fills a block's feature-major `x` and `d`. Returns (sigma (n), rgb (n, 3)).
+    fn run_blocks(&self, n: usize, inputs: impl Fn(&mut Scratch, usize, usize) + Sync) -> (Vec<f32>, Vec<f32>) {
+        let (mut sigma, mut rgb) = (vec![0.0; n], vec![0.0; 3 * n]);
+        sigma
+            .par_chunks_mut(BLOCK)
+            .zip(rgb.par_chunks_mut(3 * BLOCK))
+            .enumerate()
+            .for_each_init(Scratch::default, |s, (b, (so, co))| {
+                let m = so.len();
+                inputs(s, b * BLOCK, m);
+                let (x, d, outs) = (&s.x, &s.d, &mut s.outs);
+                self.run_block(x, d, m, outs);
+                self.write_block(outs, m, so, co);
+            });
+        (sigma, rgb)
+    }
+}
+
 /// One worker's buffers, reused from block to block.
 #[derive(Default)]
 struct Scratch {
@@ -289,54 +317,28 @@ impl FieldEval for Engine {
     }
 
     fn eval(&self, x: Vec<f32>, d: Vec<f32>) -> (Vec<f32>, Vec<f32>) {
-        let (dx, dd) = (
-            nerf::encoding::encoded_dim(self.config.pos_freqs),
-            nerf::encoding::encoded_dim(self.config.dir_freqs),
-        );
-        let n = x.len() / dx;
-        let (mut sigma, mut rgb) = (vec![0.0; n], vec![0.0; 3 * n]);
-        sigma
-            .par_chunks_mut(BLOCK)
-            .zip(rgb.par_chunks_mut(3 * BLOCK))
-            .enumerate()
-            .for_each_init(Scratch::default, |s, (b, (so, co))| {
-                let (s0, m) = (b * BLOCK, so.len());
-                s.x = transpose(&x[s0 * dx..(s0 + m) * dx], m, dx);
-                s.d = transpose(&d[s0 * dd..(s0 + m) * dd], m, dd);
-                self.run_block(&s.x, &s.d, m, &mut s.outs);
-                self.write_block(&s.outs, m, so, co);
-            });
-        (sigma, rgb)
+        let (dx, dd) = self.input_dims();
+        self.run_blocks(x.len() / dx, |s, s0, m| {
+            s.x = transpose(&x[s0 * dx..(s0 + m) * dx], m, dx);
+            s.d = transpose(&d[s0 * dd..(s0 + m) * dd], m, dd);
+        })
     }
 
     /// Encodes each block of samples straight into its feature-major input (no (n, 63)
     /// array, no transposes): the same values as encoding first, as a test checks.
     fn eval_points(&self, pts: &[f32], view: &[f32], per_ray: usize) -> (Vec<f32>, Vec<f32>) {
-        let (dx, dd) = (
-            nerf::encoding::encoded_dim(self.config.pos_freqs),
-            nerf::encoding::encoded_dim(self.config.dir_freqs),
-        );
-        let n = pts.len() / 3;
+        let (dx, dd) = self.input_dims();
         let views = nerf::encoding::encode(view, self.config.dir_freqs);
-        let (mut sigma, mut rgb) = (vec![0.0; n], vec![0.0; 3 * n]);
-        sigma
-            .par_chunks_mut(BLOCK)
-            .zip(rgb.par_chunks_mut(3 * BLOCK))
-            .enumerate()
-            .for_each_init(Scratch::default, |s, (b, (so, co))| {
-                let (s0, m) = (b * BLOCK, so.len());
-                s.x.resize(dx * m, 0.0);
-                nerf::encoding::encode_columns(&pts[3 * s0..3 * (s0 + m)], self.config.pos_freqs, &mut s.x);
-                s.d.resize(dd * m, 0.0);
-                for j in 0..m {
-                    let e = &views[(s0 + j) / per_ray * dd..][..dd];
-                    for (f, v) in e.iter().enumerate() {
-                        s.d[f * m + j] = *v;
-                    }
+        self.run_blocks(pts.len() / 3, |s, s0, m| {
+            s.x.resize(dx * m, 0.0);
+            nerf::encoding::encode_columns(&pts[3 * s0..3 * (s0 + m)], self.config.pos_freqs, &mut s.x);
+            s.d.resize(dd * m, 0.0);
+            for j in 0..m {
+                let e = &views[(s0 + j) / per_ray * dd..][..dd];
+                for (f, v) in e.iter().enumerate() {
+                    s.d[f * m + j] = *v;
                 }
-                self.run_block(&s.x, &s.d, m, &mut s.outs);
-                self.write_block(&s.outs, m, so, co);
-            });
-        (sigma, rgb)
+            }
+        })
     }
 }
