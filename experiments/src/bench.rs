@@ -92,9 +92,7 @@ pub fn kernel_row(width: usize, sparsity: f64, samples: usize, reps: usize) -> K
     let sparse = |y: &mut Vec<Vec<f32>>| {
         y.par_iter_mut().zip(&x).for_each(|(yb, xb)| {
             spmm(&csr, xb, block, yb, false);
-            for (row, b) in yb.chunks_exact_mut(block).zip(&bias) {
-                row.iter_mut().for_each(|v| *v = (*v + b).max(0.0));
-            }
+            crate::infer::bias_act(yb, block, &bias, nerf::fused::Act::Relu);
         })
     };
     dense(&mut y);

@@ -242,13 +242,7 @@ impl Engine {
                 }
             }
             if !fused {
-                for (row, b) in y.chunks_exact_mut(n).zip(&op.bias) {
-                    match op.act {
-                        Act::Identity => row.iter_mut().for_each(|v| *v += b),
-                        Act::Relu => row.iter_mut().for_each(|v| *v = (*v + b).max(0.0)),
-                        Act::Sigmoid => row.iter_mut().for_each(|v| *v = 1.0 / (1.0 + (-(*v + b)).exp())),
-                    }
-                }
+                bias_act(y, n, &op.bias, op.act);
             }
         }
     }
@@ -290,6 +284,18 @@ impl Engine {
                 self.write_block(outs, m, so, co);
             });
         (sigma, rgb)
+    }
+}
+
+/// y (rows, n) <- act(y + bias[row]): the pass after a product that could not carry its
+/// bias and activation itself (a sparse one, or a sigmoid head).
+pub fn bias_act(y: &mut [f32], n: usize, bias: &[f32], act: Act) {
+    for (row, b) in y.chunks_exact_mut(n).zip(bias) {
+        match act {
+            Act::Identity => row.iter_mut().for_each(|v| *v += b),
+            Act::Relu => row.iter_mut().for_each(|v| *v = (*v + b).max(0.0)),
+            Act::Sigmoid => row.iter_mut().for_each(|v| *v = 1.0 / (1.0 + (-(*v + b)).exp())),
+        }
     }
 }
 

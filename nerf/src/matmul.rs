@@ -265,36 +265,13 @@ mod avx512 {
             let kc = KC.min(k1 - kk);
             let load_c = accumulate || kk > k0;
             let e = if kk + kc == k1 { epi } else { Epi::NONE };
-            if in_place {
-                block(
-                    m,
-                    n,
-                    kc,
-                    c,
-                    c_rs,
-                    load_c,
-                    &a[kk * a_s.1..],
-                    a_s,
-                    &b[kk * b_s.0..],
-                    (b_s.0, NR),
-                    e,
-                );
+            let (panels, ps): (&[f32], _) = if in_place {
+                (&b[kk * b_s.0..], (b_s.0, NR))
             } else {
                 pack_b(b, b_s, kk, kc, n, packed);
-                block(
-                    m,
-                    n,
-                    kc,
-                    c,
-                    c_rs,
-                    load_c,
-                    &a[kk * a_s.1..],
-                    a_s,
-                    packed,
-                    (NR, kc * NR),
-                    e,
-                );
-            }
+                (packed.as_slice(), (NR, kc * NR))
+            };
+            block(m, n, kc, c, c_rs, load_c, &a[kk * a_s.1..], a_s, panels, ps, e);
             kk += kc;
         }
     }
