@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use nerf::renderer::{render_rays_with, DfField, FieldEval};
 use nerf::{Checkpoint, FieldConfig, Rays, Scene};
-use prune::{spmm, Csr};
+use prune::{spmm_bias_act, Csr, Epilogue};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -91,8 +91,11 @@ pub fn kernel_row(width: usize, sparsity: f64, samples: usize, reps: usize) -> K
     };
     let sparse = |y: &mut Vec<Vec<f32>>| {
         y.par_iter_mut().zip(&x).for_each(|(yb, xb)| {
-            spmm(&csr, xb, block, yb, false);
-            crate::infer::bias_act(yb, block, &bias, nerf::fused::Act::Relu);
+            let ep = Epilogue {
+                bias: Some(&bias),
+                relu: true,
+            };
+            spmm_bias_act(&csr, xb, block, yb, false, ep);
         })
     };
     dense(&mut y);

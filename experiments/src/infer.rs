@@ -8,7 +8,7 @@
 use nerf::fused::Act;
 use nerf::renderer::FieldEval;
 use nerf::{EvalResult, Field, FieldConfig, Model, RenderConfig, Scene};
-use prune::{spmm, Csr};
+use prune::{spmm, spmm_bias_act, Csr, Epilogue};
 use rayon::prelude::*;
 
 /// Where a layer's input comes from.
@@ -231,11 +231,19 @@ impl Engine {
                 };
                 debug_assert_eq!(input.len(), w.cols() * n);
                 match (w, op.act) {
-                    // The last dense product adds the bias and applies ReLU in registers.
+                    // The last product adds the bias and applies ReLU in registers.
                     (Weight::Dense { out, cols, w }, Act::Relu | Act::Identity) if k == last => {
                         let relu = op.act == Act::Relu;
                         let (a, b) = ((*cols, 1), (n, 1));
                         nerf::matmul::matmul_bias_act(*out, n, *cols, y, n, k > 0, w, a, input, b, &op.bias, relu);
+                        fused = true;
+                    }
+                    (Weight::Sparse(c), Act::Relu | Act::Identity) if k == last => {
+                        let ep = Epilogue {
+                            bias: Some(&op.bias),
+                            relu: op.act == Act::Relu,
+                        };
+                        spmm_bias_act(c, input, n, y, k > 0, ep);
                         fused = true;
                     }
                     _ => w.apply(input, n, y, k > 0),

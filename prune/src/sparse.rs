@@ -67,23 +67,41 @@ impl Csr {
     }
 }
 
-/// Samples per register tile.
+/// Samples per register tile of the portable kernel.
 const TILE: usize = 64;
-/// Samples per parallel task (a multiple of TILE, fixed so results do not depend on
+/// Samples per parallel task (a multiple of every tile, fixed so results do not depend on
 /// scheduling).
 const CHUNK: usize = 1024;
 
+/// What a product does to each output after its sum: add the output's bias, then clamp at
+/// zero. The same bits as adding and clamping in a separate pass.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Epilogue<'a> {
+    /// One per output row.
+    pub bias: Option<&'a [f32]>,
+    pub relu: bool,
+}
+
 /// y (rows, n) [+]= W x, with W sparse and x (cols, n); both feature-major, row-major.
 pub fn spmm(w: &Csr, x: &[f32], n: usize, y: &mut [f32], accumulate: bool) {
+    spmm_bias_act(w, x, n, y, accumulate, Epilogue::default())
+}
+
+/// y (rows, n) <- epilogue(W x [+ y]): the product with its bias and ReLU applied in
+/// registers, so the output is written once.
+pub fn spmm_bias_act(w: &Csr, x: &[f32], n: usize, y: &mut [f32], accumulate: bool, ep: Epilogue) {
     assert_eq!(x.len(), w.cols * n, "spmm: x must be (cols, n)");
     assert_eq!(y.len(), w.rows * n, "spmm: y must be (rows, n)");
+    if let Some(b) = ep.bias {
+        assert_eq!(b.len(), w.rows, "spmm: one bias per output row");
+    }
     if n == 0 {
         return;
     }
     if rayon::current_thread_index().is_some() {
         // Already inside a parallel task: the caller splits the work.
         // SAFETY: the whole range of y, written by this thread alone.
-        unsafe { dispatch(w, x, n, y.as_mut_ptr(), 0, n, accumulate) };
+        unsafe { dispatch(w, x, n, y.as_mut_ptr(), 0, n, accumulate, ep) };
         return;
     }
     // Split the sample axis: every task writes its own column range of every output row.
@@ -92,7 +110,7 @@ pub fn spmm(w: &Csr, x: &[f32], n: usize, y: &mut [f32], accumulate: bool) {
     tasks.par_iter().for_each(|&s0| {
         let s1 = (s0 + CHUNK).min(n);
         // SAFETY: tasks cover disjoint sample ranges [s0, s1) of each row of y.
-        unsafe { dispatch(w, x, n, yp.get(), s0, s1, accumulate) }
+        unsafe { dispatch(w, x, n, yp.get(), s0, s1, accumulate, ep) }
     });
 }
 
@@ -107,61 +125,200 @@ impl SendPtr {
     }
 }
 
-unsafe fn dispatch(w: &Csr, x: &[f32], n: usize, y: *mut f32, s0: usize, s1: usize, acc: bool) {
+/// One call's operands: W, x (cols, n) and y (rows, n), and what to do after the sum.
+#[derive(Clone, Copy)]
+struct Operands<'a> {
+    w: &'a Csr,
+    x: *const f32,
+    n: usize,
+    y: *mut f32,
+    accumulate: bool,
+    ep: Epilogue<'a>,
+}
+
+#[allow(clippy::too_many_arguments)]
+unsafe fn dispatch(w: &Csr, x: &[f32], n: usize, y: *mut f32, s0: usize, s1: usize, acc: bool, ep: Epilogue) {
+    let o = Operands {
+        w,
+        x: x.as_ptr(),
+        n,
+        y,
+        accumulate: acc,
+        ep,
+    };
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
-            return range_avx512(w, x, n, y, s0, s1, acc);
+            return simd::range_avx512(o, s0, s1);
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-            return range_avx2(w, x, n, y, s0, s1, acc);
+            return simd::range_avx2(o, s0, s1);
         }
     }
-    range(w, x, n, y, s0, s1, acc)
+    range(o, s0, s1)
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn range_avx512(w: &Csr, x: &[f32], n: usize, y: *mut f32, s0: usize, s1: usize, acc: bool) {
-    range(w, x, n, y, s0, s1, acc)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn range_avx2(w: &Csr, x: &[f32], n: usize, y: *mut f32, s0: usize, s1: usize, acc: bool) {
-    range(w, x, n, y, s0, s1, acc)
-}
-
-/// The kernel over samples [s0, s1); inlined into each target-feature wrapper so the
-/// fixed-size tile loops vectorise at that width.
-#[inline(always)]
-unsafe fn range(w: &Csr, x: &[f32], n: usize, y: *mut f32, s0: usize, s1: usize, accumulate: bool) {
+/// The portable kernel over samples [s0, s1): a tile of samples of one output row in an
+/// array the compiler keeps in registers, while it walks that row's nonzeros.
+unsafe fn range(o: Operands, s0: usize, s1: usize) {
+    let (w, n) = (o.w, o.n);
     let mut s = s0;
     while s < s1 {
         let len = TILE.min(s1 - s);
         for r in 0..w.rows {
             let mut tile = [0.0f32; TILE];
-            let out = std::slice::from_raw_parts_mut(y.add(r * n + s), len);
-            if accumulate {
+            let out = std::slice::from_raw_parts_mut(o.y.add(r * n + s), len);
+            if o.accumulate {
                 tile[..len].copy_from_slice(out);
             }
             for k in w.indptr[r] as usize..w.indptr[r + 1] as usize {
                 let v = *w.values.get_unchecked(k);
                 let c = *w.indices.get_unchecked(k) as usize;
-                let xr = x.get_unchecked(c * n + s..c * n + s + len);
-                if len == TILE {
-                    for j in 0..TILE {
-                        tile[j] += v * xr[j];
-                    }
-                } else {
-                    for j in 0..len {
-                        tile[j] += v * xr[j];
-                    }
+                let xr = std::slice::from_raw_parts(o.x.add(c * n + s), len);
+                for j in 0..len {
+                    tile[j] += v * xr[j];
                 }
             }
-            out.copy_from_slice(&tile[..len]);
+            let b = o.ep.bias.map_or(0.0, |b| b[r]);
+            for (t, v) in out.iter_mut().zip(&tile) {
+                let z = if o.ep.bias.is_some() { v + b } else { *v };
+                *t = if o.ep.relu { z.max(0.0) } else { z };
+            }
         }
         s += len;
+    }
+}
+
+/// The x86 kernels: explicit vector accumulators, one row's tile of samples in registers
+/// (128 samples in 8 zmm, or 64 in 8 ymm), each nonzero one broadcast and a fused
+/// multiply-add per register; tails masked (AVX-512) or portable (AVX2).
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use super::{range, Operands};
+    use std::arch::x86_64::*;
+
+    /// zmm registers of samples per full tile.
+    const R512: usize = 8;
+
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn range_avx512(o: Operands, s0: usize, s1: usize) {
+        let mut s = s0;
+        while s + 16 * R512 <= s1 {
+            rows_avx512::<R512>(o, s, u16::MAX);
+            s += 16 * R512;
+        }
+        while s < s1 {
+            let len = (s1 - s).min(16);
+            rows_avx512::<1>(o, s, if len == 16 { u16::MAX } else { (1u16 << len) - 1 });
+            s += len;
+        }
+    }
+
+    /// Every output row over the R * 16 samples from `s` (only `mask`'s lanes when R = 1).
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn rows_avx512<const R: usize>(o: Operands, s: usize, mask: u16) {
+        let (w, n) = (o.w, o.n);
+        let full = mask == u16::MAX;
+        let load = |p: *const f32| {
+            if full {
+                _mm512_loadu_ps(p)
+            } else {
+                _mm512_maskz_loadu_ps(mask, p)
+            }
+        };
+        let zero = _mm512_setzero_ps();
+        for r in 0..w.rows {
+            let yp = o.y.add(r * n + s);
+            let mut a = [zero; R];
+            if o.accumulate {
+                for (j, a) in a.iter_mut().enumerate() {
+                    *a = load(yp.add(16 * j));
+                }
+            }
+            let (lo, hi) = (
+                *w.indptr.get_unchecked(r) as usize,
+                *w.indptr.get_unchecked(r + 1) as usize,
+            );
+            for k in lo..hi {
+                let v = _mm512_set1_ps(*w.values.get_unchecked(k));
+                let xp = o.x.add(*w.indices.get_unchecked(k) as usize * n + s);
+                for (j, a) in a.iter_mut().enumerate() {
+                    *a = _mm512_fmadd_ps(v, load(xp.add(16 * j)), *a);
+                }
+            }
+            if let Some(b) = o.ep.bias {
+                let b = _mm512_set1_ps(*b.get_unchecked(r));
+                a.iter_mut().for_each(|a| *a = _mm512_add_ps(*a, b));
+            }
+            if o.ep.relu {
+                a.iter_mut().for_each(|a| *a = _mm512_max_ps(*a, zero));
+            }
+            for (j, a) in a.iter().enumerate() {
+                if full {
+                    _mm512_storeu_ps(yp.add(16 * j), *a)
+                } else {
+                    _mm512_mask_storeu_ps(yp.add(16 * j), mask, *a)
+                }
+            }
+        }
+    }
+
+    /// ymm registers of samples per full tile.
+    const R256: usize = 8;
+
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn range_avx2(o: Operands, s0: usize, s1: usize) {
+        let mut s = s0;
+        while s + 8 * R256 <= s1 {
+            rows_avx2::<R256>(o, s);
+            s += 8 * R256;
+        }
+        while s + 8 <= s1 {
+            rows_avx2::<1>(o, s);
+            s += 8;
+        }
+        if s < s1 {
+            range(o, s, s1);
+        }
+    }
+
+    /// Every output row over the R * 8 samples from `s`.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn rows_avx2<const R: usize>(o: Operands, s: usize) {
+        let (w, n) = (o.w, o.n);
+        let zero = _mm256_setzero_ps();
+        for r in 0..w.rows {
+            let yp = o.y.add(r * n + s);
+            let mut a = [zero; R];
+            if o.accumulate {
+                for (j, a) in a.iter_mut().enumerate() {
+                    *a = _mm256_loadu_ps(yp.add(8 * j));
+                }
+            }
+            let (lo, hi) = (
+                *w.indptr.get_unchecked(r) as usize,
+                *w.indptr.get_unchecked(r + 1) as usize,
+            );
+            for k in lo..hi {
+                let v = _mm256_set1_ps(*w.values.get_unchecked(k));
+                let xp = o.x.add(*w.indices.get_unchecked(k) as usize * n + s);
+                for (j, a) in a.iter_mut().enumerate() {
+                    *a = _mm256_fmadd_ps(v, _mm256_loadu_ps(xp.add(8 * j)), *a);
+                }
+            }
+            if let Some(b) = o.ep.bias {
+                let b = _mm256_set1_ps(*b.get_unchecked(r));
+                a.iter_mut().for_each(|a| *a = _mm256_add_ps(*a, b));
+            }
+            if o.ep.relu {
+                a.iter_mut().for_each(|a| *a = _mm256_max_ps(*a, zero));
+            }
+            for (j, a) in a.iter().enumerate() {
+                _mm256_storeu_ps(yp.add(8 * j), *a);
+            }
+        }
     }
 }
 
@@ -197,6 +354,52 @@ mod tests {
                     "({r},{s}) {} vs {want}",
                     y[r * n + s]
                 );
+            }
+        }
+    }
+
+    /// Every tail length of the vector kernels (full tiles, single registers, masked or
+    /// portable remainders), with and without accumulation: the fused epilogue gives the
+    /// same values as the sum followed by a separate bias and ReLU pass, and both match
+    /// the dense product.
+    #[test]
+    fn fused_epilogue_matches_separate_pass_at_every_tail() {
+        let (rows, cols) = (7, 19);
+        let w: Vec<f32> = (0..rows * cols)
+            .map(|i| {
+                if i % 4 == 1 {
+                    0.0
+                } else {
+                    ((i * 13 % 11) as f32 - 5.0) / 4.0
+                }
+            })
+            .collect();
+        let csr = Csr::from_dense(rows, cols, &w);
+        let bias: Vec<f32> = (0..rows).map(|r| r as f32 * 0.25 - 0.75).collect();
+        for n in [1, 7, 8, 15, 16, 17, 63, 64, 65, 127, 128, 129, 200, 256, 1031] {
+            let x: Vec<f32> = (0..cols * n).map(|i| ((i * 5 % 19) as f32 - 9.0) / 9.0).collect();
+            for accumulate in [false, true] {
+                let y0: Vec<f32> = (0..rows * n).map(|i| (i % 3) as f32 - 1.0).collect();
+                let mut sep = y0.clone();
+                spmm(&csr, &x, n, &mut sep, accumulate);
+                for (r, row) in sep.chunks_exact_mut(n).enumerate() {
+                    row.iter_mut().for_each(|v| *v = (*v + bias[r]).max(0.0));
+                }
+                let mut fused = y0.clone();
+                let ep = Epilogue {
+                    bias: Some(&bias),
+                    relu: true,
+                };
+                spmm_bias_act(&csr, &x, n, &mut fused, accumulate, ep);
+                assert_eq!(fused, sep, "n = {n}, accumulate = {accumulate}");
+                for r in 0..rows {
+                    for s in 0..n {
+                        let base = if accumulate { y0[r * n + s] } else { 0.0 };
+                        let sum: f32 = (0..cols).map(|c| w[r * cols + c] * x[c * n + s]).sum();
+                        let want = (base + sum + bias[r]).max(0.0);
+                        assert!((fused[r * n + s] - want).abs() < 1e-4, "n {n} ({r},{s})");
+                    }
+                }
             }
         }
     }
