@@ -69,6 +69,14 @@ fn checkpoint_round_trips_and_refuses_other_architectures() {
     t.checkpoint().save(&p).unwrap();
     assert!(!dir.path().join("a.safetensors.tmp").exists(), "temp file left behind");
     assert_eq!(Checkpoint::load(&p).unwrap(), t.checkpoint());
+    // The same checkpoint saved again is the same file, header included (safetensors
+    // writes its metadata map in hash order; the header is rewritten sorted).
+    let bytes = std::fs::read(&p).unwrap();
+    for i in 0..8 {
+        let q = dir.path().join(format!("again{i}.safetensors"));
+        t.checkpoint().save(&q).unwrap();
+        assert_eq!(std::fs::read(&q).unwrap(), bytes, "save {i} differs");
+    }
 
     // A checkpoint whose tensors do not match the architecture its config names.
     let mut other = t.checkpoint();

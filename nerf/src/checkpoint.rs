@@ -31,6 +31,20 @@ fn to_bytes(v: &[f32]) -> Vec<u8> {
 }
 
 /// Writes `bytes` to `path` atomically: a sibling temp file, fsync, rename.
+/// safetensors writes its metadata map in hash order, so two saves of one model differed in
+/// their header bytes. This rewrites the header JSON with its keys sorted (the same length:
+/// the same compact JSON in another order), so equal checkpoints are equal files.
+fn sorted_header(mut buf: Vec<u8>) -> Vec<u8> {
+    let n = u64::from_le_bytes(buf[..8].try_into().expect("8 bytes")) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&buf[8..8 + n]).expect("safetensors wrote JSON");
+    let mut sorted = serde_json::to_vec(&header).expect("JSON serialises");
+    if sorted.len() <= n {
+        sorted.resize(n, b' ');
+        buf[8..8 + n].copy_from_slice(&sorted);
+    }
+    buf
+}
+
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     if let Some(dir) = path.parent() {
         if !dir.as_os_str().is_empty() {
@@ -90,7 +104,7 @@ impl Checkpoint {
             path: path.to_path_buf(),
             msg: e.to_string(),
         })?;
-        write_atomic(path, &bytes)
+        write_atomic(path, &sorted_header(bytes))
     }
 
     /// Loads a checkpoint, checking every tensor against the architecture its config names.

@@ -51,6 +51,29 @@ fn temp_path(path: &Path) -> PathBuf {
 /// # Errors
 /// [`PruneError::Io`] naming the folder or file that could not be created, written or
 /// renamed.
+/// `safetensors::serialize` with the header's keys sorted: safetensors writes its metadata
+/// map in hash order, so two saves of the same tensors differed in their header bytes. The
+/// sorted header is the same compact JSON in another order, so it has the same length.
+pub(crate) fn serialize_sorted<S, V, I>(
+    views: I,
+    meta: &Option<HashMap<String, String>>,
+) -> Result<Vec<u8>, safetensors::SafeTensorError>
+where
+    S: AsRef<str> + Ord + std::fmt::Display,
+    V: safetensors::View,
+    I: IntoIterator<Item = (S, V)>,
+{
+    let mut buf = safetensors::serialize(views, meta)?;
+    let n = u64::from_le_bytes(buf[..8].try_into().expect("8 bytes")) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&buf[8..8 + n]).expect("safetensors wrote JSON");
+    let mut sorted = serde_json::to_vec(&header).expect("JSON serialises");
+    if sorted.len() <= n {
+        sorted.resize(n, b' ');
+        buf[8..8 + n].copy_from_slice(&sorted);
+    }
+    Ok(buf)
+}
+
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PruneError> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         fs::create_dir_all(dir).map_err(io_error(dir))?;
@@ -93,7 +116,7 @@ pub fn save_masks(path: &Path, masks: &MaskSet) -> Result<(), PruneError> {
         ));
     }
     let meta = HashMap::from([("format".to_string(), "prune.mask".to_string())]);
-    let buf = safetensors::serialize(views, &Some(meta)).map_err(|e| st_error(path, e))?;
+    let buf = serialize_sorted(views, &Some(meta)).map_err(|e| st_error(path, e))?;
     write_atomic(path, &buf)
 }
 
@@ -173,7 +196,7 @@ pub fn save_tensors(path: &Path, tensors: &[NamedTensor]) -> Result<(), PruneErr
             TensorView::new(Dtype::F32, t.shape.clone(), data).map_err(|e| st_error(path, e))?,
         ));
     }
-    let buf = safetensors::serialize(views, &None).map_err(|e| st_error(path, e))?;
+    let buf = serialize_sorted(views, &None).map_err(|e| st_error(path, e))?;
     write_atomic(path, &buf)
 }
 

@@ -113,7 +113,7 @@ pub fn save_sparse(
             TensorView::new(*dt, shape.clone(), b).map_err(|e| st_error(path, e))?,
         ));
     }
-    let buf = safetensors::serialize(views, &Some(meta)).map_err(|e| st_error(path, e))?;
+    let buf = crate::serialize::serialize_sorted(views, &Some(meta)).map_err(|e| st_error(path, e))?;
     crate::serialize::write_atomic(path, &buf)
 }
 
@@ -237,6 +237,10 @@ mod tests {
             let meta = HashMap::from([("format".to_string(), "test".to_string())]);
             let p = dir.path().join(format!("k{keep_every}.safetensors"));
             save_sparse(&p, &ts, &meta).unwrap();
+            // Saved again: the same bytes (the header's keys are sorted, not in hash order).
+            let again = dir.path().join("again.safetensors");
+            save_sparse(&again, &ts, &meta).unwrap();
+            assert_eq!(std::fs::read(&again).unwrap(), std::fs::read(&p).unwrap());
             let (back, m) = load_sparse(&p).unwrap();
             assert_eq!(m, meta);
             assert_eq!(back[0].name, "l.bias");
