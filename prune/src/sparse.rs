@@ -191,135 +191,102 @@ unsafe fn range(o: Operands, s0: usize, s1: usize) {
 
 /// The x86 kernels: explicit vector accumulators, one row's tile of samples in registers
 /// (128 samples in 8 zmm, or 64 in 8 ymm), each nonzero one broadcast and a fused
-/// multiply-add per register; tails masked (AVX-512) or portable (AVX2).
+/// multiply-add per register; single registers, then the portable kernel, for the tail.
 #[cfg(target_arch = "x86_64")]
 mod simd {
     use super::{range, Operands};
     use std::arch::x86_64::*;
 
-    /// zmm registers of samples per full tile.
-    const R512: usize = 8;
+    /// Registers of samples per full tile.
+    const R: usize = 8;
 
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn range_avx512(o: Operands, s0: usize, s1: usize) {
-        let mut s = s0;
-        while s + 16 * R512 <= s1 {
-            rows_avx512::<R512>(o, s, u16::MAX);
-            s += 16 * R512;
-        }
-        while s < s1 {
-            let len = (s1 - s).min(16);
-            rows_avx512::<1>(o, s, if len == 16 { u16::MAX } else { (1u16 << len) - 1 });
-            s += len;
-        }
-    }
+    /// One instruction set's kernel: `$range` over samples [s0, s1) in full tiles of R
+    /// registers, then single registers, then the portable kernel; `$rows` does every
+    /// output row over the `T * $lanes` samples from `s`.
+    macro_rules! kernel {
+        ($range:ident, $rows:ident, $feature:literal, $lanes:literal, $zero:ident, $set1:ident,
+         $load:ident, $store:ident, $fmadd:ident, $add:ident, $max:ident) => {
+            #[target_feature(enable = $feature)]
+            pub(super) unsafe fn $range(o: Operands, s0: usize, s1: usize) {
+                let mut s = s0;
+                while s + $lanes * R <= s1 {
+                    $rows::<R>(o, s);
+                    s += $lanes * R;
+                }
+                while s + $lanes <= s1 {
+                    $rows::<1>(o, s);
+                    s += $lanes;
+                }
+                if s < s1 {
+                    range(o, s, s1);
+                }
+            }
 
-    /// Every output row over the R * 16 samples from `s` (only `mask`'s lanes when R = 1).
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    unsafe fn rows_avx512<const R: usize>(o: Operands, s: usize, mask: u16) {
-        let (w, n) = (o.w, o.n);
-        let full = mask == u16::MAX;
-        let load = |p: *const f32| {
-            if full {
-                _mm512_loadu_ps(p)
-            } else {
-                _mm512_maskz_loadu_ps(mask, p)
+            #[target_feature(enable = $feature)]
+            #[inline]
+            unsafe fn $rows<const T: usize>(o: Operands, s: usize) {
+                let (w, n) = (o.w, o.n);
+                let zero = $zero();
+                for r in 0..w.rows {
+                    let yp = o.y.add(r * n + s);
+                    let mut a = [zero; T];
+                    if o.accumulate {
+                        for (j, a) in a.iter_mut().enumerate() {
+                            *a = $load(yp.add($lanes * j));
+                        }
+                    }
+                    let (lo, hi) = (
+                        *w.indptr.get_unchecked(r) as usize,
+                        *w.indptr.get_unchecked(r + 1) as usize,
+                    );
+                    for k in lo..hi {
+                        let v = $set1(*w.values.get_unchecked(k));
+                        let xp = o.x.add(*w.indices.get_unchecked(k) as usize * n + s);
+                        for (j, a) in a.iter_mut().enumerate() {
+                            *a = $fmadd(v, $load(xp.add($lanes * j)), *a);
+                        }
+                    }
+                    if let Some(b) = o.ep.bias {
+                        let b = $set1(*b.get_unchecked(r));
+                        a.iter_mut().for_each(|a| *a = $add(*a, b));
+                    }
+                    if o.ep.relu {
+                        a.iter_mut().for_each(|a| *a = $max(*a, zero));
+                    }
+                    for (j, a) in a.iter().enumerate() {
+                        $store(yp.add($lanes * j), *a);
+                    }
+                }
             }
         };
-        let zero = _mm512_setzero_ps();
-        for r in 0..w.rows {
-            let yp = o.y.add(r * n + s);
-            let mut a = [zero; R];
-            if o.accumulate {
-                for (j, a) in a.iter_mut().enumerate() {
-                    *a = load(yp.add(16 * j));
-                }
-            }
-            let (lo, hi) = (
-                *w.indptr.get_unchecked(r) as usize,
-                *w.indptr.get_unchecked(r + 1) as usize,
-            );
-            for k in lo..hi {
-                let v = _mm512_set1_ps(*w.values.get_unchecked(k));
-                let xp = o.x.add(*w.indices.get_unchecked(k) as usize * n + s);
-                for (j, a) in a.iter_mut().enumerate() {
-                    *a = _mm512_fmadd_ps(v, load(xp.add(16 * j)), *a);
-                }
-            }
-            if let Some(b) = o.ep.bias {
-                let b = _mm512_set1_ps(*b.get_unchecked(r));
-                a.iter_mut().for_each(|a| *a = _mm512_add_ps(*a, b));
-            }
-            if o.ep.relu {
-                a.iter_mut().for_each(|a| *a = _mm512_max_ps(*a, zero));
-            }
-            for (j, a) in a.iter().enumerate() {
-                if full {
-                    _mm512_storeu_ps(yp.add(16 * j), *a)
-                } else {
-                    _mm512_mask_storeu_ps(yp.add(16 * j), mask, *a)
-                }
-            }
-        }
     }
 
-    /// ymm registers of samples per full tile.
-    const R256: usize = 8;
-
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn range_avx2(o: Operands, s0: usize, s1: usize) {
-        let mut s = s0;
-        while s + 8 * R256 <= s1 {
-            rows_avx2::<R256>(o, s);
-            s += 8 * R256;
-        }
-        while s + 8 <= s1 {
-            rows_avx2::<1>(o, s);
-            s += 8;
-        }
-        if s < s1 {
-            range(o, s, s1);
-        }
-    }
-
-    /// Every output row over the R * 8 samples from `s`.
-    #[target_feature(enable = "avx2,fma")]
-    #[inline]
-    unsafe fn rows_avx2<const R: usize>(o: Operands, s: usize) {
-        let (w, n) = (o.w, o.n);
-        let zero = _mm256_setzero_ps();
-        for r in 0..w.rows {
-            let yp = o.y.add(r * n + s);
-            let mut a = [zero; R];
-            if o.accumulate {
-                for (j, a) in a.iter_mut().enumerate() {
-                    *a = _mm256_loadu_ps(yp.add(8 * j));
-                }
-            }
-            let (lo, hi) = (
-                *w.indptr.get_unchecked(r) as usize,
-                *w.indptr.get_unchecked(r + 1) as usize,
-            );
-            for k in lo..hi {
-                let v = _mm256_set1_ps(*w.values.get_unchecked(k));
-                let xp = o.x.add(*w.indices.get_unchecked(k) as usize * n + s);
-                for (j, a) in a.iter_mut().enumerate() {
-                    *a = _mm256_fmadd_ps(v, _mm256_loadu_ps(xp.add(8 * j)), *a);
-                }
-            }
-            if let Some(b) = o.ep.bias {
-                let b = _mm256_set1_ps(*b.get_unchecked(r));
-                a.iter_mut().for_each(|a| *a = _mm256_add_ps(*a, b));
-            }
-            if o.ep.relu {
-                a.iter_mut().for_each(|a| *a = _mm256_max_ps(*a, zero));
-            }
-            for (j, a) in a.iter().enumerate() {
-                _mm256_storeu_ps(yp.add(8 * j), *a);
-            }
-        }
-    }
+    kernel!(
+        range_avx512,
+        rows_avx512,
+        "avx512f",
+        16,
+        _mm512_setzero_ps,
+        _mm512_set1_ps,
+        _mm512_loadu_ps,
+        _mm512_storeu_ps,
+        _mm512_fmadd_ps,
+        _mm512_add_ps,
+        _mm512_max_ps
+    );
+    kernel!(
+        range_avx2,
+        rows_avx2,
+        "avx2,fma",
+        8,
+        _mm256_setzero_ps,
+        _mm256_set1_ps,
+        _mm256_loadu_ps,
+        _mm256_storeu_ps,
+        _mm256_fmadd_ps,
+        _mm256_add_ps,
+        _mm256_max_ps
+    );
 }
 
 #[cfg(test)]
@@ -358,8 +325,8 @@ mod tests {
         }
     }
 
-    /// Every tail length of the vector kernels (full tiles, single registers, masked or
-    /// portable remainders), with and without accumulation: the fused epilogue gives the
+    /// Every tail length of the vector kernels (full tiles, single registers, portable
+    /// remainders), with and without accumulation: the fused epilogue gives the
     /// same values as the sum followed by a separate bias and ReLU pass, and both match
     /// the dense product.
     #[test]
@@ -398,6 +365,62 @@ mod tests {
                         let sum: f32 = (0..cols).map(|c| w[r * cols + c] * x[c * n + s]).sum();
                         let want = (base + sum + bias[r]).max(0.0);
                         assert!((fused[r * n + s] - want).abs() < 1e-4, "n {n} ({r},{s})");
+                    }
+                }
+            }
+        }
+    }
+
+    /// Each instruction set's kernel this CPU has (not only the one `spmm` dispatches to)
+    /// gives the portable kernel's values to 1e-5 at every tail length.
+    #[test]
+    fn every_available_kernel_matches_the_portable_one() {
+        let (rows, cols) = (5, 23);
+        let w: Vec<f32> = (0..rows * cols)
+            .map(|i| {
+                if i % 3 == 0 {
+                    0.0
+                } else {
+                    ((i * 7 % 13) as f32 - 6.0) / 5.0
+                }
+            })
+            .collect();
+        let csr = Csr::from_dense(rows, cols, &w);
+        let bias: Vec<f32> = (0..rows).map(|r| 0.3 - r as f32 * 0.2).collect();
+        for n in [3, 8, 16, 70, 128, 129, 300] {
+            let x: Vec<f32> = (0..cols * n).map(|i| ((i * 11 % 17) as f32 - 8.0) / 8.0).collect();
+            let run = |kernel: unsafe fn(Operands, usize, usize)| {
+                let mut y: Vec<f32> = (0..rows * n).map(|i| (i % 5) as f32 * 0.1).collect();
+                let ep = Epilogue {
+                    bias: Some(&bias),
+                    relu: true,
+                };
+                let o = Operands {
+                    w: &csr,
+                    x: x.as_ptr(),
+                    n,
+                    y: y.as_mut_ptr(),
+                    accumulate: true,
+                    ep,
+                };
+                // SAFETY: x and y are (cols, n) and (rows, n); the caller checked the CPU.
+                unsafe { kernel(o, 0, n) };
+                y
+            };
+            let want = run(range);
+            #[cfg(target_arch = "x86_64")]
+            {
+                let mut kernels: Vec<(&str, unsafe fn(Operands, usize, usize))> = Vec::new();
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    kernels.push(("avx512", simd::range_avx512));
+                }
+                if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                    kernels.push(("avx2", simd::range_avx2));
+                }
+                for (name, k) in kernels {
+                    let got = run(k);
+                    for (g, w) in got.iter().zip(&want) {
+                        assert!((g - w).abs() < 1e-5, "{name}, n {n}: {g} vs {w}");
                     }
                 }
             }
