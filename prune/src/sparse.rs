@@ -375,6 +375,7 @@ mod tests {
     /// gives the portable kernel's values to 1e-5 at every tail length.
     #[test]
     fn every_available_kernel_matches_the_portable_one() {
+        type Kernel = unsafe fn(Operands, usize, usize);
         let (rows, cols) = (5, 23);
         let w: Vec<f32> = (0..rows * cols)
             .map(|i| {
@@ -389,7 +390,7 @@ mod tests {
         let bias: Vec<f32> = (0..rows).map(|r| 0.3 - r as f32 * 0.2).collect();
         for n in [3, 8, 16, 70, 128, 129, 300] {
             let x: Vec<f32> = (0..cols * n).map(|i| ((i * 11 % 17) as f32 - 8.0) / 8.0).collect();
-            let run = |kernel: unsafe fn(Operands, usize, usize)| {
+            let run = |kernel: Kernel| {
                 let mut y: Vec<f32> = (0..rows * n).map(|i| (i % 5) as f32 * 0.1).collect();
                 let ep = Epilogue {
                     bias: Some(&bias),
@@ -410,7 +411,7 @@ mod tests {
             let want = run(range);
             #[cfg(target_arch = "x86_64")]
             {
-                let mut kernels: Vec<(&str, unsafe fn(Operands, usize, usize))> = Vec::new();
+                let mut kernels: Vec<(&str, Kernel)> = Vec::new();
                 if std::arch::is_x86_feature_detected!("avx512f") {
                     kernels.push(("avx512", simd::range_avx512));
                 }
