@@ -244,9 +244,9 @@ impl Job {
 }
 
 /// Layers at most this dense render through the sparse kernel: the kernel benchmark, timed
-/// as the engine runs (blocks of 256 samples), breaks even at 80% sparsity for 64- and
-/// 256-wide layers alike (docs/results-bench-2026-12-15/kernels.csv).
-const RENDER_SPARSE_BELOW: f64 = 0.2;
+/// as the engine runs (blocks of 256 samples), breaks even at 60% sparsity for 64-wide
+/// layers and 70% for 256-wide ones (docs/results-bench-2026-12-15b/kernels.csv).
+const RENDER_SPARSE_BELOW: f64 = 0.3;
 
 impl Sweep {
     /// The full config of a size.

@@ -86,10 +86,12 @@ pub struct Engine {
     pub rgb: usize,
 }
 
-/// Layers at most this dense are evaluated with the sparse kernel. At width 64 the kernel
-/// breaks even near 80% sparsity (`kernels.csv` of the recorded run), so only layers pruned
-/// to 85% and more go sparse; either way the image matches the dense forward to 1e-4.
-pub const EVAL_SPARSE_BELOW: f64 = 0.15;
+/// Layers at most this dense are evaluated with the sparse kernel. The register-tiled
+/// kernel breaks even at 60% sparsity for 64-wide layers and 70% for 256-wide ones, and is
+/// 1.48x / 1.10x faster than dense at 70% (docs/results-bench-2026-12-15b/kernels.csv), so
+/// layers pruned to 70% and more go sparse; either way the image matches the dense forward
+/// to 1e-4.
+pub const EVAL_SPARSE_BELOW: f64 = 0.3;
 
 /// [`nerf::evaluate`] through the engine: each field compacted (dead neurons removed), its
 /// layers sparse at most [`EVAL_SPARSE_BELOW`] dense. The same scores as the training-time
