@@ -17,6 +17,7 @@ fn smoke(steps: usize) -> ConfigArgs {
         nf: None,
         rays: None,
         seed: None,
+        sigma_bias_init: None,
     }
 }
 

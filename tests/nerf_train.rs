@@ -139,3 +139,35 @@ fn paper_preset_is_the_papers_setting_and_starts_and_checkpoints() {
     assert_eq!(back.step, 1);
     assert_eq!(back.model, t.model);
 }
+
+/// Fraction of samples in a cube where a field's density is positive at initialisation.
+fn alive_density(field: &nerf::Field) -> f64 {
+    use nerf::renderer::{DfField, FieldEval};
+    let n = 2048;
+    let pts: Vec<f32> = (0..3 * n).map(|i| ((i * 37 % 101) as f32 / 50.0 - 1.0) * 1.5).collect();
+    let f = DfField::new(&nerf::field::device(), field);
+    let (sigma, _) = f.eval_points(&pts, &[0.0, 0.0, 1.0], n);
+    sigma.iter().filter(|&&s| s > 0.0).count() as f64 / n as f64
+}
+
+/// The mechanism behind the capacity sweep's depth-8 collapses: at depth 8 the density
+/// head starts dead on every sample when its random bias is negative (seed 0's fine field,
+/// whose seed is 1), so it never gets a gradient; `sigma_bias_init` starts it alive.
+#[test]
+fn sigma_bias_init_keeps_a_deep_fields_density_alive() {
+    let mut cfg = Preset::Reduced.config();
+    cfg.field = FieldConfig::sized(8, 64);
+    let train = Scene::load(&lego(), "val", 1).unwrap();
+    let t = Trainer::new(cfg, &train).unwrap();
+    assert!(t.model.fine.params.get("sigma.bias").unwrap().data[0] < 0.0);
+    assert_eq!(
+        alive_density(&t.model.fine),
+        0.0,
+        "the default init starts this field dead"
+    );
+    assert_eq!(alive_density(&t.model.coarse), 1.0, "and its coarse field alive");
+    cfg.train.sigma_bias_init = Some(0.1);
+    let t = Trainer::new(cfg, &train).unwrap();
+    assert_eq!(alive_density(&t.model.fine), 1.0);
+    assert_eq!(alive_density(&t.model.coarse), 1.0);
+}

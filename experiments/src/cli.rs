@@ -45,6 +45,10 @@ pub struct ConfigArgs {
     /// Random seed.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Start both fields' density bias at this value instead of PyTorch's random init
+    /// (0.1 keeps a depth-8 field's density from starting dead; see `TrainConfig`).
+    #[arg(long)]
+    pub sigma_bias_init: Option<f32>,
 }
 
 /// Where a replay runs and what it covers.

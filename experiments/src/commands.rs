@@ -36,6 +36,12 @@ pub fn config_from(args: &ConfigArgs) -> Result<NerfConfig> {
     cfg.render.n_fine = args.nf.unwrap_or(cfg.render.n_fine);
     cfg.train.rays_per_step = args.rays.unwrap_or(cfg.train.rays_per_step);
     cfg.train.seed = args.seed.unwrap_or(cfg.train.seed);
+    if let Some(b) = args.sigma_bias_init {
+        if !b.is_finite() {
+            bail!("--sigma-bias-init must be a finite number, not {b}");
+        }
+        cfg.train.sigma_bias_init = Some(b);
+    }
     cfg.field.validate()?;
     if cfg.render.n_coarse < 3 || cfg.train.rays_per_step == 0 || cfg.train.steps == 0 {
         bail!("need at least 3 coarse samples, 1 ray per step and 1 step");

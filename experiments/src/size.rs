@@ -354,6 +354,9 @@ impl CapacityArgs {
         if let Some(seed) = c.seed {
             f += &format!(" --seed {seed}");
         }
+        if let Some(b) = c.sigma_bias_init {
+            f += &format!(" --sigma-bias-init {b}");
+        }
         let grid = match self.grid {
             Grid::Full => "full",
             Grid::Axes => "axes",

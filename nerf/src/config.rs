@@ -29,6 +29,18 @@ pub struct TrainConfig {
     pub collapse_margin_db: f32,
     /// Checkpoint every this many steps (0: only at the end).
     pub checkpoint_every: usize,
+    /// Initial value of both fields' density bias (`sigma.bias`); `None` keeps PyTorch's
+    /// `nn.Linear` init, U(-1/sqrt(W), 1/sqrt(W)), as nerf-pytorch does.
+    ///
+    /// At depth 8 the trunk's outputs barely vary from sample to sample at init, so the raw
+    /// density is about this bias everywhere: at 8x64 and 8x256, seeds 0-7, the density was
+    /// positive on either 99-100% or 0% of random samples, by the sign of the bias. When it
+    /// is negative the ReLU'd density and its gradient are zero on every sample, and the run
+    /// never leaves the all-white image (every depth-8 cell of the capacity sweep). A small
+    /// positive value (0.1) keeps the density alive. Not serialised when `None`, so configs
+    /// (and the hashes naming finished cells) are unchanged.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma_bias_init: Option<f32>,
 }
 
 impl Default for TrainConfig {
@@ -44,6 +56,7 @@ impl Default for TrainConfig {
             collapse_check_step: 1000,
             collapse_margin_db: 1.5,
             checkpoint_every: 10_000,
+            sigma_bias_init: None,
         }
     }
 }

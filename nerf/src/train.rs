@@ -54,7 +54,16 @@ pub struct Trainer<'a> {
 impl<'a> Trainer<'a> {
     /// A fresh run from the config's seed.
     pub fn new(config: NerfConfig, scene: &'a Scene) -> Result<Self> {
-        let model = Model::new(config.field, config.train.seed)?;
+        let mut model = Model::new(config.field, config.train.seed)?;
+        if let Some(b) = config.train.sigma_bias_init {
+            for field in [&mut model.coarse, &mut model.fine] {
+                let bias = field
+                    .params
+                    .get_mut("sigma.bias")
+                    .expect("every field has a density head");
+                bias.data.iter_mut().for_each(|v| *v = b);
+            }
+        }
         let adam = [AdamState::new(&model.coarse.params), AdamState::new(&model.fine.params)];
         Ok(Self::assemble(config, model, adam, 0, scene))
     }
