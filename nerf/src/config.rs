@@ -142,7 +142,8 @@ impl Preset {
             // 35 GMAC), for 1.8 dB; 4x64 given this preset's full budget reaches 20.0 dB (all
             // 20 test views; the sweep scores 5), about what 4x256 reaches at a quarter of it,
             // in 70% of its training time (676 against 950 s on 2 threads). Depth 2 lost
-            // 1.4 dB and depth 8 stopped at white; 16+32 samples scored within 0.12 dB of
+            // 1.4 dB and depth 8 stopped at white (its fine field's density starts dead:
+            // `TrainConfig::sigma_bias_init`); 16+32 samples scored within 0.12 dB of
             // 32+64 and 64+128. So 4x64 stays, at 32+64 samples (CFP is about the coarse/fine
             // split, which 16 coarse samples would make coarser still).
             Self::Reduced => NerfConfig {
