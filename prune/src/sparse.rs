@@ -325,6 +325,19 @@ mod tests {
         }
     }
 
+    /// A (rows, cols) matrix of varied values with every `zero_every`-th entry pruned.
+    fn pruned_matrix(rows: usize, cols: usize, zero_every: usize) -> Vec<f32> {
+        (0..rows * cols)
+            .map(|i| {
+                if i % zero_every == 1 {
+                    0.0
+                } else {
+                    ((i * 13 % 11) as f32 - 5.0) / 4.0
+                }
+            })
+            .collect()
+    }
+
     /// Every tail length of the vector kernels (full tiles, single registers, portable
     /// remainders), with and without accumulation: the fused epilogue gives the
     /// same values as the sum followed by a separate bias and ReLU pass, and both match
@@ -332,15 +345,7 @@ mod tests {
     #[test]
     fn fused_epilogue_matches_separate_pass_at_every_tail() {
         let (rows, cols) = (7, 19);
-        let w: Vec<f32> = (0..rows * cols)
-            .map(|i| {
-                if i % 4 == 1 {
-                    0.0
-                } else {
-                    ((i * 13 % 11) as f32 - 5.0) / 4.0
-                }
-            })
-            .collect();
+        let w = pruned_matrix(rows, cols, 4);
         let csr = Csr::from_dense(rows, cols, &w);
         let bias: Vec<f32> = (0..rows).map(|r| r as f32 * 0.25 - 0.75).collect();
         for n in [1, 7, 8, 15, 16, 17, 63, 64, 65, 127, 128, 129, 200, 256, 1031] {
@@ -377,15 +382,7 @@ mod tests {
     fn every_available_kernel_matches_the_portable_one() {
         type Kernel = unsafe fn(Operands, usize, usize);
         let (rows, cols) = (5, 23);
-        let w: Vec<f32> = (0..rows * cols)
-            .map(|i| {
-                if i % 3 == 0 {
-                    0.0
-                } else {
-                    ((i * 7 % 13) as f32 - 6.0) / 5.0
-                }
-            })
-            .collect();
+        let w = pruned_matrix(rows, cols, 3);
         let csr = Csr::from_dense(rows, cols, &w);
         let bias: Vec<f32> = (0..rows).map(|r| 0.3 - r as f32 * 0.2).collect();
         for n in [3, 8, 16, 70, 128, 129, 300] {
