@@ -18,6 +18,7 @@ fn smoke(steps: usize) -> ConfigArgs {
         rays: None,
         seed: None,
         sigma_bias_init: None,
+        collapse_margin_db: None,
     }
 }
 
@@ -154,4 +155,57 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
         }
     }
     assert!(sweep.finished("sphere_32", &pruned).unwrap().is_some());
+}
+
+/// A dense cell interrupted after its partial checkpoint resumes from it and ends exactly where
+/// an uninterrupted run ends, counting the seconds spent before the interruption.
+#[test]
+fn an_interrupted_dense_cell_resumes_from_its_partial_checkpoint() {
+    let data = tempfile::tempdir().unwrap();
+    let dir = data.path().join("sphere_32");
+    experiments::scene::generate("sphere", 32, &dir).unwrap();
+    let scenes = [SweepScene::load(&dir, 2).unwrap()];
+    let sweep_in = |root: &std::path::Path| Sweep {
+        base: smoke(60),
+        eval_views: 1,
+        root: root.to_path_buf(),
+    };
+    let work = [dense(2, 16)];
+    let whole_dir = tempfile::tempdir().unwrap();
+    let whole = sweep_in(whole_dir.path());
+    let a = whole.run(&scenes, &work, 1, false).unwrap().remove(0);
+
+    let cut_dir = tempfile::tempdir().unwrap();
+    let cut = sweep_in(cut_dir.path());
+    let cfg = cut.config(&size(2, 16)).unwrap();
+    // The smoke preset checkpoints every 100 of 200 steps: every 30 at 60 steps.
+    assert_eq!(cfg.train.checkpoint_every, 30);
+    let mut t = nerf::Trainer::new(cfg, &scenes[0].scenes.train).unwrap();
+    for _ in 0..30 {
+        t.step(&mut nerf::NoHook).unwrap();
+    }
+    let (ck, secs) = cut.partial_files(&a.cell);
+    std::fs::create_dir_all(ck.parent().unwrap()).unwrap();
+    t.checkpoint().save(&ck).unwrap();
+    let p = experiments::capacity::Partial {
+        step: 30,
+        train_s: 1000.0,
+    };
+    std::fs::write(&secs, serde_json::to_string(&p).unwrap()).unwrap();
+
+    let b = cut.run(&scenes, &work, 1, false).unwrap().remove(0);
+    assert_eq!(
+        b.psnr_test.to_bits(),
+        a.psnr_test.to_bits(),
+        "{} vs {}",
+        b.psnr_test,
+        a.psnr_test
+    );
+    assert!(b.train_s > 1000.0 && a.train_s < 1000.0, "{} {}", a.train_s, b.train_s);
+    let model = |s: &Sweep| std::fs::read(s.root.join("models").join(format!("{}.safetensors", a.cell))).unwrap();
+    assert_eq!(model(&whole), model(&cut));
+    assert!(
+        !ck.exists() && !secs.exists(),
+        "the partial files are removed once the cell is done"
+    );
 }

@@ -141,6 +141,13 @@ fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f6
 }
 
 /// A finished cell's file: the row and the config it was made under.
+/// The training seconds behind a dense cell's partial checkpoint (valid for that step only).
+#[derive(Serialize, Deserialize)]
+pub struct Partial {
+    pub step: usize,
+    pub train_s: f64,
+}
+
 #[derive(Serialize, Deserialize)]
 struct CellFile {
     config_hash: String,
@@ -328,6 +335,73 @@ impl Sweep {
         )
     }
 
+    /// Where an unfinished dense cell keeps its progress: a checkpoint, and its [`Partial`].
+    pub fn partial_files(&self, id: &str) -> (PathBuf, PathBuf) {
+        let dir = self.root.join("models");
+        (
+            dir.join(format!("{id}.partial.safetensors")),
+            dir.join(format!("{id}.partial.json")),
+        )
+    }
+
+    fn remove_partial(&self, id: &str) {
+        let (ck, secs) = self.partial_files(id);
+        // Best effort: a leftover partial file is ignored once the cell has finished.
+        let _ = std::fs::remove_file(ck);
+        let _ = std::fs::remove_file(secs);
+    }
+
+    /// Trains a dense size, resuming from its partial checkpoint when one of the same config
+    /// exists, and writing one every `checkpoint_every` steps (so an interrupted long cell
+    /// loses at most that many steps; the random stream of a step depends only on the seed
+    /// and the step, so the result equals an uninterrupted run's). Returns the trainer, the
+    /// status ("ok" or why training stopped) and the training seconds spent before resuming.
+    fn train_dense<'s>(
+        &self,
+        id: &str,
+        cfg: NerfConfig,
+        scene: &'s Scene,
+        bars: &indicatif::MultiProgress,
+    ) -> Result<(Trainer<'s>, String, f64)> {
+        let (ck_path, secs_path) = self.partial_files(id);
+        let resumed = match nerf::Checkpoint::load(&ck_path) {
+            Ok(ck) if ck.config == cfg => {
+                let secs = std::fs::read_to_string(&secs_path)
+                    .ok()
+                    .and_then(|t| serde_json::from_str::<Partial>(&t).ok())
+                    .filter(|p| p.step == ck.step);
+                secs.map(|p| (Trainer::resume(ck, scene), p.train_s))
+            }
+            _ => None,
+        };
+        let (mut trainer, before_s) = match resumed {
+            Some(r) => r,
+            None => (Trainer::new(cfg, scene)?, 0.0),
+        };
+        let t0 = Instant::now();
+        let bar = bars.add(nerf::progress::bar(cfg.train.steps as u64, true, id));
+        bar.set_position(trainer.step as u64);
+        let every = cfg.train.checkpoint_every;
+        let mut status = "ok".to_string();
+        while trainer.step < cfg.train.steps {
+            if let Err(e) = trainer.step(&mut NoHook) {
+                status = e.to_string();
+                break;
+            }
+            bar.inc(1);
+            if every > 0 && trainer.step % every == 0 && trainer.step < cfg.train.steps {
+                trainer.checkpoint().save(&ck_path)?;
+                let p = Partial {
+                    step: trainer.step,
+                    train_s: before_s + t0.elapsed().as_secs_f64(),
+                };
+                write_atomic(&secs_path, serde_json::to_string(&p)?.as_bytes())?;
+            }
+        }
+        bar.finish_and_clear();
+        Ok((trainer, status, before_s))
+    }
+
     /// Runs one job on one scene and writes its cell file (and, for a dense size, its model,
     /// which the pruned jobs start from).
     ///
@@ -336,21 +410,15 @@ impl Sweep {
     pub fn run_job(&self, scene: &SweepScene, job: &Job, bars: &indicatif::MultiProgress) -> Result<CapacityRow> {
         let id = Self::cell_id(&scene.name, job);
         let t0 = Instant::now();
+        // Training seconds spent before an interruption this run resumed from.
+        let mut spent_before = 0.0;
         let (model, cfg, status, kind, from, target) = match job {
             Job::Dense(size) => {
                 let cfg = self.config(size)?;
-                let mut trainer = Trainer::new(cfg, &scene.scenes.train)?;
-                let bar = bars.add(nerf::progress::bar(cfg.train.steps as u64, true, &id));
-                let mut status = "ok".to_string();
-                for _ in 0..cfg.train.steps {
-                    if let Err(e) = trainer.step(&mut NoHook) {
-                        status = e.to_string();
-                        break;
-                    }
-                    bar.inc(1);
-                }
-                bar.finish_and_clear();
+                let (trainer, status, before_s) = self.train_dense(&id, cfg, &scene.scenes.train, bars)?;
                 trainer.checkpoint().save(&self.model_file(&id))?;
+                self.remove_partial(&id);
+                spent_before = before_s;
                 (trainer.model, cfg, status, "dense".to_string(), String::new(), 0.0)
             }
             Job::Pruned(p) => {
@@ -394,7 +462,7 @@ impl Sweep {
                 (model, pre.config, status, p.method.name().to_string(), from, p.sparsity)
             }
         };
-        let train_s = t0.elapsed().as_secs_f64();
+        let train_s = spent_before + t0.elapsed().as_secs_f64();
         let (psnr_test, ssim_test, render_ms) = if status == "ok" {
             self.score(&model, &cfg.render, &scene.scenes.test)
         } else {

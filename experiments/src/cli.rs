@@ -49,6 +49,10 @@ pub struct ConfigArgs {
     /// (0.1 keeps a depth-8 field's density from starting dead; see `TrainConfig`).
     #[arg(long)]
     pub sigma_bias_init: Option<f32>,
+    /// Report a run collapsed when its train PSNR at the collapse check is within this many
+    /// dB of the all-white image's (the presets: 1.5; 0.5 lets slow small models through).
+    #[arg(long)]
+    pub collapse_margin_db: Option<f32>,
 }
 
 /// Where a replay runs and what it covers.
@@ -168,6 +172,13 @@ pub enum Command {
         /// Evaluate on `test` at the end (all views).
         #[arg(long)]
         eval: bool,
+        /// Print the mean train PSNR and loss every this many steps (0: never).
+        #[arg(long, default_value_t = 0)]
+        log_every: usize,
+        /// Train on past the collapse check (to watch a slow start with --log-every); the
+        /// config, and so a resumed --out, records it.
+        #[arg(long)]
+        no_collapse_check: bool,
     },
     /// Evaluate a checkpoint; the last stdout line is one JSON object.
     Eval {

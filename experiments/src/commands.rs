@@ -42,6 +42,12 @@ pub fn config_from(args: &ConfigArgs) -> Result<NerfConfig> {
         }
         cfg.train.sigma_bias_init = Some(b);
     }
+    if let Some(m) = args.collapse_margin_db {
+        if !(m.is_finite() && m >= 0.0) {
+            bail!("--collapse-margin-db must be a finite number of dB at least 0, not {m}");
+        }
+        cfg.train.collapse_margin_db = m;
+    }
     cfg.field.validate()?;
     if cfg.render.n_coarse < 3 || cfg.train.rays_per_step == 0 || cfg.train.steps == 0 {
         bail!("need at least 3 coarse samples, 1 ray per step and 1 step");
@@ -50,7 +56,7 @@ pub fn config_from(args: &ConfigArgs) -> Result<NerfConfig> {
 }
 
 /// `train`: trains (or resumes) a dense model into `out`.
-pub fn train(data: &Path, cfg: NerfConfig, out: &Path, eval: bool, progress: bool) -> Result<()> {
+pub fn train(data: &Path, cfg: NerfConfig, out: &Path, eval: bool, log_every: usize, progress: bool) -> Result<()> {
     let scene = Scene::load(data, "train", cfg.downscale)?;
     let ck_path = out.join("checkpoint.safetensors");
     let mut trainer = if ck_path.is_file() {
@@ -68,6 +74,7 @@ pub fn train(data: &Path, cfg: NerfConfig, out: &Path, eval: bool, progress: boo
     };
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     nerf::write_atomic(&out.join("config.json"), serde_json::to_string_pretty(&cfg)?.as_bytes())?;
+    trainer.log_every = log_every;
     let t0 = Instant::now();
     let start = trainer.step;
     trainer.train_until(cfg.train.steps, &mut NoHook, Some(&ck_path), progress)?;

@@ -78,7 +78,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             out,
             config,
             eval,
-        }) => commands::train(&data, commands::config_from(&config)?, &out, eval, progress),
+            log_every,
+            no_collapse_check,
+        }) => {
+            let mut cfg = commands::config_from(&config)?;
+            if no_collapse_check {
+                cfg.train.collapse_check_step = 0;
+            }
+            commands::train(&data, cfg, &out, eval, log_every, progress)
+        }
         Some(Command::Eval {
             checkpoint,
             data,

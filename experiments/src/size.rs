@@ -357,6 +357,9 @@ impl CapacityArgs {
         if let Some(b) = c.sigma_bias_init {
             f += &format!(" --sigma-bias-init {b}");
         }
+        if let Some(m) = c.collapse_margin_db {
+            f += &format!(" --collapse-margin-db {m}");
+        }
         let grid = match self.grid {
             Grid::Full => "full",
             Grid::Axes => "axes",

@@ -44,6 +44,9 @@ pub struct Trainer<'a> {
     pub adam: [AdamState; 2],
     /// Steps completed.
     pub step: usize,
+    /// When non-zero, `train_until` prints one line to stderr every this many steps: the
+    /// mean train PSNR (fine network) and loss over those steps, and the learning rate.
+    pub log_every: usize,
     scene: &'a Scene,
     dev: Cpu,
     adam_cfg: AdamConfig,
@@ -85,6 +88,7 @@ impl<'a> Trainer<'a> {
             adam_cfg: AdamConfig::default(),
             white_psnr,
             recent: VecDeque::new(),
+            log_every: 0,
         }
     }
 
@@ -223,9 +227,31 @@ impl<'a> Trainer<'a> {
         let bar = crate::progress::bar(until as u64, progress, "train");
         bar.set_position(self.step as u64);
         let every = self.config.train.checkpoint_every;
+        let mut window = (0.0f64, 0.0f64, 0usize);
         while self.step < until {
             let s = self.step(hook)?;
             bar.set_position(s.step as u64);
+            if self.log_every > 0 {
+                window = (
+                    window.0 + f64::from(s.psnr_fine),
+                    window.1 + f64::from(s.loss),
+                    window.2 + 1,
+                );
+                if s.step % self.log_every == 0 || s.step == until {
+                    let n = window.2 as f64;
+                    bar.suspend(|| {
+                        eprintln!(
+                            "step {}: train PSNR {:.2} dB, loss {:.5} (mean of {} steps), lr {:.2e}",
+                            s.step,
+                            window.0 / n,
+                            window.1 / n,
+                            window.2,
+                            s.lr
+                        )
+                    });
+                    window = (0.0, 0.0, 0);
+                }
+            }
             if s.step % 10 == 0 {
                 bar.set_message(format!("loss {:.4} psnr {:.2} lr {:.1e}", s.loss, s.psnr_fine, s.lr));
             }
