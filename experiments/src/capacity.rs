@@ -120,6 +120,11 @@ pub struct CapacityRow {
     pub ssim_test: f64,
     #[serde(deserialize_with = "nan_if_null")]
     pub train_s: f64,
+    /// Multiply-adds a dense cell's training did, estimated: the weight products of the
+    /// forward pass for every ray and sample of the steps it trained, times 3 for the
+    /// backward pass (0 for pruned cells and for files from before the field).
+    #[serde(default)]
+    pub train_macs: u64,
     /// Median over the scored test views of one view's render (inference engine; pruned
     /// models compacted and with layers at most 30% dense sparse).
     #[serde(deserialize_with = "nan_if_null")]
@@ -412,6 +417,7 @@ impl Sweep {
         let t0 = Instant::now();
         // Training seconds spent before an interruption this run resumed from.
         let mut spent_before = 0.0;
+        let mut trained_steps = 0;
         let (model, cfg, status, kind, from, target) = match job {
             Job::Dense(size) => {
                 let cfg = self.config(size)?;
@@ -419,6 +425,7 @@ impl Sweep {
                 trainer.checkpoint().save(&self.model_file(&id))?;
                 self.remove_partial(&id);
                 spent_before = before_s;
+                trained_steps = trainer.step;
                 (trainer.model, cfg, status, "dense".to_string(), String::new(), 0.0)
             }
             Job::Pruned(p) => {
@@ -491,6 +498,7 @@ impl Sweep {
             psnr_test,
             ssim_test,
             train_s,
+            train_macs: 3 * (trained_steps * cfg.train.rays_per_step) as u64 * c.dense_macs_per_ray,
             render_ms,
             threads: rayon::current_num_threads(),
             render_threads: rayon::current_num_threads(),

@@ -259,6 +259,53 @@ pub fn versus_chart(rows: &[CapacityRow], scene: &str, by_ms: bool) -> Chart {
     c
 }
 
+/// What the dense cells' training cost, per scene and in all: cells, seconds on their lanes,
+/// the estimated multiply-adds and the rate that makes (rows without `train_macs`, from files
+/// before the field, count in seconds only), and the longest cell, below which no number of
+/// lanes brings the sweep.
+pub fn cost_md(rows: &[CapacityRow]) -> String {
+    let dense: Vec<&CapacityRow> = rows
+        .iter()
+        .filter(|r| r.kind == "dense" && r.train_s.is_finite())
+        .collect();
+    if dense.is_empty() {
+        return String::new();
+    }
+    let mut md = String::from("\n## What the training cost\n\nDense cells only; seconds are each cell's own, on its lane's threads (a resumed cell counts the time before its interruption). Multiply-adds are estimated as 3x the forward pass's weight products for every ray and sample trained; GFLOP/s = 2 x multiply-adds / seconds, per lane.\n\n| scene | cells | lane hours | training TMAC | GFLOP/s per lane | longest cell |\n|---|---|---|---|---|---|\n");
+    let mut scenes: Vec<&str> = dense.iter().map(|r| r.scene.as_str()).collect();
+    scenes.dedup();
+    let line = |name: &str, group: &[&CapacityRow]| {
+        let secs: f64 = group.iter().map(|r| r.train_s).sum();
+        let macs: u64 = group.iter().map(|r| r.train_macs).sum();
+        let timed: f64 = group.iter().filter(|r| r.train_macs > 0).map(|r| r.train_s).sum();
+        let longest = group
+            .iter()
+            .max_by(|a, b| a.train_s.total_cmp(&b.train_s))
+            .expect("a group has a row");
+        let rate = if timed > 0.0 {
+            format!("{:.1}", 2.0 * macs as f64 / timed / 1e9)
+        } else {
+            "-".into()
+        };
+        format!(
+            "| {name} | {} | {:.2} | {:.0} | {rate} | {} ({:.2} h) |\n",
+            group.len(),
+            secs / 3600.0,
+            macs as f64 / 1e12,
+            longest.cell,
+            longest.train_s / 3600.0
+        )
+    };
+    for s in &scenes {
+        let group: Vec<&CapacityRow> = dense.iter().copied().filter(|r| r.scene == *s).collect();
+        md.push_str(&line(s, &group));
+    }
+    if scenes.len() > 1 {
+        md.push_str(&line("all", &dense));
+    }
+    md
+}
+
 fn versus_md(v: &[Versus]) -> String {
     if v.is_empty() {
         return String::new();
@@ -298,7 +345,7 @@ pub fn write_outputs(root: &Path, rows: &[CapacityRow]) -> Result<Vec<Choice>> {
     crate::tables::write_rows(&root.join("capacity.csv"), rows)?;
     crate::tables::write_rows(&root.join("capacity_choice.csv"), &choices)?;
     let versus = large_vs_small(rows);
-    let md = report(rows, &choices) + &versus_md(&versus);
+    let md = report(rows, &choices) + &cost_md(rows) + &versus_md(&versus);
     nerf::write_atomic(&root.join("capacity.md"), md.as_bytes())?;
     let mut scenes: Vec<&str> = rows.iter().map(|r| r.scene.as_str()).collect();
     scenes.dedup();
@@ -549,11 +596,32 @@ mod tests {
             psnr_test: psnr,
             ssim_test: 0.0,
             train_s: 0.0,
+            train_macs: 0,
             render_ms: 0.0,
             threads: 1,
             render_threads: 1,
             status: "ok".into(),
         }
+    }
+
+    #[test]
+    fn the_cost_table_sums_each_scenes_dense_training() {
+        let mut rows = vec![row("a", "x", 1, 20.0), row("a", "y", 1, 21.0), row("b", "z", 1, 22.0)];
+        for (r, (s, m)) in rows.iter_mut().zip([(100.0, 1e12), (3500.0, 2e12), (7200.0, 0.0)]) {
+            r.train_s = s;
+            r.train_macs = m as u64;
+        }
+        let mut pruned = row("a", "p", 1, 20.0);
+        pruned.kind = "one-shot".into();
+        pruned.train_s = 1e6;
+        rows.push(pruned);
+        let md = cost_md(&rows);
+        // Scene a: 3600 s = 1 h, 3 TMAC in 3600 s = 1.7 GFLOP/s; the pruned cell is left out.
+        assert!(md.contains("| a | 2 | 1.00 | 3 | 1.7 | y (0.97 h) |"), "{md}");
+        // Scene b has no multiply-adds recorded: seconds only.
+        assert!(md.contains("| b | 1 | 2.00 | 0 | - | z (2.00 h) |"), "{md}");
+        assert!(md.contains("| all | 3 | 3.00 | 3 | 1.7 | z (2.00 h) |"), "{md}");
+        assert_eq!(cost_md(&rows[3..]), "");
     }
 
     #[test]
