@@ -76,6 +76,13 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
     // one at 16 + 32, on 16 x 16 pixels; both fields hold the same weights.
     for r in &rows {
         assert_eq!(r.macs_per_image % (256 * 64), 0, "{}", r.cell);
+        // Training: 3x the forward's multiply-adds per ray, for every ray of every step.
+        assert_eq!(
+            r.train_macs,
+            3 * (r.steps * r.rays_per_step) as u64 * (r.macs_per_image / 256),
+            "{}",
+            r.cell
+        );
         let weights = r.macs_per_image / (256 * 64);
         assert!(
             weights < r.params as u64 / 2 && 2 * weights > r.params as u64 * 9 / 10,

@@ -103,15 +103,29 @@ fn generated_scene_loads_and_its_sphere_has_the_closed_form_silhouette() {
     let val = Scene::load(dir.path(), "val", 1).unwrap();
     assert_eq!((train.len(), val.len(), test.len()), (100, 10, 20));
     assert_eq!(train.camera, camera(64));
-    // A unit sphere seen from distance R subtends a disc of radius f tan(asin(1 / R)) pixels.
+    // A unit sphere seen from distance R subtends a disc of radius f tan(asin(1 / R)) pixels:
+    // the images' alpha (the fraction of each pixel's 4 x 4 rays that hit) sums to its area.
     let r_px = train.camera.focal * (1.0 / RADIUS).asin().tan();
     let expect = std::f32::consts::PI * r_px * r_px;
+    for (split, n) in [("test", 20), ("train", 100)] {
+        for v in 0..n {
+            let png = image::open(dir.path().join(format!("{split}/r_{v}.png")))
+                .unwrap()
+                .to_rgba8();
+            let alpha = png.pixels().map(|p| f32::from(p[3]) / 255.0).sum::<f32>();
+            assert!(
+                (alpha / expect - 1.0).abs() < 0.01,
+                "{split} {v}: area {alpha}, disc {expect:.0}"
+            );
+            // Anti-aliased: the pixels the edge crosses are partly covered.
+            let partial = png.pixels().filter(|p| p[3] > 0 && p[3] < 255).count() as f32;
+            let perimeter = 2.0 * std::f32::consts::PI * r_px;
+            assert!(partial > 0.8 * perimeter, "{split} {v}: {partial} partial pixels");
+        }
+    }
     for img in test.images.iter().chain(&train.images) {
         let covered = img.chunks_exact(3).filter(|c| c.iter().any(|&v| v < 0.999)).count() as f32;
-        assert!(
-            (covered / expect - 1.0).abs() < 0.04,
-            "{covered} pixels, disc {expect:.0}"
-        );
+        assert!(covered > 0.95 * expect, "{covered} pixels, disc {expect:.0}");
     }
 }
 

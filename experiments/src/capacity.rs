@@ -513,7 +513,8 @@ impl Sweep {
     }
 
     /// Renders a finished cell's model again on every thread of the current pool (alone, not
-    /// beside other lanes) and rewrites its `render_ms`; PSNR and SSIM are scored again and
+    /// beside other lanes) and rewrites its `render_ms` (and fills a dense cell's missing
+    /// `train_macs` from its checkpoint); PSNR and SSIM are scored again and
     /// must agree with the recorded ones. None when the cell is unfinished or its model was
     /// not kept.
     ///
@@ -539,6 +540,11 @@ impl Sweep {
         }
         row.render_ms = ms;
         row.render_threads = rayon::current_num_threads();
+        if row.kind == "dense" && row.train_macs == 0 {
+            // A file from before the field: the kept checkpoint knows the steps trained.
+            let c = crate::pruning::cost(&ck.model, ck.config.render.n_coarse, ck.config.render.n_fine);
+            row.train_macs = 3 * (ck.step * ck.config.train.rays_per_step) as u64 * c.dense_macs_per_ray;
+        }
         let file = CellFile {
             config_hash: self.hash(job, &scene.name)?,
             row: row.clone(),

@@ -11,6 +11,12 @@ use nerf::Camera;
 /// Views per split: train and val over the upper hemisphere, test on a circle at 30 degrees.
 pub const VIEWS: [(&str, usize); 3] = [("train", 100), ("val", 10), ("test", 20)];
 
+/// Rays per pixel along each axis: the images are anti-aliased as nerf_synthetic's are.
+/// With one ray per pixel a silhouette is a hard staircase that a NeRF (one ray per pixel,
+/// but a smooth field) fits only slowly: 89-96% of a trained sphere's squared error lay
+/// within 2 pixels of its edge (docs/results-capacity-2026-12-15b/).
+pub const SUPERSAMPLE: usize = 4;
+
 /// The sizes `scene all` writes.
 pub const SIZES: [usize; 2] = [64, 100];
 
@@ -34,13 +40,7 @@ pub fn generate(name: &str, size: usize, out: &Path) -> Result<()> {
             "val" => hemisphere(n, 1.0),
             _ => circle(n),
         };
-        let images: Vec<Vec<f32>> = poses
-            .iter()
-            .map(|p| {
-                let (o, d) = cam.rays(p);
-                scene.render_rgba(&o, &d)
-            })
-            .collect();
+        let images: Vec<Vec<f32>> = poses.iter().map(|p| scene.render_image(&cam, p, SUPERSAMPLE)).collect();
         nerf::dataset::write_split(out, split, CAMERA_ANGLE_X, &poses, &images, (size, size))?;
     }
     Ok(())

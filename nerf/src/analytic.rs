@@ -7,6 +7,7 @@
 
 use crate::error::{NerfError, Result};
 use crate::field::FieldConfig;
+use crate::ray::{Camera, Pose};
 use crate::renderer::FieldEval;
 
 /// An RGB colour in [0, 1].
@@ -220,6 +221,39 @@ impl AnalyticScene {
         Some([c[0] * lit, c[1] * lit, c[2] * lit])
     }
 
+    /// An anti-aliased RGBA image seen by `cam` from `pose` (H*W*4, row-major), as Blender
+    /// renders nerf_synthetic: each pixel averages `ss` x `ss` rays spread evenly over its
+    /// footprint, the square of one pixel centred on the pixel's own ray (so a NeRF's one ray
+    /// per pixel sees the footprint's mean). Alpha is the fraction of rays that hit an object
+    /// and the colour is the mean of theirs (straight alpha: composited onto white it gives
+    /// the mean of the rays' colours, white for the misses). `ss = 1` is [`Self::render_rgba`].
+    pub fn render_image(&self, cam: &Camera, pose: &Pose, ss: usize) -> Vec<f32> {
+        assert!(ss > 0, "at least one ray per pixel");
+        let offsets: Vec<f32> = (0..ss).map(|a| (a as f32 + 0.5) / ss as f32 - 0.5).collect();
+        let mut out = Vec::with_capacity(cam.width * cam.height * 4);
+        for j in 0..cam.height {
+            for i in 0..cam.width {
+                let (mut sum, mut hits) = ([0.0f32; 3], 0usize);
+                for &dy in &offsets {
+                    for &dx in &offsets {
+                        let (o, d) = cam.ray_at(pose, i as f32 + dx, j as f32 + dy);
+                        if let Some(c) = self.trace(o, d) {
+                            (0..3).for_each(|k| sum[k] += c[k]);
+                            hits += 1;
+                        }
+                    }
+                }
+                if hits == 0 {
+                    out.extend_from_slice(&[1.0, 1.0, 1.0, 0.0]);
+                } else {
+                    let h = hits as f32;
+                    out.extend_from_slice(&[sum[0] / h, sum[1] / h, sum[2] / h, h / (ss * ss) as f32]);
+                }
+            }
+        }
+        out
+    }
+
     /// An RGBA image of the rays (H*W rays in row-major order; origins and directions
     /// (H*W, 3) each): (H*W, 4), alpha 1 on objects and 0 on the background (white there).
     pub fn render_rgba(&self, origins: &[f32], dirs: &[f32]) -> Vec<f32> {
@@ -317,6 +351,27 @@ mod tests {
         let c = s.trace([-o[0], -o[1], -o[2]], l).unwrap();
         assert!((c[0] - 0.85 * 0.35).abs() < 1e-4, "{c:?}");
         assert!(s.trace([0.0, 0.0, 4.0], [0.0, 1.0, 0.0]).is_none());
+    }
+
+    #[test]
+    fn one_ray_per_pixel_is_the_plain_render_and_more_smooth_the_edge() {
+        let scene = AnalyticScene::named("sphere").unwrap();
+        let cam = Camera {
+            width: 24,
+            height: 24,
+            focal: 30.0,
+        };
+        let pose = crate::orbit::circle(4)[1];
+        let (o, d) = cam.rays(&pose);
+        assert_eq!(scene.render_image(&cam, &pose, 1), scene.render_rgba(&o, &d));
+        let aa = scene.render_image(&cam, &pose, 4);
+        let alphas: Vec<f32> = aa.chunks_exact(4).map(|p| p[3]).collect();
+        let partial = alphas.iter().filter(|&&a| a > 0.0 && a < 1.0).count();
+        assert!(partial > 10, "{partial} edge pixels are partly covered");
+        // Straight alpha: a partly covered pixel keeps the object's (lit) colour, not white.
+        for p in aa.chunks_exact(4).filter(|p| p[3] > 0.0) {
+            assert!(p[0] < 0.999 || p[1] < 0.999 || p[2] < 0.999, "{p:?}");
+        }
     }
 
     #[test]

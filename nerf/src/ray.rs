@@ -22,9 +22,15 @@ pub struct Camera {
 impl Camera {
     /// Origin and (unnormalised) direction of the ray through pixel (i = column, j = row).
     pub fn ray(&self, pose: &Pose, i: usize, j: usize) -> ([f32; 3], [f32; 3]) {
+        self.ray_at(pose, i as f32, j as f32)
+    }
+
+    /// The ray through image point (x, y) in pixel units: pixel (i, j)'s ray is `(i, j)`, and
+    /// points within half a pixel of it lie in that pixel's footprint (supersampling).
+    pub fn ray_at(&self, pose: &Pose, x: f32, y: f32) -> ([f32; 3], [f32; 3]) {
         let d = [
-            (i as f32 - self.width as f32 * 0.5) / self.focal,
-            -(j as f32 - self.height as f32 * 0.5) / self.focal,
+            (x - self.width as f32 * 0.5) / self.focal,
+            -(y - self.height as f32 * 0.5) / self.focal,
             -1.0,
         ];
         let mut dir = [0.0; 3];
