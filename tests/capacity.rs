@@ -91,7 +91,7 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
         );
     }
     assert!(rows[0].params < rows[1].params && rows[1].params < rows[2].params);
-    let all = sweep.rows(scenes.iter().map(|s| s.name.as_str()), &work).unwrap();
+    let all = sweep.rows(scenes.iter(), &work).unwrap();
     let choices = experiments::size::write_outputs(out.path(), &all).unwrap();
     for c in &choices {
         assert!(c.psnr_test >= c.best_psnr_test - c.tolerance_db - 1e-9, "{c:?}");
@@ -155,13 +155,13 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
     for s in &scenes {
         for job in &work {
             let r = sweep.retime(s, job).unwrap().expect("finished, with its model kept");
-            let was = sweep.rows(std::iter::once(s.name.as_str()), &[*job]).unwrap();
+            let was = sweep.rows(std::iter::once(s), &[*job]).unwrap();
             assert_eq!(r.render_threads, rayon::current_num_threads());
             assert_eq!(was[0].psnr_test, r.psnr_test, "{}", r.cell);
             assert!(r.render_ms > 0.0);
         }
     }
-    assert!(sweep.finished("sphere_32", &pruned).unwrap().is_some());
+    assert!(sweep.finished(&scenes[0], &pruned).unwrap().is_some());
 }
 
 /// A dense cell interrupted after its partial checkpoint resumes from it and ends exactly where
@@ -215,4 +215,12 @@ fn an_interrupted_dense_cell_resumes_from_its_partial_checkpoint() {
         !ck.exists() && !secs.exists(),
         "the partial files are removed once the cell is done"
     );
+
+    // Another scene in a folder of the same name: the cell is not finished for it.
+    assert!(cut.finished(&scenes[0], &work[0]).unwrap().is_some());
+    let other = data.path().join("elsewhere").join("sphere_32");
+    experiments::scene::generate("checker", 32, &other).unwrap();
+    let other = SweepScene::load(&other, 2).unwrap();
+    assert_eq!(other.name, scenes[0].name);
+    assert!(cut.finished(&other, &work[0]).unwrap().is_none());
 }

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use crate::cell::{run_cell, Scenes};
 use crate::cli::ConfigArgs;
 use crate::infer::Engine;
-use crate::preset::{fnv, ReplayConfig, PAPER_PRETRAIN_STEPS};
+use crate::preset::{fnv, fnv_bytes, ReplayConfig, PAPER_PRETRAIN_STEPS};
 use crate::record::{Method, Network};
 
 /// Widths, depths and (coarse, fine) samples of the sweep.
@@ -156,6 +156,11 @@ pub struct Partial {
 #[derive(Serialize, Deserialize)]
 struct CellFile {
     config_hash: String,
+    /// The scene's [`SweepScene::fingerprint`]: a cell of another scene of the same folder name
+    /// (or of the same scene rendered again differently) is not finished. Files from before
+    /// the field have none and are taken as they are.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    scene_fingerprint: Option<String>,
     row: CapacityRow,
 }
 
@@ -173,6 +178,8 @@ pub struct Sweep {
 pub struct SweepScene {
     pub name: String,
     pub scenes: Scenes,
+    /// A hash of every split's camera, poses, bounds and pixels.
+    pub fingerprint: String,
 }
 
 impl SweepScene {
@@ -182,13 +189,24 @@ impl SweepScene {
             .file_name()
             .map_or_else(|| "scene".into(), |n| n.to_string_lossy().into_owned());
         let load = |split: &str| Scene::load(dir, split, downscale);
+        let scenes = Scenes {
+            train: load("train")?,
+            val: load("val")?,
+            test: load("test")?,
+        };
+        let mut bytes: Vec<u8> = Vec::new();
+        for s in [&scenes.train, &scenes.val, &scenes.test] {
+            let c = s.camera;
+            let numbers = [c.width as f32, c.height as f32, c.focal, s.near, s.far].into_iter();
+            let poses = s.poses.iter().flatten().flatten().copied();
+            for v in numbers.chain(poses).chain(s.images.iter().flatten().copied()) {
+                bytes.extend_from_slice(&v.to_le_bytes());
+            }
+        }
         Ok(Self {
             name,
-            scenes: Scenes {
-                train: load("train")?,
-                val: load("val")?,
-                test: load("test")?,
-            },
+            scenes,
+            fingerprint: fnv_bytes(bytes),
         })
     }
 }
@@ -298,16 +316,17 @@ impl Sweep {
         )))
     }
 
-    /// The job's row if it finished under this config.
-    pub fn finished(&self, scene: &str, job: &Job) -> Result<Option<CapacityRow>> {
-        let p = self.cell_file(&Self::cell_id(scene, job));
+    /// The job's row if it finished under this config, on this scene.
+    pub fn finished(&self, scene: &SweepScene, job: &Job) -> Result<Option<CapacityRow>> {
+        let p = self.cell_file(&Self::cell_id(&scene.name, job));
         if !p.is_file() {
             return Ok(None);
         }
         let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
         let f: CellFile =
             serde_json::from_str(&text).with_context(|| format!("malformed cell file {}", p.display()))?;
-        Ok((f.config_hash == self.hash(job, scene)?).then_some(f.row))
+        let same_scene = f.scene_fingerprint.as_ref().is_none_or(|s| *s == scene.fingerprint);
+        Ok((f.config_hash == self.hash(job, &scene.name)? && same_scene).then_some(f.row))
     }
 
     /// Scores a model on the first test views: (mean PSNR, mean SSIM, median render ms).
@@ -506,6 +525,7 @@ impl Sweep {
         };
         let file = CellFile {
             config_hash: self.hash(job, &scene.name)?,
+            scene_fingerprint: Some(scene.fingerprint.clone()),
             row: row.clone(),
         };
         write_atomic(&self.cell_file(&id), serde_json::to_string_pretty(&file)?.as_bytes())?;
@@ -522,7 +542,7 @@ impl Sweep {
     /// A model file that cannot be read, a re-score that disagrees, or a cell file that
     /// cannot be written.
     pub fn retime(&self, scene: &SweepScene, job: &Job) -> Result<Option<CapacityRow>> {
-        let Some(mut row) = self.finished(&scene.name, job)? else {
+        let Some(mut row) = self.finished(scene, job)? else {
             return Ok(None);
         };
         let path = self.model_file(&row.cell);
@@ -547,6 +567,7 @@ impl Sweep {
         }
         let file = CellFile {
             config_hash: self.hash(job, &scene.name)?,
+            scene_fingerprint: Some(scene.fingerprint.clone()),
             row: row.clone(),
         };
         write_atomic(
@@ -565,7 +586,7 @@ impl Sweep {
             let mut todo = Vec::new();
             for (i, s) in scenes.iter().enumerate() {
                 for job in work.iter().filter(|j| matches!(j, Job::Pruned(_)) == pruned) {
-                    if self.finished(&s.name, job)?.is_none() {
+                    if self.finished(s, job)?.is_none() {
                         todo.push((i, *job));
                     } else {
                         done += 1;
@@ -590,11 +611,11 @@ impl Sweep {
                 scenes.len() * work.len()
             );
         }
-        self.rows(scenes.iter().map(|s| s.name.as_str()), work)
+        self.rows(scenes.iter(), work)
     }
 
     /// The finished rows of the given scenes and jobs, in that order.
-    pub fn rows<'a>(&self, scenes: impl Iterator<Item = &'a str>, work: &[Job]) -> Result<Vec<CapacityRow>> {
+    pub fn rows<'a>(&self, scenes: impl Iterator<Item = &'a SweepScene>, work: &[Job]) -> Result<Vec<CapacityRow>> {
         let mut rows = Vec::new();
         for s in scenes {
             for job in work {

@@ -507,7 +507,7 @@ fn retime_all(sweep: &Sweep, scenes: &[SweepScene], work: &[Job], progress: bool
         "retimed {done} cells on {} threads ({skipped} unfinished or without a kept model)",
         rayon::current_num_threads()
     );
-    sweep.rows(scenes.iter().map(|s| s.name.as_str()), work)
+    sweep.rows(scenes.iter(), work)
 }
 
 fn find_cell<'a>(scenes: &'a [SweepScene], work: &[Job], id: &str) -> Result<(&'a SweepScene, Job)> {
