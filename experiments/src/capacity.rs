@@ -594,12 +594,34 @@ impl Sweep {
                 }
             }
             todo.sort_by_key(|(_, j)| std::cmp::Reverse(j.cost()));
+            if todo.is_empty() {
+                continue;
+            }
+            let resuming = todo
+                .iter()
+                .filter(|(i, j)| self.partial_files(&Self::cell_id(&scenes[*i].name, j)).1.is_file())
+                .count();
+            eprintln!(
+                "capacity: {} {} cells to run ({resuming} resume from a partial checkpoint), {jobs} at a time",
+                todo.len(),
+                if pruned { "pruned" } else { "dense" }
+            );
             let overall = bars.add(nerf::progress::bar(todo.len() as u64, true, "capacity"));
+            let finished = std::sync::atomic::AtomicUsize::new(0);
             crate::lanes::run_in_lanes(&todo, jobs, |(i, job)| {
                 let row = self.run_job(&scenes[*i], job, &bars)?;
-                if row.status != "ok" {
-                    bars.suspend(|| eprintln!("cell {}: {}", row.cell, row.status));
-                }
+                let k = finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                bars.suspend(|| {
+                    eprintln!(
+                        "cell {} ({k}/{}): {}, {:.2} dB, {:.0} s training, {:.0} ms/image",
+                        row.cell,
+                        todo.len(),
+                        row.status,
+                        row.psnr_test,
+                        row.train_s,
+                        row.render_ms
+                    )
+                });
                 overall.inc(1);
                 Ok(())
             })?;
