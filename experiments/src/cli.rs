@@ -234,6 +234,10 @@ pub enum Command {
         /// render_ms and the outputs. Run it once the sweep is done.
         #[arg(long)]
         retime: bool,
+        /// Train nothing: write the tables, report and charts from the cells finished so far
+        /// (a sweep spread over sessions, or one still running elsewhere).
+        #[arg(long)]
+        report: bool,
     },
     /// Recommend a width, depth and sample count for a scene from a short sweep.
     Size {

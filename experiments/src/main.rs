@@ -105,6 +105,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             cell,
             large_sparse,
             retime,
+            report,
         }) => {
             let out = sweep
                 .out
@@ -113,6 +114,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let mut args = sweep_args(&sweep, scenes, out, plan, cell)?;
             args.large_sparse = large_sparse;
             args.retime = retime;
+            args.report = report;
             experiments::size::capacity_cmd(&args, progress)
         }
         Some(Command::Size {
@@ -159,6 +161,7 @@ fn sweep_args(
         cell,
         large_sparse: false,
         retime: false,
+        report: false,
     })
 }
 

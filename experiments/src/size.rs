@@ -384,6 +384,8 @@ pub struct CapacityArgs {
     /// Train nothing: render every finished cell's kept model again on all threads, one at
     /// a time, and rewrite the outputs.
     pub retime: bool,
+    /// Train nothing: write the outputs from the cells finished so far.
+    pub report: bool,
 }
 
 impl CapacityArgs {
@@ -434,6 +436,9 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
     if args.scenes.is_empty() {
         bail!("no scenes: pass --scenes DIR[,DIR...] (experiments scene all --out DIR writes the analytic ones)");
     }
+    if args.report && (args.retime || args.plan || args.cell.is_some()) {
+        bail!("--report trains and renders nothing: it cannot go with --retime, --plan or --cell");
+    }
     let work = args.work();
     let downscale = crate::commands::config_from(&args.config)?.downscale;
     let sweep = Sweep {
@@ -473,6 +478,15 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
             vec![sweep.run_job(scene, &job, &nerf::progress::multi(progress))?]
         }
         None if args.retime => retime_all(&sweep, &scenes, &work, progress)?,
+        None if args.report => {
+            let rows = sweep.rows(scenes.iter(), &work)?;
+            eprintln!(
+                "capacity: {} of {} cells finished (the report covers those)",
+                rows.len(),
+                scenes.len() * work.len()
+            );
+            rows
+        }
         None => sweep.run(&scenes, &work, args.jobs, progress)?,
     };
     eprintln!(

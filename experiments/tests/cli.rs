@@ -132,6 +132,10 @@ fn capacity_plan_carries_the_sweeps_flags() {
         "--eval-views",
         "2",
         "--large-sparse",
+        "--sigma-bias-init",
+        "0.1",
+        "--collapse-margin-db",
+        "0.5",
     ];
     let lego = lego();
     let mut args = vec!["capacity", "--plan", "--scenes", &lego, "--out", &out];
@@ -155,6 +159,8 @@ fn capacity_plan_carries_the_sweeps_flags() {
             "--grid axes",
             "--eval-views 2",
             "--large-sparse",
+            "--sigma-bias-init 0.1",
+            "--collapse-margin-db 0.5",
         ] {
             assert!(l.contains(want), "{l:?} lacks {want:?}");
         }
@@ -163,4 +169,27 @@ fn capacity_plan_carries_the_sweeps_flags() {
             "{l}"
         );
     }
+}
+
+/// `capacity --report` trains nothing: it writes the outputs from the cells finished so far.
+#[test]
+fn capacity_report_trains_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("sphere_16").to_string_lossy().into_owned();
+    let o = exp(&["scene", "sphere", "--size", "16", "--out", &scene]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = dir.path().join("sweep");
+    let out_s = out.to_string_lossy().into_owned();
+    let o = exp(&[
+        "capacity", "--report", "--scenes", &scene, "--preset", "smoke", "--out", &out_s,
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("0 of 9 cells finished"), "{err}");
+    assert!(out.join("capacity.md").is_file());
+    assert!(!out.join("cells").exists() && !out.join("models").exists());
+    fails_with(
+        &exp(&["capacity", "--report", "--retime", "--scenes", &scene, "--out", &out_s]),
+        "--retime",
+    );
 }
