@@ -197,6 +197,7 @@ fn an_interrupted_dense_cell_resumes_from_its_partial_checkpoint() {
     let p = experiments::capacity::Partial {
         step: 30,
         train_s: 1000.0,
+        threads: rayon::current_num_threads(),
     };
     std::fs::write(&secs, serde_json::to_string(&p).unwrap()).unwrap();
 
@@ -223,4 +224,42 @@ fn an_interrupted_dense_cell_resumes_from_its_partial_checkpoint() {
     let other = SweepScene::load(&other, 2).unwrap();
     assert_eq!(other.name, scenes[0].name);
     assert!(cut.finished(&other, &work[0]).unwrap().is_none());
+}
+
+/// Jobs at least `ALONE_FROM_WIDTH` wide train alone on every thread, narrower ones in lanes;
+/// a partial checkpoint of another thread count is not resumed (the numbers depend on it).
+#[test]
+fn wide_cells_train_alone_and_resume_only_on_their_thread_count() {
+    use experiments::capacity::ALONE_FROM_WIDTH;
+    let data = tempfile::tempdir().unwrap();
+    let dir = data.path().join("sphere_16");
+    experiments::scene::generate("sphere", 16, &dir).unwrap();
+    let scenes = [SweepScene::load(&dir, 2).unwrap()];
+    let out = tempfile::tempdir().unwrap();
+    let sweep = Sweep {
+        base: smoke(20),
+        eval_views: 1,
+        root: out.path().to_path_buf(),
+    };
+    let (wide, narrow) = (dense(2, ALONE_FROM_WIDTH), dense(2, 16));
+    let all = rayon::current_num_threads();
+    // A partial checkpoint of the narrow cell made on other threads than its lane's.
+    let cfg = sweep.config(&size(2, 16)).unwrap();
+    let mut t = nerf::Trainer::new(cfg, &scenes[0].scenes.train).unwrap();
+    for _ in 0..10 {
+        t.step(&mut nerf::NoHook).unwrap();
+    }
+    let (ck, secs) = sweep.partial_files(&Sweep::cell_id(&scenes[0].name, &narrow));
+    t.checkpoint().save(&ck).unwrap();
+    let p = experiments::capacity::Partial {
+        step: 10,
+        train_s: 1000.0,
+        threads: all + 1,
+    };
+    std::fs::write(&secs, serde_json::to_string(&p).unwrap()).unwrap();
+
+    let rows = sweep.run(&scenes, &[wide, narrow], 2, false).unwrap();
+    assert_eq!((rows[0].width, rows[0].threads), (ALONE_FROM_WIDTH, all));
+    assert_eq!((rows[1].width, rows[1].threads), (16, (all / 2).max(1)));
+    assert!(rows[1].train_s < 1000.0, "resumed a partial of {} threads", all + 1);
 }

@@ -151,6 +151,10 @@ fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f6
 pub struct Partial {
     pub step: usize,
     pub train_s: f64,
+    /// Threads it trained on: a cell resumes only on as many (the numbers depend on them);
+    /// 0 in files from before the field, which are not resumed.
+    #[serde(default)]
+    pub threads: usize,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -263,6 +267,14 @@ impl Job {
             Job::Pruned(p) => p.id(),
         }
     }
+    /// The width of the network it trains.
+    pub fn width(&self) -> usize {
+        match self {
+            Job::Dense(s) => s.width,
+            Job::Pruned(p) => p.from.width,
+        }
+    }
+
     /// A rough cost, to run the biggest first so that small ones fill the lanes at the end.
     fn cost(&self) -> usize {
         let size = |s: &Size| s.width * s.width * s.depth * (2 * s.n_coarse + s.n_fine);
@@ -272,6 +284,12 @@ impl Job {
         }
     }
 }
+
+/// Jobs at least this wide train one at a time on all threads, the narrower ones in lanes.
+/// Measured alone at the reduced budget's 1,024 rays (docs/results-capacity-full-2026-12-15/):
+/// two threads train a step 1.50x (4x64), 1.59x (4x128) and 1.63x (4x256) faster than one,
+/// while two 1-thread lanes slowed each other's steps 1.36x (4x128) and 1.92x (4x256).
+pub const ALONE_FROM_WIDTH: usize = 128;
 
 /// Layers at most this dense render through the sparse kernel: the kernel benchmark, timed
 /// as the engine runs (blocks of 256 samples), breaks even at 60% sparsity for 64-wide
@@ -393,7 +411,7 @@ impl Sweep {
                 let secs = std::fs::read_to_string(&secs_path)
                     .ok()
                     .and_then(|t| serde_json::from_str::<Partial>(&t).ok())
-                    .filter(|p| p.step == ck.step);
+                    .filter(|p| p.step == ck.step && p.threads == rayon::current_num_threads());
                 secs.map(|p| (Trainer::resume(ck, scene), p.train_s))
             }
             _ => None,
@@ -418,6 +436,7 @@ impl Sweep {
                 let p = Partial {
                     step: trainer.step,
                     train_s: before_s + t0.elapsed().as_secs_f64(),
+                    threads: rayon::current_num_threads(),
                 };
                 write_atomic(&secs_path, serde_json::to_string(&p)?.as_bytes())?;
             }
@@ -602,13 +621,15 @@ impl Sweep {
                 .filter(|(i, j)| self.partial_files(&Self::cell_id(&scenes[*i].name, j)).1.is_file())
                 .count();
             eprintln!(
-                "capacity: {} {} cells to run ({resuming} resume from a partial checkpoint), {jobs} at a time",
+                "capacity: {} {} cells to run ({resuming} resume from a partial checkpoint); those at least {ALONE_FROM_WIDTH} wide one at a time, the others {jobs} at a time",
                 todo.len(),
                 if pruned { "pruned" } else { "dense" }
             );
             let overall = bars.add(nerf::progress::bar(todo.len() as u64, true, "capacity"));
             let finished = std::sync::atomic::AtomicUsize::new(0);
-            crate::lanes::run_in_lanes(&todo, jobs, |(i, job)| {
+            // The wide jobs (the costliest, so first) alone on every thread, then the rest.
+            let (wide, narrow): (Vec<_>, Vec<_>) = todo.iter().partition(|(_, j)| j.width() >= ALONE_FROM_WIDTH);
+            let run_one = |(i, job): &&(usize, Job)| -> Result<()> {
                 let row = self.run_job(&scenes[*i], job, &bars)?;
                 let k = finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                 bars.suspend(|| {
@@ -624,7 +645,9 @@ impl Sweep {
                 });
                 overall.inc(1);
                 Ok(())
-            })?;
+            };
+            crate::lanes::run_in_lanes(&wide, 1, run_one)?;
+            crate::lanes::run_in_lanes(&narrow, jobs, run_one)?;
             overall.finish_and_clear();
         }
         if done > 0 {
