@@ -417,8 +417,21 @@ impl Sweep {
             _ => None,
         };
         let (mut trainer, before_s) = match resumed {
-            Some(r) => r,
-            None => (Trainer::new(cfg, scene)?, 0.0),
+            Some(r) => {
+                bars.suspend(|| eprintln!("cell {id}: resuming at step {}", r.0.step));
+                r
+            }
+            None => {
+                if ck_path.is_file() {
+                    bars.suspend(|| {
+                        eprintln!(
+                            "cell {id}: its partial checkpoint is of another config or thread count ({} now); training from the start",
+                            rayon::current_num_threads()
+                        )
+                    });
+                }
+                (Trainer::new(cfg, scene)?, 0.0)
+            }
         };
         let t0 = Instant::now();
         let bar = bars.add(nerf::progress::bar(cfg.train.steps as u64, true, id));
@@ -621,7 +634,7 @@ impl Sweep {
                 .filter(|(i, j)| self.partial_files(&Self::cell_id(&scenes[*i].name, j)).1.is_file())
                 .count();
             eprintln!(
-                "capacity: {} {} cells to run ({resuming} resume from a partial checkpoint); those at least {ALONE_FROM_WIDTH} wide one at a time, the others {jobs} at a time",
+                "capacity: {} {} cells to run ({resuming} with a partial checkpoint); those at least {ALONE_FROM_WIDTH} wide one at a time, the others {jobs} at a time",
                 todo.len(),
                 if pruned { "pruned" } else { "dense" }
             );
