@@ -226,11 +226,9 @@ fn an_interrupted_dense_cell_resumes_from_its_partial_checkpoint() {
     assert!(cut.finished(&other, &work[0]).unwrap().is_none());
 }
 
-/// Jobs at least `ALONE_FROM_WIDTH` wide train alone on every thread, narrower ones in lanes;
-/// a partial checkpoint of another thread count is not resumed (the numbers depend on it).
+/// A partial checkpoint of another thread count is not resumed (the numbers depend on it).
 #[test]
-fn wide_cells_train_alone_and_resume_only_on_their_thread_count() {
-    use experiments::capacity::ALONE_FROM_WIDTH;
+fn a_partial_checkpoint_resumes_only_on_its_thread_count() {
     let data = tempfile::tempdir().unwrap();
     let dir = data.path().join("sphere_16");
     experiments::scene::generate("sphere", 16, &dir).unwrap();
@@ -241,9 +239,8 @@ fn wide_cells_train_alone_and_resume_only_on_their_thread_count() {
         eval_views: 1,
         root: out.path().to_path_buf(),
     };
-    let (wide, narrow) = (dense(2, ALONE_FROM_WIDTH), dense(2, 16));
+    let narrow = dense(2, 16);
     let all = rayon::current_num_threads();
-    // A partial checkpoint of the narrow cell made on other threads than its lane's.
     let cfg = sweep.config(&size(2, 16)).unwrap();
     let mut t = nerf::Trainer::new(cfg, &scenes[0].scenes.train).unwrap();
     for _ in 0..10 {
@@ -257,9 +254,7 @@ fn wide_cells_train_alone_and_resume_only_on_their_thread_count() {
         threads: all + 1,
     };
     std::fs::write(&secs, serde_json::to_string(&p).unwrap()).unwrap();
-
-    let rows = sweep.run(&scenes, &[wide, narrow], 2, false).unwrap();
-    assert_eq!((rows[0].width, rows[0].threads), (ALONE_FROM_WIDTH, all));
-    assert_eq!((rows[1].width, rows[1].threads), (16, (all / 2).max(1)));
-    assert!(rows[1].train_s < 1000.0, "resumed a partial of {} threads", all + 1);
+    let rows = sweep.run(&scenes, &[narrow], 1, false).unwrap();
+    assert_eq!(rows[0].threads, all);
+    assert!(rows[0].train_s < 1000.0, "resumed a partial of {} threads", all + 1);
 }

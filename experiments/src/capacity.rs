@@ -267,14 +267,6 @@ impl Job {
             Job::Pruned(p) => p.id(),
         }
     }
-    /// The width of the network it trains.
-    pub fn width(&self) -> usize {
-        match self {
-            Job::Dense(s) => s.width,
-            Job::Pruned(p) => p.from.width,
-        }
-    }
-
     /// A rough cost, to run the biggest first so that small ones fill the lanes at the end.
     fn cost(&self) -> usize {
         let size = |s: &Size| s.width * s.width * s.depth * (2 * s.n_coarse + s.n_fine);
@@ -284,12 +276,6 @@ impl Job {
         }
     }
 }
-
-/// Jobs at least this wide train one at a time on all threads, the narrower ones in lanes.
-/// Measured alone at the reduced budget's 1,024 rays (docs/results-capacity-full-2026-12-15/):
-/// two threads train a step 1.50x (4x64), 1.59x (4x128) and 1.63x (4x256) faster than one,
-/// while two 1-thread lanes slowed each other's steps 1.36x (4x128) and 1.92x (4x256).
-pub const ALONE_FROM_WIDTH: usize = 128;
 
 /// Layers at most this dense render through the sparse kernel: the kernel benchmark, timed
 /// as the engine runs (blocks of 256 samples), breaks even at 60% sparsity for 64-wide
@@ -634,15 +620,13 @@ impl Sweep {
                 .filter(|(i, j)| self.partial_files(&Self::cell_id(&scenes[*i].name, j)).1.is_file())
                 .count();
             eprintln!(
-                "capacity: {} {} cells to run ({resuming} with a partial checkpoint); those at least {ALONE_FROM_WIDTH} wide one at a time, the others {jobs} at a time",
+                "capacity: {} {} cells to run ({resuming} with a partial checkpoint), {jobs} at a time",
                 todo.len(),
                 if pruned { "pruned" } else { "dense" }
             );
             let overall = bars.add(nerf::progress::bar(todo.len() as u64, true, "capacity"));
             let finished = std::sync::atomic::AtomicUsize::new(0);
-            // The wide jobs (the costliest, so first) alone on every thread, then the rest.
-            let (wide, narrow): (Vec<_>, Vec<_>) = todo.iter().partition(|(_, j)| j.width() >= ALONE_FROM_WIDTH);
-            let run_one = |(i, job): &&(usize, Job)| -> Result<()> {
+            crate::lanes::run_in_lanes(&todo, jobs, |(i, job)| {
                 let row = self.run_job(&scenes[*i], job, &bars)?;
                 let k = finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                 bars.suspend(|| {
@@ -658,9 +642,7 @@ impl Sweep {
                 });
                 overall.inc(1);
                 Ok(())
-            };
-            crate::lanes::run_in_lanes(&wide, 1, run_one)?;
-            crate::lanes::run_in_lanes(&narrow, jobs, run_one)?;
+            })?;
             overall.finish_and_clear();
         }
         if done > 0 {
