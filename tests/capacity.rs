@@ -35,6 +35,38 @@ fn dense(depth: usize, width: usize) -> Job {
     Job::Dense(size(depth, width))
 }
 
+/// A generated sphere scene of `px` pixels (loaded at the smoke preset's downscale) in `dir`.
+fn sphere(dir: &std::path::Path, px: usize) -> [SweepScene; 1] {
+    let dir = dir.join(format!("sphere_{px}"));
+    experiments::scene::generate("sphere", px, &dir).unwrap();
+    [SweepScene::load(&dir, 2).unwrap()]
+}
+
+/// Trains `job`'s size `steps` steps and leaves that as the cell's partial checkpoint, with
+/// 1000 s of training and `threads` recorded beside it; returns its two files.
+fn leave_partial(
+    sweep: &Sweep,
+    scene: &SweepScene,
+    (depth, width): (usize, usize),
+    steps: usize,
+    threads: usize,
+) -> (std::path::PathBuf, std::path::PathBuf) {
+    let cfg = sweep.config(&size(depth, width)).unwrap();
+    let mut t = nerf::Trainer::new(cfg, &scene.scenes.train).unwrap();
+    for _ in 0..steps {
+        t.step(&mut nerf::NoHook).unwrap();
+    }
+    let (ck, secs) = sweep.partial_files(&Sweep::cell_id(&scene.name, &dense(depth, width)));
+    t.checkpoint().save(&ck).unwrap();
+    let p = experiments::capacity::Partial {
+        step: steps,
+        train_s: 1000.0,
+        threads,
+    };
+    std::fs::write(&secs, serde_json::to_string(&p).unwrap()).unwrap();
+    (ck, secs)
+}
+
 #[test]
 fn smoke_capacity_sweep_snapshot_and_resume() {
     let data = tempfile::tempdir().unwrap();
@@ -169,9 +201,7 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
 #[test]
 fn an_interrupted_dense_cell_resumes_from_its_partial_checkpoint() {
     let data = tempfile::tempdir().unwrap();
-    let dir = data.path().join("sphere_32");
-    experiments::scene::generate("sphere", 32, &dir).unwrap();
-    let scenes = [SweepScene::load(&dir, 2).unwrap()];
+    let scenes = sphere(data.path(), 32);
     let sweep_in = |root: &std::path::Path| Sweep {
         base: smoke(60),
         eval_views: 1,
@@ -184,22 +214,9 @@ fn an_interrupted_dense_cell_resumes_from_its_partial_checkpoint() {
 
     let cut_dir = tempfile::tempdir().unwrap();
     let cut = sweep_in(cut_dir.path());
-    let cfg = cut.config(&size(2, 16)).unwrap();
     // The smoke preset checkpoints every 100 of 200 steps: every 30 at 60 steps.
-    assert_eq!(cfg.train.checkpoint_every, 30);
-    let mut t = nerf::Trainer::new(cfg, &scenes[0].scenes.train).unwrap();
-    for _ in 0..30 {
-        t.step(&mut nerf::NoHook).unwrap();
-    }
-    let (ck, secs) = cut.partial_files(&a.cell);
-    std::fs::create_dir_all(ck.parent().unwrap()).unwrap();
-    t.checkpoint().save(&ck).unwrap();
-    let p = experiments::capacity::Partial {
-        step: 30,
-        train_s: 1000.0,
-        threads: rayon::current_num_threads(),
-    };
-    std::fs::write(&secs, serde_json::to_string(&p).unwrap()).unwrap();
+    assert_eq!(cut.config(&size(2, 16)).unwrap().train.checkpoint_every, 30);
+    let (ck, secs) = leave_partial(&cut, &scenes[0], (2, 16), 30, rayon::current_num_threads());
 
     let b = cut.run(&scenes, &work, 1, false).unwrap().remove(0);
     assert_eq!(
@@ -230,31 +247,16 @@ fn an_interrupted_dense_cell_resumes_from_its_partial_checkpoint() {
 #[test]
 fn a_partial_checkpoint_resumes_only_on_its_thread_count() {
     let data = tempfile::tempdir().unwrap();
-    let dir = data.path().join("sphere_16");
-    experiments::scene::generate("sphere", 16, &dir).unwrap();
-    let scenes = [SweepScene::load(&dir, 2).unwrap()];
+    let scenes = sphere(data.path(), 16);
     let out = tempfile::tempdir().unwrap();
     let sweep = Sweep {
         base: smoke(20),
         eval_views: 1,
         root: out.path().to_path_buf(),
     };
-    let narrow = dense(2, 16);
     let all = rayon::current_num_threads();
-    let cfg = sweep.config(&size(2, 16)).unwrap();
-    let mut t = nerf::Trainer::new(cfg, &scenes[0].scenes.train).unwrap();
-    for _ in 0..10 {
-        t.step(&mut nerf::NoHook).unwrap();
-    }
-    let (ck, secs) = sweep.partial_files(&Sweep::cell_id(&scenes[0].name, &narrow));
-    t.checkpoint().save(&ck).unwrap();
-    let p = experiments::capacity::Partial {
-        step: 10,
-        train_s: 1000.0,
-        threads: all + 1,
-    };
-    std::fs::write(&secs, serde_json::to_string(&p).unwrap()).unwrap();
-    let rows = sweep.run(&scenes, &[narrow], 1, false).unwrap();
+    leave_partial(&sweep, &scenes[0], (2, 16), 10, all + 1);
+    let rows = sweep.run(&scenes, &[dense(2, 16)], 1, false).unwrap();
     assert_eq!(rows[0].threads, all);
     assert!(rows[0].train_s < 1000.0, "resumed a partial of {} threads", all + 1);
 }
