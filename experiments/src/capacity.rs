@@ -145,7 +145,6 @@ fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f6
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
-/// A finished cell's file: the row and the config it was made under.
 /// The training seconds behind a dense cell's partial checkpoint (valid for that step only).
 #[derive(Serialize, Deserialize)]
 pub struct Partial {
@@ -157,6 +156,13 @@ pub struct Partial {
     pub threads: usize,
 }
 
+/// [`CapacityRow::train_macs`] of `steps` steps of `rays` rays: the forward pass's
+/// multiply-adds per ray, times 3 for the backward pass.
+fn train_macs(steps: usize, rays: usize, cost: &crate::pruning::Cost) -> u64 {
+    3 * (steps * rays) as u64 * cost.dense_macs_per_ray
+}
+
+/// A finished cell's file: the row and the config it was made under.
 #[derive(Serialize, Deserialize)]
 struct CellFile {
     config_hash: String,
@@ -535,7 +541,7 @@ impl Sweep {
             psnr_test,
             ssim_test,
             train_s,
-            train_macs: 3 * (trained_steps * cfg.train.rays_per_step) as u64 * c.dense_macs_per_ray,
+            train_macs: train_macs(trained_steps, cfg.train.rays_per_step, &c),
             render_ms,
             threads: rayon::current_num_threads(),
             render_threads: rayon::current_num_threads(),
@@ -581,7 +587,7 @@ impl Sweep {
         if row.kind == "dense" && row.train_macs == 0 {
             // A file from before the field: the kept checkpoint knows the steps trained.
             let c = crate::pruning::cost(&ck.model, ck.config.render.n_coarse, ck.config.render.n_fine);
-            row.train_macs = 3 * (ck.step * ck.config.train.rays_per_step) as u64 * c.dense_macs_per_ray;
+            row.train_macs = train_macs(ck.step, ck.config.train.rays_per_step, &c);
         }
         let file = CellFile {
             config_hash: self.hash(job, &scene.name)?,
