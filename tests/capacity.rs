@@ -6,6 +6,7 @@ mod common;
 use experiments::capacity::{Job, Pruned, Size, Sweep, SweepScene};
 use experiments::cli::ConfigArgs;
 use experiments::record::Method;
+use experiments::stop::{Stop, Stopped};
 
 fn smoke(steps: usize) -> ConfigArgs {
     ConfigArgs {
@@ -84,6 +85,7 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
         base: smoke(150),
         eval_views: 2,
         root: out.path().to_path_buf(),
+        stop: Stop::default(),
     };
     // Three dense sizes, and the widest pruned one-shot to 75% (a large-sparse model).
     let pruned = Job::Pruned(Pruned {
@@ -206,6 +208,7 @@ fn an_interrupted_dense_cell_resumes_from_its_partial_checkpoint() {
         base: smoke(60),
         eval_views: 1,
         root: root.to_path_buf(),
+        stop: Stop::default(),
     };
     let work = [dense(2, 16)];
     let whole_dir = tempfile::tempdir().unwrap();
@@ -253,10 +256,65 @@ fn a_partial_checkpoint_resumes_only_on_its_thread_count() {
         base: smoke(20),
         eval_views: 1,
         root: out.path().to_path_buf(),
+        stop: Stop::default(),
     };
     let all = rayon::current_num_threads();
     leave_partial(&sweep, &scenes[0], (2, 16), 10, all + 1);
     let rows = sweep.run(&scenes, &[dense(2, 16)], 1, false).unwrap();
     assert_eq!(rows[0].threads, all);
     assert!(rows[0].train_s < 1000.0, "resumed a partial of {} threads", all + 1);
+}
+
+/// A sweep stopped in the middle of a cell (as Ctrl-C does) saves a partial checkpoint at the
+/// step it reached and leaves no cell file; the next run resumes there and ends exactly where
+/// an uninterrupted run ends.
+#[test]
+fn a_stopped_sweep_saves_its_step_and_resumes_to_the_same_model() {
+    let data = tempfile::tempdir().unwrap();
+    let scenes = sphere(data.path(), 16);
+    let sweep_in = |root: &std::path::Path, stop: Stop| Sweep {
+        base: smoke(40),
+        eval_views: 1,
+        root: root.to_path_buf(),
+        stop,
+    };
+    let work = [dense(2, 16)];
+    let whole_dir = tempfile::tempdir().unwrap();
+    let whole = sweep_in(whole_dir.path(), Stop::default());
+    let a = whole.run(&scenes, &work, 1, false).unwrap().remove(0);
+
+    let cut_dir = tempfile::tempdir().unwrap();
+    // One query before the cell, then one after each step: stopped after step 13, between
+    // the smoke preset's checkpoints (every 20 of 40 steps).
+    let e = sweep_in(cut_dir.path(), Stop::after(13))
+        .run(&scenes, &work, 1, false)
+        .unwrap_err();
+    assert!(e.downcast_ref::<Stopped>().is_some(), "{e}");
+    let cut = sweep_in(cut_dir.path(), Stop::default());
+    assert!(cut.finished(&scenes[0], &work[0]).unwrap().is_none());
+    let (ck, secs) = cut.partial_files(&a.cell);
+    assert_eq!(nerf::Checkpoint::load(&ck).unwrap().step, 13);
+    let p: experiments::capacity::Partial = serde_json::from_str(&std::fs::read_to_string(&secs).unwrap()).unwrap();
+    assert_eq!(p.step, 13);
+
+    let b = cut.run(&scenes, &work, 1, false).unwrap().remove(0);
+    assert_eq!(
+        b.psnr_test.to_bits(),
+        a.psnr_test.to_bits(),
+        "{} vs {}",
+        b.psnr_test,
+        a.psnr_test
+    );
+    let model = |s: &Sweep| std::fs::read(s.root.join("models").join(format!("{}.safetensors", a.cell))).unwrap();
+    assert_eq!(model(&whole), model(&cut));
+
+    // A stop asked for before any cell starts trains nothing.
+    let idle = tempfile::tempdir().unwrap();
+    let e = sweep_in(idle.path(), Stop::after(0))
+        .run(&scenes, &work, 1, false)
+        .unwrap_err();
+    assert!(e.downcast_ref::<Stopped>().is_some(), "{e}");
+    assert!(
+        !idle.path().join("models").exists() || std::fs::read_dir(idle.path().join("models")).unwrap().next().is_none()
+    );
 }

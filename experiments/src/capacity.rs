@@ -182,6 +182,9 @@ pub struct Sweep {
     /// Test views scored per cell (the first ones).
     pub eval_views: usize,
     pub root: PathBuf,
+    /// Heard by the dense training loop and between cells: a stop saves a partial checkpoint
+    /// and returns [`crate::stop::Stopped`].
+    pub stop: crate::stop::Stop,
 }
 
 /// A scene of the sweep, loaded once for all its cells.
@@ -429,6 +432,15 @@ impl Sweep {
         let bar = bars.add(nerf::progress::bar(cfg.train.steps as u64, true, id));
         bar.set_position(trainer.step as u64);
         let every = cfg.train.checkpoint_every;
+        let save = |trainer: &Trainer| -> Result<()> {
+            trainer.checkpoint().save(&ck_path)?;
+            let p = Partial {
+                step: trainer.step,
+                train_s: before_s + t0.elapsed().as_secs_f64(),
+                threads: rayon::current_num_threads(),
+            };
+            Ok(write_atomic(&secs_path, serde_json::to_string(&p)?.as_bytes())?)
+        };
         let mut status = "ok".to_string();
         while trainer.step < cfg.train.steps {
             if let Err(e) = trainer.step(&mut NoHook) {
@@ -436,14 +448,16 @@ impl Sweep {
                 break;
             }
             bar.inc(1);
-            if every > 0 && trainer.step % every == 0 && trainer.step < cfg.train.steps {
-                trainer.checkpoint().save(&ck_path)?;
-                let p = Partial {
-                    step: trainer.step,
-                    train_s: before_s + t0.elapsed().as_secs_f64(),
-                    threads: rayon::current_num_threads(),
-                };
-                write_atomic(&secs_path, serde_json::to_string(&p)?.as_bytes())?;
+            if trainer.step < cfg.train.steps {
+                if self.stop.requested() {
+                    save(&trainer)?;
+                    bars.suspend(|| eprintln!("cell {id}: stopped at step {}, partial checkpoint saved", trainer.step));
+                    bar.finish_and_clear();
+                    return Err(crate::stop::Stopped.into());
+                }
+                if every > 0 && trainer.step % every == 0 {
+                    save(&trainer)?;
+                }
             }
         }
         bar.finish_and_clear();
@@ -633,6 +647,7 @@ impl Sweep {
             let overall = bars.add(nerf::progress::bar(todo.len() as u64, true, "capacity"));
             let finished = std::sync::atomic::AtomicUsize::new(0);
             crate::lanes::run_in_lanes(&todo, jobs, |(i, job)| {
+                self.stop.check()?;
                 let row = self.run_job(&scenes[*i], job, &bars)?;
                 let k = finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                 bars.suspend(|| {

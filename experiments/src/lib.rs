@@ -21,6 +21,7 @@ pub mod report;
 pub mod scene;
 pub mod size;
 pub mod speed;
+pub mod stop;
 pub mod structured;
 pub mod sweep;
 pub mod tables;

@@ -170,6 +170,8 @@ fn main() {
         // One line naming the problem, with its causes.
         let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
         eprintln!("error: {}", chain.join(": "));
-        std::process::exit(1);
+        // 130, as a shell reports a command stopped by Ctrl-C.
+        let stopped = e.downcast_ref::<experiments::stop::Stopped>().is_some();
+        std::process::exit(if stopped { 130 } else { 1 });
     }
 }

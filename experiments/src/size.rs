@@ -445,6 +445,7 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
         base: args.config.clone(),
         eval_views: args.eval_views,
         root: args.out.clone(),
+        stop: crate::stop::Stop::on_signals(),
     };
     if args.plan {
         let scenes: Vec<String> = args.scenes.iter().map(|p| p.display().to_string()).collect();
@@ -546,6 +547,7 @@ pub fn size_cmd(args: &CapacityArgs, tolerance_db: f64, progress: bool) -> Resul
         base: args.config.clone(),
         eval_views: args.eval_views,
         root: args.out.clone(),
+        stop: crate::stop::Stop::on_signals(),
     };
     let rows = sweep.run(std::slice::from_ref(&scene), &args.work(), args.jobs, progress)?;
     write_outputs(&args.out, &rows)?;

@@ -193,3 +193,65 @@ fn capacity_report_trains_nothing() {
         "--retime",
     );
 }
+
+/// Ctrl-C (SIGINT) during `capacity` stops the cells in training at their next step with a
+/// partial checkpoint each, writes no cell file, and exits with status 130.
+#[cfg(unix)]
+#[test]
+fn capacity_stops_on_sigint_and_keeps_a_partial_checkpoint() {
+    use std::io::{BufRead, BufReader};
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("sphere_16").to_string_lossy().into_owned();
+    let o = exp(&["scene", "sphere", "--size", "16", "--out", &scene]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = dir.path().join("sweep");
+    // Far more steps than the test waits for: only the signal ends it.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_experiments"))
+        .args([
+            "--quiet",
+            "--threads",
+            "1",
+            "capacity",
+            "--preset",
+            "smoke",
+            "--steps",
+            "1000000",
+        ])
+        .args(["--jobs", "1", "--scenes", &scene, "--out", &out.to_string_lossy()])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    err.read_line(&mut line).unwrap();
+    assert!(line.contains("dense cells to run"), "{line}");
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    // SAFETY: signals a child this test owns.
+    assert_eq!(unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) }, 0);
+    let t0 = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed().as_secs() > 60 {
+            let _ = child.kill();
+            panic!("capacity did not stop within 60 s of SIGINT");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
+    assert_eq!(status.code(), Some(130), "{rest}");
+    assert!(
+        rest.contains("partial checkpoint saved") && rest.contains("stopped by a signal"),
+        "{rest}"
+    );
+    let partials: Vec<_> = std::fs::read_dir(out.join("models"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".partial.json"))
+        .collect();
+    assert_eq!(partials.len(), 1, "one cell was training");
+    let cells = out.join("cells");
+    assert!(!cells.exists() || std::fs::read_dir(cells).unwrap().next().is_none());
+}

@@ -1,0 +1,108 @@
+//! A stop asked for while a sweep trains: Ctrl-C (SIGINT) or SIGTERM. The training loops that
+//! can resume save their progress and return [`Stopped`]; a second signal quits at once.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering::SeqCst};
+use std::sync::Arc;
+
+/// Set by the signal handler.
+static SIGNALLED: AtomicBool = AtomicBool::new(false);
+
+/// The error a stopped loop returns, after saving what it had.
+#[derive(Debug, thiserror::Error)]
+#[error("stopped by a signal; unfinished cells kept a partial checkpoint, so the same command resumes them")]
+pub struct Stopped;
+
+/// Whether a stop has been asked for: by a signal (when made by [`Stop::on_signals`]) or by
+/// [`Stop::request`]. The default never hears signals, so tests can stop their own runs
+/// without touching others in the same process.
+#[derive(Clone, Debug, Default)]
+pub struct Stop {
+    own: Arc<AtomicBool>,
+    signals: bool,
+    /// Queries left before [`Stop::after`]'s stop asks itself; `None` for other stops.
+    countdown: Option<Arc<AtomicUsize>>,
+}
+
+impl Stop {
+    /// Installs the SIGINT and SIGTERM handler and returns a stop that hears it. The first
+    /// signal asks the loops to stop at their next step; the second exits with status 130.
+    pub fn on_signals() -> Self {
+        #[cfg(unix)]
+        // SAFETY: the handler only touches an atomic and calls write(2) and _exit(2), which
+        // are async-signal-safe.
+        unsafe {
+            let handler = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
+            libc::signal(libc::SIGINT, handler);
+            libc::signal(libc::SIGTERM, handler);
+        }
+        Self {
+            signals: true,
+            ..Self::default()
+        }
+    }
+
+    /// A stop that asks itself after answering `n` queries: an interruption at a known point
+    /// (the sweep asks once before each cell and once after each training step).
+    pub fn after(n: usize) -> Self {
+        Self {
+            countdown: Some(Arc::new(AtomicUsize::new(n))),
+            ..Self::default()
+        }
+    }
+
+    /// Asks every holder of this stop (and its clones) to stop.
+    pub fn request(&self) {
+        self.own.store(true, SeqCst);
+    }
+
+    /// Whether a stop has been asked for.
+    pub fn requested(&self) -> bool {
+        if let Some(c) = &self.countdown {
+            if c.fetch_update(SeqCst, SeqCst, |n| n.checked_sub(1)).is_err() {
+                self.request();
+            }
+        }
+        self.own.load(SeqCst) || (self.signals && SIGNALLED.load(SeqCst))
+    }
+
+    /// [`Stopped`] when a stop has been asked for.
+    ///
+    /// # Errors
+    /// [`Stopped`].
+    pub fn check(&self) -> Result<(), Stopped> {
+        if self.requested() {
+            Err(Stopped)
+        } else {
+            Ok(())
+        }
+    }
+}
+
+#[cfg(unix)]
+extern "C" fn on_signal(_: libc::c_int) {
+    if SIGNALLED.swap(true, SeqCst) {
+        // SAFETY: _exit is async-signal-safe.
+        unsafe { libc::_exit(130) };
+    }
+    let msg =
+        b"\nstopping: cells in training save a partial checkpoint at their next step (signal again to quit at once)\n";
+    // SAFETY: write(2) on stderr with a valid buffer is async-signal-safe.
+    unsafe { libc::write(2, msg.as_ptr().cast(), msg.len()) };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_request_reaches_clones_and_not_other_stops() {
+        let (a, b) = (Stop::default(), Stop::default());
+        let a2 = a.clone();
+        assert!(a.check().is_ok());
+        a2.request();
+        assert!(a.requested() && a.check().is_err());
+        assert!(!b.requested(), "an unrelated stop heard it");
+        let c = Stop::after(2);
+        assert_eq!([0; 4].map(|_| c.requested()), [false, false, true, true]);
+    }
+}
