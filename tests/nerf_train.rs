@@ -58,6 +58,36 @@ fn resumed_run_equals_uninterrupted_run() {
     assert_eq!(second.adam, whole.adam, "optimizer state differs after resuming");
 }
 
+/// A run asked to stop (as Ctrl-C asks `train`) checkpoints the step it reached and returns
+/// `Stopped`; resumed from there it ends exactly where an uninterrupted run ends.
+#[test]
+fn a_stopped_run_checkpoints_its_step_and_resumes_exactly() {
+    let mut cfg = Preset::Smoke.config();
+    cfg.train.steps = 10;
+    let train = Scene::load(&lego(), "train", 2).unwrap();
+    let mut whole = Trainer::new(cfg, &train).unwrap();
+    whole.train_until(10, &mut NoHook, None, false).unwrap();
+
+    let dir = tempfile::tempdir().unwrap();
+    let ck = dir.path().join("ck.safetensors");
+    let mut first = Trainer::new(cfg, &train).unwrap();
+    let asked = std::sync::atomic::AtomicUsize::new(0);
+    let asked = std::sync::Arc::new(asked);
+    let counter = asked.clone();
+    // Answers "stop" on its fourth question: after step 4.
+    first.stop = Some(Box::new(move || {
+        counter.fetch_add(1, std::sync::atomic::Ordering::SeqCst) == 3
+    }));
+    let e = first.train_until(10, &mut NoHook, Some(&ck), false).unwrap_err();
+    assert!(matches!(e, NerfError::Stopped { step: 4 }), "{e}");
+    assert_eq!(asked.load(std::sync::atomic::Ordering::SeqCst), 4);
+    let mut second = Trainer::resume(Checkpoint::load(&ck).unwrap(), &train);
+    assert_eq!(second.step, 4);
+    second.train_until(10, &mut NoHook, None, false).unwrap();
+    assert_eq!(second.model, whole.model, "parameters differ after a stop");
+    assert_eq!(second.adam, whole.adam, "optimizer state differs after a stop");
+}
+
 #[test]
 fn checkpoint_round_trips_and_refuses_other_architectures() {
     let cfg = Preset::Smoke.config();

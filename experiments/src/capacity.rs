@@ -425,6 +425,7 @@ impl Sweep {
                         )
                     });
                 }
+                bars.suspend(|| eprintln!("cell {id}: training"));
                 (Trainer::new(cfg, scene)?, 0.0)
             }
         };

@@ -57,6 +57,8 @@ pub fn config_from(args: &ConfigArgs) -> Result<NerfConfig> {
 
 /// `train`: trains (or resumes) a dense model into `out`.
 pub fn train(data: &Path, cfg: NerfConfig, out: &Path, eval: bool, log_every: usize, progress: bool) -> Result<()> {
+    // Installed first: a signal from here on checkpoints the step reached.
+    let stop = crate::stop::Stop::on_signals();
     let scene = Scene::load(data, "train", cfg.downscale)?;
     let ck_path = out.join("checkpoint.safetensors");
     let mut trainer = if ck_path.is_file() {
@@ -75,6 +77,7 @@ pub fn train(data: &Path, cfg: NerfConfig, out: &Path, eval: bool, log_every: us
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     nerf::write_atomic(&out.join("config.json"), serde_json::to_string_pretty(&cfg)?.as_bytes())?;
     trainer.log_every = log_every;
+    trainer.stop = Some(Box::new(move || stop.requested()));
     let t0 = Instant::now();
     let start = trainer.step;
     trainer.train_until(cfg.train.steps, &mut NoHook, Some(&ck_path), progress)?;

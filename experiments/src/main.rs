@@ -171,7 +171,8 @@ fn main() {
         let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
         eprintln!("error: {}", chain.join(": "));
         // 130, as a shell reports a command stopped by Ctrl-C.
-        let stopped = e.downcast_ref::<experiments::stop::Stopped>().is_some();
+        let stopped = e.downcast_ref::<experiments::stop::Stopped>().is_some()
+            || matches!(e.downcast_ref(), Some(nerf::NerfError::Stopped { .. }));
         std::process::exit(if stopped { 130 } else { 1 });
     }
 }

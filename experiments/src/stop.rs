@@ -84,8 +84,7 @@ extern "C" fn on_signal(_: libc::c_int) {
         // SAFETY: _exit is async-signal-safe.
         unsafe { libc::_exit(130) };
     }
-    let msg =
-        b"\nstopping: cells in training save a partial checkpoint at their next step (signal again to quit at once)\n";
+    let msg = b"\nstopping: training saves its progress at the next step (signal again to quit at once)\n";
     // SAFETY: write(2) on stderr with a valid buffer is async-signal-safe.
     unsafe { libc::write(2, msg.as_ptr().cast(), msg.len()) };
 }

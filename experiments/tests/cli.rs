@@ -194,38 +194,22 @@ fn capacity_report_trains_nothing() {
     );
 }
 
-/// Ctrl-C (SIGINT) during `capacity` stops the cells in training at their next step with a
-/// partial checkpoint each, writes no cell file, and exits with status 130.
+/// Starts the binary with `args`, waits for stderr to show `ready`, sends SIGINT
+/// and returns the exit code and the rest of stderr (failing if it runs on for 60 s).
 #[cfg(unix)]
-#[test]
-fn capacity_stops_on_sigint_and_keeps_a_partial_checkpoint() {
-    use std::io::{BufRead, BufReader};
-    let dir = tempfile::tempdir().unwrap();
-    let scene = dir.path().join("sphere_16").to_string_lossy().into_owned();
-    let o = exp(&["scene", "sphere", "--size", "16", "--out", &scene]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let out = dir.path().join("sweep");
-    // Far more steps than the test waits for: only the signal ends it.
+fn interrupt(args: &[&str], ready: &str) -> (Option<i32>, String) {
+    use std::io::{BufRead, BufReader, Read};
     let mut child = Command::new(env!("CARGO_BIN_EXE_experiments"))
-        .args([
-            "--quiet",
-            "--threads",
-            "1",
-            "capacity",
-            "--preset",
-            "smoke",
-            "--steps",
-            "1000000",
-        ])
-        .args(["--jobs", "1", "--scenes", &scene, "--out", &out.to_string_lossy()])
+        .args(["--quiet", "--threads", "1"])
+        .args(args)
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     let mut err = BufReader::new(child.stderr.take().unwrap());
-    let mut line = String::new();
-    err.read_line(&mut line).unwrap();
-    assert!(line.contains("dense cells to run"), "{line}");
-    std::thread::sleep(std::time::Duration::from_millis(500));
+    let mut seen = String::new();
+    while !seen.contains(ready) {
+        assert!(err.read_line(&mut seen).unwrap() > 0, "ended before '{ready}': {seen}");
+    }
     // SAFETY: signals a child this test owns.
     assert_eq!(unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) }, 0);
     let t0 = std::time::Instant::now();
@@ -235,13 +219,43 @@ fn capacity_stops_on_sigint_and_keeps_a_partial_checkpoint() {
         }
         if t0.elapsed().as_secs() > 60 {
             let _ = child.kill();
-            panic!("capacity did not stop within 60 s of SIGINT");
+            panic!("{args:?} did not stop within 60 s of SIGINT");
         }
         std::thread::sleep(std::time::Duration::from_millis(50));
     };
     let mut rest = String::new();
-    std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
-    assert_eq!(status.code(), Some(130), "{rest}");
+    err.read_to_string(&mut rest).unwrap();
+    (status.code(), rest)
+}
+
+/// Ctrl-C (SIGINT) during `capacity` stops the cells in training at their next step with a
+/// partial checkpoint each, writes no cell file, and exits with status 130.
+#[cfg(unix)]
+#[test]
+fn capacity_stops_on_sigint_and_keeps_a_partial_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("sphere_16").to_string_lossy().into_owned();
+    let o = exp(&["scene", "sphere", "--size", "16", "--out", &scene]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = dir.path().join("sweep");
+    // Far more steps than the test waits for: only the signal ends it.
+    let (code, rest) = interrupt(
+        &[
+            "capacity",
+            "--preset",
+            "smoke",
+            "--steps",
+            "1000000",
+            "--jobs",
+            "1",
+            "--scenes",
+            &scene,
+            "--out",
+            &out.to_string_lossy(),
+        ],
+        ": training",
+    );
+    assert_eq!(code, Some(130), "{rest}");
     assert!(
         rest.contains("partial checkpoint saved") && rest.contains("stopped by a signal"),
         "{rest}"
@@ -254,4 +268,33 @@ fn capacity_stops_on_sigint_and_keeps_a_partial_checkpoint() {
     assert_eq!(partials.len(), 1, "one cell was training");
     let cells = out.join("cells");
     assert!(!cells.exists() || std::fs::read_dir(cells).unwrap().next().is_none());
+}
+
+/// Ctrl-C during `train` checkpoints the step it reached; the same command resumes there.
+#[cfg(unix)]
+#[test]
+fn train_stops_on_sigint_with_a_checkpoint_that_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_string_lossy().into_owned();
+    let lego = lego();
+    let args = [
+        "train",
+        "--data",
+        &lego,
+        "--preset",
+        "smoke",
+        "--steps",
+        "1000000",
+        "--log-every",
+        "1",
+        "--out",
+        &out,
+    ];
+    let (code, rest) = interrupt(&args, "step 1:");
+    assert_eq!(code, Some(130), "{rest}");
+    assert!(rest.contains("training stopped at step"), "{rest}");
+    let ck = dir.path().join("checkpoint.safetensors");
+    assert!(ck.is_file());
+    let (_, rest) = interrupt(&args, "resuming from step");
+    assert!(rest.contains("training stopped at step"), "{rest}");
 }

@@ -45,6 +45,8 @@ pub enum NerfError {
     Config(String),
     #[error("training diverged at step {step}: loss is {loss}")]
     Diverged { step: usize, loss: f32 },
+    #[error("training stopped at step {step} when asked; its checkpoint resumes there")]
+    Stopped { step: usize },
     #[error("training collapsed at step {step}: PSNR {psnr:.2} dB is within {margin:.1} dB of the all-white image's {white:.2} dB")]
     Collapsed {
         step: usize,

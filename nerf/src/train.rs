@@ -47,6 +47,10 @@ pub struct Trainer<'a> {
     /// When non-zero, `train_until` prints one line to stderr every this many steps: the
     /// mean train PSNR (fine network) and loss over those steps, and the learning rate.
     pub log_every: usize,
+    /// Asked after every step of `train_until` (but the last): when it answers true, the
+    /// state is checkpointed, when a path was given, and `train_until` returns
+    /// [`NerfError::Stopped`]. `experiments` answers it from Ctrl-C.
+    pub stop: Option<Box<dyn Fn() -> bool + Send + Sync>>,
     scene: &'a Scene,
     dev: Cpu,
     adam_cfg: AdamConfig,
@@ -89,6 +93,7 @@ impl<'a> Trainer<'a> {
             white_psnr,
             recent: VecDeque::new(),
             log_every: 0,
+            stop: None,
         }
     }
 
@@ -259,6 +264,13 @@ impl<'a> Trainer<'a> {
                 if every > 0 && s.step % every == 0 && s.step < until {
                     self.checkpoint().save(p)?;
                 }
+            }
+            if s.step < until && self.stop.as_ref().is_some_and(|f| f()) {
+                if let Some(p) = ckpt {
+                    self.checkpoint().save(p)?;
+                }
+                bar.finish_and_clear();
+                return Err(NerfError::Stopped { step: s.step });
             }
         }
         if let Some(p) = ckpt {
