@@ -68,6 +68,25 @@ fn leave_partial(
     (ck, secs)
 }
 
+/// Cell `b` of sweep `b_in` ended exactly where `a` of `a_in` did: the same PSNR to the bit
+/// and the same model bytes.
+fn assert_same_cell(
+    a: &experiments::capacity::CapacityRow,
+    a_in: &Sweep,
+    b: &experiments::capacity::CapacityRow,
+    b_in: &Sweep,
+) {
+    assert_eq!(
+        b.psnr_test.to_bits(),
+        a.psnr_test.to_bits(),
+        "{} vs {}",
+        b.psnr_test,
+        a.psnr_test
+    );
+    let model = |s: &Sweep| std::fs::read(s.root.join("models").join(format!("{}.safetensors", a.cell))).unwrap();
+    assert_eq!(model(a_in), model(b_in));
+}
+
 #[test]
 fn smoke_capacity_sweep_snapshot_and_resume() {
     let data = tempfile::tempdir().unwrap();
@@ -222,16 +241,8 @@ fn an_interrupted_dense_cell_resumes_from_its_partial_checkpoint() {
     let (ck, secs) = leave_partial(&cut, &scenes[0], (2, 16), 30, rayon::current_num_threads());
 
     let b = cut.run(&scenes, &work, 1, false).unwrap().remove(0);
-    assert_eq!(
-        b.psnr_test.to_bits(),
-        a.psnr_test.to_bits(),
-        "{} vs {}",
-        b.psnr_test,
-        a.psnr_test
-    );
+    assert_same_cell(&a, &whole, &b, &cut);
     assert!(b.train_s > 1000.0 && a.train_s < 1000.0, "{} {}", a.train_s, b.train_s);
-    let model = |s: &Sweep| std::fs::read(s.root.join("models").join(format!("{}.safetensors", a.cell))).unwrap();
-    assert_eq!(model(&whole), model(&cut));
     assert!(
         !ck.exists() && !secs.exists(),
         "the partial files are removed once the cell is done"
@@ -298,15 +309,7 @@ fn a_stopped_sweep_saves_its_step_and_resumes_to_the_same_model() {
     assert_eq!(p.step, 13);
 
     let b = cut.run(&scenes, &work, 1, false).unwrap().remove(0);
-    assert_eq!(
-        b.psnr_test.to_bits(),
-        a.psnr_test.to_bits(),
-        "{} vs {}",
-        b.psnr_test,
-        a.psnr_test
-    );
-    let model = |s: &Sweep| std::fs::read(s.root.join("models").join(format!("{}.safetensors", a.cell))).unwrap();
-    assert_eq!(model(&whole), model(&cut));
+    assert_same_cell(&a, &whole, &b, &cut);
 
     // A stop asked for before any cell starts trains nothing.
     let idle = tempfile::tempdir().unwrap();
