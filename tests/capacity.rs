@@ -274,6 +274,26 @@ fn a_partial_checkpoint_resumes_only_on_its_thread_count() {
     let rows = sweep.run(&scenes, &[dense(2, 16)], 1, false).unwrap();
     assert_eq!(rows[0].threads, all);
     assert!(rows[0].train_s < 1000.0, "resumed a partial of {} threads", all + 1);
+
+    // A cell file from before `train_macs` (`capacity --report` fills it from the kept model).
+    let want = rows[0].train_macs;
+    assert!(want > 0);
+    let path = out.path().join("cells").join(format!("{}.json", rows[0].cell));
+    let text = std::fs::read_to_string(&path).unwrap();
+    let old = text.replace(&format!("\"train_macs\": {want}"), "\"train_macs\": 0");
+    assert_ne!(old, text);
+    std::fs::write(&path, old).unwrap();
+    let job = dense(2, 16);
+    assert_eq!(sweep.finished(&scenes[0], &job).unwrap().unwrap().train_macs, 0);
+    assert_eq!(
+        sweep.fill_train_macs(&scenes[0], &job).unwrap().unwrap().train_macs,
+        want
+    );
+    assert_eq!(
+        sweep.finished(&scenes[0], &job).unwrap().unwrap().train_macs,
+        want,
+        "not written back"
+    );
 }
 
 /// A sweep stopped in the middle of a cell (as Ctrl-C does) saves a partial checkpoint at the

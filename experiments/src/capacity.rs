@@ -162,6 +162,12 @@ fn train_macs(steps: usize, rays: usize, cost: &crate::pruning::Cost) -> u64 {
     3 * (steps * rays) as u64 * cost.dense_macs_per_ray
 }
 
+/// Sets a dense row's `train_macs` from its model's checkpoint, which knows the steps trained.
+fn set_train_macs(row: &mut CapacityRow, ck: &nerf::Checkpoint) {
+    let c = crate::pruning::cost(&ck.model, ck.config.render.n_coarse, ck.config.render.n_fine);
+    row.train_macs = train_macs(ck.step, ck.config.train.rays_per_step, &c);
+}
+
 /// A finished cell's file: the row and the config it was made under.
 #[derive(Serialize, Deserialize)]
 struct CellFile {
@@ -562,13 +568,39 @@ impl Sweep {
             render_threads: rayon::current_num_threads(),
             status,
         };
+        self.write_cell(scene, job, &row)?;
+        Ok(row)
+    }
+
+    /// Writes `row` as the cell file of `job` on `scene`, atomically.
+    fn write_cell(&self, scene: &SweepScene, job: &Job, row: &CapacityRow) -> Result<()> {
         let file = CellFile {
             config_hash: self.hash(job, &scene.name)?,
             scene_fingerprint: Some(scene.fingerprint.clone()),
             row: row.clone(),
         };
-        write_atomic(&self.cell_file(&id), serde_json::to_string_pretty(&file)?.as_bytes())?;
-        Ok(row)
+        write_atomic(
+            &self.cell_file(&row.cell),
+            serde_json::to_string_pretty(&file)?.as_bytes(),
+        )?;
+        Ok(())
+    }
+
+    /// A finished cell's row, with a dense cell's missing `train_macs` (a file from before the
+    /// field) filled from its kept checkpoint and written back. None when unfinished.
+    ///
+    /// # Errors
+    /// A model file that cannot be read, or a cell file that cannot be written.
+    pub fn fill_train_macs(&self, scene: &SweepScene, job: &Job) -> Result<Option<CapacityRow>> {
+        let Some(mut row) = self.finished(scene, job)? else {
+            return Ok(None);
+        };
+        let path = self.model_file(&row.cell);
+        if row.kind == "dense" && row.train_macs == 0 && path.is_file() {
+            set_train_macs(&mut row, &nerf::Checkpoint::load(&path)?);
+            self.write_cell(scene, job, &row)?;
+        }
+        Ok(Some(row))
     }
 
     /// Renders a finished cell's model again on every thread of the current pool (alone, not
@@ -600,19 +632,9 @@ impl Sweep {
         row.render_ms = ms;
         row.render_threads = rayon::current_num_threads();
         if row.kind == "dense" && row.train_macs == 0 {
-            // A file from before the field: the kept checkpoint knows the steps trained.
-            let c = crate::pruning::cost(&ck.model, ck.config.render.n_coarse, ck.config.render.n_fine);
-            row.train_macs = train_macs(ck.step, ck.config.train.rays_per_step, &c);
+            set_train_macs(&mut row, &ck);
         }
-        let file = CellFile {
-            config_hash: self.hash(job, &scene.name)?,
-            scene_fingerprint: Some(scene.fingerprint.clone()),
-            row: row.clone(),
-        };
-        write_atomic(
-            &self.cell_file(&row.cell),
-            serde_json::to_string_pretty(&file)?.as_bytes(),
-        )?;
+        self.write_cell(scene, job, &row)?;
         Ok(Some(row))
     }
 

@@ -235,7 +235,8 @@ pub enum Command {
         #[arg(long)]
         retime: bool,
         /// Train nothing: write the tables, report and charts from the cells finished so far
-        /// (a sweep spread over sessions, or one still running elsewhere).
+        /// (a sweep spread over sessions, or one still running elsewhere); a dense cell from
+        /// before `train_macs` gets it from its kept model.
         #[arg(long)]
         report: bool,
     },
@@ -259,6 +260,16 @@ pub enum Command {
         /// Every weight as F32, zeros included (for comparison).
         #[arg(long)]
         dense: bool,
+    },
+    /// Capacity sweeps run at different budgets set side by side by their training work:
+    /// which size is best for a given number of training multiply-adds; writes budget.md,
+    /// budget.csv and charts.
+    Budget {
+        /// Sweep output folders (each with a capacity.csv), comma-separated.
+        #[arg(long, value_delimiter = ',', required = true)]
+        sweeps: Vec<PathBuf>,
+        #[arg(long, default_value = "results/budget")]
+        out: PathBuf,
     },
     /// Measure training throughput (rays per second) at a config.
     BenchTrain {

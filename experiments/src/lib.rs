@@ -2,6 +2,7 @@
 
 pub mod alloc;
 pub mod bench;
+pub mod budget;
 pub mod capacity;
 pub mod cell;
 pub mod claims;

@@ -137,6 +137,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Some(Command::Export { checkpoint, out, dense }) => experiments::export::export_cmd(&checkpoint, &out, dense),
         Some(Command::Scene { name, size, out }) => experiments::scene::scene_cmd(&name, size, &out),
+        Some(Command::Budget { sweeps, out }) => experiments::budget::budget_cmd(&sweeps, &out),
         Some(Command::BenchTrain { data, config, timed }) => {
             commands::bench_train(&data, commands::config_from(&config)?, timed)
         }

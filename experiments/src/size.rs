@@ -480,7 +480,12 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
         }
         None if args.retime => retime_all(&sweep, &scenes, &work, progress)?,
         None if args.report => {
-            let rows = sweep.rows(scenes.iter(), &work)?;
+            let mut rows = Vec::new();
+            for s in &scenes {
+                for job in &work {
+                    rows.extend(sweep.fill_train_macs(s, job)?);
+                }
+            }
             eprintln!(
                 "capacity: {} of {} cells finished (the report covers those)",
                 rows.len(),

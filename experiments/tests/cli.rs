@@ -111,6 +111,17 @@ fn new_commands_refuse_bad_input_in_one_line() {
         "/no/such/scene",
     );
     fails_with(&exp(&["bench", "--reps", "0", "--out", &out]), "--reps");
+    fails_with(
+        &exp(&["budget", "--sweeps", "/no/such/sweep", "--out", &out]),
+        "/no/such/sweep/capacity.csv",
+    );
+    let junk = dir.path().join("junk");
+    std::fs::create_dir_all(&junk).unwrap();
+    std::fs::write(junk.join("capacity.csv"), "scene,cell\nlego,x\n").unwrap();
+    fails_with(
+        &exp(&["budget", "--sweeps", &junk.to_string_lossy(), "--out", &out]),
+        "malformed row",
+    );
 }
 
 /// A planned cell must be the cell a whole run makes: the plan repeats the sweep's budget,
