@@ -441,11 +441,17 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
     }
     let work = args.work();
     let downscale = crate::commands::config_from(&args.config)?.downscale;
+    // Only a run that trains hears Ctrl-C: --retime, --report and --plan stop at once.
+    let trains = !(args.plan || args.report || args.retime);
     let sweep = Sweep {
         base: args.config.clone(),
         eval_views: args.eval_views,
         root: args.out.clone(),
-        stop: crate::stop::Stop::on_signals(),
+        stop: if trains {
+            crate::stop::Stop::on_signals()
+        } else {
+            crate::stop::Stop::default()
+        },
     };
     if args.plan {
         let scenes: Vec<String> = args.scenes.iter().map(|p| p.display().to_string()).collect();
