@@ -132,20 +132,24 @@ impl Preset {
             // (0.14 s) but also the rays seen. 2,000 steps keep the whole replay (26 cells,
             // ~8,600 steps and ~150 evaluations) under an hour.
             //
-            // The capacity sweep on lego_100 (`experiments capacity`, 1,000 steps x 512 rays,
-            // a quarter of this budget's rays; record in docs/results-capacity-2026-12-15/):
-            // at equal steps PSNR still rose with width up to 256 (4x16 stopped at white,
-            // 4x32 17.19, 4x64 18.39, 4x128 18.91, 4x256 20.22 dB), so no smaller model came
-            // within 0.5 dB of the best and the curve did not saturate: it measures how fast
-            // a size learns, not what the scene needs. Width 256 costs 6.8x per training step
-            // (0.95 against 0.14 s at 512 rays) and 12x per rendered image (424 against
-            // 35 GMAC), for 1.8 dB; 4x64 given this preset's full budget reaches 20.0 dB (all
-            // 20 test views; the sweep scores 5), about what 4x256 reaches at a quarter of it,
-            // in 70% of its training time (676 against 950 s on 2 threads). Depth 2 lost
-            // 1.4 dB and depth 8 stopped at white (its fine field's density starts dead:
-            // `TrainConfig::sigma_bias_init`); 16+32 samples scored within 0.12 dB of
-            // 32+64 and 64+128. So 4x64 stays, at 32+64 samples (CFP is about the coarse/fine
-            // split, which 16 coarse samples would make coarser still).
+            // The capacity sweep on lego_100 at this budget (2,000 x 1,024; `experiments
+            // capacity --sigma-bias-init 0.1 --collapse-margin-db 0.5`, 5 test views; record
+            // in docs/results-capacity-full-2026-12-15/): at equal steps PSNR still rises
+            // with width (4x16 18.56, 4x32 19.47, 4x64 20.10, 4x128 20.92, 4x256 21.65 dB), so
+            // the sweep's own choice is the widest and the curve does not saturate: it
+            // measures how fast a size learns. Set by training work instead (`experiments
+            // budget`, beside the same sweep at 1,000 x 512), more steps beat more width at
+            // equal work: 4x64 here scores 20.10 dB for 21.6 TMAC of training, 4x128 at a
+            // quarter of the rays 18.88 for 18.1; 4x128 here 20.92 for 72 TMAC, 4x256 at a
+            // quarter 20.28 for 65. The frontier (no point better for less work) holds this
+            // budget's 4x16, 4x32, 4x64 16+32, 4x64, 8x64, 4x128 and 4x256, and of the
+            // quarter's only 4x16, 4x32 (below 2 TMAC) and 4x256 (0.01 dB above 8x64 here,
+            // for twice its work). 4x256 costs 12x
+            // 4x64's training work (260.5 TMAC) and 12x per image (424 against 35 GMAC) for
+            // 1.55 dB. Depth 2 loses 0.53 dB, depth 8 gains 0.17 for 1.6x the work; 16+32
+            // samples score 0.11 dB below 32+64 and 64+128 0.02 above. So 4x64 at 32+64
+            // stays: the replay's 26 cells fit an hour, and CFP is about the coarse/fine
+            // split, which 16 coarse samples would make coarser still.
             Self::Reduced => NerfConfig {
                 field: FieldConfig::sized(4, 64),
                 render: RenderConfig {
