@@ -101,7 +101,7 @@ pub fn unsaturated(rows: &[CapacityRow], c: &Choice) -> Option<String> {
         .max_by_key(|r| r.macs_per_image)?;
     (largest.cell == c.chosen).then(|| {
         format!(
-            "not saturated: {} is the largest model that trained; the scene may need more, or the budget ({} steps x {} rays) may be too short for smaller models to catch up",
+            "not saturated: {} is the largest model that trained; the scene may need more, or the budget ({} steps x {} rays) may be too short for smaller models to catch up (a sweep at another --steps/--rays and `experiments budget` set the sizes by training work)",
             c.chosen, largest.steps, largest.rays_per_step
         )
     })
