@@ -96,13 +96,7 @@ pub fn points(rows: &[CapacityRow]) -> Result<Vec<BudgetPoint>> {
 
 /// Scenes in the order they first appear.
 fn scene_order(pts: &[BudgetPoint]) -> Vec<String> {
-    let mut scenes: Vec<String> = Vec::new();
-    for p in pts {
-        if !scenes.contains(&p.scene) {
-            scenes.push(p.scene.clone());
-        }
-    }
-    scenes
+    crate::tables::first_seen(pts.iter().map(|p| p.scene.clone()))
 }
 
 /// A scene's points grouped by size, in the order [`points`] leaves them.

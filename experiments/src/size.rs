@@ -272,8 +272,7 @@ pub fn cost_md(rows: &[CapacityRow]) -> String {
         return String::new();
     }
     let mut md = String::from("\n## What the training cost\n\nDense cells only; seconds are each cell's own, on its lane's threads (a resumed cell counts the time before its interruption). Multiply-adds are estimated as 3x the forward pass's weight products for every ray and sample trained; GFLOP/s = 2 x multiply-adds / seconds, per lane.\n\n| scene | cells | lane hours | training TMAC | GFLOP/s per lane | longest cell |\n|---|---|---|---|---|---|\n");
-    let mut scenes: Vec<&str> = dense.iter().map(|r| r.scene.as_str()).collect();
-    scenes.dedup();
+    let scenes = crate::tables::first_seen(dense.iter().map(|r| r.scene.as_str()));
     let line = |name: &str, group: &[&CapacityRow]| {
         let secs: f64 = group.iter().map(|r| r.train_s).sum();
         let macs: u64 = group.iter().map(|r| r.train_macs).sum();
@@ -347,8 +346,7 @@ pub fn write_outputs(root: &Path, rows: &[CapacityRow]) -> Result<Vec<Choice>> {
     let versus = large_vs_small(rows);
     let md = report(rows, &choices) + &cost_md(rows) + &versus_md(&versus);
     nerf::write_atomic(&root.join("capacity.md"), md.as_bytes())?;
-    let mut scenes: Vec<&str> = rows.iter().map(|r| r.scene.as_str()).collect();
-    scenes.dedup();
+    let scenes = crate::tables::first_seen(rows.iter().map(|r| r.scene.as_str()));
     for s in scenes {
         plots::save(&chart(rows, s), &root.join("plots"), &format!("capacity_{s}"))?;
         if versus.iter().any(|v| v.scene == s) {

@@ -9,6 +9,18 @@ use anyhow::Result;
 use crate::claims::{curves, CellKey, Protocol, Summary};
 use crate::record::{Network, Row};
 
+/// The distinct values of `items`, each once, in the order they first appear (a table's
+/// scenes, whether or not its rows are grouped by scene).
+pub fn first_seen<T: PartialEq>(items: impl IntoIterator<Item = T>) -> Vec<T> {
+    let mut out: Vec<T> = Vec::new();
+    for x in items {
+        if !out.contains(&x) {
+            out.push(x);
+        }
+    }
+    out
+}
+
 /// Mean and sample standard deviation (0 for one value).
 pub fn mean_std(v: &[f64]) -> (f64, f64) {
     let n = v.len() as f64;
@@ -190,4 +202,15 @@ fn write_csv(path: &Path, w: csv::Writer<Vec<u8>>) -> Result<()> {
     let bytes = w.into_inner().map_err(|e| anyhow::anyhow!("csv: {e}"))?;
     nerf::write_atomic(path, &bytes)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::first_seen;
+
+    #[test]
+    fn first_seen_keeps_each_value_once_where_it_first_appears() {
+        assert_eq!(first_seen(["b", "a", "b", "c", "a"]), vec!["b", "a", "c"]);
+        assert!(first_seen(Vec::<u8>::new()).is_empty());
+    }
 }
