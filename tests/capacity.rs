@@ -145,11 +145,21 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
     }
     assert!(rows[0].params < rows[1].params && rows[1].params < rows[2].params);
     let all = sweep.rows(scenes.iter(), &work).unwrap();
-    let choices = experiments::size::write_outputs(out.path(), &all).unwrap();
+    let (choices, reaches) = experiments::size::write_outputs(out.path(), &all, &[5.0, 99.0]).unwrap();
     for c in &choices {
         assert!(c.psnr_test >= c.best_psnr_test - c.tolerance_db - 1e-9, "{c:?}");
     }
+    // 5 dB is below the all-white image: every scene's smallest model reaches it; 99 dB none.
+    assert_eq!(reaches.len(), 4);
+    for r in &reaches[..2] {
+        assert_eq!(r.chosen.as_ref().map(|c| c.width), Some(16), "{r:?}");
+    }
+    assert!(reaches[2..].iter().all(|r| r.chosen.is_none()));
     let md = std::fs::read_to_string(out.path().join("capacity.md")).unwrap();
+    assert!(
+        md.contains("(at least 99.0 dB): no model of the sweep reached it"),
+        "{md}"
+    );
     assert!(md.contains("## Small dense against large sparse") && md.contains("sphere_32-4x32-16+32-one-shot-75"));
     for f in [
         "capacity.csv",

@@ -239,6 +239,10 @@ pub enum Command {
         /// before `train_macs` gets it from its kept model.
         #[arg(long)]
         report: bool,
+        /// Fixed PSNRs, comma-separated: the report also names each scene's smallest model
+        /// that reaches each (for scenes whose own best is far above what is needed).
+        #[arg(long, value_delimiter = ',')]
+        target_db: Vec<f64>,
     },
     /// Recommend a width, depth and sample count for a scene from a short sweep.
     Size {
@@ -247,6 +251,10 @@ pub enum Command {
         /// How far below the best PSNR the recommended model may be.
         #[arg(long, default_value_t = 0.5)]
         tolerance_db: f64,
+        /// Recommend the smallest model reaching this PSNR instead (a fixed quality, rather
+        /// than one relative to the sweep's best).
+        #[arg(long, conflicts_with = "tolerance_db")]
+        target_db: Option<f64>,
         #[command(flatten)]
         sweep: SweepArgs,
     },

@@ -106,6 +106,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             large_sparse,
             retime,
             report,
+            target_db,
         }) => {
             let out = sweep
                 .out
@@ -115,11 +116,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             args.large_sparse = large_sparse;
             args.retime = retime;
             args.report = report;
+            args.targets_db = target_db
+                .into_iter()
+                .map(experiments::size::check_target)
+                .collect::<anyhow::Result<_>>()?;
             experiments::size::capacity_cmd(&args, progress)
         }
         Some(Command::Size {
             data,
             tolerance_db,
+            target_db,
             sweep,
         }) => {
             let name = data
@@ -131,7 +137,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 .unwrap_or_else(|| format!("results/size-{name}").into());
             experiments::size::size_cmd(
                 &sweep_args(&sweep, vec![data], out, false, None)?,
-                tolerance_db,
+                match target_db {
+                    Some(t) => experiments::size::Rule::AtLeast(t),
+                    None => experiments::size::Rule::Within(tolerance_db),
+                },
                 progress,
             )
         }
@@ -163,6 +172,7 @@ fn sweep_args(
         large_sparse: false,
         retime: false,
         report: false,
+        targets_db: Vec::new(),
     })
 }
 

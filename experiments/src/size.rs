@@ -49,17 +49,12 @@ impl Choice {
     }
 }
 
-/// Per scene (in order of first appearance), the dense model with the fewest multiply-adds
-/// per image (then fewest parameters) whose PSNR is within `tolerance_db` of the scene's best
-/// dense model. Pruned rows, rows whose training failed and non-finite PSNRs are ignored.
-pub fn choose(rows: &[CapacityRow], tolerance_db: f64) -> Vec<Choice> {
-    let mut scenes: Vec<&str> = Vec::new();
-    for r in rows {
-        if !scenes.contains(&r.scene.as_str()) {
-            scenes.push(&r.scene);
-        }
-    }
-    scenes
+/// Per scene (in order of first appearance): its best dense model, and the dense model with
+/// the fewest multiply-adds per image (then fewest parameters) whose PSNR is at least
+/// `floor(best PSNR)`, if any. Pruned rows, rows whose training failed and non-finite PSNRs
+/// are ignored.
+fn cheapest_above(rows: &[CapacityRow], floor: impl Fn(f64) -> f64) -> Vec<(&CapacityRow, Option<&CapacityRow>)> {
+    crate::tables::first_seen(rows.iter().map(|r| r.scene.as_str()))
         .into_iter()
         .filter_map(|scene| {
             let ok: Vec<&CapacityRow> = rows
@@ -67,28 +62,108 @@ pub fn choose(rows: &[CapacityRow], tolerance_db: f64) -> Vec<Choice> {
                 .filter(|r| r.scene == scene && r.kind == "dense" && r.status == "ok" && r.psnr_test.is_finite())
                 .collect();
             let best = *ok.iter().max_by(|a, b| a.psnr_test.total_cmp(&b.psnr_test))?;
-            let chosen = *ok
+            let min = floor(best.psnr_test);
+            let chosen = ok
                 .iter()
-                .filter(|r| r.psnr_test >= best.psnr_test - tolerance_db)
-                .min_by_key(|r| (r.macs_per_image, r.params, r.cell.clone()))?;
-            Some(Choice {
-                scene: scene.into(),
-                tolerance_db,
-                chosen: chosen.cell.clone(),
-                width: chosen.width,
-                depth: chosen.depth,
-                n_coarse: chosen.n_coarse,
-                n_fine: chosen.n_fine,
-                psnr_test: chosen.psnr_test,
-                best: best.cell.clone(),
-                best_psnr_test: best.psnr_test,
-                macs_per_image: chosen.macs_per_image,
-                macs_vs_best: chosen.macs_per_image as f64 / best.macs_per_image as f64,
-                render_ms: chosen.render_ms,
-                params: chosen.params,
-            })
+                .filter(|r| r.psnr_test >= min)
+                .min_by_key(|r| (r.macs_per_image, r.params, r.cell.clone()))
+                .copied();
+            Some((best, chosen))
         })
         .collect()
+}
+
+impl Choice {
+    fn new(tolerance_db: f64, chosen: &CapacityRow, best: &CapacityRow) -> Self {
+        Choice {
+            scene: chosen.scene.clone(),
+            tolerance_db,
+            chosen: chosen.cell.clone(),
+            width: chosen.width,
+            depth: chosen.depth,
+            n_coarse: chosen.n_coarse,
+            n_fine: chosen.n_fine,
+            psnr_test: chosen.psnr_test,
+            best: best.cell.clone(),
+            best_psnr_test: best.psnr_test,
+            macs_per_image: chosen.macs_per_image,
+            macs_vs_best: chosen.macs_per_image as f64 / best.macs_per_image as f64,
+            render_ms: chosen.render_ms,
+            params: chosen.params,
+        }
+    }
+}
+
+/// Per scene (in order of first appearance), the dense model with the fewest multiply-adds
+/// per image (then fewest parameters) whose PSNR is within `tolerance_db` of the scene's best
+/// dense model. Pruned rows, rows whose training failed and non-finite PSNRs are ignored.
+pub fn choose(rows: &[CapacityRow], tolerance_db: f64) -> Vec<Choice> {
+    cheapest_above(rows, |best| best - tolerance_db)
+        .into_iter()
+        .filter_map(|(best, chosen)| Some(Choice::new(tolerance_db, chosen?, best)))
+        .collect()
+}
+
+/// The smallest model of a scene that reaches a fixed PSNR, or the scene's best where none did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Reach {
+    pub scene: String,
+    pub target_db: f64,
+    pub best: String,
+    pub best_psnr_test: f64,
+    /// The cheapest model at or above the target; its `tolerance_db` is the best's PSNR less
+    /// the target (the relative rule that would make the same choice).
+    pub chosen: Option<Choice>,
+}
+
+impl Reach {
+    /// One line: the scene, the model that reaches the target (or that none did), the best.
+    pub fn summary(&self) -> String {
+        match &self.chosen {
+            Some(c) => format!(
+                "{} (at least {:.1} dB): {} at {:.2} dB (best {} at {:.2} dB), {:.3} GMAC/image ({:.0}% of the best's), {:.0} ms/image, {} params",
+                self.scene,
+                self.target_db,
+                c.chosen,
+                c.psnr_test,
+                self.best,
+                self.best_psnr_test,
+                c.macs_per_image as f64 / 1e9,
+                100.0 * c.macs_vs_best,
+                c.render_ms,
+                c.params
+            ),
+            None => format!(
+                "{} (at least {:.1} dB): no model of the sweep reached it (best {} at {:.2} dB)",
+                self.scene, self.target_db, self.best, self.best_psnr_test
+            ),
+        }
+    }
+}
+
+/// Per scene (in order of first appearance), the dense model with the fewest multiply-adds
+/// per image (then fewest parameters) whose PSNR is at least `target_db`. A fixed quality
+/// answers "how small" where a scene's own best is far above what its user needs: on
+/// sphere_64 the relative rule measured how closely a size had learned one silhouette.
+pub fn reach(rows: &[CapacityRow], target_db: f64) -> Vec<Reach> {
+    cheapest_above(rows, |_| target_db)
+        .into_iter()
+        .map(|(best, chosen)| Reach {
+            scene: best.scene.clone(),
+            target_db,
+            best: best.cell.clone(),
+            best_psnr_test: best.psnr_test,
+            chosen: chosen.map(|c| Choice::new(best.psnr_test - target_db, c, best)),
+        })
+        .collect()
+}
+
+/// A target PSNR of `--target-db`, checked: finite and between 0 and 100 dB.
+pub fn check_target(target_db: f64) -> Result<f64> {
+    if !(0.0..=100.0).contains(&target_db) {
+        bail!("--target-db must be a PSNR between 0 and 100 dB (got {target_db})");
+    }
+    Ok(target_db)
 }
 
 /// A warning when a choice says less about the scene than about the budget: the chosen
@@ -107,8 +182,9 @@ pub fn unsaturated(rows: &[CapacityRow], c: &Choice) -> Option<String> {
     })
 }
 
-/// `capacity.md`: per scene, the sweep's table and the chosen sizes at 0.5 and 1 dB.
-pub fn report(rows: &[CapacityRow], choices: &[Choice]) -> String {
+/// `capacity.md`: per scene, the sweep's table, the chosen sizes at 0.5 and 1 dB and those
+/// that reach the `--target-db` PSNRs.
+pub fn report(rows: &[CapacityRow], choices: &[Choice], reaches: &[Reach]) -> String {
     let mut md = String::from("# Capacity sweep\n\n");
     md.push_str("Dense models of each size trained for the same steps with the same rays per step; PSNR is the mean over the scored test views.\n\n");
     let mut threads: Vec<usize> = rows
@@ -128,6 +204,9 @@ pub fn report(rows: &[CapacityRow], choices: &[Choice]) -> String {
         if let Some(w) = unsaturated(rows, c) {
             md.push_str(&format!("  - **{w}**\n"));
         }
+    }
+    for r in reaches {
+        md.push_str(&format!("- {}\n", r.summary()));
     }
     md.push_str("\n| scene | size | kind | nonzero params | nonzero GMAC/image | PSNR | SSIM | train s | render ms | status |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
@@ -337,14 +416,16 @@ fn versus_md(v: &[Versus]) -> String {
     md
 }
 
-/// Writes `capacity.csv`, `capacity_choice.csv`, `capacity.md` and one chart per scene.
-pub fn write_outputs(root: &Path, rows: &[CapacityRow]) -> Result<Vec<Choice>> {
+/// Writes `capacity.csv`, `capacity_choice.csv`, `capacity.md` and one chart per scene;
+/// returns the choices at 0.5 and 1 dB and, per target PSNR of `targets_db`, what reached it.
+pub fn write_outputs(root: &Path, rows: &[CapacityRow], targets_db: &[f64]) -> Result<(Vec<Choice>, Vec<Reach>)> {
     let mut choices = choose(rows, 0.5);
     choices.extend(choose(rows, 1.0));
+    let reaches: Vec<Reach> = targets_db.iter().flat_map(|t| reach(rows, *t)).collect();
     crate::tables::write_rows(&root.join("capacity.csv"), rows)?;
     crate::tables::write_rows(&root.join("capacity_choice.csv"), &choices)?;
     let versus = large_vs_small(rows);
-    let md = report(rows, &choices) + &cost_md(rows) + &versus_md(&versus);
+    let md = report(rows, &choices, &reaches) + &cost_md(rows) + &versus_md(&versus);
     nerf::write_atomic(&root.join("capacity.md"), md.as_bytes())?;
     let scenes = crate::tables::first_seen(rows.iter().map(|r| r.scene.as_str()));
     for s in scenes {
@@ -362,7 +443,7 @@ pub fn write_outputs(root: &Path, rows: &[CapacityRow]) -> Result<Vec<Choice>> {
             )?;
         }
     }
-    Ok(choices)
+    Ok((choices, reaches))
 }
 
 /// Arguments of `capacity` and `size`.
@@ -384,6 +465,8 @@ pub struct CapacityArgs {
     pub retime: bool,
     /// Train nothing: write the outputs from the cells finished so far.
     pub report: bool,
+    /// Fixed PSNRs: the report also names the smallest model that reaches each.
+    pub targets_db: Vec<f64>,
 }
 
 impl CapacityArgs {
@@ -505,8 +588,12 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
         t0.elapsed().as_secs_f64()
     );
     if args.cell.is_none() {
-        for c in write_outputs(&args.out, &rows)? {
+        let (choices, reaches) = write_outputs(&args.out, &rows, &args.targets_db)?;
+        for c in choices {
             println!("{}", c.summary());
+        }
+        for r in reaches {
+            println!("{}", r.summary());
         }
     }
     Ok(())
@@ -545,10 +632,25 @@ fn find_cell<'a>(scenes: &'a [SweepScene], work: &[Job], id: &str) -> Result<(&'
     bail!("no capacity cell {id:?} in this grid and these scenes (see --plan)")
 }
 
+/// How `size` picks its recommendation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Rule {
+    /// The smallest model within this many dB of the sweep's best.
+    Within(f64),
+    /// The smallest model at or above this PSNR.
+    AtLeast(f64),
+}
+
 /// `size`: a short sweep of the user's scene that prints the evidence and recommends a size.
-pub fn size_cmd(args: &CapacityArgs, tolerance_db: f64, progress: bool) -> Result<()> {
-    if !(0.0..=10.0).contains(&tolerance_db) {
-        bail!("--tolerance-db must be between 0 and 10 dB (got {tolerance_db})");
+pub fn size_cmd(args: &CapacityArgs, rule: Rule, progress: bool) -> Result<()> {
+    match rule {
+        Rule::Within(t) if !(0.0..=10.0).contains(&t) => {
+            bail!("--tolerance-db must be between 0 and 10 dB (got {t})")
+        }
+        Rule::AtLeast(t) => {
+            check_target(t)?;
+        }
+        Rule::Within(_) => {}
     }
     let downscale = crate::commands::config_from(&args.config)?.downscale;
     let scene = SweepScene::load(&args.scenes[0], downscale)?;
@@ -559,7 +661,11 @@ pub fn size_cmd(args: &CapacityArgs, tolerance_db: f64, progress: bool) -> Resul
         stop: crate::stop::Stop::on_signals(),
     };
     let rows = sweep.run(std::slice::from_ref(&scene), &args.work(), args.jobs, progress)?;
-    write_outputs(&args.out, &rows)?;
+    let targets: Vec<f64> = match rule {
+        Rule::AtLeast(t) => vec![t],
+        Rule::Within(_) => Vec::new(),
+    };
+    write_outputs(&args.out, &rows, &targets)?;
     println!(
         "{:<16} {:>10} {:>12} {:>8} {:>10}",
         "size", "params", "GMAC/image", "PSNR", "ms/image"
@@ -575,25 +681,52 @@ pub fn size_cmd(args: &CapacityArgs, tolerance_db: f64, progress: bool) -> Resul
             if r.status == "ok" { "" } else { &r.status }
         );
     }
-    match choose(&rows, tolerance_db).first() {
-        Some(c) => println!(
-            "recommended: width {}, depth {}, {} + {} samples ({:.2} dB, within {:.1} dB of the best, {} at {:.2} dB; {:.0}% of its multiply-adds)",
-            c.width,
-            c.depth,
-            c.n_coarse,
-            c.n_fine,
-            c.psnr_test,
-            tolerance_db,
-            c.best,
-            c.best_psnr_test,
-            100.0 * c.macs_vs_best
-        ),
-        None => bail!("every model of the sweep failed to train; see the table above"),
-    }
-    if let Some(w) = choose(&rows, tolerance_db).first().and_then(|c| unsaturated(&rows, c)) {
-        println!("warning: {w}");
-    }
+    println!("{}", recommendation(&rows, rule)?);
     Ok(())
+}
+
+/// What `size` prints under its table: the recommended size and why, with a warning when
+/// the sweep could not tell (the largest model chosen); an error when nothing qualifies.
+pub fn recommendation(rows: &[CapacityRow], rule: Rule) -> Result<String> {
+    let (c, why) = match rule {
+        Rule::Within(t) => {
+            let Some(c) = choose(rows, t).into_iter().next() else {
+                bail!("every model of the sweep failed to train; see the table above");
+            };
+            let why = format!("within {t:.1} dB of the best, {} at {:.2} dB", c.best, c.best_psnr_test);
+            (c, why)
+        }
+        Rule::AtLeast(t) => {
+            let Some(r) = reach(rows, t).into_iter().next() else {
+                bail!("every model of the sweep failed to train; see the table above");
+            };
+            let Some(c) = r.chosen else {
+                bail!(
+                    "no model of the sweep reached {t:.1} dB (best {} at {:.2} dB): lower --target-db, or sweep a larger --grid or budget",
+                    r.best,
+                    r.best_psnr_test
+                );
+            };
+            let why = format!(
+                "at least {t:.1} dB; the best, {}, has {:.2} dB",
+                r.best, r.best_psnr_test
+            );
+            (c, why)
+        }
+    };
+    let mut out = format!(
+        "recommended: width {}, depth {}, {} + {} samples ({:.2} dB, {why}; {:.0}% of its multiply-adds)",
+        c.width,
+        c.depth,
+        c.n_coarse,
+        c.n_fine,
+        c.psnr_test,
+        100.0 * c.macs_vs_best
+    );
+    if let Some(w) = unsaturated(rows, &c) {
+        out += &format!("\nwarning: {w}");
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -708,6 +841,70 @@ mod tests {
         let c = &choose(&flat, 0.5)[0];
         assert_eq!(c.chosen, "small");
         assert!(unsaturated(&flat, c).is_none());
+    }
+
+    #[test]
+    fn a_fixed_target_picks_the_cheapest_model_at_or_above_it() {
+        let mut rows = vec![
+            row("a", "big", 1000, 35.0),
+            row("a", "mid", 100, 32.0),
+            row("a", "small", 10, 27.0),
+            row("b", "big", 1000, 21.0),
+        ];
+        let mut bad = row("a", "broken", 1, 40.0);
+        bad.status = "training collapsed".into();
+        rows.push(bad);
+        let r = reach(&rows, 30.0);
+        assert_eq!(r.len(), 2);
+        // Scene a: mid is the cheapest at or above 30 dB (the relative rule at 35 - 30 dB agrees).
+        let c = r[0].chosen.as_ref().unwrap();
+        assert_eq!((c.chosen.as_str(), r[0].best.as_str()), ("mid", "big"));
+        assert_eq!(c.tolerance_db, 5.0);
+        assert_eq!(choose(&rows, 5.0)[0].chosen, "mid");
+        // A model exactly at the target reaches it.
+        assert_eq!(reach(&rows, 27.0)[0].chosen.as_ref().unwrap().chosen, "small");
+        // Scene b never got there: no choice, its best named.
+        assert!(r[1].chosen.is_none());
+        assert!(
+            r[1].summary()
+                .contains("no model of the sweep reached it (best big at 21.00 dB)"),
+            "{}",
+            r[1].summary()
+        );
+        assert!(
+            r[0].summary().starts_with("a (at least 30.0 dB): mid at 32.00 dB"),
+            "{}",
+            r[0].summary()
+        );
+        let md = report(&rows, &[], &r);
+        assert!(md.contains("- b (at least 30.0 dB): no model"), "{md}");
+    }
+
+    #[test]
+    fn the_recommendation_follows_its_rule_and_refuses_an_unreached_target() {
+        let rows = vec![
+            row("a", "big", 1000, 35.0),
+            row("a", "mid", 100, 32.0),
+            row("a", "small", 10, 27.0),
+        ];
+        let within = recommendation(&rows, Rule::Within(0.5)).unwrap();
+        assert!(
+            within.contains("within 0.5 dB of the best") && within.contains("warning: not saturated"),
+            "{within}"
+        );
+        let at = recommendation(&rows, Rule::AtLeast(25.0)).unwrap();
+        assert!(
+            at.contains("(27.00 dB, at least 25.0 dB; the best, big, has 35.00 dB; 1% of its multiply-adds)"),
+            "{at}"
+        );
+        assert!(!at.contains("warning"), "{at}");
+        let err = recommendation(&rows, Rule::AtLeast(36.0)).unwrap_err().to_string();
+        assert!(
+            err.contains("no model of the sweep reached 36.0 dB (best big at 35.00 dB)"),
+            "{err}"
+        );
+        assert!(recommendation(&[], Rule::AtLeast(20.0)).is_err());
+        assert!(check_target(f64::NAN).is_err() && check_target(101.0).is_err() && check_target(30.0).is_ok());
     }
 
     #[test]

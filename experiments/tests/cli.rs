@@ -95,6 +95,23 @@ fn new_commands_refuse_bad_input_in_one_line() {
         "--tolerance-db",
     );
     fails_with(
+        &exp(&["size", "--data", &lego(), "--target-db", "150", "--out", &out]),
+        "--target-db",
+    );
+    fails_with(
+        &exp(&[
+            "capacity",
+            "--scenes",
+            &lego(),
+            "--target-db",
+            "30,-2",
+            "--report",
+            "--out",
+            &out,
+        ]),
+        "--target-db",
+    );
+    fails_with(
         &exp(&["capacity", "--grid", "diagonal", "--scenes", &lego(), "--out", &out]),
         "diagonal",
     );
