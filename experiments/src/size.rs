@@ -762,6 +762,11 @@ mod tests {
         }
     }
 
+    fn collapsed(mut r: CapacityRow) -> CapacityRow {
+        r.status = "training collapsed".into();
+        r
+    }
+
     #[test]
     fn the_cost_table_sums_each_scenes_dense_training() {
         let mut rows = vec![row("a", "x", 1, 20.0), row("a", "y", 1, 21.0), row("b", "z", 1, 22.0)];
@@ -792,9 +797,7 @@ mod tests {
             row("b", "small", 10, 19.9),
         ];
         // A failed run is ignored even when its (stale) PSNR would win.
-        let mut bad = row("a", "broken", 1, 31.0);
-        bad.status = "training collapsed".into();
-        rows.push(bad);
+        rows.push(collapsed(row("a", "broken", 1, 31.0)));
         rows.push(row("a", "nan", 2, f64::NAN));
         let c = choose(&rows, 0.5);
         assert_eq!(c.len(), 2);
@@ -851,9 +854,7 @@ mod tests {
             row("a", "small", 10, 27.0),
             row("b", "big", 1000, 21.0),
         ];
-        let mut bad = row("a", "broken", 1, 40.0);
-        bad.status = "training collapsed".into();
-        rows.push(bad);
+        rows.push(collapsed(row("a", "broken", 1, 40.0)));
         let r = reach(&rows, 30.0);
         assert_eq!(r.len(), 2);
         // Scene a: mid is the cheapest at or above 30 dB (the relative rule at 35 - 30 dB agrees).
