@@ -196,14 +196,21 @@ pub fn chart(scene: &str, pts: &[BudgetPoint]) -> Chart {
     c
 }
 
-/// Reads `capacity.csv` of every sweep folder.
+/// Reads the rows of every sweep: a folder's `capacity.csv`, or a CSV file of that format
+/// given by name (a sweep's table kept in a record under another name).
 ///
 /// # Errors
-/// A folder without a readable `capacity.csv`, or a malformed one.
-pub fn read_sweeps(dirs: &[PathBuf]) -> Result<Vec<CapacityRow>> {
+/// A folder without a readable `capacity.csv`, a file that cannot be read, a malformed row.
+pub fn read_sweeps(sweeps: &[PathBuf]) -> Result<Vec<CapacityRow>> {
     let mut rows = Vec::new();
-    for d in dirs {
-        let path = d.join("capacity.csv");
+    for d in sweeps {
+        if !d.exists() {
+            bail!(
+                "no sweep at {} (a sweep's folder, holding capacity.csv, or a capacity CSV file)",
+                d.display()
+            );
+        }
+        let path = if d.is_dir() { d.join("capacity.csv") } else { d.clone() };
         let mut r = csv::Reader::from_path(&path).with_context(|| format!("cannot read {}", path.display()))?;
         for row in r.deserialize() {
             rows.push(row.with_context(|| format!("malformed row in {}", path.display()))?);

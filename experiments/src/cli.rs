@@ -272,8 +272,21 @@ pub enum Command {
     /// Capacity sweeps run at different budgets set side by side by their training work:
     /// which size is best for a given number of training multiply-adds; writes budget.md,
     /// budget.csv and charts.
+    /// The capacity report (capacity.csv, capacity_choice.csv, capacity.md, charts) from
+    /// the tables of sweeps run apart (one scene per session, say): trains nothing.
+    CapacityReport {
+        /// Sweep output folders (their capacity.csv) or capacity CSV files, comma-separated;
+        /// all at one budget.
+        #[arg(long, value_delimiter = ',', required = true)]
+        sweeps: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        /// Fixed PSNRs, comma-separated: also name each scene's smallest model that reaches each.
+        #[arg(long, value_delimiter = ',')]
+        target_db: Vec<f64>,
+    },
     Budget {
-        /// Sweep output folders (each with a capacity.csv), comma-separated.
+        /// Sweep output folders (each with a capacity.csv) or capacity CSV files, comma-separated.
         #[arg(long, value_delimiter = ',', required = true)]
         sweeps: Vec<PathBuf>,
         #[arg(long, default_value = "results/budget")]

@@ -146,6 +146,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Some(Command::Export { checkpoint, out, dense }) => experiments::export::export_cmd(&checkpoint, &out, dense),
         Some(Command::Scene { name, size, out }) => experiments::scene::scene_cmd(&name, size, &out),
+        Some(Command::CapacityReport { sweeps, out, target_db }) => {
+            let targets = target_db
+                .into_iter()
+                .map(experiments::size::check_target)
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            experiments::size::capacity_report_cmd(&sweeps, &out, &targets)
+        }
         Some(Command::Budget { sweeps, out }) => experiments::budget::budget_cmd(&sweeps, &out),
         Some(Command::BenchTrain { data, config, timed }) => {
             commands::bench_train(&data, commands::config_from(&config)?, timed)

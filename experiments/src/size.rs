@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use serde::Serialize;
 
 use crate::capacity::{grid, pruned_grid, CapacityRow, Grid, Job, Sweep, SweepScene};
@@ -599,6 +599,63 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
     Ok(())
 }
 
+/// The rows of sweeps run apart, checked to make one report: each scene at one budget (the
+/// choices compare a scene's rows, which must have trained alike), no cell given twice.
+///
+/// # Errors
+/// A scene with rows at two budgets, or a cell given twice.
+pub fn merge_rows(rows: Vec<CapacityRow>) -> Result<Vec<CapacityRow>> {
+    for (i, r) in rows.iter().enumerate() {
+        for q in &rows[..i] {
+            if q.scene != r.scene {
+                continue;
+            }
+            if (q.steps, q.rays_per_step) != (r.steps, r.rays_per_step) {
+                bail!(
+                    "{} has rows at two budgets ({} steps x {} rays and {} x {}): report one budget at a time (`experiments budget` sets budgets side by side)",
+                    r.scene,
+                    q.steps,
+                    q.rays_per_step,
+                    r.steps,
+                    r.rays_per_step
+                );
+            }
+            if q.cell == r.cell {
+                bail!("cell {} is given twice", r.cell);
+            }
+        }
+    }
+    Ok(rows)
+}
+
+/// `capacity-report`: the capacity outputs from the tables of sweeps run apart; prints the
+/// choices.
+///
+/// # Errors
+/// See [`crate::budget::read_sweeps`] and [`merge_rows`]; no rows; a file that cannot be written.
+pub fn capacity_report_cmd(sweeps: &[PathBuf], out: &Path, targets_db: &[f64]) -> Result<()> {
+    let rows = merge_rows(crate::budget::read_sweeps(sweeps)?)?;
+    if rows.is_empty() {
+        bail!(
+            "no rows in {}",
+            sweeps
+                .iter()
+                .map(|d| d.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let (choices, reaches) = write_outputs(out, &rows, targets_db)?;
+    for c in choices {
+        println!("{}", c.summary());
+    }
+    for r in reaches {
+        println!("{}", r.summary());
+    }
+    Ok(())
+}
+
 /// `--retime`: every finished cell whose model was kept, rendered again alone on all
 /// threads (unfinished cells are left alone, not trained); then all finished rows.
 fn retime_all(sweep: &Sweep, scenes: &[SweepScene], work: &[Job], progress: bool) -> Result<Vec<CapacityRow>> {
@@ -906,6 +963,33 @@ mod tests {
         );
         assert!(recommendation(&[], Rule::AtLeast(20.0)).is_err());
         assert!(check_target(f64::NAN).is_err() && check_target(101.0).is_err() && check_target(30.0).is_ok());
+    }
+
+    #[test]
+    fn merged_tables_must_be_one_budget_per_scene_and_each_cell_once() {
+        let budget = |mut r: CapacityRow, steps| {
+            (r.steps, r.rays_per_step) = (steps, 1024);
+            r
+        };
+        let rows = vec![
+            budget(row("a", "x", 1, 20.0), 2000),
+            budget(row("b", "x", 1, 20.0), 1000),
+        ];
+        // Scenes may differ in budget; each is reported against its own rows.
+        assert_eq!(merge_rows(rows.clone()).unwrap().len(), 2);
+        let mut two = rows.clone();
+        two.push(budget(row("a", "y", 1, 21.0), 1000));
+        let e = merge_rows(two).unwrap_err().to_string();
+        assert!(
+            e.contains("a has rows at two budgets (2000 steps x 1024 rays and 1000 x 1024)"),
+            "{e}"
+        );
+        let mut again = rows;
+        again.push(again[0].clone());
+        assert!(merge_rows(again)
+            .unwrap_err()
+            .to_string()
+            .contains("cell x is given twice"));
     }
 
     #[test]

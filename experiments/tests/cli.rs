@@ -130,10 +130,19 @@ fn new_commands_refuse_bad_input_in_one_line() {
     fails_with(&exp(&["bench", "--reps", "0", "--out", &out]), "--reps");
     fails_with(
         &exp(&["budget", "--sweeps", "/no/such/sweep", "--out", &out]),
-        "/no/such/sweep/capacity.csv",
+        "no sweep at /no/such/sweep",
+    );
+    fails_with(
+        &exp(&["capacity-report", "--sweeps", "/no/such/capacity.csv", "--out", &out]),
+        "no sweep at /no/such/capacity.csv",
     );
     let junk = dir.path().join("junk");
     std::fs::create_dir_all(&junk).unwrap();
+    // A folder without the table names the file it looked for.
+    fails_with(
+        &exp(&["budget", "--sweeps", &junk.to_string_lossy(), "--out", &out]),
+        "junk/capacity.csv",
+    );
     std::fs::write(junk.join("capacity.csv"), "scene,cell\nlego,x\n").unwrap();
     fails_with(
         &exp(&["budget", "--sweeps", &junk.to_string_lossy(), "--out", &out]),
