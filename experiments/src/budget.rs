@@ -219,6 +219,15 @@ pub fn read_sweeps(sweeps: &[PathBuf]) -> Result<Vec<CapacityRow>> {
     Ok(rows)
 }
 
+/// The sweeps' paths as one comma-separated string, for messages.
+pub fn list(sweeps: &[PathBuf]) -> String {
+    sweeps
+        .iter()
+        .map(|d| d.display().to_string())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// `experiments budget`: writes `budget.md`, `budget.csv` and one chart per scene to `out`,
 /// and prints the report.
 ///
@@ -228,14 +237,7 @@ pub fn read_sweeps(sweeps: &[PathBuf]) -> Result<Vec<CapacityRow>> {
 pub fn budget_cmd(sweeps: &[PathBuf], out: &Path) -> Result<()> {
     let pts = points(&read_sweeps(sweeps)?)?;
     if pts.is_empty() {
-        bail!(
-            "no dense model that trained in {}",
-            sweeps
-                .iter()
-                .map(|d| d.display().to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
+        bail!("no dense model that trained in {}", list(sweeps));
     }
     let plots_dir = out.join("plots");
     std::fs::create_dir_all(&plots_dir).with_context(|| format!("cannot create {}", plots_dir.display()))?;

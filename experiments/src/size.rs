@@ -636,14 +636,7 @@ pub fn merge_rows(rows: Vec<CapacityRow>) -> Result<Vec<CapacityRow>> {
 pub fn capacity_report_cmd(sweeps: &[PathBuf], out: &Path, targets_db: &[f64]) -> Result<()> {
     let rows = merge_rows(crate::budget::read_sweeps(sweeps)?)?;
     if rows.is_empty() {
-        bail!(
-            "no rows in {}",
-            sweeps
-                .iter()
-                .map(|d| d.display().to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
+        bail!("no rows in {}", crate::budget::list(sweeps));
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let (choices, reaches) = write_outputs(out, &rows, targets_db)?;
