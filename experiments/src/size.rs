@@ -33,10 +33,14 @@ pub struct Choice {
 impl Choice {
     /// One line: the scene, the chosen model against the best, and what it saves.
     pub fn summary(&self) -> String {
+        self.line(&format!("within {:.1} dB", self.tolerance_db))
+    }
+
+    /// The summary's line under another rule's name (`at least 30.0 dB`).
+    fn line(&self, rule: &str) -> String {
         format!(
-            "{} (within {:.1} dB): {} at {:.2} dB (best {} at {:.2} dB), {:.3} GMAC/image ({:.0}% of the best's), {:.0} ms/image, {} params",
+            "{} ({rule}): {} at {:.2} dB (best {} at {:.2} dB), {:.3} GMAC/image ({:.0}% of the best's), {:.0} ms/image, {} params",
             self.scene,
-            self.tolerance_db,
             self.chosen,
             self.psnr_test,
             self.best,
@@ -46,6 +50,25 @@ impl Choice {
             self.render_ms,
             self.params
         )
+    }
+
+    fn new(tolerance_db: f64, chosen: &CapacityRow, best: &CapacityRow) -> Self {
+        Choice {
+            scene: chosen.scene.clone(),
+            tolerance_db,
+            chosen: chosen.cell.clone(),
+            width: chosen.width,
+            depth: chosen.depth,
+            n_coarse: chosen.n_coarse,
+            n_fine: chosen.n_fine,
+            psnr_test: chosen.psnr_test,
+            best: best.cell.clone(),
+            best_psnr_test: best.psnr_test,
+            macs_per_image: chosen.macs_per_image,
+            macs_vs_best: chosen.macs_per_image as f64 / best.macs_per_image as f64,
+            render_ms: chosen.render_ms,
+            params: chosen.params,
+        }
     }
 }
 
@@ -71,27 +94,6 @@ fn cheapest_above(rows: &[CapacityRow], floor: impl Fn(f64) -> f64) -> Vec<(&Cap
             Some((best, chosen))
         })
         .collect()
-}
-
-impl Choice {
-    fn new(tolerance_db: f64, chosen: &CapacityRow, best: &CapacityRow) -> Self {
-        Choice {
-            scene: chosen.scene.clone(),
-            tolerance_db,
-            chosen: chosen.cell.clone(),
-            width: chosen.width,
-            depth: chosen.depth,
-            n_coarse: chosen.n_coarse,
-            n_fine: chosen.n_fine,
-            psnr_test: chosen.psnr_test,
-            best: best.cell.clone(),
-            best_psnr_test: best.psnr_test,
-            macs_per_image: chosen.macs_per_image,
-            macs_vs_best: chosen.macs_per_image as f64 / best.macs_per_image as f64,
-            render_ms: chosen.render_ms,
-            params: chosen.params,
-        }
-    }
 }
 
 /// Per scene (in order of first appearance), the dense model with the fewest multiply-adds
@@ -120,19 +122,7 @@ impl Reach {
     /// One line: the scene, the model that reaches the target (or that none did), the best.
     pub fn summary(&self) -> String {
         match &self.chosen {
-            Some(c) => format!(
-                "{} (at least {:.1} dB): {} at {:.2} dB (best {} at {:.2} dB), {:.3} GMAC/image ({:.0}% of the best's), {:.0} ms/image, {} params",
-                self.scene,
-                self.target_db,
-                c.chosen,
-                c.psnr_test,
-                self.best,
-                self.best_psnr_test,
-                c.macs_per_image as f64 / 1e9,
-                100.0 * c.macs_vs_best,
-                c.render_ms,
-                c.params
-            ),
+            Some(c) => c.line(&format!("at least {:.1} dB", self.target_db)),
             None => format!(
                 "{} (at least {:.1} dB): no model of the sweep reached it (best {} at {:.2} dB)",
                 self.scene, self.target_db, self.best, self.best_psnr_test
