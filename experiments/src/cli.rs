@@ -269,9 +269,6 @@ pub enum Command {
         #[arg(long)]
         dense: bool,
     },
-    /// Capacity sweeps run at different budgets set side by side by their training work:
-    /// which size is best for a given number of training multiply-adds; writes budget.md,
-    /// budget.csv and charts.
     /// The capacity report (capacity.csv, capacity_choice.csv, capacity.md, charts) from
     /// the tables of sweeps run apart (one scene per session, say): trains nothing.
     CapacityReport {
@@ -285,6 +282,9 @@ pub enum Command {
         #[arg(long, value_delimiter = ',')]
         target_db: Vec<f64>,
     },
+    /// Capacity sweeps run at different budgets set side by side by their training work:
+    /// which size is best for a given number of training multiply-adds; writes budget.md,
+    /// budget.csv and charts.
     Budget {
         /// Sweep output folders (each with a capacity.csv) or capacity CSV files, comma-separated.
         #[arg(long, value_delimiter = ',', required = true)]
@@ -329,4 +329,27 @@ pub enum Command {
         #[arg(long, value_delimiter = ',')]
         only: Vec<String>,
     },
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// Every subcommand says what it does in `--help`, in its own words (a doc comment
+    /// misplaced above the wrong variant leaves one empty and doubles another's).
+    #[test]
+    fn every_subcommand_has_its_own_help_line() {
+        let cli = super::Cli::command();
+        let mut seen = Vec::new();
+        for sub in cli.get_subcommands() {
+            let about = sub.get_about().map(|a| a.to_string()).unwrap_or_default();
+            assert!(!about.trim().is_empty(), "{} has no help text", sub.get_name());
+            assert!(!seen.contains(&about), "{} repeats another's help", sub.get_name());
+            seen.push(about);
+        }
+        assert!(seen.len() > 10);
+        let report = cli.find_subcommand("capacity-report").expect("exists");
+        let about = report.get_about().expect("has help").to_string();
+        assert!(!about.contains("budget.md"), "capacity-report's help: {about}");
+    }
 }
