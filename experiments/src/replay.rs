@@ -78,18 +78,11 @@ pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) 
                     continue;
                 }
                 "CFP" => {
-                    cells.push(cell(
-                        "CFP",
-                        Network::Both,
-                        Method::Iterative,
-                        cfg.cfp.0,
-                        cfg.cfp.1,
-                        seed,
-                    ));
+                    cells.push(cfp_cell(cfg, seed));
                     continue;
                 }
                 _ => {
-                    cells.push(cell("dense", Network::Both, Method::Iterative, 0.0, 0.0, seed));
+                    cells.push(dense_cell(seed));
                     continue;
                 }
             };
@@ -106,22 +99,25 @@ pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) 
 pub fn stability_cells(cfg: &ReplayConfig, seeds: &[u64]) -> Vec<CellSpec> {
     let mut cells = Vec::new();
     for &seed in seeds {
-        cells.push(cell("dense", Network::Both, Method::Iterative, 0.0, 0.0, seed));
+        cells.push(dense_cell(seed));
         for (t, method) in [("A2", Method::OneShot), ("A4", Method::Iterative)] {
             for &s in cfg.sparsities.iter().filter(|s| **s >= 0.7 - 1e-9) {
                 cells.push(cell(t, Network::Fine, method, s, s, seed));
             }
         }
-        cells.push(cell(
-            "CFP",
-            Network::Both,
-            Method::Iterative,
-            cfg.cfp.0,
-            cfg.cfp.1,
-            seed,
-        ));
+        cells.push(cfp_cell(cfg, seed));
     }
     cells
+}
+
+/// CFP: both networks pruned iteratively, the coarse and fine sparsities of the preset.
+fn cfp_cell(cfg: &ReplayConfig, seed: u64) -> CellSpec {
+    cell("CFP", Network::Both, Method::Iterative, cfg.cfp.0, cfg.cfp.1, seed)
+}
+
+/// The dense control: retrained as the pruned cells are, nothing pruned.
+fn dense_cell(seed: u64) -> CellSpec {
+    cell("dense", Network::Both, Method::Iterative, 0.0, 0.0, seed)
 }
 
 /// Where a replay keeps its files.

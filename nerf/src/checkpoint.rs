@@ -30,7 +30,6 @@ fn to_bytes(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
-/// Writes `bytes` to `path` atomically: a sibling temp file, fsync, rename.
 /// safetensors writes its metadata map in hash order, so two saves of one model differed in
 /// their header bytes. This rewrites the header JSON with its keys sorted (the same length:
 /// the same compact JSON in another order), so equal checkpoints are equal files.
@@ -45,6 +44,7 @@ fn sorted_header(mut buf: Vec<u8>) -> Vec<u8> {
     buf
 }
 
+/// Writes `bytes` to `path` atomically: a sibling temp file, fsync, rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     if let Some(dir) = path.parent() {
         if !dir.as_os_str().is_empty() {
