@@ -48,6 +48,11 @@ pub fn config_from(args: &ConfigArgs) -> Result<NerfConfig> {
         }
         cfg.train.collapse_margin_db = m;
     }
+    cfg.train.engine = args.engine.into();
+    cfg.train.precision = args.precision.into();
+    if cfg.train.engine == nerf::fast::Engine::Dfdx && cfg.train.precision != nerf::fast::Precision::Fp32 {
+        bail!("--precision bf16 needs --engine fused (dfdx computes in fp32)");
+    }
     cfg.field.validate()?;
     if cfg.render.n_coarse < 3 || cfg.train.rays_per_step == 0 || cfg.train.steps == 0 {
         bail!("need at least 3 coarse samples, 1 ray per step and 1 step");
@@ -144,9 +149,24 @@ pub fn bench_train(data: &Path, cfg: NerfConfig, steps: usize) -> Result<()> {
         trainer.step(&mut NoHook)?;
         times.push(t.elapsed().as_secs_f64());
     }
+    // The split comes from steps of their own: reading the clocks must not slow the timed ones.
+    trainer.profile = true;
+    let mut split = crate::train_bench::TrainSplit::default();
+    let profiled = steps.clamp(1, 5);
+    for _ in 0..profiled {
+        let t = Instant::now();
+        trainer.step(&mut NoHook)?;
+        let wall = t.elapsed().as_secs_f64();
+        split.add(wall, trainer.last_profile.as_ref(), rayon::current_num_threads());
+    }
     times.sort_by(|a, b| a.total_cmp(b));
     let med = times[times.len() / 2];
     let rays = cfg.train.rays_per_step as f64;
+    let flop = crate::train_bench::train_flop_per_step(&cfg);
+    let kernel = match cfg.train.engine {
+        nerf::fast::Engine::Fused => nerf::kernels::Kernel::detect().name(),
+        nerf::fast::Engine::Dfdx => "dfdx-matmul",
+    };
     println!(
         "{}",
         serde_json::json!({
@@ -154,6 +174,9 @@ pub fn bench_train(data: &Path, cfg: NerfConfig, steps: usize) -> Result<()> {
             "rays_per_step": cfg.train.rays_per_step, "median_sec_per_step": med,
             "min_sec_per_step": times[0], "max_sec_per_step": times[times.len() - 1],
             "rays_per_sec": rays / med, "threads": rayon::current_num_threads(),
+            "engine": cfg.train.engine.name(), "precision": cfg.train.precision.name(), "kernel": kernel,
+            "gflop_per_step": flop / 1e9, "gflops": flop / med / 1e9,
+            "split": split.shares(),
         })
     );
     Ok(())

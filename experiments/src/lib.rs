@@ -26,3 +26,4 @@ pub mod stop;
 pub mod structured;
 pub mod sweep;
 pub mod tables;
+pub mod train_bench;

@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{NerfError, Result};
+use crate::fast::{Engine, Precision};
 use crate::field::FieldConfig;
 use crate::model::RenderConfig;
 
@@ -41,6 +42,15 @@ pub struct TrainConfig {
     /// (and the hashes naming finished cells) are unchanged.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sigma_bias_init: Option<f32>,
+    /// What computes a step's gradients: the fused step (the default) or dfdx (the
+    /// reference). A config without the field was trained by dfdx, and dfdx is not written,
+    /// so the hashes naming its finished cells are unchanged.
+    #[serde(default = "Engine::legacy", skip_serializing_if = "Engine::is_legacy")]
+    pub engine: Engine,
+    /// The precision of the products' operands (bf16 needs the fused engine). fp32 is not
+    /// written.
+    #[serde(default, skip_serializing_if = "Precision::is_fp32")]
+    pub precision: Precision,
 }
 
 impl Default for TrainConfig {
@@ -57,6 +67,8 @@ impl Default for TrainConfig {
             collapse_margin_db: 1.5,
             checkpoint_every: 10_000,
             sigma_bias_init: None,
+            engine: Engine::Fused,
+            precision: Precision::Fp32,
         }
     }
 }

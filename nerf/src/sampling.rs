@@ -9,6 +9,14 @@ use rand::Rng;
 /// one uniform draw inside each interval between the midpoints of the even grid, as
 /// nerf-pytorch's `perturb`. Returns (n_rays, n), sorted along each ray, in [near, far].
 pub fn coarse_depths<R: Rng>(n_rays: usize, n: usize, near: f32, far: f32, rng: Option<&mut R>) -> Vec<f32> {
+    let u: Option<Vec<f32>> = rng.map(|rng| (0..n_rays * n).map(|_| rng.gen::<f32>()).collect());
+    coarse_depths_from(n_rays, n, near, far, u.as_deref())
+}
+
+/// [`coarse_depths`] with its uniform draws given: `u` (n_rays * n) in [0, 1), in the order
+/// `coarse_depths` draws them (ray by ray), or `None` for the even grid. Lets a caller draw
+/// a whole batch's numbers up front and sample groups of rays in parallel.
+pub fn coarse_depths_from(n_rays: usize, n: usize, near: f32, far: f32, u: Option<&[f32]>) -> Vec<f32> {
     let grid: Vec<f32> = (0..n)
         .map(|i| {
             let t = if n > 1 { i as f32 / (n - 1) as f32 } else { 0.0 };
@@ -16,10 +24,11 @@ pub fn coarse_depths<R: Rng>(n_rays: usize, n: usize, near: f32, far: f32, rng: 
         })
         .collect();
     let mut z = Vec::with_capacity(n_rays * n);
-    match rng {
+    match u {
         None => (0..n_rays).for_each(|_| z.extend_from_slice(&grid)),
-        Some(rng) => {
-            for _ in 0..n_rays {
+        Some(u) => {
+            assert_eq!(u.len(), n_rays * n, "coarse_depths_from: one draw per sample");
+            for r in 0..n_rays {
                 for i in 0..n {
                     let lo = if i == 0 { grid[0] } else { 0.5 * (grid[i - 1] + grid[i]) };
                     let hi = if i + 1 == n {
@@ -27,7 +36,7 @@ pub fn coarse_depths<R: Rng>(n_rays: usize, n: usize, near: f32, far: f32, rng: 
                     } else {
                         0.5 * (grid[i] + grid[i + 1])
                     };
-                    z.push(lo + (hi - lo) * rng.gen::<f32>());
+                    z.push(lo + (hi - lo) * u[r * n + i]);
                 }
             }
         }
@@ -41,6 +50,12 @@ pub fn coarse_depths<R: Rng>(n_rays: usize, n: usize, near: f32, far: f32, rng: 
 /// As nerf-pytorch's `sample_pdf`: 1e-5 is added to every weight; `u` is
 /// `linspace(0, 1, n)` when `rng` is `None` (deterministic, for evaluation), else uniform.
 pub fn sample_pdf<R: Rng>(bins: &[f32], weights: &[f32], n: usize, rng: Option<&mut R>, out: &mut Vec<f32>) {
+    let u: Option<Vec<f32>> = rng.map(|rng| (0..n).map(|_| rng.gen::<f32>()).collect());
+    sample_pdf_from(bins, weights, n, u.as_deref(), out);
+}
+
+/// [`sample_pdf`] with its `n` uniform draws given (`None`: the even grid).
+pub fn sample_pdf_from(bins: &[f32], weights: &[f32], n: usize, u: Option<&[f32]>, out: &mut Vec<f32>) {
     let m = weights.len();
     debug_assert_eq!(bins.len(), m + 1);
     let total: f32 = weights.iter().map(|w| w + 1e-5).sum();
@@ -63,17 +78,16 @@ pub fn sample_pdf<R: Rng>(bins: &[f32], weights: &[f32], n: usize, rng: Option<&
         let t = (u - cdf[below]) / den;
         bins[below] + t * (bins[above] - bins[below])
     };
-    match rng {
+    match u {
         None => {
             for i in 0..n {
                 let u = if n > 1 { i as f32 / (n - 1) as f32 } else { 0.0 };
                 out.push(draw(u));
             }
         }
-        Some(rng) => {
-            for _ in 0..n {
-                out.push(draw(rng.gen::<f32>()));
-            }
+        Some(u) => {
+            assert_eq!(u.len(), n, "sample_pdf_from: one draw per depth");
+            out.extend(u.iter().map(|&u| draw(u)));
         }
     }
 }
@@ -83,7 +97,15 @@ pub fn sample_pdf<R: Rng>(bins: &[f32], weights: &[f32], n: usize, rng: Option<&
 /// z: (n_rays, nc) coarse depths; w: (n_rays, nc) coarse weights. As nerf-pytorch, the
 /// pdf is over the midpoints of the coarse depths with the interior weights `w[1..nc-1]`.
 /// Returns (n_rays, nc + n_fine), sorted along each ray.
-pub fn fine_depths<R: Rng>(z: &[f32], w: &[f32], nc: usize, n_fine: usize, mut rng: Option<&mut R>) -> Vec<f32> {
+pub fn fine_depths<R: Rng>(z: &[f32], w: &[f32], nc: usize, n_fine: usize, rng: Option<&mut R>) -> Vec<f32> {
+    let n_rays = z.len() / nc;
+    let u: Option<Vec<f32>> = rng.map(|rng| (0..n_rays * n_fine).map(|_| rng.gen::<f32>()).collect());
+    fine_depths_from(z, w, nc, n_fine, u.as_deref())
+}
+
+/// [`fine_depths`] with its uniform draws given: `u` (n_rays * n_fine), ray by ray as
+/// `fine_depths` draws them, or `None` for the even grid.
+pub fn fine_depths_from(z: &[f32], w: &[f32], nc: usize, n_fine: usize, u: Option<&[f32]>) -> Vec<f32> {
     let n_rays = z.len() / nc;
     let mut out = Vec::with_capacity(n_rays * (nc + n_fine));
     let mut mids = Vec::with_capacity(nc);
@@ -94,7 +116,8 @@ pub fn fine_depths<R: Rng>(z: &[f32], w: &[f32], nc: usize, n_fine: usize, mut r
         mids.extend(zr.windows(2).map(|p| 0.5 * (p[0] + p[1])));
         let start = out.len();
         out.extend_from_slice(zr);
-        sample_pdf(&mids, &wr[1..nc - 1], n_fine, rng.as_deref_mut(), &mut out);
+        let ur = u.map(|u| &u[r * n_fine..(r + 1) * n_fine]);
+        sample_pdf_from(&mids, &wr[1..nc - 1], n_fine, ur, &mut out);
         out[start..].sort_by(|a, b| a.total_cmp(b));
     }
     out

@@ -14,7 +14,9 @@ use crate::config::NerfConfig;
 use crate::dataset::Scene;
 use crate::error::{NerfError, Result};
 use crate::model::Model;
+use crate::fast::{train_grads_fused, Engine, FusedOptions, Precision, StepSplit};
 use crate::renderer::{train_grads, Rays};
+use std::time::Instant;
 
 /// Called around every optimizer step; `experiments` uses it to hold pruning masks.
 pub trait StepHook {
@@ -37,6 +39,17 @@ pub struct StepStats {
     pub lr: f32,
 }
 
+/// Where the time of one step went, when [`Trainer::profile`] is on.
+#[derive(Clone, Copy, Debug)]
+pub struct StepProfile {
+    /// Wall seconds of the gradients (both fields, forward and backward).
+    pub grads: f64,
+    /// Wall seconds of the Adam updates.
+    pub optimizer: f64,
+    /// The fused engine's split of its workers' time (`None` under dfdx).
+    pub split: Option<StepSplit>,
+}
+
 /// A training run in progress.
 pub struct Trainer<'a> {
     pub config: NerfConfig,
@@ -51,6 +64,9 @@ pub struct Trainer<'a> {
     /// state is checkpointed, when a path was given, and `train_until` returns
     /// [`NerfError::Stopped`]. `experiments` answers it from Ctrl-C.
     pub stop: Option<Box<dyn Fn() -> bool + Send + Sync>>,
+    /// Time every step's stages (for benchmarks); the last step's are in `last_profile`.
+    pub profile: bool,
+    pub last_profile: Option<StepProfile>,
     scene: &'a Scene,
     dev: Cpu,
     adam_cfg: AdamConfig,
@@ -94,6 +110,8 @@ impl<'a> Trainer<'a> {
             recent: VecDeque::new(),
             log_every: 0,
             stop: None,
+            profile: false,
+            last_profile: None,
         }
     }
 
@@ -166,16 +184,30 @@ impl<'a> Trainer<'a> {
         let mut rng = self.rng_for(step);
         let (rays, target) = self.batch(step, &mut rng);
         let (near, far) = (self.scene.near, self.scene.far);
-        let g = train_grads(
-            &self.dev,
-            &self.model,
-            &self.config.render,
-            &rays,
-            &target,
-            near,
-            far,
-            &mut rng,
-        );
+        let t0 = self.profile.then(Instant::now);
+        let (tc, rc) = (&self.config.train, &self.config.render);
+        let (g, split) = match (tc.engine, tc.precision) {
+            (Engine::Dfdx, Precision::Fp32) => (
+                train_grads(&self.dev, &self.model, rc, &rays, &target, near, far, &mut rng),
+                None,
+            ),
+            (Engine::Dfdx, p) => {
+                return Err(NerfError::Config(format!(
+                    "precision {} needs the fused engine (dfdx computes in fp32)",
+                    p.name()
+                )))
+            }
+            (Engine::Fused, precision) => {
+                let opts = FusedOptions {
+                    precision,
+                    profile: self.profile,
+                    ..FusedOptions::default()
+                };
+                let (g, s) = train_grads_fused(&self.model, rc, &rays, &target, near, far, &mut rng, &opts);
+                (g, Some(s))
+            }
+        };
+        let t1 = self.profile.then(Instant::now);
         if !g.loss.is_finite() {
             return Err(NerfError::Diverged { step, loss: g.loss });
         }
@@ -194,6 +226,13 @@ impl<'a> Trainer<'a> {
             &mut self.model.fine.params,
             &g.fine,
         );
+        if let (Some(t0), Some(t1)) = (t0, t1) {
+            self.last_profile = Some(StepProfile {
+                grads: (t1 - t0).as_secs_f64(),
+                optimizer: t1.elapsed().as_secs_f64(),
+                split,
+            });
+        }
         hook.after_update(step, &mut self.model);
         self.step += 1;
         self.recent.push_back(g.psnr_fine);

@@ -1,0 +1,399 @@
+//! One field's forward and backward pass on a block of samples, row-major (samples x
+//! features), every product on a [`Kernel`].
+//!
+//! The field is the one [`crate::field`] describes and dfdx runs: `depth` ReLU layers on
+//! gamma(x) with gamma(x) re-injected at the skip layer, a density head (ReLU) and a linear
+//! feature layer on the last, a view layer (ReLU) on [feature, gamma(d)], an rgb head
+//! (sigmoid). Two things are computed once per ray instead of once per sample, with the same
+//! result: the view layer's term on gamma(d) (the direction is the same along a ray), and its
+//! weight gradient (the sum over a ray's samples of their gradients, times gamma(d)).
+
+use super::step::{Clock, Stage};
+use super::Precision;
+use crate::encoding::{encode_into, encoded_dim};
+use crate::field::{Field, FieldConfig};
+use crate::kernels::{Epilogue, Kernel};
+
+/// Rounds every value to the nearest bfloat16 (ties to even), kept as f32: the operand a
+/// bf16 kernel would read. NaN stays NaN.
+pub fn round_bf16(v: &mut [f32]) {
+    for x in v {
+        let b = x.to_bits();
+        if x.is_nan() {
+            continue;
+        }
+        let rounded = b.wrapping_add(0x7FFF + ((b >> 16) & 1)) & 0xFFFF_0000;
+        *x = f32::from_bits(rounded);
+    }
+}
+
+/// Where each of a field's tensors sits in its [`crate::ParamStore`] (layout order).
+#[derive(Clone, Debug)]
+struct Slots {
+    /// Per trunk layer: weight on its main input (gamma(x) for layer 0, else h), weight on
+    /// gamma(x) at the skip layer, bias.
+    trunk: Vec<(usize, Option<usize>, usize)>,
+    sigma: (usize, usize),
+    feature: (usize, usize),
+    view_h: usize,
+    view_d: usize,
+    view_b: usize,
+    rgb: (usize, usize),
+}
+
+impl Slots {
+    fn of(field: &Field) -> Self {
+        let at = |name: String| -> usize {
+            field
+                .params
+                .params
+                .iter()
+                .position(|p| p.name == name)
+                .unwrap_or_else(|| panic!("field has no tensor {name}"))
+        };
+        let cfg = &field.config;
+        let trunk = (0..cfg.depth)
+            .map(|i| {
+                if Some(i) == cfg.skip {
+                    (
+                        at(format!("pts.{i}.h.weight")),
+                        Some(at(format!("pts.{i}.x.weight"))),
+                        at(format!("pts.{i}.bias")),
+                    )
+                } else {
+                    (at(format!("pts.{i}.weight")), None, at(format!("pts.{i}.bias")))
+                }
+            })
+            .collect();
+        Self {
+            trunk,
+            sigma: (at("sigma.weight".into()), at("sigma.bias".into())),
+            feature: (at("feature.weight".into()), at("feature.bias".into())),
+            view_h: at("view.h.weight".into()),
+            view_d: at("view.d.weight".into()),
+            view_b: at("view.bias".into()),
+            rgb: (at("rgb.weight".into()), at("rgb.bias".into())),
+        }
+    }
+}
+
+/// A field's weights prepared for one step: each weight (out x in) as itself, for the input
+/// gradients, and transposed (in x out), for the forward pass; both rounded to bf16 under
+/// [`Precision::Bf16`]. Biases stay fp32.
+pub struct Packed {
+    cfg: FieldConfig,
+    slots: Slots,
+    /// Per tensor: the weight (or bias) as the products read it.
+    w: Vec<Vec<f32>>,
+    /// Per weight tensor: its transpose (empty for biases).
+    wt: Vec<Vec<f32>>,
+    /// The tensors' shapes (layout order), for the gradient accumulators.
+    shapes: Vec<usize>,
+    precision: Precision,
+    kernel: Kernel,
+}
+
+impl Packed {
+    /// Prepares `field`'s weights.
+    pub fn new(field: &Field, precision: Precision, kernel: Kernel) -> Self {
+        let mut w = Vec::with_capacity(field.params.params.len());
+        let mut wt = Vec::with_capacity(field.params.params.len());
+        for p in &field.params.params {
+            let mut v = p.data.clone();
+            if p.shape.len() == 2 {
+                if precision == Precision::Bf16 {
+                    round_bf16(&mut v);
+                }
+                let (rows, cols) = (p.shape[0], p.shape[1]);
+                let mut t = vec![0.0; v.len()];
+                for r in 0..rows {
+                    for c in 0..cols {
+                        t[c * rows + r] = v[r * cols + c];
+                    }
+                }
+                wt.push(t);
+            } else {
+                wt.push(Vec::new());
+            }
+            w.push(v);
+        }
+        Self {
+            cfg: field.config,
+            slots: Slots::of(field),
+            w,
+            wt,
+            shapes: field.params.params.iter().map(|p| p.data.len()).collect(),
+            precision,
+            kernel,
+        }
+    }
+
+    /// The field's shape.
+    pub fn config(&self) -> &FieldConfig {
+        &self.cfg
+    }
+
+    /// Zeroed gradients, one per tensor in layout order.
+    pub fn zero_grads(&self) -> Vec<Vec<f32>> {
+        self.shapes.iter().map(|&n| vec![0.0; n]).collect()
+    }
+
+    fn round(&self, v: &mut [f32]) {
+        if self.precision == Precision::Bf16 {
+            round_bf16(v);
+        }
+    }
+
+    /// Forward pass on `ws.n` samples of `rays` rays (`per_ray` each): positions `pts`
+    /// (n x 3) and each ray's unit view direction `view` (rays x 3). Leaves every activation
+    /// the backward pass needs in `ws`, and density and colour in `ws.sigma`, `ws.rgb`.
+    pub fn forward(&self, ws: &mut Workspace, pts: &[f32], view: &[f32], per_ray: usize, clock: &mut Clock) {
+        let k = self.kernel;
+        let (w, dx, dd) = (self.cfg.width, encoded_dim(self.cfg.pos_freqs), encoded_dim(self.cfg.dir_freqs));
+        let w2 = w / 2;
+        let rays = view.len() / 3;
+        let n = rays * per_ray;
+        assert_eq!(pts.len(), 3 * n, "forward: one position per sample");
+        assert!(n <= ws.cap && rays <= ws.ray_cap, "forward: block larger than its workspace");
+        ws.n = n;
+        ws.rays = rays;
+        ws.per_ray = per_ray;
+        let x = &mut ws.x[..n * dx];
+        encode_into(pts, self.cfg.pos_freqs, x);
+        let denc = &mut ws.denc[..rays * dd];
+        encode_into(view, self.cfg.dir_freqs, denc);
+        self.round(x);
+        self.round(denc);
+        clock.lap(Stage::Encoding);
+        for (i, &(wm, wx, b)) in self.slots.trunk.iter().enumerate() {
+            let relu = Epilogue {
+                accumulate: false,
+                bias: Some(&self.w[b]),
+                relu: true,
+            };
+            let (before, rest) = ws.h.split_at_mut(i);
+            let out = &mut rest[0][..n * w];
+            if i == 0 {
+                k.gemm_nn(n, w, dx, &ws.x, dx, &self.wt[wm], w, out, w, relu);
+            } else {
+                let input = &before[i - 1][..n * w];
+                if let Some(wx) = wx {
+                    let first = Epilogue {
+                        relu: false,
+                        ..relu
+                    };
+                    k.gemm_nn(n, w, dx, &ws.x, dx, &self.wt[wx], w, out, w, first);
+                    let then = Epilogue {
+                        accumulate: true,
+                        bias: None,
+                        relu: true,
+                    };
+                    k.gemm_nn(n, w, w, input, w, &self.wt[wm], w, out, w, then);
+                } else {
+                    k.gemm_nn(n, w, w, input, w, &self.wt[wm], w, out, w, relu);
+                }
+            }
+            clock.lap(Stage::Products);
+            self.round(out);
+            clock.lap(Stage::Elementwise);
+        }
+        let last = &ws.h[self.cfg.depth - 1][..n * w];
+        let (sw, sb) = self.slots.sigma;
+        let sig = Epilogue {
+            accumulate: false,
+            bias: Some(&self.w[sb]),
+            relu: true,
+        };
+        k.gemm_nn(n, 1, w, last, w, &self.wt[sw], 1, &mut ws.sigma[..n], 1, sig);
+        let (fw, fb) = self.slots.feature;
+        let feat = Epilogue {
+            accumulate: false,
+            bias: Some(&self.w[fb]),
+            relu: false,
+        };
+        k.gemm_nn(n, w, w, last, w, &self.wt[fw], w, &mut ws.feat[..n * w], w, feat);
+        // The view layer's term on gamma(d), once per ray, carries its bias.
+        let dterm = &mut ws.dterm[..rays * w2];
+        let per_ray_bias = Epilogue {
+            accumulate: false,
+            bias: Some(&self.w[self.slots.view_b]),
+            relu: false,
+        };
+        k.gemm_nn(rays, w2, dd, &ws.denc, dd, &self.wt[self.slots.view_d], w2, dterm, w2, per_ray_bias);
+        clock.lap(Stage::Products);
+        self.round(&mut ws.feat[..n * w]);
+        clock.lap(Stage::Elementwise);
+        for r in 0..rays {
+            let rows = r * per_ray..(r + 1) * per_ray;
+            let epi = Epilogue {
+                accumulate: false,
+                bias: Some(&ws.dterm[r * w2..(r + 1) * w2]),
+                relu: true,
+            };
+            let out = &mut ws.v[rows.start * w2..rows.end * w2];
+            k.gemm_nn(per_ray, w2, w, &ws.feat[rows.start * w..rows.end * w], w, &self.wt[self.slots.view_h], w2, out, w2, epi);
+        }
+        let (rw, rb) = self.slots.rgb;
+        let rgb = Epilogue {
+            accumulate: false,
+            bias: Some(&self.w[rb]),
+            relu: false,
+        };
+        self.round(&mut ws.v[..n * w2]);
+        k.gemm_nn(n, 3, w2, &ws.v, w2, &self.wt[rw], 3, &mut ws.rgb[..3 * n], 3, rgb);
+        clock.lap(Stage::Products);
+        for c in &mut ws.rgb[..3 * n] {
+            *c = 1.0 / (1.0 + (-*c).exp());
+        }
+        clock.lap(Stage::Elementwise);
+    }
+
+    /// Backward pass of the block [`Packed::forward`] left in `ws`: from dL/dsigma `gs` (n)
+    /// and dL/drgb `gr` (n x 3), adds every tensor's gradient into `grads` (layout order).
+    pub fn backward(&self, ws: &mut Workspace, gs: &[f32], gr: &[f32], grads: &mut [Vec<f32>], clock: &mut Clock) {
+        let k = self.kernel;
+        let (w, dx, dd) = (self.cfg.width, encoded_dim(self.cfg.pos_freqs), encoded_dim(self.cfg.dir_freqs));
+        let w2 = w / 2;
+        let (n, rays, per_ray) = (ws.n, ws.rays, ws.per_ray);
+        assert!(gs.len() == n && gr.len() == 3 * n, "backward: one gradient per sample");
+        // rgb head: sigmoid' = rgb (1 - rgb).
+        let g3 = &mut ws.g3[..3 * n];
+        for ((g, &d), &c) in g3.iter_mut().zip(gr).zip(&ws.rgb[..3 * n]) {
+            *g = d * c * (1.0 - c);
+        }
+        let (rw, rb) = self.slots.rgb;
+        col_sums(g3, 3, &mut grads[rb]);
+        self.round(g3);
+        clock.lap(Stage::Elementwise);
+        k.gemm_tn(3, w2, n, g3, 3, &ws.v, w2, &mut grads[rw], w2);
+        let gv = &mut ws.gv[..n * w2];
+        k.gemm_nn(n, w2, 3, g3, 3, &self.w[rw], w2, gv, w2, Epilogue::STORE);
+        clock.lap(Stage::Products);
+        // View layer (ReLU); its gamma(d) term's gradient is per ray.
+        relu_mask(gv, &ws.v[..n * w2]);
+        let gsum = &mut ws.gsum[..rays * w2];
+        gsum.fill(0.0);
+        for (r, s) in gsum.chunks_exact_mut(w2).enumerate() {
+            col_sums(&gv[r * per_ray * w2..(r + 1) * per_ray * w2], w2, s);
+        }
+        col_sums(gsum, w2, &mut grads[self.slots.view_b]);
+        self.round(gv);
+        self.round(gsum);
+        clock.lap(Stage::Elementwise);
+        k.gemm_tn(w2, dd, rays, gsum, w2, &ws.denc, dd, &mut grads[self.slots.view_d], dd);
+        k.gemm_tn(w2, w, n, gv, w2, &ws.feat, w, &mut grads[self.slots.view_h], w);
+        let gf = &mut ws.ga[..n * w];
+        k.gemm_nn(n, w, w2, gv, w2, &self.w[self.slots.view_h], w, gf, w, Epilogue::STORE);
+        clock.lap(Stage::Products);
+        // Feature layer (identity) and density head (ReLU), both on the last trunk layer.
+        let (fw, fb) = self.slots.feature;
+        col_sums(gf, w, &mut grads[fb]);
+        self.round(gf);
+        let gsig = &mut ws.gsig[..n];
+        for ((g, &d), &s) in gsig.iter_mut().zip(gs).zip(&ws.sigma[..n]) {
+            *g = if s > 0.0 { d } else { 0.0 };
+        }
+        let (sw, sb) = self.slots.sigma;
+        grads[sb][0] += gsig.iter().sum::<f32>();
+        self.round(gsig);
+        clock.lap(Stage::Elementwise);
+        let last = &ws.h[self.cfg.depth - 1][..n * w];
+        k.gemm_tn(w, w, n, gf, w, last, w, &mut grads[fw], w);
+        k.gemm_tn(1, w, n, gsig, 1, last, w, &mut grads[sw], w);
+        let mut dh = std::mem::take(&mut ws.gb);
+        k.gemm_nn(n, w, w, gf, w, &self.w[fw], w, &mut dh[..n * w], w, Epilogue::STORE);
+        k.gemm_nn(n, w, 1, gsig, 1, &self.w[sw], w, &mut dh[..n * w], w, Epilogue::ACCUMULATE);
+        clock.lap(Stage::Products);
+        // The trunk, last layer first; `dh` holds dL/dh_i, `spare` receives dL/dh_(i-1).
+        let mut spare = std::mem::take(&mut ws.ga);
+        for (i, &(wm, wx, b)) in self.slots.trunk.iter().enumerate().rev() {
+            let g = &mut dh[..n * w];
+            relu_mask(g, &ws.h[i][..n * w]);
+            col_sums(g, w, &mut grads[b]);
+            self.round(g);
+            clock.lap(Stage::Elementwise);
+            if i == 0 {
+                k.gemm_tn(w, dx, n, g, w, &ws.x, dx, &mut grads[wm], dx);
+            } else {
+                k.gemm_tn(w, w, n, g, w, &ws.h[i - 1], w, &mut grads[wm], w);
+                if let Some(wx) = wx {
+                    k.gemm_tn(w, dx, n, g, w, &ws.x, dx, &mut grads[wx], dx);
+                }
+                k.gemm_nn(n, w, w, g, w, &self.w[wm], w, &mut spare[..n * w], w, Epilogue::STORE);
+                std::mem::swap(&mut dh, &mut spare);
+            }
+            clock.lap(Stage::Products);
+        }
+        ws.ga = spare;
+        ws.gb = dh;
+    }
+}
+
+/// g = 0 where the layer's output `y` (after ReLU) is 0.
+fn relu_mask(g: &mut [f32], y: &[f32]) {
+    // A select, not a branch: the signs are random, and a branch mispredicts on half of them.
+    for (g, &y) in g.iter_mut().zip(y) {
+        *g = if y > 0.0 { *g } else { 0.0 };
+    }
+}
+
+/// out[j] += sum over rows of m (rows x cols, row-major), rows in order.
+fn col_sums(m: &[f32], cols: usize, out: &mut [f32]) {
+    for row in m.chunks_exact(cols) {
+        out.iter_mut().zip(row).for_each(|(o, v)| *o += v);
+    }
+}
+
+/// One worker's buffers for a block of at most `cap` samples on at most `ray_cap` rays:
+/// the activations of the forward pass and the gradients of the backward pass.
+pub struct Workspace {
+    cap: usize,
+    ray_cap: usize,
+    n: usize,
+    rays: usize,
+    per_ray: usize,
+    x: Vec<f32>,
+    denc: Vec<f32>,
+    h: Vec<Vec<f32>>,
+    feat: Vec<f32>,
+    dterm: Vec<f32>,
+    v: Vec<f32>,
+    /// Density (n) and colour (n x 3) of the last forward pass.
+    pub sigma: Vec<f32>,
+    pub rgb: Vec<f32>,
+    g3: Vec<f32>,
+    gv: Vec<f32>,
+    gsum: Vec<f32>,
+    gsig: Vec<f32>,
+    ga: Vec<f32>,
+    gb: Vec<f32>,
+}
+
+impl Workspace {
+    /// Buffers for `cfg` and blocks of up to `cap` samples on up to `ray_cap` rays.
+    pub fn new(cfg: &FieldConfig, cap: usize, ray_cap: usize) -> Self {
+        let (w, dx, dd) = (cfg.width, encoded_dim(cfg.pos_freqs), encoded_dim(cfg.dir_freqs));
+        let w2 = w / 2;
+        Self {
+            cap,
+            ray_cap,
+            n: 0,
+            rays: 0,
+            per_ray: 0,
+            x: vec![0.0; cap * dx],
+            denc: vec![0.0; ray_cap * dd],
+            h: (0..cfg.depth).map(|_| vec![0.0; cap * w]).collect(),
+            feat: vec![0.0; cap * w],
+            dterm: vec![0.0; ray_cap * w2],
+            v: vec![0.0; cap * w2],
+            sigma: vec![0.0; cap],
+            rgb: vec![0.0; cap * 3],
+            g3: vec![0.0; cap * 3],
+            gv: vec![0.0; cap * w2],
+            gsum: vec![0.0; ray_cap * w2],
+            gsig: vec![0.0; cap],
+            ga: vec![0.0; cap * w],
+            gb: vec![0.0; cap * w],
+        }
+    }
+}

@@ -1,0 +1,107 @@
+//! The products on AVX2 + FMA: tiles of 6 rows x 16 columns of C in 12 ymm registers, B's
+//! rows read in place (two 8-lane loads per term), A's elements broadcast. Columns past C's
+//! edge are masked off in every load and store.
+
+use super::Args;
+use std::arch::x86_64::*;
+
+/// Rows of C per tile.
+const MR: usize = 6;
+/// Columns of C per tile.
+const NR: usize = 16;
+
+/// Runs `args`' product.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA, and `args` must have been checked by an entry point of
+/// [`super::Kernel`] (every element it addresses lies in its slice).
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn gemm(args: &Args) {
+    for j0 in (0..args.n).step_by(NR) {
+        let cols = (args.n - j0).min(NR);
+        let m0 = mask(cols);
+        let m1 = mask(cols.saturating_sub(8));
+        let mut i0 = 0;
+        while i0 < args.m {
+            let rows = (args.m - i0).min(MR);
+            // SAFETY: rows x cols of C from (i0, j0) lie inside C's m x n (the caller's
+            // contract), so every unmasked access of the tile is in bounds.
+            unsafe {
+                match rows {
+                    6 => tile::<6>(args, i0, j0, m0, m1),
+                    5 => tile::<5>(args, i0, j0, m0, m1),
+                    4 => tile::<4>(args, i0, j0, m0, m1),
+                    3 => tile::<3>(args, i0, j0, m0, m1),
+                    2 => tile::<2>(args, i0, j0, m0, m1),
+                    _ => tile::<1>(args, i0, j0, m0, m1),
+                }
+            }
+            i0 += rows;
+        }
+    }
+}
+
+/// Lanes below `cols` (at most 8) set, as AVX2's masked loads and stores take them.
+#[target_feature(enable = "avx2,fma")]
+fn mask(cols: usize) -> __m256i {
+    let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    _mm256_cmpgt_epi32(_mm256_set1_epi32(cols.min(8) as i32), lanes)
+}
+
+/// C[i0..i0+R, j0..j0+16] over all of k, lanes outside (m0, m1) masked.
+///
+/// # Safety
+/// As [`gemm`]; rows i0..i0+R exist in C, and (m0, m1) cover only columns below n.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn tile<const R: usize>(args: &Args, i0: usize, j0: usize, m0: __m256i, m1: __m256i) {
+    let ldc = args.ldc;
+    // SAFETY (this block's pointer arithmetic and accesses): (i0, j0) is inside C, A's rows
+    // i0..i0+R and B's columns j0.. exist; the second half of a row (`+ 8`) is computed with
+    // wrapping_add because it may lie past the slice when its mask is empty, in which case the
+    // masked load or store touches no memory.
+    unsafe {
+        let c = args.c.add(i0 * ldc + j0);
+        let mut acc = [[_mm256_setzero_ps(); 2]; R];
+        if args.accumulate {
+            for (r, row) in acc.iter_mut().enumerate() {
+                let cp = c.add(r * ldc);
+                row[0] = _mm256_maskload_ps(cp, m0);
+                row[1] = _mm256_maskload_ps(cp.wrapping_add(8), m1);
+            }
+        }
+        let a = args.a.wrapping_add(i0 * args.a_rs);
+        let mut bp = args.b.wrapping_add(j0);
+        for p in 0..args.k {
+            let b0 = _mm256_maskload_ps(bp, m0);
+            let b1 = _mm256_maskload_ps(bp.wrapping_add(8), m1);
+            let ap = a.wrapping_add(p * args.a_cs);
+            for (r, row) in acc.iter_mut().enumerate() {
+                let av = _mm256_set1_ps(*ap.add(r * args.a_rs));
+                row[0] = _mm256_fmadd_ps(av, b0, row[0]);
+                row[1] = _mm256_fmadd_ps(av, b1, row[1]);
+            }
+            bp = bp.wrapping_add(args.ldb);
+        }
+        if !args.bias.is_null() {
+            let bias = args.bias.add(j0);
+            let (v0, v1) = (_mm256_maskload_ps(bias, m0), _mm256_maskload_ps(bias.wrapping_add(8), m1));
+            for row in acc.iter_mut() {
+                row[0] = _mm256_add_ps(row[0], v0);
+                row[1] = _mm256_add_ps(row[1], v1);
+            }
+        }
+        if args.relu {
+            let zero = _mm256_setzero_ps();
+            for row in acc.iter_mut() {
+                row[0] = _mm256_max_ps(row[0], zero);
+                row[1] = _mm256_max_ps(row[1], zero);
+            }
+        }
+        for (r, row) in acc.iter().enumerate() {
+            let cp = c.add(r * ldc);
+            _mm256_maskstore_ps(cp, m0, row[0]);
+            _mm256_maskstore_ps(cp.wrapping_add(8), m1, row[1]);
+        }
+    }
+}

@@ -1,0 +1,256 @@
+//! The single-threaded products of the fused training step ([`crate::fast`]), one
+//! implementation per instruction set, chosen at run time.
+//!
+//! Two shapes cover every product of a field's forward and backward pass on a block of
+//! samples held row-major (samples x features):
+//! - [`Kernel::gemm_nn`]: `C = [C +] A B [+ bias] [relu]`, A (m x k) and B (k x n) row-major:
+//!   a layer's forward pass (B = W^T) and its input gradient (B = W).
+//! - [`Kernel::gemm_tn`]: `C += A^T B`, A stored (k x m) and B (k x n) row-major: a weight
+//!   gradient `dW += dY^T X`, reduced over the block's samples.
+//!
+//! Each SIMD kernel keeps a tile of C in registers over the whole reduction and reads B's
+//! rows in place, so a block of a few hundred samples never leaves the cache. Every kernel
+//! sums along `k` in the same order; the SIMD ones fuse each multiply-add (one rounding) where
+//! the portable one rounds twice, so results agree to rounding, not bit for bit; `tests`
+//! checks each kernel this CPU has against [`Kernel::Portable`]. For one kernel, the result
+//! depends only on the operands: the products are deterministic.
+//!
+//! The safe entry points check every length before an `unsafe` kernel runs, and a kernel is
+//! only ever called where [`Kernel::supported`] holds for exactly the features it is compiled
+//! with, so no argument reaches undefined behaviour.
+
+mod portable;
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+
+use serde::{Deserialize, Serialize};
+
+/// An instruction set the products can run on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Kernel {
+    /// AVX-512F: 8 x 32 tiles of C in 16 zmm registers.
+    Avx512,
+    /// AVX2 + FMA: 6 x 16 tiles of C in 12 ymm registers.
+    Avx2,
+    /// Plain Rust, for any CPU.
+    Portable,
+}
+
+/// What a [`Kernel::gemm_nn`] does with C before and after the sums.
+#[derive(Clone, Copy, Debug)]
+pub struct Epilogue<'a> {
+    /// Add the sums to C's values instead of overwriting them.
+    pub accumulate: bool,
+    /// Added to every row of C (one value per column).
+    pub bias: Option<&'a [f32]>,
+    /// max(0, .) after the bias.
+    pub relu: bool,
+}
+
+impl Epilogue<'_> {
+    /// Overwrite C with the sums.
+    pub const STORE: Epilogue<'static> = Epilogue {
+        accumulate: false,
+        bias: None,
+        relu: false,
+    };
+    /// Add the sums to C.
+    pub const ACCUMULATE: Epilogue<'static> = Epilogue {
+        accumulate: true,
+        bias: None,
+        relu: false,
+    };
+}
+
+impl Kernel {
+    /// Every kernel, fastest first.
+    pub const ALL: [Kernel; 3] = [Kernel::Avx512, Kernel::Avx2, Kernel::Portable];
+
+    /// The name used on the command line and in result files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Avx512 => "avx512",
+            Self::Avx2 => "avx2",
+            Self::Portable => "portable",
+        }
+    }
+
+    /// Parses a name of [`Kernel::name`].
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == s)
+    }
+
+    /// Whether this CPU has every feature the kernel is compiled with.
+    pub fn supported(self) -> bool {
+        match self {
+            Self::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx2 => std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"),
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// The kernels this CPU can run, fastest first.
+    pub fn available() -> Vec<Kernel> {
+        Self::ALL.into_iter().filter(|k| k.supported()).collect()
+    }
+
+    /// The fastest kernel this CPU has, unless `CFP_KERNEL` names another one it has.
+    pub fn detect() -> Kernel {
+        static PICK: std::sync::OnceLock<Kernel> = std::sync::OnceLock::new();
+        *PICK.get_or_init(|| {
+            let asked = std::env::var("CFP_KERNEL").ok().and_then(|v| Kernel::parse(&v));
+            match asked {
+                Some(k) if k.supported() => k,
+                _ => Self::available()[0],
+            }
+        })
+    }
+
+    /// C (m x n, row stride `ldc`) = [C +] A (m x k, `lda`) B (k x n, `ldb`), then the
+    /// epilogue's bias and ReLU.
+    ///
+    /// # Panics
+    /// If a slice is too short for its shape and stride, a stride is below its row's length,
+    /// the bias does not have `n` values, or the kernel is not [`Kernel::supported`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn gemm_nn(
+        self,
+        m: usize,
+        n: usize,
+        k: usize,
+        a: &[f32],
+        lda: usize,
+        b: &[f32],
+        ldb: usize,
+        c: &mut [f32],
+        ldc: usize,
+        epi: Epilogue,
+    ) {
+        if m == 0 || n == 0 {
+            return;
+        }
+        check_matrix("C", c.len(), m, n, ldc);
+        check_matrix("A", a.len(), m, k, lda);
+        check_matrix("B", b.len(), k, n, ldb);
+        if let Some(bias) = epi.bias {
+            assert_eq!(bias.len(), n, "gemm_nn: one bias per column of C");
+        }
+        let args = Args {
+            m,
+            n,
+            k,
+            a: a.as_ptr(),
+            a_rs: lda,
+            a_cs: 1,
+            b: b.as_ptr(),
+            ldb,
+            c: c.as_mut_ptr(),
+            ldc,
+            accumulate: epi.accumulate,
+            bias: epi.bias.map_or(std::ptr::null(), |b| b.as_ptr()),
+            relu: epi.relu,
+        };
+        self.run(&args);
+    }
+
+    /// C (m x n, `ldc`) += A^T B, with A stored (k x m, row stride `lda`) and B (k x n, `ldb`).
+    ///
+    /// # Panics
+    /// As [`Kernel::gemm_nn`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn gemm_tn(
+        self,
+        m: usize,
+        n: usize,
+        k: usize,
+        a: &[f32],
+        lda: usize,
+        b: &[f32],
+        ldb: usize,
+        c: &mut [f32],
+        ldc: usize,
+    ) {
+        if m == 0 || n == 0 {
+            return;
+        }
+        check_matrix("C", c.len(), m, n, ldc);
+        check_matrix("A^T", a.len(), k, m, lda);
+        check_matrix("B", b.len(), k, n, ldb);
+        let args = Args {
+            m,
+            n,
+            k,
+            a: a.as_ptr(),
+            a_rs: 1,
+            a_cs: lda,
+            b: b.as_ptr(),
+            ldb,
+            c: c.as_mut_ptr(),
+            ldc,
+            accumulate: true,
+            bias: std::ptr::null(),
+            relu: false,
+        };
+        self.run(&args);
+    }
+
+    fn run(self, args: &Args) {
+        assert!(self.supported(), "kernel {} is not supported by this CPU", self.name());
+        match self {
+            Self::Portable => portable::gemm(args),
+            // SAFETY: `args` was checked by the calling entry point (every element it
+            // addresses lies in its slice), and the CPU has the kernel's features (asserted
+            // above, the same set its `target_feature` enables).
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx512 => unsafe { avx512::gemm(args) },
+            // SAFETY: as above.
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx2 => unsafe { avx2::gemm(args) },
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => unreachable!("checked by supported()"),
+        }
+    }
+}
+
+/// Panics unless a (rows x cols) matrix with row stride `ld` fits in `len` values.
+fn check_matrix(what: &str, len: usize, rows: usize, cols: usize, ld: usize) {
+    if rows == 0 || cols == 0 {
+        return;
+    }
+    assert!(ld >= cols, "kernel: {what}'s row stride {ld} is below its {cols} columns");
+    assert!(
+        (rows - 1).checked_mul(ld).and_then(|x| x.checked_add(cols)).is_some_and(|need| need <= len),
+        "kernel: {what} ({rows} x {cols}, stride {ld}) does not fit in {len} values"
+    );
+}
+
+/// A checked product `C (m x n) [+]= A (m x k) B (k x n)`: A's element (i, p) at
+/// `a[i * a_rs + p * a_cs]`, B's (p, j) at `b[p * ldb + j]`, C's (i, j) at `c[i * ldc + j]`.
+/// Built only by the entry points above, after their checks.
+#[derive(Clone, Copy)]
+struct Args {
+    m: usize,
+    n: usize,
+    k: usize,
+    a: *const f32,
+    a_rs: usize,
+    a_cs: usize,
+    b: *const f32,
+    ldb: usize,
+    c: *mut f32,
+    ldc: usize,
+    accumulate: bool,
+    /// n values, or null.
+    bias: *const f32,
+    relu: bool,
+}
+
+#[cfg(test)]
+mod tests;

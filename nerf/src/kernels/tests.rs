@@ -1,0 +1,146 @@
+use super::*;
+
+/// Values in [-1, 1] from a simple hash, so shapes of any size get varied operands.
+fn values(n: usize, seed: usize) -> Vec<f32> {
+    (0..n)
+        .map(|i| (((i + 1) * 2_654_435_761 + seed * 40_503) % 2001) as f32 / 1000.0 - 1.0)
+        .collect()
+}
+
+/// The product in f64, C (m x n) = A (m x k) B (k x n), A(i, p) = a[i * a_rs + p * a_cs].
+#[allow(clippy::too_many_arguments)]
+fn naive(m: usize, n: usize, k: usize, a: &[f32], a_rs: usize, a_cs: usize, b: &[f32], ldb: usize) -> Vec<f64> {
+    let mut c = vec![0.0; m * n];
+    for i in 0..m {
+        for j in 0..n {
+            c[i * n + j] = (0..k).map(|p| a[i * a_rs + p * a_cs] as f64 * b[p * ldb + j] as f64).sum();
+        }
+    }
+    c
+}
+
+fn close(got: f32, want: f64, k: usize) -> bool {
+    (got as f64 - want).abs() <= 1e-5 * (k as f64 + 1.0)
+}
+
+/// Shapes crossing every edge: partial row tiles (6 and 8 rows), partial column panels
+/// (16 and 32 columns), one column, an empty reduction, and the field's own shapes.
+const SHAPES: [(usize, usize, usize); 9] = [
+    (1, 1, 1),
+    (13, 40, 7),
+    (7, 33, 64),
+    (384, 64, 63),
+    (96, 3, 32),
+    (17, 1, 65),
+    (5, 17, 0),
+    (64, 128, 384),
+    (9, 256, 10),
+];
+
+#[test]
+fn every_kernel_matches_the_product_in_f64() {
+    for kernel in Kernel::available() {
+        for &(m, n, k) in &SHAPES {
+            // Strides above the row length: each operand is a window into a wider matrix.
+            let (lda, ldb, ldc) = (k + 3, n + 5, n + 2);
+            let a = values(m * lda + 1, 1);
+            let b = values(k.max(1) * ldb, 2);
+            let bias = values(n, 3);
+            let start = values(m * ldc, 4);
+            let want = naive(m, n, k, &a, lda, 1, &b, ldb);
+            for (accumulate, with_bias, relu) in [(false, false, false), (true, false, false), (false, true, true), (true, true, true)] {
+                let mut c = start.clone();
+                let epi = Epilogue {
+                    accumulate,
+                    bias: with_bias.then_some(&bias[..]),
+                    relu,
+                };
+                kernel.gemm_nn(m, n, k, &a, lda, &b, ldb, &mut c, ldc, epi);
+                for i in 0..m {
+                    for j in 0..n {
+                        let mut w = want[i * n + j] + if accumulate { start[i * ldc + j] as f64 } else { 0.0 };
+                        if with_bias {
+                            w += bias[j] as f64;
+                        }
+                        if relu {
+                            w = w.max(0.0);
+                        }
+                        let got = c[i * ldc + j];
+                        assert!(close(got, w, k), "{kernel:?} nn {m}x{n}x{k} ({i},{j}): {got} vs {w}");
+                    }
+                    // Padding between rows is never written.
+                    for j in n..ldc {
+                        assert_eq!(c[i * ldc + j], start[i * ldc + j], "{kernel:?} wrote padding");
+                    }
+                }
+            }
+            // A^T B with A stored (k x m): the same product through the other entry point.
+            let at_ld = m + 1;
+            let at = values(k.max(1) * at_ld, 5);
+            let want = naive(m, n, k, &at, 1, at_ld, &b, ldb);
+            let mut c = start.clone();
+            kernel.gemm_tn(m, n, k, &at, at_ld, &b, ldb, &mut c, ldc);
+            for i in 0..m {
+                for j in 0..n {
+                    let w = want[i * n + j] + start[i * ldc + j] as f64;
+                    let got = c[i * ldc + j];
+                    assert!(close(got, w, k), "{kernel:?} tn {m}x{n}x{k} ({i},{j}): {got} vs {w}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn every_kernel_agrees_with_the_portable_one_to_rounding() {
+    for kernel in Kernel::available() {
+        let (m, n, k) = (200, 72, 90);
+        let (a, b) = (values(m * k, 6), values(k * n, 7));
+        let (mut c, mut p) = (vec![0.0; m * n], vec![0.0; m * n]);
+        kernel.gemm_nn(m, n, k, &a, k, &b, n, &mut c, n, Epilogue::STORE);
+        Kernel::Portable.gemm_nn(m, n, k, &a, k, &b, n, &mut p, n, Epilogue::STORE);
+        let worst = c.iter().zip(&p).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(worst < 1e-4, "{kernel:?}: {worst}");
+    }
+}
+
+#[test]
+fn the_products_are_deterministic() {
+    for kernel in Kernel::available() {
+        let (a, b) = (values(300 * 64, 8), values(300 * 64, 9));
+        let run = || {
+            let mut c = vec![0.0; 64 * 64];
+            kernel.gemm_tn(64, 64, 300, &a, 64, &b, 64, &mut c, 64);
+            c
+        };
+        assert_eq!(run(), run(), "{kernel:?}");
+    }
+}
+
+#[test]
+#[should_panic(expected = "does not fit")]
+fn a_short_operand_is_refused_before_any_kernel_runs() {
+    let (a, b, mut c) = (vec![0.0; 10], vec![0.0; 16], vec![0.0; 16]);
+    // A should be 4 x 4 = 16 values.
+    Kernel::detect().gemm_nn(4, 4, 4, &a, 4, &b, 4, &mut c, 4, Epilogue::STORE);
+}
+
+#[test]
+#[should_panic(expected = "one bias per column")]
+fn a_bias_of_the_wrong_length_is_refused() {
+    let (a, b, mut c) = (vec![0.0; 16], vec![0.0; 16], vec![0.0; 16]);
+    let epi = Epilogue {
+        bias: Some(&[1.0; 3]),
+        ..Epilogue::STORE
+    };
+    Kernel::Portable.gemm_nn(4, 4, 4, &a, 4, &b, 4, &mut c, 4, epi);
+}
+
+#[test]
+fn names_round_trip() {
+    for k in Kernel::ALL {
+        assert_eq!(Kernel::parse(k.name()), Some(k));
+    }
+    assert!(Kernel::available().contains(&Kernel::Portable));
+    assert!(Kernel::detect().supported());
+}
