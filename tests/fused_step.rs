@@ -162,7 +162,7 @@ fn with_importance_sampling_the_coarse_gradients_and_the_loss_still_agree() {
     let scene = Scene::load(&lego(), "train", 1).unwrap();
     for (i, case) in cases().into_iter().enumerate() {
         let kernel = Kernel::detect();
-        let (got, want, m) = both(&scene, &case, i as u64, &small_blocks(kernel, Precision::Fp32));
+        let (got, want, _) = both(&scene, &case, i as u64, &small_blocks(kernel, Precision::Fp32));
         let what = case.field.describe();
         assert!(((got.loss - want.loss) / want.loss).abs() < 1e-5, "{what}: loss {} vs {}", got.loss, want.loss);
         let e = rel(&got.coarse.concat(), &want.coarse.concat());
@@ -194,7 +194,7 @@ fn bf16_gradients_stay_within_their_bound_of_fp32() {
         // of 5.5e-2 at depth 4 and 8.6e-2 at depth 8.)
         let u = 2f64.powi(-9);
         let bound = 2.0 * u * 2.0 * (case.field.depth + 3) as f64;
-        assert!(((b.loss - f.loss) / f.loss).abs() < 2.0 * u, "{}: loss {} vs {}", case.field.describe(), b.loss, f.loss);
+        assert!(((b.loss - f.loss) / f.loss).abs() < 2.0 * u as f32, "{}: loss {} vs {}", case.field.describe(), b.loss, f.loss);
         for (field, g, w) in [("coarse", &b.coarse, &f.coarse), ("fine", &b.fine, &f.fine)] {
             let e = rel(&g.concat(), &w.concat());
             assert!(e < bound, "{} {field}: bf16 off fp32 by {e:.2e}, bound {bound:.2e}", case.field.describe());

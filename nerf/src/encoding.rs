@@ -101,8 +101,8 @@ pub fn encode_columns(x: &[f32], n_freqs: usize, out: &mut [f32]) {
     assert_eq!(out.len(), m * d, "encode_columns: out must be ({d}, m)");
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has the feature the function is compiled for.
+        if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
+            // SAFETY: the CPU has both features the function is compiled for.
             return unsafe { columns_avx512(x, n_freqs, out) };
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
@@ -163,6 +163,26 @@ fn columns(x: &[f32], n_freqs: usize, out: &mut [f32]) {
                     (s[t], co[t]) = (2.0 * s[t] * co[t], (co[t] - s[t]) * (co[t] + s[t]));
                 }
             }
+        }
+    }
+}
+
+/// [`encode_into`]'s result (the same values), computed as [`encode_columns`] does, eight
+/// points at a time in vector registers, and transposed into rows; `scratch` holds the
+/// feature-major copy between calls.
+///
+/// # Panics
+/// As [`encode_into`].
+pub fn encode_rows(x: &[f32], n_freqs: usize, out: &mut [f32], scratch: &mut Vec<f32>) {
+    let d = encoded_dim(n_freqs);
+    assert_eq!(x.len() % 3, 0, "encode_rows: x must be (n, 3)");
+    let m = x.len() / 3;
+    assert_eq!(out.len(), m * d, "encode_rows: out must be (n, {d})");
+    scratch.resize(m * d, 0.0);
+    encode_columns(x, n_freqs, scratch);
+    for (f, col) in scratch.chunks_exact(m.max(1)).enumerate().take(d) {
+        for (j, &v) in col.iter().enumerate() {
+            out[j * d + f] = v;
         }
     }
 }
@@ -247,6 +267,9 @@ mod tests {
                 );
             }
         }
+        let mut via = vec![0.0; rows.len()];
+        encode_rows(&pts, 10, &mut via, &mut Vec::new());
+        assert!(via.iter().zip(&rows).all(|(a, b)| a.to_bits() == b.to_bits()), "encode_rows differs from encode");
     }
 
     #[test]

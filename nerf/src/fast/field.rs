@@ -10,7 +10,7 @@
 
 use super::step::{Clock, Stage};
 use super::Precision;
-use crate::encoding::{encode_into, encoded_dim};
+use crate::encoding::{encode_into, encode_rows, encoded_dim};
 use crate::field::{Field, FieldConfig};
 use crate::kernels::{Epilogue, Kernel};
 
@@ -159,7 +159,7 @@ impl Packed {
         ws.rays = rays;
         ws.per_ray = per_ray;
         let x = &mut ws.x[..n * dx];
-        encode_into(pts, self.cfg.pos_freqs, x);
+        encode_rows(pts, self.cfg.pos_freqs, x, &mut ws.scratch);
         let denc = &mut ws.denc[..rays * dd];
         encode_into(view, self.cfg.dir_freqs, denc);
         self.round(x);
@@ -353,6 +353,8 @@ pub struct Workspace {
     rays: usize,
     per_ray: usize,
     x: Vec<f32>,
+    /// The feature-major encoding, before it is transposed into `x`.
+    scratch: Vec<f32>,
     denc: Vec<f32>,
     h: Vec<Vec<f32>>,
     feat: Vec<f32>,
@@ -381,6 +383,7 @@ impl Workspace {
             rays: 0,
             per_ray: 0,
             x: vec![0.0; cap * dx],
+            scratch: Vec::with_capacity(cap * dx),
             denc: vec![0.0; ray_cap * dd],
             h: (0..cfg.depth).map(|_| vec![0.0; cap * w]).collect(),
             feat: vec![0.0; cap * w],
