@@ -37,7 +37,11 @@ fn rel(a: &[f32], b: &[f32]) -> f64 {
 fn worst(got: &StepGrads, want: &StepGrads, m: &Model) -> (f64, String) {
     let names = m.coarse.params.params.iter().map(|p| format!("coarse {}", p.name));
     let names = names.chain(m.fine.params.params.iter().map(|p| format!("fine {}", p.name)));
-    let pairs = got.coarse.iter().zip(&want.coarse).chain(got.fine.iter().zip(&want.fine));
+    let pairs = got
+        .coarse
+        .iter()
+        .zip(&want.coarse)
+        .chain(got.fine.iter().zip(&want.fine));
     pairs
         .zip(names)
         .map(|((g, w), n)| (rel(g, w), n))
@@ -108,7 +112,12 @@ fn batch(scene: &Scene, case: &Case, seed: u64) -> (nerf::Rays, Vec<f32>) {
 /// 48 rays): every coarse tensor and the fine heads within 1e-6, the fine trunk 1e-4 to
 /// 5e-4, the fine field as a whole 9.6e-6; dfdx on one thread against dfdx on two: 0.
 fn assert_agree(got: &StepGrads, want: &StepGrads, m: &Model, what: &str) {
-    assert!(((got.loss - want.loss) / want.loss).abs() < 1e-5, "{what}: loss {} vs {}", got.loss, want.loss);
+    assert!(
+        ((got.loss - want.loss) / want.loss).abs() < 1e-5,
+        "{what}: loss {} vs {}",
+        got.loss,
+        want.loss
+    );
     for (field, g, w) in [("coarse", &got.coarse, &want.coarse), ("fine", &got.fine, &want.fine)] {
         let e = rel(&g.concat(), &w.concat());
         assert!(e < 3e-5, "{what}: {field} gradient off by {e:.2e} (relative)");
@@ -122,8 +131,26 @@ fn both(scene: &Scene, case: &Case, seed: u64, opts: &FusedOptions) -> (StepGrad
     let m = model(case.field, seed);
     let (rays, target) = batch(scene, case, seed);
     let (near, far) = (scene.near, scene.far);
-    let want = train_grads(&device(), &m, &case.render, &rays, &target, near, far, &mut ChaCha8Rng::seed_from_u64(7));
-    let (got, _) = train_grads_fused(&m, &case.render, &rays, &target, near, far, &mut ChaCha8Rng::seed_from_u64(7), opts);
+    let want = train_grads(
+        &device(),
+        &m,
+        &case.render,
+        &rays,
+        &target,
+        near,
+        far,
+        &mut ChaCha8Rng::seed_from_u64(7),
+    );
+    let (got, _) = train_grads_fused(
+        &m,
+        &case.render,
+        &rays,
+        &target,
+        near,
+        far,
+        &mut ChaCha8Rng::seed_from_u64(7),
+        opts,
+    );
     (got, want, m)
 }
 
@@ -164,7 +191,12 @@ fn with_importance_sampling_the_coarse_gradients_and_the_loss_still_agree() {
         let kernel = Kernel::detect();
         let (got, want, _) = both(&scene, &case, i as u64, &small_blocks(kernel, Precision::Fp32));
         let what = case.field.describe();
-        assert!(((got.loss - want.loss) / want.loss).abs() < 1e-5, "{what}: loss {} vs {}", got.loss, want.loss);
+        assert!(
+            ((got.loss - want.loss) / want.loss).abs() < 1e-5,
+            "{what}: loss {} vs {}",
+            got.loss,
+            want.loss
+        );
         let e = rel(&got.coarse.concat(), &want.coarse.concat());
         assert!(e < 3e-5, "{what}: coarse gradient off by {e:.2e}");
         let e = rel(&got.fine.concat(), &want.fine.concat());
@@ -172,7 +204,6 @@ fn with_importance_sampling_the_coarse_gradients_and_the_loss_still_agree() {
         assert!(e < 1e-3, "{what}: fine gradient off by {e:.2e}");
     }
 }
-
 
 #[test]
 fn bf16_gradients_stay_within_their_bound_of_fp32() {
@@ -183,7 +214,17 @@ fn bf16_gradients_stay_within_their_bound_of_fp32() {
         let (rays, target) = batch(&scene, &case, i as u64);
         let run = |p| {
             let o = small_blocks(Kernel::detect(), p);
-            train_grads_fused(&m, &case.render, &rays, &target, scene.near, scene.far, &mut ChaCha8Rng::seed_from_u64(7), &o).0
+            train_grads_fused(
+                &m,
+                &case.render,
+                &rays,
+                &target,
+                scene.near,
+                scene.far,
+                &mut ChaCha8Rng::seed_from_u64(7),
+                &o,
+            )
+            .0
         };
         let (f, b) = (run(Precision::Fp32), run(Precision::Bf16));
         // bf16 keeps 8 significant bits: rounding an operand moves it by at most u = 2^-9
@@ -194,12 +235,26 @@ fn bf16_gradients_stay_within_their_bound_of_fp32() {
         // of 5.5e-2 at depth 4 and 8.6e-2 at depth 8.)
         let u = 2f64.powi(-9);
         let bound = 2.0 * u * 2.0 * (case.field.depth + 3) as f64;
-        assert!(((b.loss - f.loss) / f.loss).abs() < 2.0 * u as f32, "{}: loss {} vs {}", case.field.describe(), b.loss, f.loss);
+        assert!(
+            ((b.loss - f.loss) / f.loss).abs() < 2.0 * u as f32,
+            "{}: loss {} vs {}",
+            case.field.describe(),
+            b.loss,
+            f.loss
+        );
         for (field, g, w) in [("coarse", &b.coarse, &f.coarse), ("fine", &b.fine, &f.fine)] {
             let e = rel(&g.concat(), &w.concat());
-            assert!(e < bound, "{} {field}: bf16 off fp32 by {e:.2e}, bound {bound:.2e}", case.field.describe());
+            assert!(
+                e < bound,
+                "{} {field}: bf16 off fp32 by {e:.2e}, bound {bound:.2e}",
+                case.field.describe()
+            );
             // And bf16 does round: it is not fp32 under another name.
-            assert!(e > 1e-4, "{} {field}: bf16 equals fp32 ({e:.2e})", case.field.describe());
+            assert!(
+                e > 1e-4,
+                "{} {field}: bf16 equals fp32 ({e:.2e})",
+                case.field.describe()
+            );
         }
     }
 }

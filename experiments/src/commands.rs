@@ -167,6 +167,11 @@ pub fn bench_train(data: &Path, cfg: NerfConfig, steps: usize) -> Result<()> {
         nerf::fast::Engine::Fused => nerf::kernels::Kernel::detect().name(),
         nerf::fast::Engine::Dfdx => "dfdx-matmul",
     };
+    // The machine's product rate at this width, measured after the timed steps (fp32: bf16
+    // here only rounds operands, it runs the same fp32 kernel).
+    let rate = crate::train_bench::product_rate(nerf::kernels::Kernel::detect(), cfg.field.width, 1.0);
+    let products_share = split.share_of_products();
+    let products_gflops = products_share.map(|s| flop / (s * med) / 1e9);
     println!(
         "{}",
         serde_json::json!({
@@ -177,6 +182,8 @@ pub fn bench_train(data: &Path, cfg: NerfConfig, steps: usize) -> Result<()> {
             "engine": cfg.train.engine.name(), "precision": cfg.train.precision.name(), "kernel": kernel,
             "gflop_per_step": flop / 1e9, "gflops": flop / med / 1e9,
             "split": split.shares(),
+            "product_rate_gflops": rate, "products_gflops": products_gflops,
+            "share_of_product_rate": products_gflops.map(|g| g / rate),
         })
     );
     Ok(())

@@ -49,6 +49,11 @@ impl TrainSplit {
         }
     }
 
+    /// The products' share of the wall time (`None` when the engine gives no split).
+    pub fn share_of_products(&self) -> Option<f64> {
+        (self.products > 0.0).then(|| self.products / self.wall.max(1e-12))
+    }
+
     /// Each stage's share of the wall time, and the rest as "other" (batch drawing, weight
     /// packing, gradient sums, waiting between threads).
     pub fn shares(&self) -> Value {
@@ -72,4 +77,45 @@ impl TrainSplit {
         }
         out
     }
+}
+
+/// The products' best rate on this machine, in GFLOP/s over all threads: every thread
+/// multiplies an in-cache block of 512 samples by a `width` x `width` weight
+/// ([`nerf::kernels::Kernel::gemm_nn`], the forward shape of a hidden layer) for about
+/// `seconds`. The denominator of a step's "share of the product rate".
+pub fn product_rate(kernel: nerf::kernels::Kernel, width: usize, seconds: f64) -> f64 {
+    use rayon::prelude::*;
+    let rows = 512;
+    let threads = rayon::current_num_threads().max(1);
+    let per_thread: Vec<(u64, f64)> = (0..threads)
+        .into_par_iter()
+        .map(|t| {
+            let a: Vec<f32> = (0..rows * width).map(|i| ((i + t) % 17) as f32 * 0.01).collect();
+            let b: Vec<f32> = (0..width * width).map(|i| (i % 13) as f32 * 0.01).collect();
+            let mut c = vec![0.0f32; rows * width];
+            let start = std::time::Instant::now();
+            let mut reps = 0u64;
+            while start.elapsed().as_secs_f64() < seconds {
+                for _ in 0..8 {
+                    kernel.gemm_nn(
+                        rows,
+                        width,
+                        width,
+                        &a,
+                        width,
+                        &b,
+                        width,
+                        &mut c,
+                        width,
+                        nerf::kernels::Epilogue::STORE,
+                    );
+                }
+                reps += 8;
+            }
+            std::hint::black_box(&c);
+            (reps, start.elapsed().as_secs_f64())
+        })
+        .collect();
+    let flop = 2.0 * (rows * width * width) as f64;
+    per_thread.iter().map(|(r, s)| *r as f64 * flop / s / 1e9).sum()
 }

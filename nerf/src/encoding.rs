@@ -269,7 +269,10 @@ mod tests {
         }
         let mut via = vec![0.0; rows.len()];
         encode_rows(&pts, 10, &mut via, &mut Vec::new());
-        assert!(via.iter().zip(&rows).all(|(a, b)| a.to_bits() == b.to_bits()), "encode_rows differs from encode");
+        assert!(
+            via.iter().zip(&rows).all(|(a, b)| a.to_bits() == b.to_bits()),
+            "encode_rows differs from encode"
+        );
     }
 
     #[test]

@@ -13,8 +13,8 @@ use crate::checkpoint::Checkpoint;
 use crate::config::NerfConfig;
 use crate::dataset::Scene;
 use crate::error::{NerfError, Result};
-use crate::model::Model;
 use crate::fast::{train_grads_fused, Engine, FusedOptions, Precision, StepSplit};
+use crate::model::Model;
 use crate::renderer::{train_grads, Rays};
 use std::time::Instant;
 

@@ -10,7 +10,7 @@
 
 use super::step::{Clock, Stage};
 use super::Precision;
-use crate::encoding::{encode_into, encode_rows, encoded_dim};
+use crate::encoding::{encode_columns, encode_into, encoded_dim};
 use crate::field::{Field, FieldConfig};
 use crate::kernels::{Epilogue, Kernel};
 
@@ -134,8 +134,18 @@ impl Packed {
     }
 
     /// Zeroed gradients, one per tensor in layout order.
-    pub fn zero_grads(&self) -> Vec<Vec<f32>> {
-        self.shapes.iter().map(|&n| vec![0.0; n]).collect()
+    pub fn zero_grads(&self) -> FieldGrads {
+        let w = self.cfg.width;
+        let dx = encoded_dim(self.cfg.pos_freqs);
+        let on_x = self.slots.trunk.iter().enumerate().flat_map(|(i, &(wm, wx, _))| {
+            let main = (i == 0).then_some(wm);
+            main.into_iter().chain(wx)
+        });
+        FieldGrads {
+            tensors: self.shapes.iter().map(|&n| vec![0.0; n]).collect(),
+            on_x: on_x.map(|t| (t, vec![0.0; dx * w])).collect(),
+            width: w,
+        }
     }
 
     fn round(&self, v: &mut [f32]) {
@@ -149,17 +159,24 @@ impl Packed {
     /// the backward pass needs in `ws`, and density and colour in `ws.sigma`, `ws.rgb`.
     pub fn forward(&self, ws: &mut Workspace, pts: &[f32], view: &[f32], per_ray: usize, clock: &mut Clock) {
         let k = self.kernel;
-        let (w, dx, dd) = (self.cfg.width, encoded_dim(self.cfg.pos_freqs), encoded_dim(self.cfg.dir_freqs));
+        let (w, dx, dd) = (
+            self.cfg.width,
+            encoded_dim(self.cfg.pos_freqs),
+            encoded_dim(self.cfg.dir_freqs),
+        );
         let w2 = w / 2;
         let rays = view.len() / 3;
         let n = rays * per_ray;
         assert_eq!(pts.len(), 3 * n, "forward: one position per sample");
-        assert!(n <= ws.cap && rays <= ws.ray_cap, "forward: block larger than its workspace");
+        assert!(
+            n <= ws.cap && rays <= ws.ray_cap,
+            "forward: block larger than its workspace"
+        );
         ws.n = n;
         ws.rays = rays;
         ws.per_ray = per_ray;
-        let x = &mut ws.x[..n * dx];
-        encode_rows(pts, self.cfg.pos_freqs, x, &mut ws.scratch);
+        let x = &mut ws.xt[..dx * n];
+        encode_columns(pts, self.cfg.pos_freqs, x);
         let denc = &mut ws.denc[..rays * dd];
         encode_into(view, self.cfg.dir_freqs, denc);
         self.round(x);
@@ -173,16 +190,14 @@ impl Packed {
             };
             let (before, rest) = ws.h.split_at_mut(i);
             let out = &mut rest[0][..n * w];
+            let xt = &ws.xt[..dx * n];
             if i == 0 {
-                k.gemm_nn(n, w, dx, &ws.x, dx, &self.wt[wm], w, out, w, relu);
+                k.gemm_tn(n, w, dx, xt, n, &self.wt[wm], w, out, w, relu);
             } else {
                 let input = &before[i - 1][..n * w];
                 if let Some(wx) = wx {
-                    let first = Epilogue {
-                        relu: false,
-                        ..relu
-                    };
-                    k.gemm_nn(n, w, dx, &ws.x, dx, &self.wt[wx], w, out, w, first);
+                    let first = Epilogue { relu: false, ..relu };
+                    k.gemm_tn(n, w, dx, xt, n, &self.wt[wx], w, out, w, first);
                     let then = Epilogue {
                         accumulate: true,
                         bias: None,
@@ -219,7 +234,18 @@ impl Packed {
             bias: Some(&self.w[self.slots.view_b]),
             relu: false,
         };
-        k.gemm_nn(rays, w2, dd, &ws.denc, dd, &self.wt[self.slots.view_d], w2, dterm, w2, per_ray_bias);
+        k.gemm_nn(
+            rays,
+            w2,
+            dd,
+            &ws.denc,
+            dd,
+            &self.wt[self.slots.view_d],
+            w2,
+            dterm,
+            w2,
+            per_ray_bias,
+        );
         clock.lap(Stage::Products);
         self.round(&mut ws.feat[..n * w]);
         clock.lap(Stage::Elementwise);
@@ -231,7 +257,18 @@ impl Packed {
                 relu: true,
             };
             let out = &mut ws.v[rows.start * w2..rows.end * w2];
-            k.gemm_nn(per_ray, w2, w, &ws.feat[rows.start * w..rows.end * w], w, &self.wt[self.slots.view_h], w2, out, w2, epi);
+            k.gemm_nn(
+                per_ray,
+                w2,
+                w,
+                &ws.feat[rows.start * w..rows.end * w],
+                w,
+                &self.wt[self.slots.view_h],
+                w2,
+                out,
+                w2,
+                epi,
+            );
         }
         let (rw, rb) = self.slots.rgb;
         let rgb = Epilogue {
@@ -250,9 +287,14 @@ impl Packed {
 
     /// Backward pass of the block [`Packed::forward`] left in `ws`: from dL/dsigma `gs` (n)
     /// and dL/drgb `gr` (n x 3), adds every tensor's gradient into `grads` (layout order).
-    pub fn backward(&self, ws: &mut Workspace, gs: &[f32], gr: &[f32], grads: &mut [Vec<f32>], clock: &mut Clock) {
+    pub fn backward(&self, ws: &mut Workspace, gs: &[f32], gr: &[f32], acc: &mut FieldGrads, clock: &mut Clock) {
+        let grads = &mut acc.tensors;
         let k = self.kernel;
-        let (w, dx, dd) = (self.cfg.width, encoded_dim(self.cfg.pos_freqs), encoded_dim(self.cfg.dir_freqs));
+        let (w, dx, dd) = (
+            self.cfg.width,
+            encoded_dim(self.cfg.pos_freqs),
+            encoded_dim(self.cfg.dir_freqs),
+        );
         let w2 = w / 2;
         let (n, rays, per_ray) = (ws.n, ws.rays, ws.per_ray);
         assert!(gs.len() == n && gr.len() == 3 * n, "backward: one gradient per sample");
@@ -265,23 +307,35 @@ impl Packed {
         col_sums(g3, 3, &mut grads[rb]);
         self.round(g3);
         clock.lap(Stage::Elementwise);
-        k.gemm_tn(3, w2, n, g3, 3, &ws.v, w2, &mut grads[rw], w2);
+        let add = Epilogue::ACCUMULATE;
+        k.gemm_tn(3, w2, n, g3, 3, &ws.v, w2, &mut grads[rw], w2, add);
         let gv = &mut ws.gv[..n * w2];
         k.gemm_nn(n, w2, 3, g3, 3, &self.w[rw], w2, gv, w2, Epilogue::STORE);
         clock.lap(Stage::Products);
         // View layer (ReLU); its gamma(d) term's gradient is per ray.
-        relu_mask(gv, &ws.v[..n * w2]);
         let gsum = &mut ws.gsum[..rays * w2];
         gsum.fill(0.0);
         for (r, s) in gsum.chunks_exact_mut(w2).enumerate() {
-            col_sums(&gv[r * per_ray * w2..(r + 1) * per_ray * w2], w2, s);
+            let rows = r * per_ray * w2..(r + 1) * per_ray * w2;
+            relu_mask_sum(&mut gv[rows.clone()], &ws.v[rows], s);
         }
         col_sums(gsum, w2, &mut grads[self.slots.view_b]);
         self.round(gv);
         self.round(gsum);
         clock.lap(Stage::Elementwise);
-        k.gemm_tn(w2, dd, rays, gsum, w2, &ws.denc, dd, &mut grads[self.slots.view_d], dd);
-        k.gemm_tn(w2, w, n, gv, w2, &ws.feat, w, &mut grads[self.slots.view_h], w);
+        k.gemm_tn(
+            w2,
+            dd,
+            rays,
+            gsum,
+            w2,
+            &ws.denc,
+            dd,
+            &mut grads[self.slots.view_d],
+            dd,
+            add,
+        );
+        k.gemm_tn(w2, w, n, gv, w2, &ws.feat, w, &mut grads[self.slots.view_h], w, add);
         let gf = &mut ws.ga[..n * w];
         k.gemm_nn(n, w, w2, gv, w2, &self.w[self.slots.view_h], w, gf, w, Epilogue::STORE);
         clock.lap(Stage::Products);
@@ -298,26 +352,39 @@ impl Packed {
         self.round(gsig);
         clock.lap(Stage::Elementwise);
         let last = &ws.h[self.cfg.depth - 1][..n * w];
-        k.gemm_tn(w, w, n, gf, w, last, w, &mut grads[fw], w);
-        k.gemm_tn(1, w, n, gsig, 1, last, w, &mut grads[sw], w);
+        k.gemm_tn(w, w, n, gf, w, last, w, &mut grads[fw], w, add);
+        k.gemm_tn(1, w, n, gsig, 1, last, w, &mut grads[sw], w, add);
         let mut dh = std::mem::take(&mut ws.gb);
         k.gemm_nn(n, w, w, gf, w, &self.w[fw], w, &mut dh[..n * w], w, Epilogue::STORE);
-        k.gemm_nn(n, w, 1, gsig, 1, &self.w[sw], w, &mut dh[..n * w], w, Epilogue::ACCUMULATE);
+        k.gemm_nn(
+            n,
+            w,
+            1,
+            gsig,
+            1,
+            &self.w[sw],
+            w,
+            &mut dh[..n * w],
+            w,
+            Epilogue::ACCUMULATE,
+        );
         clock.lap(Stage::Products);
         // The trunk, last layer first; `dh` holds dL/dh_i, `spare` receives dL/dh_(i-1).
         let mut spare = std::mem::take(&mut ws.ga);
         for (i, &(wm, wx, b)) in self.slots.trunk.iter().enumerate().rev() {
             let g = &mut dh[..n * w];
-            relu_mask(g, &ws.h[i][..n * w]);
-            col_sums(g, w, &mut grads[b]);
+            relu_mask_sum(g, &ws.h[i][..n * w], &mut acc.tensors[b]);
             self.round(g);
             clock.lap(Stage::Elementwise);
+            // A weight on gamma(x) gets its gradient transposed, (dx x w) += x^T g, from the
+            // feature-major encoding (FieldGrads::finish turns it back).
+            let xt = &ws.xt[..dx * n];
             if i == 0 {
-                k.gemm_tn(w, dx, n, g, w, &ws.x, dx, &mut grads[wm], dx);
+                k.gemm_nn(dx, w, n, xt, n, g, w, acc.on_x_mut(wm), w, add);
             } else {
-                k.gemm_tn(w, w, n, g, w, &ws.h[i - 1], w, &mut grads[wm], w);
+                k.gemm_tn(w, w, n, g, w, &ws.h[i - 1], w, &mut acc.tensors[wm], w, add);
                 if let Some(wx) = wx {
-                    k.gemm_tn(w, dx, n, g, w, &ws.x, dx, &mut grads[wx], dx);
+                    k.gemm_nn(dx, w, n, xt, n, g, w, acc.on_x_mut(wx), w, add);
                 }
                 k.gemm_nn(n, w, w, g, w, &self.w[wm], w, &mut spare[..n * w], w, Epilogue::STORE);
                 std::mem::swap(&mut dh, &mut spare);
@@ -329,11 +396,51 @@ impl Packed {
     }
 }
 
-/// g = 0 where the layer's output `y` (after ReLU) is 0.
-fn relu_mask(g: &mut [f32], y: &[f32]) {
-    // A select, not a branch: the signs are random, and a branch mispredicts on half of them.
-    for (g, &y) in g.iter_mut().zip(y) {
-        *g = if y > 0.0 { *g } else { 0.0 };
+/// One worker's gradient sums of a field: every tensor in layout order, the weights on
+/// gamma(x) transposed until [`FieldGrads::finish`].
+pub struct FieldGrads {
+    tensors: Vec<Vec<f32>>,
+    /// (tensor index, its gradient transposed: dx x width).
+    on_x: Vec<(usize, Vec<f32>)>,
+    width: usize,
+}
+
+impl FieldGrads {
+    fn on_x_mut(&mut self, tensor: usize) -> &mut [f32] {
+        let slot = self
+            .on_x
+            .iter_mut()
+            .find(|(t, _)| *t == tensor)
+            .expect("a weight on gamma(x)");
+        &mut slot.1
+    }
+
+    /// The gradients, one per tensor in layout order.
+    pub fn finish(mut self) -> Vec<Vec<f32>> {
+        let w = self.width;
+        for (t, g) in self.on_x {
+            let dx = g.len() / w;
+            let out = &mut self.tensors[t];
+            for c in 0..dx {
+                for r in 0..w {
+                    out[r * dx + c] += g[c * w + r];
+                }
+            }
+        }
+        self.tensors
+    }
+}
+
+/// g = 0 where the layer's output `y` (after ReLU) is 0, and `sums[j] +=` column j of the
+/// result (the bias gradient), in one pass over rows of `sums.len()` values.
+fn relu_mask_sum(g: &mut [f32], y: &[f32], sums: &mut [f32]) {
+    let cols = sums.len();
+    for (gr, yr) in g.chunks_exact_mut(cols).zip(y.chunks_exact(cols)) {
+        // A select, not a branch: the signs are random, and a branch mispredicts on half.
+        for ((g, &y), s) in gr.iter_mut().zip(yr).zip(sums.iter_mut()) {
+            *g = if y > 0.0 { *g } else { 0.0 };
+            *s += *g;
+        }
     }
 }
 
@@ -352,9 +459,8 @@ pub struct Workspace {
     n: usize,
     rays: usize,
     per_ray: usize,
-    x: Vec<f32>,
-    /// The feature-major encoding, before it is transposed into `x`.
-    scratch: Vec<f32>,
+    /// gamma(x), feature-major (dx x n): what `encode_columns` writes in vector registers.
+    xt: Vec<f32>,
     denc: Vec<f32>,
     h: Vec<Vec<f32>>,
     feat: Vec<f32>,
@@ -382,8 +488,7 @@ impl Workspace {
             n: 0,
             rays: 0,
             per_ray: 0,
-            x: vec![0.0; cap * dx],
-            scratch: Vec::with_capacity(cap * dx),
+            xt: vec![0.0; cap * dx],
             denc: vec![0.0; ray_cap * dd],
             h: (0..cfg.depth).map(|_| vec![0.0; cap * w]).collect(),
             feat: vec![0.0; cap * w],

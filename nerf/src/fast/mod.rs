@@ -22,7 +22,7 @@
 mod field;
 mod step;
 
-pub use field::{round_bf16, Packed, Workspace};
+pub use field::{round_bf16, FieldGrads, Packed, Workspace};
 pub use step::{train_grads_fused, FusedOptions, StepSplit};
 
 use serde::{Deserialize, Serialize};

@@ -204,8 +204,8 @@ pub fn train_grads_fused<R: Rng>(
             }
             clock.lap_other();
             Part {
-                coarse: gc,
-                fine: gf,
+                coarse: gc.finish(),
+                fine: gf.finish(),
                 col_c,
                 col_f,
                 split: clock.split,
@@ -213,7 +213,7 @@ pub fn train_grads_fused<R: Rng>(
         })
         .collect();
     clock.restart();
-    let (mut coarse, mut fine) = (pc.zero_grads(), pf.zero_grads());
+    let (mut coarse, mut fine) = (pc.zero_grads().finish(), pf.zero_grads().finish());
     let (mut col_c, mut col_f) = (Vec::with_capacity(3 * n), Vec::with_capacity(3 * n));
     for p in &parts {
         for (acc, g) in coarse.iter_mut().zip(&p.coarse).chain(fine.iter_mut().zip(&p.fine)) {

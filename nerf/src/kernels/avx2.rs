@@ -85,7 +85,10 @@ unsafe fn tile<const R: usize>(args: &Args, i0: usize, j0: usize, m0: __m256i, m
         }
         if !args.bias.is_null() {
             let bias = args.bias.add(j0);
-            let (v0, v1) = (_mm256_maskload_ps(bias, m0), _mm256_maskload_ps(bias.wrapping_add(8), m1));
+            let (v0, v1) = (
+                _mm256_maskload_ps(bias, m0),
+                _mm256_maskload_ps(bias.wrapping_add(8), m1),
+            );
             for row in acc.iter_mut() {
                 row[0] = _mm256_add_ps(row[0], v0);
                 row[1] = _mm256_add_ps(row[1], v1);

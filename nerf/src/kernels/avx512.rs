@@ -1,6 +1,8 @@
-//! The products on AVX-512F: tiles of 8 rows x 32 columns of C in 16 zmm registers, B's rows
-//! read in place (two 16-lane loads per term), A's elements broadcast. Columns past C's edge
-//! are masked off in every load and store.
+//! The products on AVX-512F: tiles of 8 rows x 32 columns of C in 16 zmm registers, A's
+//! elements broadcast. B is copied 32 columns at a time into a contiguous, zero-padded panel
+//! (one per thread, reused), so the tiles read it sequentially however long B's rows are (a
+//! 256-wide layer's rows are 1 KiB apart, which the strided reads of an unpacked B pay for in
+//! cache and TLB misses). Columns past C's edge are masked off in C's loads and stores.
 
 use super::Args;
 use std::arch::x86_64::*;
@@ -10,32 +12,65 @@ const MR: usize = 8;
 /// Columns of C per tile.
 const NR: usize = 32;
 
+thread_local! {
+    /// Each thread's panel of B, reused from call to call.
+    static PANEL: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
+}
+
 /// Runs `args`' product.
 ///
 /// # Safety
 /// The CPU must have AVX-512F, and `args` must have been checked by an entry point of
 /// [`super::Kernel`] (every element it addresses lies in its slice).
-#[target_feature(enable = "avx512f")]
 pub(super) unsafe fn gemm(args: &Args) {
+    let mut panel = PANEL.take();
+    panel.resize(args.k * NR, 0.0);
+    // SAFETY: the caller's contract, and `panel` holds k x NR values.
+    unsafe { gemm_panels(args, &mut panel) };
+    PANEL.set(panel);
+}
+
+/// [`gemm`] with its panel buffer (at least k x NR values).
+///
+/// # Safety
+/// As [`gemm`].
+#[target_feature(enable = "avx512f")]
+unsafe fn gemm_panels(args: &Args, panel: &mut [f32]) {
     for j0 in (0..args.n).step_by(NR) {
         let cols = (args.n - j0).min(NR);
         let m0 = mask(cols);
         let m1 = mask(cols.saturating_sub(16));
+        // SAFETY: B's rows 0..k hold columns j0..j0 + cols (checked by the entry point); the
+        // masked loads read only those, the second half's address is wrapping (it may be past
+        // B when its mask is empty), and the stores fill the panel's k x NR values.
+        unsafe {
+            for p in 0..args.k {
+                let src = args.b.wrapping_add(p * args.ldb + j0);
+                let dst = panel.as_mut_ptr().add(p * NR);
+                _mm512_storeu_ps(dst, _mm512_maskz_loadu_ps(m0, src));
+                _mm512_storeu_ps(dst.add(16), _mm512_maskz_loadu_ps(m1, src.wrapping_add(16)));
+            }
+        }
+        let packed = Args {
+            b: panel.as_ptr(),
+            ldb: NR,
+            ..*args
+        };
         let mut i0 = 0;
         while i0 < args.m {
             let rows = (args.m - i0).min(MR);
             // SAFETY: rows x cols of C from (i0, j0) lie inside C's m x n (the caller's
-            // contract), so every unmasked access of the tile is in bounds.
+            // contract), and the panel holds k full rows of NR values.
             unsafe {
                 match rows {
-                    8 => tile::<8>(args, i0, j0, m0, m1),
-                    7 => tile::<7>(args, i0, j0, m0, m1),
-                    6 => tile::<6>(args, i0, j0, m0, m1),
-                    5 => tile::<5>(args, i0, j0, m0, m1),
-                    4 => tile::<4>(args, i0, j0, m0, m1),
-                    3 => tile::<3>(args, i0, j0, m0, m1),
-                    2 => tile::<2>(args, i0, j0, m0, m1),
-                    _ => tile::<1>(args, i0, j0, m0, m1),
+                    8 => tile::<8>(&packed, i0, j0, m0, m1),
+                    7 => tile::<7>(&packed, i0, j0, m0, m1),
+                    6 => tile::<6>(&packed, i0, j0, m0, m1),
+                    5 => tile::<5>(&packed, i0, j0, m0, m1),
+                    4 => tile::<4>(&packed, i0, j0, m0, m1),
+                    3 => tile::<3>(&packed, i0, j0, m0, m1),
+                    2 => tile::<2>(&packed, i0, j0, m0, m1),
+                    _ => tile::<1>(&packed, i0, j0, m0, m1),
                 }
             }
             i0 += rows;
@@ -52,7 +87,8 @@ fn mask(cols: usize) -> __mmask16 {
     }
 }
 
-/// C[i0..i0+R, j0..j0+32] over all of k, lanes outside (m0, m1) masked.
+/// C[i0..i0+R, j0..j0+32] over all of k, lanes outside (m0, m1) masked in C and the bias;
+/// `args.b` is the packed panel of columns j0.. (k rows of NR values, `ldb` = NR).
 ///
 /// # Safety
 /// As [`gemm`]; rows i0..i0+R exist in C, and (m0, m1) cover only columns below n.
@@ -61,9 +97,9 @@ fn mask(cols: usize) -> __mmask16 {
 unsafe fn tile<const R: usize>(args: &Args, i0: usize, j0: usize, m0: __mmask16, m1: __mmask16) {
     let ldc = args.ldc;
     // SAFETY (this block's pointer arithmetic and accesses): (i0, j0) is inside C, A's rows
-    // i0..i0+R and B's columns j0.. exist; the second half of a row (`+ 16`) is computed with
-    // wrapping_add because it may lie past the slice when its mask is empty, in which case the
-    // masked load or store touches no memory.
+    // i0..i0+R exist, the panel has k rows of NR values; the second half of a row of C or of
+    // the bias (`+ 16`) is computed with wrapping_add because it may lie past the slice when
+    // its mask is empty, in which case the masked load or store touches no memory.
     unsafe {
         let c = args.c.add(i0 * ldc + j0);
         let mut acc = [[_mm512_setzero_ps(); 2]; R];
@@ -75,10 +111,10 @@ unsafe fn tile<const R: usize>(args: &Args, i0: usize, j0: usize, m0: __mmask16,
             }
         }
         let a = args.a.wrapping_add(i0 * args.a_rs);
-        let mut bp = args.b.wrapping_add(j0);
+        let mut bp = args.b;
         for p in 0..args.k {
-            let b0 = _mm512_maskz_loadu_ps(m0, bp);
-            let b1 = _mm512_maskz_loadu_ps(m1, bp.wrapping_add(16));
+            let b0 = _mm512_loadu_ps(bp);
+            let b1 = _mm512_loadu_ps(bp.add(16));
             let ap = a.wrapping_add(p * args.a_cs);
             for (r, row) in acc.iter_mut().enumerate() {
                 let av = _mm512_set1_ps(*ap.add(r * args.a_rs));

@@ -5,8 +5,9 @@
 //! samples held row-major (samples x features):
 //! - [`Kernel::gemm_nn`]: `C = [C +] A B [+ bias] [relu]`, A (m x k) and B (k x n) row-major:
 //!   a layer's forward pass (B = W^T) and its input gradient (B = W).
-//! - [`Kernel::gemm_tn`]: `C += A^T B`, A stored (k x m) and B (k x n) row-major: a weight
-//!   gradient `dW += dY^T X`, reduced over the block's samples.
+//! - [`Kernel::gemm_tn`]: `C = [C +] A^T B [+ bias] [relu]`, A stored (k x m) and B (k x n)
+//!   row-major: a weight gradient `dW += dY^T X`, reduced over the block's samples, and a
+//!   layer on a feature-major input (the encoding).
 //!
 //! Each SIMD kernel keeps a tile of C in registers over the whole reduction and reads B's
 //! rows in place, so a block of a few hundred samples never leaves the cache. Every kernel
@@ -19,11 +20,11 @@
 //! only ever called where [`Kernel::supported`] holds for exactly the features it is compiled
 //! with, so no argument reaches undefined behaviour.
 
-mod portable;
 #[cfg(target_arch = "x86_64")]
 mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
+mod portable;
 
 use serde::{Deserialize, Serialize};
 
@@ -160,7 +161,8 @@ impl Kernel {
         self.run(&args);
     }
 
-    /// C (m x n, `ldc`) += A^T B, with A stored (k x m, row stride `lda`) and B (k x n, `ldb`).
+    /// C (m x n, `ldc`) = [C +] A^T B [+ bias] [relu], with A stored (k x m, row stride
+    /// `lda`) and B (k x n, `ldb`).
     ///
     /// # Panics
     /// As [`Kernel::gemm_nn`].
@@ -176,6 +178,7 @@ impl Kernel {
         ldb: usize,
         c: &mut [f32],
         ldc: usize,
+        epi: Epilogue,
     ) {
         if m == 0 || n == 0 {
             return;
@@ -183,6 +186,9 @@ impl Kernel {
         check_matrix("C", c.len(), m, n, ldc);
         check_matrix("A^T", a.len(), k, m, lda);
         check_matrix("B", b.len(), k, n, ldb);
+        if let Some(bias) = epi.bias {
+            assert_eq!(bias.len(), n, "gemm_tn: one bias per column of C");
+        }
         let args = Args {
             m,
             n,
@@ -194,9 +200,9 @@ impl Kernel {
             ldb,
             c: c.as_mut_ptr(),
             ldc,
-            accumulate: true,
-            bias: std::ptr::null(),
-            relu: false,
+            accumulate: epi.accumulate,
+            bias: epi.bias.map_or(std::ptr::null(), |b| b.as_ptr()),
+            relu: epi.relu,
         };
         self.run(&args);
     }
@@ -224,9 +230,15 @@ fn check_matrix(what: &str, len: usize, rows: usize, cols: usize, ld: usize) {
     if rows == 0 || cols == 0 {
         return;
     }
-    assert!(ld >= cols, "kernel: {what}'s row stride {ld} is below its {cols} columns");
     assert!(
-        (rows - 1).checked_mul(ld).and_then(|x| x.checked_add(cols)).is_some_and(|need| need <= len),
+        ld >= cols,
+        "kernel: {what}'s row stride {ld} is below its {cols} columns"
+    );
+    assert!(
+        (rows - 1)
+            .checked_mul(ld)
+            .and_then(|x| x.checked_add(cols))
+            .is_some_and(|need| need <= len),
         "kernel: {what} ({rows} x {cols}, stride {ld}) does not fit in {len} values"
     );
 }

@@ -28,7 +28,12 @@ pub(super) fn gemm(args: &Args) {
         }
         for p in 0..k {
             // SAFETY: A's element (i, p) and B's row p (n values) were checked to lie in A and B.
-            let (av, brow) = unsafe { (*a.add(i * a_rs + p * a_cs), std::slice::from_raw_parts(b.add(p * ldb), n)) };
+            let (av, brow) = unsafe {
+                (
+                    *a.add(i * a_rs + p * a_cs),
+                    std::slice::from_raw_parts(b.add(p * ldb), n),
+                )
+            };
             row.iter_mut().zip(brow).for_each(|(cv, bv)| *cv += av * bv);
         }
         if !bias.is_null() {

@@ -13,7 +13,9 @@ fn naive(m: usize, n: usize, k: usize, a: &[f32], a_rs: usize, a_cs: usize, b: &
     let mut c = vec![0.0; m * n];
     for i in 0..m {
         for j in 0..n {
-            c[i * n + j] = (0..k).map(|p| a[i * a_rs + p * a_cs] as f64 * b[p * ldb + j] as f64).sum();
+            c[i * n + j] = (0..k)
+                .map(|p| a[i * a_rs + p * a_cs] as f64 * b[p * ldb + j] as f64)
+                .sum();
         }
     }
     c
@@ -48,7 +50,12 @@ fn every_kernel_matches_the_product_in_f64() {
             let bias = values(n, 3);
             let start = values(m * ldc, 4);
             let want = naive(m, n, k, &a, lda, 1, &b, ldb);
-            for (accumulate, with_bias, relu) in [(false, false, false), (true, false, false), (false, true, true), (true, true, true)] {
+            for (accumulate, with_bias, relu) in [
+                (false, false, false),
+                (true, false, false),
+                (false, true, true),
+                (true, true, true),
+            ] {
                 let mut c = start.clone();
                 let epi = Epilogue {
                     accumulate,
@@ -78,13 +85,26 @@ fn every_kernel_matches_the_product_in_f64() {
             let at_ld = m + 1;
             let at = values(k.max(1) * at_ld, 5);
             let want = naive(m, n, k, &at, 1, at_ld, &b, ldb);
-            let mut c = start.clone();
-            kernel.gemm_tn(m, n, k, &at, at_ld, &b, ldb, &mut c, ldc);
-            for i in 0..m {
-                for j in 0..n {
-                    let w = want[i * n + j] + start[i * ldc + j] as f64;
-                    let got = c[i * ldc + j];
-                    assert!(close(got, w, k), "{kernel:?} tn {m}x{n}x{k} ({i},{j}): {got} vs {w}");
+            for (accumulate, with_bias, relu) in [(true, false, false), (false, true, true)] {
+                let mut c = start.clone();
+                let epi = Epilogue {
+                    accumulate,
+                    bias: with_bias.then_some(&bias[..]),
+                    relu,
+                };
+                kernel.gemm_tn(m, n, k, &at, at_ld, &b, ldb, &mut c, ldc, epi);
+                for i in 0..m {
+                    for j in 0..n {
+                        let mut w = want[i * n + j] + if accumulate { start[i * ldc + j] as f64 } else { 0.0 };
+                        if with_bias {
+                            w += bias[j] as f64;
+                        }
+                        if relu {
+                            w = w.max(0.0);
+                        }
+                        let got = c[i * ldc + j];
+                        assert!(close(got, w, k), "{kernel:?} tn {m}x{n}x{k} ({i},{j}): {got} vs {w}");
+                    }
                 }
             }
         }
@@ -110,7 +130,7 @@ fn the_products_are_deterministic() {
         let (a, b) = (values(300 * 64, 8), values(300 * 64, 9));
         let run = || {
             let mut c = vec![0.0; 64 * 64];
-            kernel.gemm_tn(64, 64, 300, &a, 64, &b, 64, &mut c, 64);
+            kernel.gemm_tn(64, 64, 300, &a, 64, &b, 64, &mut c, 64, Epilogue::ACCUMULATE);
             c
         };
         assert_eq!(run(), run(), "{kernel:?}");
