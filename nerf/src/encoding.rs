@@ -167,26 +167,6 @@ fn columns(x: &[f32], n_freqs: usize, out: &mut [f32]) {
     }
 }
 
-/// [`encode_into`]'s result (the same values), computed as [`encode_columns`] does, eight
-/// points at a time in vector registers, and transposed into rows; `scratch` holds the
-/// feature-major copy between calls.
-///
-/// # Panics
-/// As [`encode_into`].
-pub fn encode_rows(x: &[f32], n_freqs: usize, out: &mut [f32], scratch: &mut Vec<f32>) {
-    let d = encoded_dim(n_freqs);
-    assert_eq!(x.len() % 3, 0, "encode_rows: x must be (n, 3)");
-    let m = x.len() / 3;
-    assert_eq!(out.len(), m * d, "encode_rows: out must be (n, {d})");
-    scratch.resize(m * d, 0.0);
-    encode_columns(x, n_freqs, scratch);
-    for (f, col) in scratch.chunks_exact(m.max(1)).enumerate().take(d) {
-        for (j, &v) in col.iter().enumerate() {
-            out[j * d + f] = v;
-        }
-    }
-}
-
 /// Allocating form of [`encode_into`]. x: (n, 3) -> (n, encoded_dim(n_freqs)).
 pub fn encode(x: &[f32], n_freqs: usize) -> Vec<f32> {
     let mut out = vec![0.0; x.len() / 3 * encoded_dim(n_freqs)];
@@ -267,12 +247,6 @@ mod tests {
                 );
             }
         }
-        let mut via = vec![0.0; rows.len()];
-        encode_rows(&pts, 10, &mut via, &mut Vec::new());
-        assert!(
-            via.iter().zip(&rows).all(|(a, b)| a.to_bits() == b.to_bits()),
-            "encode_rows differs from encode"
-        );
     }
 
     #[test]
