@@ -118,6 +118,12 @@ pub struct ReplayArgs {
     /// thread). A cell's numbers depend on its thread count, so keep it fixed across a study.
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// What computes the training steps' gradients (as `train --engine`).
+    #[arg(long, value_enum, default_value_t = EngineArg::Fused)]
+    pub engine: EngineArg,
+    /// Operands of the fused step's products (as `train --precision`).
+    #[arg(long, value_enum, default_value_t = PrecisionArg::Fp32)]
+    pub precision: PrecisionArg,
 }
 
 /// What a capacity sweep trains and where it writes.

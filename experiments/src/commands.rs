@@ -60,6 +60,14 @@ pub fn config_from(args: &ConfigArgs) -> Result<NerfConfig> {
     Ok(cfg)
 }
 
+/// The products' kernel a config's training runs on here.
+fn kernel_of(cfg: &NerfConfig) -> &'static str {
+    match cfg.train.engine {
+        nerf::fast::Engine::Fused => nerf::kernels::Kernel::detect().name(),
+        nerf::fast::Engine::Dfdx => "dfdx-matmul",
+    }
+}
+
 /// `train`: trains (or resumes) a dense model into `out`.
 pub fn train(data: &Path, cfg: NerfConfig, out: &Path, eval: bool, log_every: usize, progress: bool) -> Result<()> {
     // Installed first: a signal from here on checkpoints the step reached.
@@ -93,6 +101,14 @@ pub fn train(data: &Path, cfg: NerfConfig, out: &Path, eval: bool, log_every: us
         cfg.train.steps - start,
         rays as f64 / secs.max(1e-9)
     );
+    // What ran, beside the config (the kernel is chosen at run time, so no config holds it).
+    let run = serde_json::json!({
+        "engine": cfg.train.engine.name(), "precision": cfg.train.precision.name(),
+        "kernel": kernel_of(&cfg),
+        "threads": rayon::current_num_threads(), "steps_this_run": cfg.train.steps - start,
+        "train_sec_this_run": secs,
+    });
+    nerf::write_atomic(&out.join("run.json"), serde_json::to_string_pretty(&run)?.as_bytes())?;
     if eval {
         let test = Scene::load(data, "test", cfg.downscale)?;
         let (res, _) = evaluate(&trainer.model, &cfg.render, &test, None, progress);
@@ -163,10 +179,7 @@ pub fn bench_train(data: &Path, cfg: NerfConfig, steps: usize) -> Result<()> {
     let med = times[times.len() / 2];
     let rays = cfg.train.rays_per_step as f64;
     let flop = crate::train_bench::train_flop_per_step(&cfg);
-    let kernel = match cfg.train.engine {
-        nerf::fast::Engine::Fused => nerf::kernels::Kernel::detect().name(),
-        nerf::fast::Engine::Dfdx => "dfdx-matmul",
-    };
+    let kernel = kernel_of(&cfg);
     // The machine's product rate at this width, measured after the timed steps (fp32: bf16
     // here only rounds operands, it runs the same fp32 kernel).
     let rate = crate::train_bench::product_rate(nerf::kernels::Kernel::detect(), cfg.field.width, 1.0);

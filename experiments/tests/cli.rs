@@ -49,6 +49,15 @@ fn bad_inputs_give_one_line_and_nonzero_exit() {
         &exp(&["eval", "--checkpoint", &junk.to_string_lossy(), "--data", &lego()]),
         "junk.safetensors",
     );
+    let bf16_on_dfdx = ["--preset", "smoke", "--engine", "dfdx", "--precision", "bf16"];
+    fails_with(
+        &exp(&[&["train", "--data", &lego(), "--out", &out][..], &bf16_on_dfdx].concat()),
+        "needs --engine fused",
+    );
+    fails_with(
+        &exp(&[&["replay", "--out", &out][..], &bf16_on_dfdx].concat()),
+        "needs --engine fused",
+    );
 }
 
 #[test]
@@ -67,6 +76,17 @@ fn train_then_eval_prints_json_and_rejects_a_missing_split() {
         &out,
     ]);
     assert!(t.status.success(), "{}", String::from_utf8_lossy(&t.stderr));
+    // The run records what computed it: the default engine and precision, and a kernel.
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("run.json")).unwrap()).unwrap();
+    assert_eq!(
+        (run["engine"].as_str(), run["precision"].as_str()),
+        (Some("fused"), Some("fp32"))
+    );
+    assert!(
+        nerf::kernels::Kernel::parse(run["kernel"].as_str().unwrap()).is_some(),
+        "{run}"
+    );
     let ck = dir.path().join("checkpoint.safetensors").to_string_lossy().into_owned();
     let e = exp(&["eval", "--checkpoint", &ck, "--data", &lego(), "--split", "val"]);
     assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
