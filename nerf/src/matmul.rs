@@ -176,11 +176,13 @@ mod avx512 {
             0
         };
         let mut acc = [[_mm512_setzero_ps(); 2]; R];
+        // A row's second half (`+ 16`) is addressed with wrapping_add: it may lie past C when
+        // its mask is empty, and then the masked load and store touch no memory.
         if load_c {
             for (r, row) in acc.iter_mut().enumerate() {
                 let cp = c.add(r * c_rs);
                 row[0] = _mm512_maskz_loadu_ps(m0, cp);
-                row[1] = _mm512_maskz_loadu_ps(m1, cp.add(16));
+                row[1] = _mm512_maskz_loadu_ps(m1, cp.wrapping_add(16));
             }
         }
         for p in 0..kc {
@@ -210,7 +212,7 @@ mod avx512 {
         for (r, row) in acc.iter().enumerate() {
             let cp = c.add(r * c_rs);
             _mm512_mask_storeu_ps(cp, m0, row[0]);
-            _mm512_mask_storeu_ps(cp.add(16), m1, row[1]);
+            _mm512_mask_storeu_ps(cp.wrapping_add(16), m1, row[1]);
         }
     }
 
