@@ -1,4 +1,4 @@
-//! The products on AVX-512F: tiles of 8 rows x 32 columns of C in 16 zmm registers, A's
+//! The products on AVX-512F: tiles of 12 rows x 32 columns of C in 24 zmm registers, A's
 //! elements broadcast. B is copied 32 columns at a time into a contiguous, zero-padded panel
 //! (one per thread, reused), so the tiles read it sequentially however long B's rows are (a
 //! 256-wide layer's rows are 1 KiB apart, which the strided reads of an unpacked B pay for in
@@ -8,7 +8,7 @@ use super::Args;
 use std::arch::x86_64::*;
 
 /// Rows of C per tile.
-const MR: usize = 8;
+const MR: usize = 12;
 /// Columns of C per tile.
 const NR: usize = 32;
 
@@ -63,6 +63,10 @@ unsafe fn gemm_panels(args: &Args, panel: &mut [f32]) {
             // contract), and the panel holds k full rows of NR values.
             unsafe {
                 match rows {
+                    12 => tile::<12>(&packed, i0, j0, m0, m1),
+                    11 => tile::<11>(&packed, i0, j0, m0, m1),
+                    10 => tile::<10>(&packed, i0, j0, m0, m1),
+                    9 => tile::<9>(&packed, i0, j0, m0, m1),
                     8 => tile::<8>(&packed, i0, j0, m0, m1),
                     7 => tile::<7>(&packed, i0, j0, m0, m1),
                     6 => tile::<6>(&packed, i0, j0, m0, m1),

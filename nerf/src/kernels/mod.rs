@@ -32,7 +32,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Kernel {
-    /// AVX-512F: 8 x 32 tiles of C in 16 zmm registers.
+    /// AVX-512F: 12 x 32 tiles of C in 24 zmm registers.
     Avx512,
     /// AVX2 + FMA: 6 x 16 tiles of C in 12 ymm registers.
     Avx2,
