@@ -128,6 +128,17 @@ impl Packed {
         }
     }
 
+    /// (width, view width, encoded position width, encoded direction width).
+    fn widths(&self) -> (usize, usize, usize, usize) {
+        let w = self.cfg.width;
+        (
+            w,
+            w / 2,
+            encoded_dim(self.cfg.pos_freqs),
+            encoded_dim(self.cfg.dir_freqs),
+        )
+    }
+
     /// The field's shape.
     pub fn config(&self) -> &FieldConfig {
         &self.cfg
@@ -159,12 +170,7 @@ impl Packed {
     /// the backward pass needs in `ws`, and density and colour in `ws.sigma`, `ws.rgb`.
     pub fn forward(&self, ws: &mut Workspace, pts: &[f32], view: &[f32], per_ray: usize, clock: &mut Clock) {
         let k = self.kernel;
-        let (w, dx, dd) = (
-            self.cfg.width,
-            encoded_dim(self.cfg.pos_freqs),
-            encoded_dim(self.cfg.dir_freqs),
-        );
-        let w2 = w / 2;
+        let (w, w2, dx, dd) = self.widths();
         let rays = view.len() / 3;
         let n = rays * per_ray;
         assert_eq!(pts.len(), 3 * n, "forward: one position per sample");
@@ -290,12 +296,7 @@ impl Packed {
     pub fn backward(&self, ws: &mut Workspace, gs: &[f32], gr: &[f32], acc: &mut FieldGrads, clock: &mut Clock) {
         let grads = &mut acc.tensors;
         let k = self.kernel;
-        let (w, dx, dd) = (
-            self.cfg.width,
-            encoded_dim(self.cfg.pos_freqs),
-            encoded_dim(self.cfg.dir_freqs),
-        );
-        let w2 = w / 2;
+        let (w, w2, dx, dd) = self.widths();
         let (n, rays, per_ray) = (ws.n, ws.rays, ws.per_ray);
         assert!(gs.len() == n && gr.len() == 3 * n, "backward: one gradient per sample");
         // rgb head: sigmoid' = rgb (1 - rgb).

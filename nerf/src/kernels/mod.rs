@@ -134,31 +134,13 @@ impl Kernel {
         ldc: usize,
         epi: Epilogue,
     ) {
-        if m == 0 || n == 0 {
-            return;
-        }
-        check_matrix("C", c.len(), m, n, ldc);
-        check_matrix("A", a.len(), m, k, lda);
-        check_matrix("B", b.len(), k, n, ldb);
-        if let Some(bias) = epi.bias {
-            assert_eq!(bias.len(), n, "gemm_nn: one bias per column of C");
-        }
-        let args = Args {
-            m,
-            n,
-            k,
-            a: a.as_ptr(),
-            a_rs: lda,
-            a_cs: 1,
-            b: b.as_ptr(),
-            ldb,
-            c: c.as_mut_ptr(),
-            ldc,
-            accumulate: epi.accumulate,
-            bias: epi.bias.map_or(std::ptr::null(), |b| b.as_ptr()),
-            relu: epi.relu,
+        let a_layout = Layout {
+            rows: m,
+            cols: k,
+            ld: lda,
+            strides: (lda, 1),
         };
-        self.run(&args);
+        self.product(m, n, k, a, a_layout, b, ldb, c, ldc, epi);
     }
 
     /// C (m x n, `ldc`) = [C +] A^T B [+ bias] [relu], with A stored (k x m, row stride
@@ -180,22 +162,46 @@ impl Kernel {
         ldc: usize,
         epi: Epilogue,
     ) {
+        let a_layout = Layout {
+            rows: k,
+            cols: m,
+            ld: lda,
+            strides: (1, lda),
+        };
+        self.product(m, n, k, a, a_layout, b, ldb, c, ldc, epi);
+    }
+
+    /// Checks every operand, then runs the product on this kernel.
+    #[allow(clippy::too_many_arguments)]
+    fn product(
+        self,
+        m: usize,
+        n: usize,
+        k: usize,
+        a: &[f32],
+        a_layout: Layout,
+        b: &[f32],
+        ldb: usize,
+        c: &mut [f32],
+        ldc: usize,
+        epi: Epilogue,
+    ) {
         if m == 0 || n == 0 {
             return;
         }
         check_matrix("C", c.len(), m, n, ldc);
-        check_matrix("A^T", a.len(), k, m, lda);
+        check_matrix("A", a.len(), a_layout.rows, a_layout.cols, a_layout.ld);
         check_matrix("B", b.len(), k, n, ldb);
         if let Some(bias) = epi.bias {
-            assert_eq!(bias.len(), n, "gemm_tn: one bias per column of C");
+            assert_eq!(bias.len(), n, "kernel: one bias per column of C");
         }
         let args = Args {
             m,
             n,
             k,
             a: a.as_ptr(),
-            a_rs: 1,
-            a_cs: lda,
+            a_rs: a_layout.strides.0,
+            a_cs: a_layout.strides.1,
             b: b.as_ptr(),
             ldb,
             c: c.as_mut_ptr(),
@@ -223,6 +229,16 @@ impl Kernel {
             _ => unreachable!("checked by supported()"),
         }
     }
+}
+
+/// How A is stored: (rows x cols, row stride `ld`) in memory, and the strides of A's
+/// element (i, p) in the product: `a[i * strides.0 + p * strides.1]`.
+#[derive(Clone, Copy)]
+struct Layout {
+    rows: usize,
+    cols: usize,
+    ld: usize,
+    strides: (usize, usize),
 }
 
 /// Panics unless a (rows x cols) matrix with row stride `ld` fits in `len` values.

@@ -21,6 +21,19 @@ fn naive(m: usize, n: usize, k: usize, a: &[f32], a_rs: usize, a_cs: usize, b: &
     c
 }
 
+/// What C's element should hold: the product `sum`, after the epilogue (accumulate onto
+/// C's `start`, add the `bias`, ReLU), as flags.
+fn expected(sum: f64, start: f32, bias: f32, (accumulate, with_bias, relu): (bool, bool, bool)) -> f64 {
+    let mut w = sum + if accumulate { start as f64 } else { 0.0 };
+    if with_bias {
+        w += bias as f64;
+    }
+    if relu {
+        w = w.max(0.0);
+    }
+    w
+}
+
 fn close(got: f32, want: f64, k: usize) -> bool {
     (got as f64 - want).abs() <= 1e-5 * (k as f64 + 1.0)
 }
@@ -65,13 +78,12 @@ fn every_kernel_matches_the_product_in_f64() {
                 kernel.gemm_nn(m, n, k, &a, lda, &b, ldb, &mut c, ldc, epi);
                 for i in 0..m {
                     for j in 0..n {
-                        let mut w = want[i * n + j] + if accumulate { start[i * ldc + j] as f64 } else { 0.0 };
-                        if with_bias {
-                            w += bias[j] as f64;
-                        }
-                        if relu {
-                            w = w.max(0.0);
-                        }
+                        let w = expected(
+                            want[i * n + j],
+                            start[i * ldc + j],
+                            bias[j],
+                            (accumulate, with_bias, relu),
+                        );
                         let got = c[i * ldc + j];
                         assert!(close(got, w, k), "{kernel:?} nn {m}x{n}x{k} ({i},{j}): {got} vs {w}");
                     }
@@ -95,13 +107,12 @@ fn every_kernel_matches_the_product_in_f64() {
                 kernel.gemm_tn(m, n, k, &at, at_ld, &b, ldb, &mut c, ldc, epi);
                 for i in 0..m {
                     for j in 0..n {
-                        let mut w = want[i * n + j] + if accumulate { start[i * ldc + j] as f64 } else { 0.0 };
-                        if with_bias {
-                            w += bias[j] as f64;
-                        }
-                        if relu {
-                            w = w.max(0.0);
-                        }
+                        let w = expected(
+                            want[i * n + j],
+                            start[i * ldc + j],
+                            bias[j],
+                            (accumulate, with_bias, relu),
+                        );
                         let got = c[i * ldc + j];
                         assert!(close(got, w, k), "{kernel:?} tn {m}x{n}x{k} ({i},{j}): {got} vs {w}");
                     }
