@@ -20,8 +20,8 @@ fn smoke(steps: usize) -> ConfigArgs {
         seed: None,
         sigma_bias_init: None,
         collapse_margin_db: None,
-        engine: experiments::cli::EngineArg::Fused,
-        precision: experiments::cli::PrecisionArg::Fp32,
+        engine: nerf::fast::Engine::Fused,
+        precision: nerf::fast::Precision::Fp32,
     }
 }
 

@@ -55,44 +55,12 @@ pub struct ConfigArgs {
     pub collapse_margin_db: Option<f32>,
     /// What computes a step's gradients: fused (the whole step block by block) or dfdx (the
     /// reference, one layer at a time on dfdx's tape).
-    #[arg(long, value_enum, default_value_t = EngineArg::Fused)]
-    pub engine: EngineArg,
+    #[arg(long, default_value = "fused")]
+    pub engine: nerf::fast::Engine,
     /// Operands of the fused step's products: fp32, or bf16 (fp32 sums, master weights and
     /// optimizer state).
-    #[arg(long, value_enum, default_value_t = PrecisionArg::Fp32)]
-    pub precision: PrecisionArg,
-}
-
-/// `--engine`.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum EngineArg {
-    Fused,
-    Dfdx,
-}
-
-impl From<EngineArg> for nerf::fast::Engine {
-    fn from(e: EngineArg) -> Self {
-        match e {
-            EngineArg::Fused => Self::Fused,
-            EngineArg::Dfdx => Self::Dfdx,
-        }
-    }
-}
-
-/// `--precision`.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum PrecisionArg {
-    Fp32,
-    Bf16,
-}
-
-impl From<PrecisionArg> for nerf::fast::Precision {
-    fn from(p: PrecisionArg) -> Self {
-        match p {
-            PrecisionArg::Fp32 => Self::Fp32,
-            PrecisionArg::Bf16 => Self::Bf16,
-        }
-    }
+    #[arg(long, default_value = "fp32")]
+    pub precision: nerf::fast::Precision,
 }
 
 /// Where a replay runs and what it covers.
@@ -119,11 +87,11 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub jobs: Option<usize>,
     /// What computes the training steps' gradients (as `train --engine`).
-    #[arg(long, value_enum, default_value_t = EngineArg::Fused)]
-    pub engine: EngineArg,
+    #[arg(long, default_value = "fused")]
+    pub engine: nerf::fast::Engine,
     /// Operands of the fused step's products (as `train --precision`).
-    #[arg(long, value_enum, default_value_t = PrecisionArg::Fp32)]
-    pub precision: PrecisionArg,
+    #[arg(long, default_value = "fp32")]
+    pub precision: nerf::fast::Precision,
 }
 
 /// What a capacity sweep trains and where it writes.

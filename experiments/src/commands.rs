@@ -48,8 +48,8 @@ pub fn config_from(args: &ConfigArgs) -> Result<NerfConfig> {
         }
         cfg.train.collapse_margin_db = m;
     }
-    cfg.train.engine = args.engine.into();
-    cfg.train.precision = args.precision.into();
+    cfg.train.engine = args.engine;
+    cfg.train.precision = args.precision;
     if cfg.train.engine == nerf::fast::Engine::Dfdx && cfg.train.precision != nerf::fast::Precision::Fp32 {
         bail!("--precision bf16 needs --engine fused (dfdx computes in fp32)");
     }

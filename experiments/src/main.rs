@@ -20,8 +20,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 seeds: 1,
                 only: None,
                 jobs: None,
-                engine: experiments::cli::EngineArg::Fused,
-                precision: experiments::cli::PrecisionArg::Fp32,
+                engine: nerf::fast::Engine::Fused,
+                precision: nerf::fast::Precision::Fp32,
             };
             sweep::replay(&args, progress)
         }

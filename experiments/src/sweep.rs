@@ -15,8 +15,8 @@ use crate::replay::{self, load_scenes, pretrain, replay_cells, run_cells, stabil
 pub fn setup(args: &ReplayArgs) -> Result<(ReplayConfig, Layout)> {
     let preset: Preset = args.preset.parse()?;
     let mut cfg = ReplayConfig::for_preset(preset);
-    cfg.nerf.train.engine = args.engine.into();
-    cfg.nerf.train.precision = args.precision.into();
+    cfg.nerf.train.engine = args.engine;
+    cfg.nerf.train.precision = args.precision;
     if cfg.nerf.train.engine == nerf::fast::Engine::Dfdx && cfg.nerf.train.precision != nerf::fast::Precision::Fp32 {
         bail!("--precision bf16 needs --engine fused (dfdx computes in fp32)");
     }
