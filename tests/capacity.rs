@@ -5,8 +5,8 @@ mod common;
 
 use experiments::capacity::{Job, Pruned, Size, Sweep, SweepScene};
 use experiments::cli::ConfigArgs;
-use experiments::record::Method;
-use experiments::stop::{Stop, Stopped};
+use experiments::replay::record::Method;
+use experiments::runtime::stop::{Stop, Stopped};
 
 fn smoke(steps: usize) -> ConfigArgs {
     ConfigArgs {
@@ -41,7 +41,7 @@ fn dense(depth: usize, width: usize) -> Job {
 /// A generated sphere scene of `px` pixels (loaded at the smoke preset's downscale) in `dir`.
 fn sphere(dir: &std::path::Path, px: usize) -> [SweepScene; 1] {
     let dir = dir.join(format!("sphere_{px}"));
-    experiments::scene::generate("sphere", px, &dir).unwrap();
+    experiments::commands::scene::generate("sphere", px, &dir).unwrap();
     [SweepScene::load(&dir, 2).unwrap()]
 }
 
@@ -96,7 +96,7 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
         .iter()
         .map(|n| {
             let dir = data.path().join(format!("{n}_32"));
-            experiments::scene::generate(n, 32, &dir).unwrap();
+            experiments::commands::scene::generate(n, 32, &dir).unwrap();
             // The smoke preset halves images: 16 x 16 pixels.
             SweepScene::load(&dir, 2).unwrap()
         })
@@ -147,7 +147,7 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
     }
     assert!(rows[0].params < rows[1].params && rows[1].params < rows[2].params);
     let all = sweep.rows(scenes.iter(), &work).unwrap();
-    let (choices, reaches) = experiments::size::write_outputs(out.path(), &all, &[5.0, 99.0]).unwrap();
+    let (choices, reaches) = experiments::capacity::report::write_outputs(out.path(), &all, &[5.0, 99.0]).unwrap();
     for c in &choices {
         assert!(c.psnr_test >= c.best_psnr_test - c.tolerance_db - 1e-9, "{c:?}");
     }
@@ -263,7 +263,7 @@ fn an_interrupted_dense_cell_resumes_from_its_partial_checkpoint() {
     // Another scene in a folder of the same name: the cell is not finished for it.
     assert!(cut.finished(&scenes[0], &work[0]).unwrap().is_some());
     let other = data.path().join("elsewhere").join("sphere_32");
-    experiments::scene::generate("checker", 32, &other).unwrap();
+    experiments::commands::scene::generate("checker", 32, &other).unwrap();
     let other = SweepScene::load(&other, 2).unwrap();
     assert_eq!(other.name, scenes[0].name);
     assert!(cut.finished(&other, &work[0]).unwrap().is_none());

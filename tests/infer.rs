@@ -2,8 +2,8 @@
 
 mod common;
 
-use experiments::infer::Engine;
-use experiments::pruning::prune_field;
+use experiments::bridge::pruning::prune_field;
+use experiments::engine::infer::Engine;
 use nerf::field::device;
 use nerf::renderer::{render_rays, render_rays_with};
 use nerf::{FieldConfig, Model, Preset, Rays, Scene};
@@ -94,7 +94,8 @@ fn compacted_structured_field_renders_the_masked_image() {
     let (cfg, scene, rays) = setup(1);
     let mut model = Model::new(cfg.field, 5).unwrap();
     for net in ["coarse", "fine"] {
-        experiments::structured::prune_neurons(model.field_mut(net).unwrap(), 0.5, &mut MaskSet::new()).unwrap();
+        experiments::bridge::structured::prune_neurons(model.field_mut(net).unwrap(), 0.5, &mut MaskSet::new())
+            .unwrap();
     }
     let want = render_rays(&device(), &model, &cfg.render, &rays, scene.near, scene.far);
     let (c, f) = (
@@ -127,9 +128,10 @@ fn sparse_export_round_trips_and_shrinks_with_sparsity() {
         }
         // In a folder that does not exist yet.
         let p = dir.path().join("exports").join(format!("m{s}.safetensors"));
-        let sparse = experiments::export::save_sparse(&model, &cfg, &p).unwrap();
-        let dense = experiments::export::save_dense(&model, &dir.path().join(format!("d{s}.safetensors"))).unwrap();
-        let (back_cfg, back) = experiments::export::load_sparse(&p).unwrap();
+        let sparse = experiments::engine::export::save_sparse(&model, &cfg, &p).unwrap();
+        let dense =
+            experiments::engine::export::save_dense(&model, &dir.path().join(format!("d{s}.safetensors"))).unwrap();
+        let (back_cfg, back) = experiments::engine::export::load_sparse(&p).unwrap();
         assert_eq!((back_cfg, &back), (cfg, &model));
         sizes.push((sparse, dense));
     }
@@ -146,7 +148,7 @@ fn sparse_export_round_trips_and_shrinks_with_sparsity() {
         "90% sparse file is {ratio90:.3} of dense"
     );
     // A file without the export's metadata (here the dense model-only file) is refused.
-    let e = experiments::export::load_sparse(&dir.path().join("d0.safetensors"))
+    let e = experiments::engine::export::load_sparse(&dir.path().join("d0.safetensors"))
         .unwrap_err()
         .to_string();
     assert!(e.contains("not an exported model"), "{e}");
@@ -156,7 +158,7 @@ fn sparse_export_round_trips_and_shrinks_with_sparsity() {
 /// the dense-path row of a model is the model's own all-dense engine.
 #[test]
 fn interleaved_paths_time_the_images_they_render() {
-    use experiments::bench::{evaluators, time_paths, Path};
+    use experiments::engine::timing::{evaluators, time_paths, Path};
     use nerf::renderer::FieldEval;
     let (cfg, scene, _) = setup(0);
     let mut model = Model::new(cfg.field, 2).unwrap();

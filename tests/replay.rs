@@ -3,9 +3,9 @@
 
 mod common;
 
-use experiments::preset::ReplayConfig;
-use experiments::record::Row;
-use experiments::replay::{load_cells, load_scenes, replay_cells, run_cells, Layout};
+use experiments::replay::preset::ReplayConfig;
+use experiments::replay::record::Row;
+use experiments::replay::runner::{load_cells, load_scenes, replay_cells, run_cells, Layout};
 use nerf::Preset;
 
 fn rows_without_time(layout: &Layout, cfg: &ReplayConfig) -> Vec<Row> {
@@ -54,7 +54,7 @@ fn smoke_replay_end_to_end() {
     // dense control + 4 tables x 6 sparsities + CFP + 2 structured cells.
     assert_eq!(cells.len(), 28);
     run_cells(&cfg, &layout, &scenes, &cells, false, 2).unwrap();
-    experiments::merge::merge(&cfg, &layout, &common::lego()).unwrap();
+    experiments::analysis::merge::merge(&cfg, &layout, &common::lego()).unwrap();
     let read = |f: &str| std::fs::read_to_string(dir.path().join(f)).unwrap();
     for t in ["table1", "tableA1", "tableA2", "tableA3", "tableA4"] {
         common::golden(&format!("smoke_{t}"), &rounded(&read(&format!("{t}.csv")), 0.5));
@@ -133,8 +133,8 @@ fn resumed_and_separately_run_cells_equal_one_run() {
         run_cells(&cfg, &sep, &scenes, std::slice::from_ref(c), false, 2).unwrap();
     }
     assert_eq!(rows_without_time(&sep, &cfg), rows_without_time(&whole, &cfg));
-    experiments::merge::merge(&cfg, &sep, &common::lego()).unwrap();
-    experiments::merge::merge(&cfg, &whole, &common::lego()).unwrap();
+    experiments::analysis::merge::merge(&cfg, &sep, &common::lego()).unwrap();
+    experiments::analysis::merge::merge(&cfg, &whole, &common::lego()).unwrap();
     for f in ["tableA2.csv", "table1.csv", "summary.csv"] {
         let a = std::fs::read_to_string(sep.root.join(f)).unwrap();
         let b = std::fs::read_to_string(whole.root.join(f)).unwrap();

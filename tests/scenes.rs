@@ -97,7 +97,7 @@ fn density_ball_renders_its_closed_form_image() {
 #[test]
 fn generated_scene_loads_and_its_sphere_has_the_closed_form_silhouette() {
     let dir = tempfile::tempdir().unwrap();
-    experiments::scene::generate("sphere", 64, dir.path()).unwrap();
+    experiments::commands::scene::generate("sphere", 64, dir.path()).unwrap();
     let train = Scene::load(dir.path(), "train", 1).unwrap();
     let test = Scene::load(dir.path(), "test", 1).unwrap();
     let val = Scene::load(dir.path(), "val", 1).unwrap();
@@ -136,17 +136,17 @@ fn scenes_are_deterministic_and_differ_from_each_other() {
         tempfile::tempdir().unwrap(),
         tempfile::tempdir().unwrap(),
     );
-    experiments::scene::generate("checker", 32, a.path()).unwrap();
-    experiments::scene::generate("checker", 32, b.path()).unwrap();
-    experiments::scene::generate("boxes", 32, c.path()).unwrap();
+    experiments::commands::scene::generate("checker", 32, a.path()).unwrap();
+    experiments::commands::scene::generate("checker", 32, b.path()).unwrap();
+    experiments::commands::scene::generate("boxes", 32, c.path()).unwrap();
     let read = |d: &std::path::Path, f: &str| std::fs::read(d.join(f)).unwrap();
     for f in ["transforms_train.json", "train/r_7.png", "test/r_3.png"] {
         assert_eq!(read(a.path(), f), read(b.path(), f), "{f}");
     }
     assert_ne!(read(a.path(), "test/r_3.png"), read(c.path(), "test/r_3.png"));
-    let e = experiments::scene::generate("teapot", 32, a.path())
+    let e = experiments::commands::scene::generate("teapot", 32, a.path())
         .unwrap_err()
         .to_string();
     assert!(e.contains("unknown scene \"teapot\""), "{e}");
-    assert!(experiments::scene::generate("sphere", 4, a.path()).is_err());
+    assert!(experiments::commands::scene::generate("sphere", 4, a.path()).is_err());
 }

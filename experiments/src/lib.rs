@@ -1,29 +1,18 @@
 //! Composes `nerf` and `prune` into the paper's experiments: presets, tables, figures, CSV.
+//!
+//! The crate is cut into rooms (see `ARCHITECTURE.md` for what each may import):
+//! `cli` (arguments), `commands` (one thin function per subcommand), `replay` (the paper's
+//! replay: presets, cells, runner, paper data), `capacity` (the capacity sweep, its choice,
+//! budget and report), `analysis` (claims, tables, report, merge), `engine` (inference,
+//! export, timing), `bridge` (where `nerf` meets `prune`), `plots` and `runtime` (lanes,
+//! stopping, allocator, hashing).
 
-pub mod alloc;
-pub mod bench;
-pub mod budget;
+pub mod analysis;
+pub mod bridge;
 pub mod capacity;
-pub mod cell;
-pub mod claims;
 pub mod cli;
 pub mod commands;
-pub mod export;
-pub mod infer;
-pub mod lanes;
-pub mod merge;
-pub mod paper;
+pub mod engine;
 pub mod plots;
-pub mod preset;
-pub mod pruning;
-pub mod record;
 pub mod replay;
-pub mod report;
-pub mod scene;
-pub mod size;
-pub mod speed;
-pub mod stop;
-pub mod structured;
-pub mod sweep;
-pub mod tables;
-pub mod train_bench;
+pub mod runtime;

@@ -3,10 +3,10 @@
 use clap::Parser;
 use experiments::cli::ReplayArgs;
 use experiments::cli::{Cli, Command};
-use experiments::{commands, sweep};
+use experiments::commands::{model as commands, replay as sweep};
 
 fn run(cli: Cli) -> anyhow::Result<()> {
-    experiments::alloc::keep_freed_memory();
+    experiments::runtime::alloc::keep_freed_memory();
     rayon::ThreadPoolBuilder::new()
         .num_threads(cli.threads.max(1))
         .build_global()?;
@@ -34,7 +34,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             kernels_only,
             only,
         }) => {
-            let cfg = experiments::preset::ReplayConfig::for_preset(preset.parse()?);
+            let cfg = experiments::replay::preset::ReplayConfig::for_preset(preset.parse()?);
             let root = models.unwrap_or_else(|| std::path::PathBuf::from("results").join(cfg.preset.name()));
             let out = out.unwrap_or_else(|| root.clone());
             let named: Vec<(String, std::path::PathBuf)> = scenes
@@ -47,12 +47,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     )
                 })
                 .collect();
-            experiments::speed::bench(
+            experiments::commands::bench::bench(
                 &cfg,
-                &experiments::replay::Layout { root },
+                &experiments::replay::runner::Layout { root },
                 &named,
                 &out,
-                experiments::speed::BenchOpts {
+                experiments::commands::bench::BenchOpts {
                     reps,
                     kernels_only,
                     only,
@@ -83,7 +83,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             log_every,
             no_collapse_check,
         }) => {
-            let mut cfg = commands::config_from(&config)?;
+            let mut cfg = experiments::cli::config_from(&config)?;
             if no_collapse_check {
                 cfg.train.collapse_check_step = 0;
             }
@@ -120,9 +120,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             args.report = report;
             args.targets_db = target_db
                 .into_iter()
-                .map(experiments::size::check_target)
+                .map(experiments::capacity::choice::check_target)
                 .collect::<anyhow::Result<_>>()?;
-            experiments::size::capacity_cmd(&args, progress)
+            experiments::commands::capacity::capacity_cmd(&args, progress)
         }
         Some(Command::Size {
             data,
@@ -137,27 +137,29 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 .out
                 .clone()
                 .unwrap_or_else(|| format!("results/size-{name}").into());
-            experiments::size::size_cmd(
+            experiments::commands::capacity::size_cmd(
                 &sweep_args(&sweep, vec![data], out, false, None)?,
                 match target_db {
-                    Some(t) => experiments::size::Rule::AtLeast(t),
-                    None => experiments::size::Rule::Within(tolerance_db),
+                    Some(t) => experiments::capacity::choice::Rule::AtLeast(t),
+                    None => experiments::capacity::choice::Rule::Within(tolerance_db),
                 },
                 progress,
             )
         }
-        Some(Command::Export { checkpoint, out, dense }) => experiments::export::export_cmd(&checkpoint, &out, dense),
-        Some(Command::Scene { name, size, out }) => experiments::scene::scene_cmd(&name, size, &out),
+        Some(Command::Export { checkpoint, out, dense }) => {
+            experiments::engine::export::export_cmd(&checkpoint, &out, dense)
+        }
+        Some(Command::Scene { name, size, out }) => experiments::commands::scene::scene_cmd(&name, size, &out),
         Some(Command::CapacityReport { sweeps, out, target_db }) => {
             let targets = target_db
                 .into_iter()
-                .map(experiments::size::check_target)
+                .map(experiments::capacity::choice::check_target)
                 .collect::<anyhow::Result<Vec<_>>>()?;
-            experiments::size::capacity_report_cmd(&sweeps, &out, &targets)
+            experiments::commands::capacity::capacity_report_cmd(&sweeps, &out, &targets)
         }
-        Some(Command::Budget { sweeps, out }) => experiments::budget::budget_cmd(&sweeps, &out),
+        Some(Command::Budget { sweeps, out }) => experiments::capacity::budget::budget_cmd(&sweeps, &out),
         Some(Command::BenchTrain { data, config, timed }) => {
-            commands::bench_train(&data, commands::config_from(&config)?, timed)
+            commands::bench_train(&data, experiments::cli::config_from(&config)?, timed)
         }
     }
 }
@@ -168,8 +170,8 @@ fn sweep_args(
     out: std::path::PathBuf,
     plan: bool,
     cell: Option<String>,
-) -> anyhow::Result<experiments::size::CapacityArgs> {
-    Ok(experiments::size::CapacityArgs {
+) -> anyhow::Result<experiments::cli::capacity::CapacityArgs> {
+    Ok(experiments::cli::capacity::CapacityArgs {
         config: s.config.clone(),
         scenes,
         out,
@@ -191,7 +193,7 @@ fn main() {
         let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
         eprintln!("error: {}", chain.join(": "));
         // 130, as a shell reports a command stopped by Ctrl-C.
-        let stopped = e.downcast_ref::<experiments::stop::Stopped>().is_some()
+        let stopped = e.downcast_ref::<experiments::runtime::stop::Stopped>().is_some()
             || matches!(e.downcast_ref(), Some(nerf::NerfError::Stopped { .. }));
         std::process::exit(if stopped { 130 } else { 1 });
     }

@@ -1,11 +1,13 @@
 //! The paper's numbers as data, the selection protocols, and the claim checks on hand-made
 //! tables that pass and fail each claim.
 
-use experiments::claims::{
+use experiments::analysis::claims::{
     all_claims, curves, per_seed_values, spread, stability, DenseSource, Protocol, Summary, Verdict,
 };
-use experiments::paper::{derived_table1, paper_as_rows, paper_rows, paper_table, paper_table1, PAPER_DENSE_PSNR};
-use experiments::record::{Method, Network, Row};
+use experiments::replay::paper::{
+    derived_table1, paper_as_rows, paper_rows, paper_table, paper_table1, PAPER_DENSE_PSNR,
+};
+use experiments::replay::record::{Method, Network, Row};
 
 /// A row of a hand-made cell; fields the claims do not read are zero.
 #[allow(clippy::too_many_arguments)]
@@ -62,7 +64,7 @@ fn cell(network: Network, method: Method, pct: u32, step0: f64, fin: f64) -> Vec
             (0.0, x)
         }
     };
-    let table = experiments::paper::appendix_table(method, network).unwrap();
+    let table = experiments::replay::paper::appendix_table(method, network).unwrap();
     let r = |step, sp, v| row(table, network, method, t(s), 0, step, t(sp), v, v);
     match method {
         Method::OneShot => vec![r(0, s, step0), r(5000, s, fin), r(10000, s, fin)],

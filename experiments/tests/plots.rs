@@ -1,12 +1,10 @@
 //! Charts: SVG structure, PNG pixels, axes, the Pareto front, and the figure builders on the
 //! paper's own numbers.
 
-use experiments::claims::Protocol;
-use experiments::paper::{derived_table1, paper_as_rows};
-use experiments::plots::{
-    fig6, fig6_vs_paper, pareto_front, psnr_vs_removed, retraining_curves, to_png, to_svg, Axis, Chart, Frame,
-    PlotError, Series,
-};
+use experiments::analysis::claims::Protocol;
+use experiments::analysis::figures::{fig6, fig6_vs_paper, psnr_vs_removed, retraining_curves};
+use experiments::plots::{pareto_front, to_png, to_svg, Axis, Chart, Frame, PlotError, Series};
+use experiments::replay::paper::{derived_table1, paper_as_rows};
 
 fn two_series() -> Chart {
     let mut c = Chart::new("Test <chart>", "x", "y");

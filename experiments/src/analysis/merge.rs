@@ -1,0 +1,185 @@
+//! `merge`: everything a researcher reads, built from the cells' files.
+
+use std::path::Path;
+
+use anyhow::Result;
+use nerf::write_atomic;
+
+use crate::analysis::claims::Protocol;
+use crate::analysis::figures;
+use crate::analysis::tables;
+use crate::plots::{self, Chart};
+use crate::replay::preset::ReplayConfig;
+use crate::replay::record::{CellResult, Method, Network};
+use crate::replay::runner::{load_cells, Layout};
+
+/// Writes the tables, tidy CSV, config and manifest under `layout.root`.
+pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
+    let cells = load_cells(layout, cfg)?;
+    let rows: Vec<_> = cells.iter().flat_map(|c| c.rows.iter().cloned()).collect();
+    let root = &layout.root;
+    tables::write_tidy(&root.join("tidy.csv"), &rows)?;
+    for t in ["A1", "A2", "A3", "A4"] {
+        tables::write_step_table(&root.join(format!("table{t}.csv")), &tables::step_table(&rows, t))?;
+    }
+    tables::write_table1(
+        &root.join("table1.csv"),
+        &tables::table1(&rows, Protocol::MaxOverCheckpoints),
+    )?;
+    tables::write_table1(&root.join("table1_final.csv"), &tables::table1(&rows, Protocol::Final))?;
+    tables::write_table1(
+        &root.join("table1_val_selected.csv"),
+        &tables::table1(&rows, Protocol::ValSelected),
+    )?;
+    tables::write_summaries(&root.join("summary.csv"), &rows)?;
+    let mut charts: Vec<(String, Chart)> = vec![
+        ("fig6".into(), figures::fig6(&rows, Protocol::MaxOverCheckpoints)),
+        (
+            "fig6_vs_paper".into(),
+            figures::fig6_vs_paper(&rows, Protocol::MaxOverCheckpoints),
+        ),
+        ("fig6_val_selected".into(), figures::fig6(&rows, Protocol::ValSelected)),
+        (
+            "psnr_vs_removed".into(),
+            figures::psnr_vs_removed(&rows, Protocol::MaxOverCheckpoints),
+        ),
+    ];
+    for t in ["A1", "A2", "A3", "A4"] {
+        charts.push((format!("retraining_{t}"), figures::retraining_curves(&rows, t)));
+    }
+    for (name, chart) in &charts {
+        plots::save(chart, &root.join("plots"), name)?;
+    }
+    figures(layout, &cells)?;
+    let mut report = crate::analysis::report::report(cfg, &cells, &rows);
+    if let Ok(speed) = std::fs::read_to_string(root.join("speed.md")) {
+        // Written by `experiments bench` into the same folder.
+        report.push('\n');
+        report.push_str(&speed);
+    }
+    write_atomic(&root.join("report.md"), report.as_bytes())?;
+    write_atomic(&root.join("config.json"), serde_json::to_string_pretty(cfg)?.as_bytes())?;
+    let manifest = serde_json::json!({
+        "git_revision": git_revision(),
+        "threads": rayon::current_num_threads(),
+        "date_unix": std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0),
+        "machine": machine(),
+        "data": data.display().to_string(),
+        "cells": cells.len(),
+        "failed_cells": cells.iter().filter(|c| c.status != crate::replay::record::Status::Ok).map(|c| format!("{}: {}", c.spec.id, c.message)).collect::<Vec<_>>(),
+    });
+    write_atomic(
+        &root.join("manifest.json"),
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
+    eprintln!(
+        "merged {} cells ({} rows) into {}",
+        cells.len(),
+        rows.len(),
+        root.display()
+    );
+    Ok(())
+}
+
+/// Figs. 7-9 as image files named with their PSNR, copied from the cells' renders of the
+/// first test view: Fig. 7, coarse and fine at 60% and 95% one-shot at the first, middle
+/// and last checkpoint; Fig. 8, fine at 70% and 95%, one-shot beside iterative, final;
+/// Fig. 9, the dense control beside CFP, final.
+fn figures(layout: &Layout, cells: &[CellResult]) -> Result<()> {
+    let find = |table: &str, net: Network, method: Method, pct: u32| {
+        cells.iter().find(|c| {
+            let s = &c.spec;
+            let t = if net == Network::Fine { s.fine } else { s.coarse };
+            s.table == table
+                && s.network == net
+                && s.method == method
+                && s.seed == 0
+                && (t * 100.0).round() as u32 == pct
+        })
+    };
+    let copy = |cell: &CellResult, fig: &str, which: &[usize]| -> Result<()> {
+        let dir = layout.renders(&cell.spec.id);
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            return Ok(());
+        };
+        let mut files: Vec<std::path::PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "png"))
+            .collect();
+        files.sort();
+        let n = files.len();
+        for &i in which {
+            let idx = if i == usize::MAX {
+                n.wrapping_sub(1)
+            } else {
+                i.min(n.saturating_sub(1))
+            };
+            if let Some(src) = files.get(idx) {
+                let name = format!(
+                    "{}_{}",
+                    cell.spec.id,
+                    src.file_name().and_then(|s| s.to_str()).unwrap_or("render.png")
+                );
+                write_atomic(&layout.root.join("figures").join(fig).join(name), &std::fs::read(src)?)?;
+            }
+        }
+        Ok(())
+    };
+    for (t, net) in [("A1", Network::Coarse), ("A2", Network::Fine)] {
+        for pct in [60, 95] {
+            if let Some(c) = find(t, net, Method::OneShot, pct) {
+                let n = c.rows.len();
+                copy(c, "fig7", &[0, n / 2, usize::MAX])?;
+            }
+        }
+    }
+    for pct in [70, 95] {
+        for (t, m) in [("A2", Method::OneShot), ("A4", Method::Iterative)] {
+            if let Some(c) = find(t, Network::Fine, m, pct) {
+                copy(c, "fig8", &[usize::MAX])?;
+            }
+        }
+    }
+    for c in cells
+        .iter()
+        .filter(|c| (c.spec.table == "dense" || c.spec.table == "CFP") && c.spec.seed == 0)
+    {
+        copy(c, "fig9", &[usize::MAX])?;
+    }
+    Ok(())
+}
+
+fn git_revision() -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_else(|| "unknown".into())
+}
+
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    #[cfg(target_arch = "x86_64")]
+    let simd = if std::arch::is_x86_feature_detected!("avx512f") {
+        "avx512f"
+    } else if std::arch::is_x86_feature_detected!("avx2") {
+        "avx2"
+    } else {
+        "sse"
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let simd = "n/a";
+    format!(
+        "{cpu} ({simd}, {} logical cpus)",
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    )
+}

@@ -1,0 +1,317 @@
+//! `report.md`: the paper's numbers beside ours for every table, and each claim with its
+//! verdict as computed from the data. A pure function of the rows.
+
+use std::collections::BTreeMap;
+use std::fmt::Write;
+
+use crate::analysis::claims::{all_claims, curves, stability, Protocol, Summary};
+use crate::analysis::tables::{step_table, table1};
+use crate::replay::paper::{paper_table, paper_table1, PAPER_DENSE_PSNR};
+use crate::replay::preset::ReplayConfig;
+use crate::replay::record::{CellResult, Network, Row, Status};
+
+fn f(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.2}")
+    } else {
+        "–".into()
+    }
+}
+
+/// The whole report.
+pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row]) -> String {
+    let mut o = String::new();
+    let n = &cfg.nerf;
+    let _ = writeln!(
+        o,
+        "# Replay of *Accelerating Neural Radiance Field by network pruning* — preset `{}`\n",
+        cfg.preset.name()
+    );
+    let _ = writeln!(
+        o,
+        "Fields {} (coarse and fine), {}+{} samples, {} rays/step, {} pretraining steps; the paper's schedule \
+         is scaled by {} (its 20k retraining steps are {} here, its 5k checkpoints {}). {} test and {} val views per checkpoint.\n",
+        n.field.describe(),
+        n.render.n_coarse,
+        n.render.n_fine,
+        n.train.rays_per_step,
+        n.train.steps,
+        cfg.time_scale,
+        cfg.scaled(20_000),
+        cfg.scaled(5_000),
+        cfg.eval_views.min(10),
+        cfg.eval_views.min(10),
+    );
+    let seeds: std::collections::BTreeSet<u64> = rows.iter().map(|r| r.seed).collect();
+    let wall: f64 = cells.iter().filter_map(|c| c.rows.last()).map(|r| r.wall_s).sum();
+    let _ = writeln!(
+        o,
+        "{} cells, seeds {:?}, {:.0} s of cell time (pretraining not included).\n",
+        cells.len(),
+        seeds,
+        wall
+    );
+    let failed: Vec<&CellResult> = cells.iter().filter(|c| c.status != Status::Ok).collect();
+    if !failed.is_empty() {
+        let _ = writeln!(o, "**Failed cells** (reported, not averaged in):\n");
+        for c in failed {
+            let _ = writeln!(o, "- `{}`: {}", c.spec.id, c.message);
+        }
+        o.push('\n');
+    }
+
+    let max = Summary::from_rows(rows, Protocol::MaxOverCheckpoints);
+    if let Some((d, src)) = max.dense() {
+        let _ = writeln!(
+            o,
+            "Dense reference: {} dB ({src:?}); pretrained model at step 0: {} dB. Paper: {PAPER_DENSE_PSNR} dB.\n",
+            f(d),
+            max.pretrained.map_or("–".into(), f)
+        );
+    }
+
+    let _ = writeln!(
+        o,
+        "## Table 1: maximum PSNR per cell (ours | paper), and the honest protocols\n"
+    );
+    let _ = writeln!(o, "The paper takes the maximum test PSNR over checkpoints, which selects on the test set. Beside it: the final checkpoint's PSNR, and the test PSNR of the checkpoint chosen on `val`.\n");
+    let ours = [Protocol::MaxOverCheckpoints, Protocol::Final, Protocol::ValSelected].map(|p| table1(rows, p));
+    let head =
+        "| pruned | one-shot coarse | one-shot fine | iterative coarse | iterative fine |\n|---|---|---|---|---|";
+    let _ = writeln!(o, "Max over checkpoints, ours / paper:\n\n{head}");
+    for (i, (s, paper)) in paper_table1().iter().enumerate() {
+        let v = |c: usize| ours[0].get(i).map_or(f64::NAN, |r| r.1[c]);
+        let cells: Vec<String> = (0..4).map(|c| format!("{} / {}", f(v(c)), f(paper[c]))).collect();
+        let _ = writeln!(o, "| {:.0}% | {} |", s * 100.0, cells.join(" | "));
+    }
+    let _ = writeln!(o, "\nOurs, final checkpoint / val-selected checkpoint:\n\n{head}");
+    for (i, (s, _)) in paper_table1().iter().enumerate() {
+        let v = |t: usize, c: usize| ours[t].get(i).map_or(f64::NAN, |r| r.1[c]);
+        let cells: Vec<String> = (0..4).map(|c| format!("{} / {}", f(v(1, c)), f(v(2, c)))).collect();
+        let _ = writeln!(o, "| {:.0}% | {} |", s * 100.0, cells.join(" | "));
+    }
+    o.push('\n');
+
+    for (t, what) in [
+        ("A1", "one-shot, coarse"),
+        ("A2", "one-shot, fine"),
+        ("A3", "iterative, coarse"),
+        ("A4", "iterative, fine"),
+    ] {
+        let st = step_table(rows, t);
+        let paper = paper_table(t);
+        let _ = writeln!(
+            o,
+            "## Table {t} ({what}): test PSNR at each retraining checkpoint, ours / paper\n"
+        );
+        let mut head = "| pruned |".to_string();
+        let mut sep = "|---|".to_string();
+        for s in &st.steps {
+            let _ = write!(head, " {s} |");
+            sep.push_str("---|");
+        }
+        let _ = writeln!(o, "{head}\n{sep}");
+        for (s, vals) in &st.rows {
+            let mut line = format!("| {:.0}% |", s * 100.0);
+            for (step, v) in st.steps.iter().zip(vals) {
+                let p = paper
+                    .iter()
+                    .find(|r| (r.sparsity - s).abs() < 1e-6 && r.step == Some(*step))
+                    .map_or(f64::NAN, |r| r.psnr);
+                let _ = write!(line, " {} / {} |", f(*v), f(p));
+            }
+            let _ = writeln!(o, "{line}");
+        }
+        o.push('\n');
+    }
+
+    let _ = writeln!(o, "## Parameters actually removed\n");
+    let cfp: Vec<&Row> = rows.iter().filter(|r| r.table == "CFP").collect();
+    if let Some(last) = cfp.iter().max_by_key(|r| r.step) {
+        let _ = writeln!(
+            o,
+            "CFP ({:.0}% coarse + {:.0}% fine) zeroes {:.1}% of all weights of the two networks (measured: coarse {:.1}%, fine {:.1}%), \
+             not the 90% the abstract suggests: both networks have the same size, so the total is the mean of the two. \
+             Nonzero multiply-adds per ray: {} (the dense model: see the dense row of `tidy.csv`).\n",
+            last.target_coarse * 100.0,
+            last.target_fine * 100.0,
+            last.removed_frac * 100.0,
+            last.sparsity_coarse * 100.0,
+            last.sparsity_fine * 100.0,
+            last.nonzero_macs_per_ray
+        );
+    }
+
+    o.push_str(&structured_section(rows));
+
+    for p in Protocol::ALL {
+        let s = Summary::from_rows(rows, p);
+        let _ = writeln!(o, "## The paper's claims, protocol `{}`\n", p.name());
+        for c in all_claims(&s) {
+            let _ = writeln!(
+                o,
+                "- **{}** ({}) {}\n  - {}",
+                c.verdict.label(),
+                c.id,
+                c.statement,
+                c.evidence.replace('\n', "\n  - ")
+            );
+        }
+        o.push('\n');
+    }
+
+    if seeds.len() > 1 {
+        o.push_str(&stability_section(rows));
+    }
+    o
+}
+
+/// Table S: structured (neuron) pruning beside CFP and the dense control, seed 0, final
+/// checkpoint: what a smaller dense network keeps.
+fn structured_section(rows: &[Row]) -> String {
+    let last = |table: &str| -> Vec<&Row> {
+        let mut cells: Vec<&Row> = Vec::new();
+        for r in rows.iter().filter(|r| r.table == table && r.seed == 0) {
+            match cells.iter_mut().find(|c| c.cell == r.cell) {
+                Some(c) if c.step < r.step => *c = r,
+                Some(_) => {}
+                None => cells.push(r),
+            }
+        }
+        cells
+    };
+    let s = last("S");
+    if s.is_empty() {
+        return String::new();
+    }
+    let mut o = String::from(
+        "## Table S (beyond the paper): structured pruning, one-shot, both networks\n\n\
+         A fraction of the neurons of every hidden layer is removed by L2 norm and the networks are \
+         retrained like the one-shot cells; the result is a smaller dense network (`experiments bench` \
+         times it compacted). Final checkpoint, seed 0.\n\n\
+         | cell | neurons removed | weights removed | nonzero MACs per ray | PSNR step 0 | PSNR final |\n\
+         |---|---|---|---|---|---|\n",
+    );
+    for r in s.iter().chain(last("CFP").iter()).chain(last("dense").iter()) {
+        let step0 = rows
+            .iter()
+            .find(|x| x.cell == r.cell && x.step == 0)
+            .map_or(f64::NAN, |x| x.psnr_test);
+        let neurons = if r.table == "S" {
+            format!("{:.0}%", r.target_coarse * 100.0)
+        } else {
+            "-".into()
+        };
+        let _ = writeln!(
+            o,
+            "| {} | {} | {:.1}% | {} | {} | {} |",
+            r.cell,
+            neurons,
+            r.removed_frac * 100.0,
+            r.nonzero_macs_per_ray,
+            f(step0),
+            f(r.psnr_test)
+        );
+    }
+    o.push('\n');
+    o
+}
+
+/// Mean and spread over seeds of each protocol, for cells with more than one seed, and
+/// whether iterative beats one-shot beyond the spread.
+fn stability_section(rows: &[Row]) -> String {
+    let mut o = String::from("## Stability across seeds\n\n");
+    let _ = writeln!(
+        o,
+        "Mean ± sample std over seeds of each protocol's test PSNR; only cells run with several seeds.\n"
+    );
+    let _ = writeln!(
+        o,
+        "| cell | seeds | max over checkpoints | final | val-selected |\n|---|---|---|---|---|"
+    );
+    let mut by_seed: BTreeMap<u64, Vec<Row>> = BTreeMap::new();
+    for r in rows {
+        by_seed.entry(r.seed).or_default().push(r.clone());
+    }
+    type Key = crate::analysis::claims::CellKey;
+    let mut vals: BTreeMap<(Key, Protocol), Vec<f64>> = BTreeMap::new();
+    for rs in by_seed.values() {
+        for c in curves(rs) {
+            for p in Protocol::ALL {
+                if let Some(v) = c.psnr(p) {
+                    vals.entry((c.key.clone(), p)).or_default().push(v);
+                }
+            }
+        }
+    }
+    let keys: std::collections::BTreeSet<Key> = vals.keys().map(|k| k.0.clone()).collect();
+    for k in &keys {
+        let cells: Vec<String> = Protocol::ALL
+            .iter()
+            .map(|p| {
+                match vals
+                    .get(&(k.clone(), *p))
+                    .and_then(|v| crate::analysis::claims::spread(v))
+                {
+                    Some(s) => format!("{:.2} ± {:.2}", s.mean, s.std),
+                    None => "–".into(),
+                }
+            })
+            .collect();
+        let n = vals
+            .get(&(k.clone(), Protocol::MaxOverCheckpoints))
+            .map_or(0, |v| v.len());
+        if n > 1 {
+            let _ = writeln!(
+                o,
+                "| {} {} {} {}/{} | {n} | {} |",
+                k.table,
+                k.network.name(),
+                k.method.name(),
+                k.coarse_pct,
+                k.fine_pct,
+                cells.join(" | ")
+            );
+        }
+    }
+    let _ = writeln!(
+        o,
+        "\nIterative against one-shot on the fine network (rule: |mean difference| > std_iterative + std_one-shot):\n"
+    );
+    for p in Protocol::ALL {
+        for k in keys
+            .iter()
+            .filter(|k| k.network == Network::Fine && k.method == crate::replay::record::Method::Iterative)
+        {
+            let one = keys.iter().find(|o| {
+                o.network == Network::Fine
+                    && o.method == crate::replay::record::Method::OneShot
+                    && o.fine_pct == k.fine_pct
+            });
+            let (Some(a), Some(b)) = (vals.get(&(k.clone(), p)), one.and_then(|o| vals.get(&(o.clone(), p)))) else {
+                continue;
+            };
+            if let Some(st) = stability(a, b) {
+                let verdict = if st.beyond_spread && st.a_beats_b() {
+                    "iterative better, beyond the spread"
+                } else if st.beyond_spread {
+                    "one-shot better, beyond the spread"
+                } else {
+                    "within the seed-to-seed spread"
+                };
+                let _ = writeln!(
+                    o,
+                    "- fine {}%, `{}`: iterative {:.2} ± {:.2} vs one-shot {:.2} ± {:.2}: {verdict}",
+                    k.fine_pct,
+                    p.name(),
+                    st.a.mean,
+                    st.a.std,
+                    st.b.mean,
+                    st.b.std
+                );
+            }
+        }
+    }
+    o.push('\n');
+    o
+}

@@ -1,0 +1,289 @@
+//! One capacity cell run: a dense size trained (resuming from its partial checkpoint), or a
+//! large model pruned with the replay's own cell; then scored, counted, timed and written
+//! atomically. Also the later passes over finished cells: filling in training work, retiming.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Result};
+use nerf::{write_atomic, NerfConfig, NoHook, Scene, Trainer};
+
+use super::sweep::CellFile;
+use crate::capacity::{CapacityRow, Job, Partial, Sweep, SweepScene};
+use crate::replay::cell::run_cell;
+use crate::replay::preset::{ReplayConfig, PAPER_PRETRAIN_STEPS};
+use crate::replay::record::Network;
+
+/// [`CapacityRow::train_macs`] of `steps` steps of `rays` rays: the forward pass's
+/// multiply-adds per ray, times 3 for the backward pass.
+fn train_macs(steps: usize, rays: usize, cost: &crate::bridge::pruning::Cost) -> u64 {
+    3 * (steps * rays) as u64 * cost.dense_macs_per_ray
+}
+
+/// Sets a dense row's `train_macs` from its model's checkpoint, which knows the steps trained.
+fn set_train_macs(row: &mut CapacityRow, ck: &nerf::Checkpoint) {
+    let c = crate::bridge::pruning::cost(&ck.model, ck.config.render.n_coarse, ck.config.render.n_fine);
+    row.train_macs = train_macs(ck.step, ck.config.train.rays_per_step, &c);
+}
+
+impl Sweep {
+    /// Where an unfinished dense cell keeps its progress: a checkpoint, and its [`Partial`].
+    pub fn partial_files(&self, id: &str) -> (PathBuf, PathBuf) {
+        let dir = self.root.join("models");
+        (
+            dir.join(format!("{id}.partial.safetensors")),
+            dir.join(format!("{id}.partial.json")),
+        )
+    }
+
+    fn remove_partial(&self, id: &str) {
+        let (ck, secs) = self.partial_files(id);
+        // Best effort: a leftover partial file is ignored once the cell has finished.
+        let _ = std::fs::remove_file(ck);
+        let _ = std::fs::remove_file(secs);
+    }
+
+    /// Trains a dense size, resuming from its partial checkpoint when one of the same config
+    /// exists, and writing one every `checkpoint_every` steps (so an interrupted long cell
+    /// loses at most that many steps; the random stream of a step depends only on the seed
+    /// and the step, so the result equals an uninterrupted run's). Returns the trainer, the
+    /// status ("ok" or why training stopped) and the training seconds spent before resuming.
+    fn train_dense<'s>(
+        &self,
+        id: &str,
+        cfg: NerfConfig,
+        scene: &'s Scene,
+        bars: &indicatif::MultiProgress,
+    ) -> Result<(Trainer<'s>, String, f64)> {
+        let (ck_path, secs_path) = self.partial_files(id);
+        let resumed = match nerf::Checkpoint::load(&ck_path) {
+            Ok(ck) if ck.config == cfg => {
+                let secs = std::fs::read_to_string(&secs_path)
+                    .ok()
+                    .and_then(|t| serde_json::from_str::<Partial>(&t).ok())
+                    .filter(|p| p.step == ck.step && p.threads == rayon::current_num_threads());
+                secs.map(|p| (Trainer::resume(ck, scene), p.train_s))
+            }
+            _ => None,
+        };
+        let (mut trainer, before_s) = match resumed {
+            Some(r) => {
+                bars.suspend(|| eprintln!("cell {id}: resuming at step {}", r.0.step));
+                r
+            }
+            None => {
+                if ck_path.is_file() {
+                    bars.suspend(|| {
+                        eprintln!(
+                            "cell {id}: its partial checkpoint is of another config or thread count ({} now); training from the start",
+                            rayon::current_num_threads()
+                        )
+                    });
+                }
+                bars.suspend(|| eprintln!("cell {id}: training"));
+                (Trainer::new(cfg, scene)?, 0.0)
+            }
+        };
+        let t0 = Instant::now();
+        let bar = bars.add(nerf::progress::bar(cfg.train.steps as u64, true, id));
+        bar.set_position(trainer.step as u64);
+        let every = cfg.train.checkpoint_every;
+        let save = |trainer: &Trainer| -> Result<()> {
+            trainer.checkpoint().save(&ck_path)?;
+            let p = Partial {
+                step: trainer.step,
+                train_s: before_s + t0.elapsed().as_secs_f64(),
+                threads: rayon::current_num_threads(),
+            };
+            Ok(write_atomic(&secs_path, serde_json::to_string(&p)?.as_bytes())?)
+        };
+        let mut status = "ok".to_string();
+        while trainer.step < cfg.train.steps {
+            if let Err(e) = trainer.step(&mut NoHook) {
+                status = e.to_string();
+                break;
+            }
+            bar.inc(1);
+            if trainer.step < cfg.train.steps {
+                if self.stop.requested() {
+                    save(&trainer)?;
+                    bars.suspend(|| eprintln!("cell {id}: stopped at step {}, partial checkpoint saved", trainer.step));
+                    bar.finish_and_clear();
+                    return Err(crate::runtime::stop::Stopped.into());
+                }
+                if every > 0 && trainer.step % every == 0 {
+                    save(&trainer)?;
+                }
+            }
+        }
+        bar.finish_and_clear();
+        Ok((trainer, status, before_s))
+    }
+
+    /// Runs one job on one scene and writes its cell file (and, for a dense size, its model,
+    /// which the pruned jobs start from).
+    ///
+    /// # Errors
+    /// A pruned job whose dense model has not been trained, or a file that cannot be written.
+    pub fn run_job(&self, scene: &SweepScene, job: &Job, bars: &indicatif::MultiProgress) -> Result<CapacityRow> {
+        let id = Self::cell_id(&scene.name, job);
+        let t0 = Instant::now();
+        // Training seconds spent before an interruption this run resumed from.
+        let mut spent_before = 0.0;
+        let mut trained_steps = 0;
+        let (model, cfg, status, kind, from, target) = match job {
+            Job::Dense(size) => {
+                let cfg = self.config(size)?;
+                let (trainer, status, before_s) = self.train_dense(&id, cfg, &scene.scenes.train, bars)?;
+                trainer.checkpoint().save(&self.model_file(&id))?;
+                self.remove_partial(&id);
+                spent_before = before_s;
+                trained_steps = trainer.step;
+                (trainer.model, cfg, status, "dense".to_string(), String::new(), 0.0)
+            }
+            Job::Pruned(p) => {
+                let from = Self::cell_id(&scene.name, &Job::Dense(p.from));
+                let path = self.model_file(&from);
+                if !path.is_file() {
+                    bail!(
+                        "pruned cell {id} needs the dense model {} (run the dense sizes first)",
+                        path.display()
+                    );
+                }
+                let pre = nerf::Checkpoint::load(&path)?;
+                let mut rc = ReplayConfig::for_preset(self.base.preset.parse()?);
+                rc.nerf = pre.config;
+                rc.time_scale = pre.config.train.steps as f64 / PAPER_PRETRAIN_STEPS as f64;
+                rc.eval_views = self.eval_views;
+                // Only the retrained model is scored (below); no trajectory is kept.
+                rc.final_eval_only = true;
+                let spec = crate::replay::runner::cell(
+                    "capacity",
+                    Network::Both,
+                    p.method,
+                    p.sparsity,
+                    p.sparsity,
+                    pre.config.train.seed,
+                );
+                let out = run_cell(&spec, &rc, &pre, &scene.scenes, bars);
+                let status = if out.result.message.is_empty() {
+                    "ok".into()
+                } else {
+                    out.result.message.clone()
+                };
+                let model = match out.checkpoint {
+                    Some(c) => {
+                        // Kept so that `--retime` can render it again.
+                        c.save(&self.model_file(&id))?;
+                        c.model
+                    }
+                    None => pre.model,
+                };
+                (model, pre.config, status, p.method.name().to_string(), from, p.sparsity)
+            }
+        };
+        let train_s = spent_before + t0.elapsed().as_secs_f64();
+        let (psnr_test, ssim_test, render_ms) = if status == "ok" {
+            self.score(&model, &cfg.render, &scene.scenes.test)
+        } else {
+            (f64::NAN, f64::NAN, f64::NAN)
+        };
+        let c = crate::bridge::pruning::cost(&model, cfg.render.n_coarse, cfg.render.n_fine);
+        let pixels = scene.scenes.test.pixels() as u64;
+        let params = model.coarse.params.len() + model.fine.params.len();
+        let row = CapacityRow {
+            scene: scene.name.clone(),
+            cell: id.clone(),
+            width: cfg.field.width,
+            depth: cfg.field.depth,
+            n_coarse: cfg.render.n_coarse,
+            n_fine: cfg.render.n_fine,
+            seed: cfg.train.seed,
+            steps: cfg.train.steps,
+            rays_per_step: cfg.train.rays_per_step,
+            kind,
+            from,
+            target_sparsity: target,
+            params,
+            nonzero_params: c.nonzero_params,
+            macs_per_image: c.dense_macs_per_ray * pixels,
+            nonzero_macs_per_image: c.nonzero_macs_per_ray * pixels,
+            psnr_test,
+            ssim_test,
+            train_s,
+            train_macs: train_macs(trained_steps, cfg.train.rays_per_step, &c),
+            render_ms,
+            threads: rayon::current_num_threads(),
+            render_threads: rayon::current_num_threads(),
+            status,
+        };
+        self.write_cell(scene, job, &row)?;
+        Ok(row)
+    }
+
+    /// Writes `row` as the cell file of `job` on `scene`, atomically.
+    fn write_cell(&self, scene: &SweepScene, job: &Job, row: &CapacityRow) -> Result<()> {
+        let file = CellFile {
+            config_hash: self.hash(job, &scene.name)?,
+            scene_fingerprint: Some(scene.fingerprint.clone()),
+            row: row.clone(),
+        };
+        write_atomic(
+            &self.cell_file(&row.cell),
+            serde_json::to_string_pretty(&file)?.as_bytes(),
+        )?;
+        Ok(())
+    }
+
+    /// A finished cell's row, with a dense cell's missing `train_macs` (a file from before the
+    /// field) filled from its kept checkpoint and written back. None when unfinished.
+    ///
+    /// # Errors
+    /// A model file that cannot be read, or a cell file that cannot be written.
+    pub fn fill_train_macs(&self, scene: &SweepScene, job: &Job) -> Result<Option<CapacityRow>> {
+        let Some(mut row) = self.finished(scene, job)? else {
+            return Ok(None);
+        };
+        let path = self.model_file(&row.cell);
+        if row.kind == "dense" && row.train_macs == 0 && path.is_file() {
+            set_train_macs(&mut row, &nerf::Checkpoint::load(&path)?);
+            self.write_cell(scene, job, &row)?;
+        }
+        Ok(Some(row))
+    }
+
+    /// Renders a finished cell's model again on every thread of the current pool (alone, not
+    /// beside other lanes) and rewrites its `render_ms` (and fills a dense cell's missing
+    /// `train_macs` from its checkpoint); PSNR and SSIM are scored again and
+    /// must agree with the recorded ones. None when the cell is unfinished or its model was
+    /// not kept.
+    ///
+    /// # Errors
+    /// A model file that cannot be read, a re-score that disagrees, or a cell file that
+    /// cannot be written.
+    pub fn retime(&self, scene: &SweepScene, job: &Job) -> Result<Option<CapacityRow>> {
+        let Some(mut row) = self.finished(scene, job)? else {
+            return Ok(None);
+        };
+        let path = self.model_file(&row.cell);
+        if row.status != "ok" || !path.is_file() {
+            return Ok(None);
+        }
+        let ck = nerf::Checkpoint::load(&path)?;
+        let (psnr, _, ms) = self.score(&ck.model, &ck.config.render, &scene.scenes.test);
+        if (psnr - row.psnr_test).abs() > 1e-3 {
+            bail!(
+                "cell {}: the kept model scores {psnr:.4} dB, the cell recorded {:.4} dB",
+                row.cell,
+                row.psnr_test
+            );
+        }
+        row.render_ms = ms;
+        row.render_threads = rayon::current_num_threads();
+        if row.kind == "dense" && row.train_macs == 0 {
+            set_train_macs(&mut row, &ck);
+        }
+        self.write_cell(scene, job, &row)?;
+        Ok(Some(row))
+    }
+}

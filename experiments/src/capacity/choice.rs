@@ -1,0 +1,371 @@
+//! The choice of what a scene needs from a capacity sweep's rows: the smallest model within
+//! a tolerance of the best, or the smallest at a fixed PSNR, flagged when the largest model was
+//! chosen (the curve did not saturate); and `size`'s recommendation.
+
+use anyhow::{bail, Result};
+use serde::Serialize;
+
+use crate::capacity::CapacityRow;
+
+/// The smallest model of a scene within `tolerance_db` of its best.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Choice {
+    pub scene: String,
+    pub tolerance_db: f64,
+    pub chosen: String,
+    pub width: usize,
+    pub depth: usize,
+    pub n_coarse: usize,
+    pub n_fine: usize,
+    pub psnr_test: f64,
+    pub best: String,
+    pub best_psnr_test: f64,
+    pub macs_per_image: u64,
+    /// The chosen model's multiply-adds as a fraction of the best one's.
+    pub macs_vs_best: f64,
+    pub render_ms: f64,
+    pub params: usize,
+}
+
+impl Choice {
+    /// One line: the scene, the chosen model against the best, and what it saves.
+    pub fn summary(&self) -> String {
+        self.line(&format!("within {:.1} dB", self.tolerance_db))
+    }
+
+    /// The summary's line under another rule's name (`at least 30.0 dB`).
+    fn line(&self, rule: &str) -> String {
+        format!(
+            "{} ({rule}): {} at {:.2} dB (best {} at {:.2} dB), {:.3} GMAC/image ({:.0}% of the best's), {:.0} ms/image, {} params",
+            self.scene,
+            self.chosen,
+            self.psnr_test,
+            self.best,
+            self.best_psnr_test,
+            self.macs_per_image as f64 / 1e9,
+            100.0 * self.macs_vs_best,
+            self.render_ms,
+            self.params
+        )
+    }
+
+    fn new(tolerance_db: f64, chosen: &CapacityRow, best: &CapacityRow) -> Self {
+        Choice {
+            scene: chosen.scene.clone(),
+            tolerance_db,
+            chosen: chosen.cell.clone(),
+            width: chosen.width,
+            depth: chosen.depth,
+            n_coarse: chosen.n_coarse,
+            n_fine: chosen.n_fine,
+            psnr_test: chosen.psnr_test,
+            best: best.cell.clone(),
+            best_psnr_test: best.psnr_test,
+            macs_per_image: chosen.macs_per_image,
+            macs_vs_best: chosen.macs_per_image as f64 / best.macs_per_image as f64,
+            render_ms: chosen.render_ms,
+            params: chosen.params,
+        }
+    }
+}
+
+/// Per scene (in order of first appearance): its best dense model, and the dense model with
+/// the fewest multiply-adds per image (then fewest parameters) whose PSNR is at least
+/// `floor(best PSNR)`, if any. Pruned rows, rows whose training failed and non-finite PSNRs
+/// are ignored.
+fn cheapest_above(rows: &[CapacityRow], floor: impl Fn(f64) -> f64) -> Vec<(&CapacityRow, Option<&CapacityRow>)> {
+    crate::analysis::tables::first_seen(rows.iter().map(|r| r.scene.as_str()))
+        .into_iter()
+        .filter_map(|scene| {
+            let ok: Vec<&CapacityRow> = rows
+                .iter()
+                .filter(|r| r.scene == scene && r.kind == "dense" && r.status == "ok" && r.psnr_test.is_finite())
+                .collect();
+            let best = *ok.iter().max_by(|a, b| a.psnr_test.total_cmp(&b.psnr_test))?;
+            let min = floor(best.psnr_test);
+            let chosen = ok
+                .iter()
+                .filter(|r| r.psnr_test >= min)
+                .min_by_key(|r| (r.macs_per_image, r.params, r.cell.clone()))
+                .copied();
+            Some((best, chosen))
+        })
+        .collect()
+}
+
+/// Per scene (in order of first appearance), the dense model with the fewest multiply-adds
+/// per image (then fewest parameters) whose PSNR is within `tolerance_db` of the scene's best
+/// dense model. Pruned rows, rows whose training failed and non-finite PSNRs are ignored.
+pub fn choose(rows: &[CapacityRow], tolerance_db: f64) -> Vec<Choice> {
+    cheapest_above(rows, |best| best - tolerance_db)
+        .into_iter()
+        .filter_map(|(best, chosen)| Some(Choice::new(tolerance_db, chosen?, best)))
+        .collect()
+}
+
+/// The smallest model of a scene that reaches a fixed PSNR, or the scene's best where none did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Reach {
+    pub scene: String,
+    pub target_db: f64,
+    pub best: String,
+    pub best_psnr_test: f64,
+    /// The cheapest model at or above the target; its `tolerance_db` is the best's PSNR less
+    /// the target (the relative rule that would make the same choice).
+    pub chosen: Option<Choice>,
+}
+
+impl Reach {
+    /// One line: the scene, the model that reaches the target (or that none did), the best.
+    pub fn summary(&self) -> String {
+        match &self.chosen {
+            Some(c) => c.line(&format!("at least {:.1} dB", self.target_db)),
+            None => format!(
+                "{} (at least {:.1} dB): no model of the sweep reached it (best {} at {:.2} dB)",
+                self.scene, self.target_db, self.best, self.best_psnr_test
+            ),
+        }
+    }
+}
+
+/// Per scene (in order of first appearance), the dense model with the fewest multiply-adds
+/// per image (then fewest parameters) whose PSNR is at least `target_db`. A fixed quality
+/// answers "how small" where a scene's own best is far above what its user needs: on
+/// sphere_64 the relative rule measured how closely a size had learned one silhouette.
+pub fn reach(rows: &[CapacityRow], target_db: f64) -> Vec<Reach> {
+    cheapest_above(rows, |_| target_db)
+        .into_iter()
+        .map(|(best, chosen)| Reach {
+            scene: best.scene.clone(),
+            target_db,
+            best: best.cell.clone(),
+            best_psnr_test: best.psnr_test,
+            chosen: chosen.map(|c| Choice::new(best.psnr_test - target_db, c, best)),
+        })
+        .collect()
+}
+
+/// A target PSNR of `--target-db`, checked: finite and between 0 and 100 dB.
+pub fn check_target(target_db: f64) -> Result<f64> {
+    if !(0.0..=100.0).contains(&target_db) {
+        bail!("--target-db must be a PSNR between 0 and 100 dB (got {target_db})");
+    }
+    Ok(target_db)
+}
+
+/// A warning when a choice says less about the scene than about the budget: the chosen
+/// model is the most expensive dense model of its scene that trained, so the curve had not
+/// flattened within the sizes tried (at this step budget, more capacity still paid).
+pub fn unsaturated(rows: &[CapacityRow], c: &Choice) -> Option<String> {
+    let largest = rows
+        .iter()
+        .filter(|r| r.scene == c.scene && r.kind == "dense" && r.status == "ok" && r.psnr_test.is_finite())
+        .max_by_key(|r| r.macs_per_image)?;
+    (largest.cell == c.chosen).then(|| {
+        format!(
+            "not saturated: {} is the largest model that trained; the scene may need more, or the budget ({} steps x {} rays) may be too short for smaller models to catch up (a sweep at another --steps/--rays and `experiments budget` set the sizes by training work)",
+            c.chosen, largest.steps, largest.rays_per_step
+        )
+    })
+}
+
+/// How `size` picks its recommendation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Rule {
+    /// The smallest model within this many dB of the sweep's best.
+    Within(f64),
+    /// The smallest model at or above this PSNR.
+    AtLeast(f64),
+}
+
+/// What `size` prints under its table: the recommended size and why, with a warning when
+/// the sweep could not tell (the largest model chosen); an error when nothing qualifies.
+pub fn recommendation(rows: &[CapacityRow], rule: Rule) -> Result<String> {
+    let (c, why) = match rule {
+        Rule::Within(t) => {
+            let Some(c) = choose(rows, t).into_iter().next() else {
+                bail!("every model of the sweep failed to train; see the table above");
+            };
+            let why = format!("within {t:.1} dB of the best, {} at {:.2} dB", c.best, c.best_psnr_test);
+            (c, why)
+        }
+        Rule::AtLeast(t) => {
+            let Some(r) = reach(rows, t).into_iter().next() else {
+                bail!("every model of the sweep failed to train; see the table above");
+            };
+            let Some(c) = r.chosen else {
+                bail!(
+                    "no model of the sweep reached {t:.1} dB (best {} at {:.2} dB): lower --target-db, or sweep a larger --grid or budget",
+                    r.best,
+                    r.best_psnr_test
+                );
+            };
+            let why = format!(
+                "at least {t:.1} dB; the best, {}, has {:.2} dB",
+                r.best, r.best_psnr_test
+            );
+            (c, why)
+        }
+    };
+    let mut out = format!(
+        "recommended: width {}, depth {}, {} + {} samples ({:.2} dB, {why}; {:.0}% of its multiply-adds)",
+        c.width,
+        c.depth,
+        c.n_coarse,
+        c.n_fine,
+        c.psnr_test,
+        100.0 * c.macs_vs_best
+    );
+    if let Some(w) = unsaturated(rows, &c) {
+        out += &format!("\nwarning: {w}");
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::capacity::report::report;
+
+    pub(crate) fn row(scene: &str, cell: &str, macs: u64, psnr: f64) -> CapacityRow {
+        CapacityRow {
+            scene: scene.into(),
+            cell: cell.into(),
+            width: 0,
+            depth: 0,
+            n_coarse: 0,
+            n_fine: 0,
+            seed: 0,
+            steps: 0,
+            rays_per_step: 0,
+            kind: "dense".into(),
+            from: String::new(),
+            target_sparsity: 0.0,
+            params: macs as usize,
+            nonzero_params: macs as usize,
+            macs_per_image: macs,
+            nonzero_macs_per_image: macs,
+            psnr_test: psnr,
+            ssim_test: 0.0,
+            train_s: 0.0,
+            train_macs: 0,
+            render_ms: 0.0,
+            threads: 1,
+            render_threads: 1,
+            status: "ok".into(),
+        }
+    }
+
+    pub(crate) fn collapsed(mut r: CapacityRow) -> CapacityRow {
+        r.status = "training collapsed".into();
+        r
+    }
+
+    #[test]
+    fn chooses_the_cheapest_within_tolerance_per_scene() {
+        let mut rows = vec![
+            row("a", "big", 1000, 30.0),
+            row("a", "mid", 100, 29.6),
+            row("a", "small", 10, 29.0),
+            row("b", "big", 1000, 20.0),
+            row("b", "small", 10, 19.9),
+        ];
+        // A failed run is ignored even when its (stale) PSNR would win.
+        rows.push(collapsed(row("a", "broken", 1, 31.0)));
+        rows.push(row("a", "nan", 2, f64::NAN));
+        let c = choose(&rows, 0.5);
+        assert_eq!(c.len(), 2);
+        assert_eq!((c[0].chosen.as_str(), c[0].best.as_str()), ("mid", "big"));
+        assert!((c[0].macs_vs_best - 0.1).abs() < 1e-12);
+        assert_eq!(c[1].chosen, "small");
+        // At 1 dB the smallest of scene a qualifies; at 0 dB only the best does.
+        assert_eq!(choose(&rows, 1.0)[0].chosen, "small");
+        assert_eq!(choose(&rows, 0.0)[0].chosen, "big");
+        // A scene whose runs all failed gets no choice.
+        assert!(choose(&rows[5..6], 0.5).is_empty());
+    }
+
+    #[test]
+    fn a_choice_of_the_largest_model_is_flagged_unsaturated() {
+        let rows = vec![row("a", "big", 1000, 30.0), row("a", "small", 10, 25.0)];
+        let c = &choose(&rows, 0.5)[0];
+        assert_eq!(c.chosen, "big");
+        assert!(unsaturated(&rows, c).unwrap().contains("not saturated"));
+        // With a flat curve the small one is chosen, and nothing is flagged.
+        let flat = vec![row("a", "big", 1000, 30.0), row("a", "small", 10, 29.8)];
+        let c = &choose(&flat, 0.5)[0];
+        assert_eq!(c.chosen, "small");
+        assert!(unsaturated(&flat, c).is_none());
+    }
+
+    #[test]
+    fn a_fixed_target_picks_the_cheapest_model_at_or_above_it() {
+        let mut rows = vec![
+            row("a", "big", 1000, 35.0),
+            row("a", "mid", 100, 32.0),
+            row("a", "small", 10, 27.0),
+            row("b", "big", 1000, 21.0),
+        ];
+        rows.push(collapsed(row("a", "broken", 1, 40.0)));
+        let r = reach(&rows, 30.0);
+        assert_eq!(r.len(), 2);
+        // Scene a: mid is the cheapest at or above 30 dB (the relative rule at 35 - 30 dB agrees).
+        let c = r[0].chosen.as_ref().unwrap();
+        assert_eq!((c.chosen.as_str(), r[0].best.as_str()), ("mid", "big"));
+        assert_eq!(c.tolerance_db, 5.0);
+        assert_eq!(choose(&rows, 5.0)[0].chosen, "mid");
+        // A model exactly at the target reaches it.
+        assert_eq!(reach(&rows, 27.0)[0].chosen.as_ref().unwrap().chosen, "small");
+        // Scene b never got there: no choice, its best named.
+        assert!(r[1].chosen.is_none());
+        assert!(
+            r[1].summary()
+                .contains("no model of the sweep reached it (best big at 21.00 dB)"),
+            "{}",
+            r[1].summary()
+        );
+        assert!(
+            r[0].summary().starts_with("a (at least 30.0 dB): mid at 32.00 dB"),
+            "{}",
+            r[0].summary()
+        );
+        let md = report(&rows, &[], &r);
+        assert!(md.contains("- b (at least 30.0 dB): no model"), "{md}");
+    }
+
+    #[test]
+    fn the_recommendation_follows_its_rule_and_refuses_an_unreached_target() {
+        let rows = vec![
+            row("a", "big", 1000, 35.0),
+            row("a", "mid", 100, 32.0),
+            row("a", "small", 10, 27.0),
+        ];
+        let within = recommendation(&rows, Rule::Within(0.5)).unwrap();
+        assert!(
+            within.contains("within 0.5 dB of the best") && within.contains("warning: not saturated"),
+            "{within}"
+        );
+        let at = recommendation(&rows, Rule::AtLeast(25.0)).unwrap();
+        assert!(
+            at.contains("(27.00 dB, at least 25.0 dB; the best, big, has 35.00 dB; 1% of its multiply-adds)"),
+            "{at}"
+        );
+        assert!(!at.contains("warning"), "{at}");
+        let err = recommendation(&rows, Rule::AtLeast(36.0)).unwrap_err().to_string();
+        assert!(
+            err.contains("no model of the sweep reached 36.0 dB (best big at 35.00 dB)"),
+            "{err}"
+        );
+        assert!(recommendation(&[], Rule::AtLeast(20.0)).is_err());
+        assert!(check_target(f64::NAN).is_err() && check_target(101.0).is_err() && check_target(30.0).is_ok());
+    }
+
+    #[test]
+    fn ties_in_cost_go_to_fewer_parameters() {
+        let mut a = row("s", "wide", 100, 25.0);
+        a.params = 50;
+        let mut b = row("s", "deep", 100, 25.0);
+        b.params = 40;
+        assert_eq!(choose(&[a, b], 0.5)[0].chosen, "deep");
+    }
+}

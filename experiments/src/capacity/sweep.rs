@@ -1,0 +1,238 @@
+//! The capacity sweep: dense NeRFs of every size of a grid, trained for the same steps with the
+//! same rays per step on each scene, then scored, counted and timed. Each cell is written
+//! atomically and skipped when a rerun finds it.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use nerf::eval::render_view_with;
+use nerf::metrics::{psnr, ssim};
+use nerf::{NerfConfig, Scene};
+use serde::{Deserialize, Serialize};
+
+use crate::capacity::{CapacityRow, Job, Size};
+use crate::cli::ConfigArgs;
+use crate::engine::infer::Engine;
+use crate::replay::cell::Scenes;
+use crate::runtime::hash::{fnv, fnv_bytes};
+
+/// A finished cell's file: the row and the config it was made under.
+#[derive(Serialize, Deserialize)]
+pub(super) struct CellFile {
+    pub(super) config_hash: String,
+    /// The scene's [`SweepScene::fingerprint`]: a cell of another scene of the same folder name
+    /// (or of the same scene rendered again differently) is not finished. Files from before
+    /// the field have none and are taken as they are.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub(super) scene_fingerprint: Option<String>,
+    pub(super) row: CapacityRow,
+}
+
+/// What every cell of a sweep shares.
+#[derive(Clone, Debug)]
+pub struct Sweep {
+    /// Preset and overrides; each cell sets width, depth and samples.
+    pub base: ConfigArgs,
+    /// Test views scored per cell (the first ones).
+    pub eval_views: usize,
+    pub root: PathBuf,
+    /// Heard by the dense training loop and between cells: a stop saves a partial checkpoint
+    /// and returns [`crate::runtime::stop::Stopped`].
+    pub stop: crate::runtime::stop::Stop,
+}
+
+/// A scene of the sweep, loaded once for all its cells.
+pub struct SweepScene {
+    pub name: String,
+    pub scenes: Scenes,
+    /// A hash of every split's camera, poses, bounds and pixels.
+    pub fingerprint: String,
+}
+
+impl SweepScene {
+    /// Loads `dir`'s splits at the preset's downscale; the scene is named by its folder.
+    pub fn load(dir: &Path, downscale: usize) -> Result<Self> {
+        let name = dir
+            .file_name()
+            .map_or_else(|| "scene".into(), |n| n.to_string_lossy().into_owned());
+        let load = |split: &str| Scene::load(dir, split, downscale);
+        let scenes = Scenes {
+            train: load("train")?,
+            val: load("val")?,
+            test: load("test")?,
+        };
+        let mut bytes: Vec<u8> = Vec::new();
+        for s in [&scenes.train, &scenes.val, &scenes.test] {
+            let c = s.camera;
+            let numbers = [c.width as f32, c.height as f32, c.focal, s.near, s.far].into_iter();
+            let poses = s.poses.iter().flatten().flatten().copied();
+            for v in numbers.chain(poses).chain(s.images.iter().flatten().copied()) {
+                bytes.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        Ok(Self {
+            name,
+            scenes,
+            fingerprint: fnv_bytes(bytes),
+        })
+    }
+}
+
+/// Layers at most this dense render through the sparse kernel: the kernel benchmark, timed
+/// as the engine runs (blocks of 256 samples), breaks even at 60% sparsity for 64-wide
+/// layers and 70% for 256-wide ones (docs/results-bench-2026-12-15b/kernels.csv).
+const RENDER_SPARSE_BELOW: f64 = 0.3;
+
+impl Sweep {
+    /// The full config of a size.
+    pub fn config(&self, size: &Size) -> Result<NerfConfig> {
+        crate::cli::config_from(&ConfigArgs {
+            width: Some(size.width),
+            depth: Some(size.depth),
+            nc: Some(size.n_coarse),
+            nf: Some(size.n_fine),
+            ..self.base.clone()
+        })
+    }
+
+    /// The cell id of a job on a scene.
+    pub fn cell_id(scene: &str, job: &Job) -> String {
+        format!("{scene}-{}", job.id())
+    }
+
+    pub(super) fn cell_file(&self, id: &str) -> PathBuf {
+        self.root.join("cells").join(format!("{id}.json"))
+    }
+
+    pub(super) fn model_file(&self, id: &str) -> PathBuf {
+        self.root.join("models").join(format!("{id}.safetensors"))
+    }
+
+    pub(super) fn hash(&self, job: &Job, scene: &str) -> Result<String> {
+        let size = match job {
+            Job::Dense(s) => s,
+            Job::Pruned(p) => &p.from,
+        };
+        Ok(fnv(&format!(
+            "{}|{scene}|{}|{}",
+            serde_json::to_string(&self.config(size)?).expect("serialises"),
+            self.eval_views,
+            job.id()
+        )))
+    }
+
+    /// The job's row if it finished under this config, on this scene.
+    pub fn finished(&self, scene: &SweepScene, job: &Job) -> Result<Option<CapacityRow>> {
+        let p = self.cell_file(&Self::cell_id(&scene.name, job));
+        if !p.is_file() {
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+        let f: CellFile =
+            serde_json::from_str(&text).with_context(|| format!("malformed cell file {}", p.display()))?;
+        let same_scene = f.scene_fingerprint.as_ref().is_none_or(|s| *s == scene.fingerprint);
+        Ok((f.config_hash == self.hash(job, &scene.name)? && same_scene).then_some(f.row))
+    }
+
+    /// Scores a model on the first test views: (mean PSNR, mean SSIM, median render ms).
+    pub(super) fn score(&self, model: &nerf::Model, rc: &nerf::RenderConfig, test: &Scene) -> (f64, f64, f64) {
+        let (coarse, fine) = (
+            Engine::compacted(&model.coarse, RENDER_SPARSE_BELOW),
+            Engine::compacted(&model.fine, RENDER_SPARSE_BELOW),
+        );
+        let (w, h) = (test.camera.width, test.camera.height);
+        let (mut psnrs, mut ssims, mut ms) = (Vec::new(), Vec::new(), Vec::new());
+        for v in 0..self.eval_views.min(test.len()) {
+            let t = Instant::now();
+            let (img, _) = render_view_with(&coarse, &fine, rc, test, v);
+            ms.push(t.elapsed().as_secs_f64() * 1e3);
+            psnrs.push(psnr(&img, &test.images[v]) as f64);
+            ssims.push(ssim(&img, &test.images[v], w, h) as f64);
+        }
+        let mean = |v: &[f64]| {
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
+        };
+        ms.sort_by(f64::total_cmp);
+        (
+            mean(&psnrs),
+            mean(&ssims),
+            ms.get(ms.len() / 2).copied().unwrap_or(f64::NAN),
+        )
+    }
+
+    /// Runs every unfinished job on every scene, `jobs` at a time (dense sizes first: the
+    /// pruned jobs start from them), then returns all rows in the given order.
+    pub fn run(&self, scenes: &[SweepScene], work: &[Job], jobs: usize, progress: bool) -> Result<Vec<CapacityRow>> {
+        let bars = nerf::progress::multi(progress);
+        let mut done = 0;
+        for pruned in [false, true] {
+            let mut todo = Vec::new();
+            for (i, s) in scenes.iter().enumerate() {
+                for job in work.iter().filter(|j| matches!(j, Job::Pruned(_)) == pruned) {
+                    if self.finished(s, job)?.is_none() {
+                        todo.push((i, *job));
+                    } else {
+                        done += 1;
+                    }
+                }
+            }
+            todo.sort_by_key(|(_, j)| std::cmp::Reverse(j.cost()));
+            if todo.is_empty() {
+                continue;
+            }
+            let resuming = todo
+                .iter()
+                .filter(|(i, j)| self.partial_files(&Self::cell_id(&scenes[*i].name, j)).1.is_file())
+                .count();
+            eprintln!(
+                "capacity: {} {} cells to run ({resuming} with a partial checkpoint), {jobs} at a time",
+                todo.len(),
+                if pruned { "pruned" } else { "dense" }
+            );
+            let overall = bars.add(nerf::progress::bar(todo.len() as u64, true, "capacity"));
+            let finished = std::sync::atomic::AtomicUsize::new(0);
+            crate::runtime::lanes::run_in_lanes(&todo, jobs, |(i, job)| {
+                self.stop.check()?;
+                let row = self.run_job(&scenes[*i], job, &bars)?;
+                let k = finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                bars.suspend(|| {
+                    eprintln!(
+                        "cell {} ({k}/{}): {}, {:.2} dB, {:.0} s training, {:.0} ms/image",
+                        row.cell,
+                        todo.len(),
+                        row.status,
+                        row.psnr_test,
+                        row.train_s,
+                        row.render_ms
+                    )
+                });
+                overall.inc(1);
+                Ok(())
+            })?;
+            overall.finish_and_clear();
+        }
+        if done > 0 {
+            eprintln!(
+                "{done} of {} capacity cells already finished, skipped",
+                scenes.len() * work.len()
+            );
+        }
+        self.rows(scenes.iter(), work)
+    }
+
+    /// The finished rows of the given scenes and jobs, in that order.
+    pub fn rows<'a>(&self, scenes: impl Iterator<Item = &'a SweepScene>, work: &[Job]) -> Result<Vec<CapacityRow>> {
+        let mut rows = Vec::new();
+        for s in scenes {
+            for job in work {
+                rows.extend(self.finished(s, job)?);
+            }
+        }
+        Ok(rows)
+    }
+}

@@ -1,0 +1,72 @@
+//! Arguments of `capacity` and `size`, as the commands take them (`main` builds them from clap's).
+
+use std::path::PathBuf;
+
+use crate::capacity::{grid, pruned_grid, Grid, Job};
+use crate::cli::ConfigArgs;
+
+/// Arguments of `capacity` and `size`.
+pub struct CapacityArgs {
+    pub config: ConfigArgs,
+    pub scenes: Vec<PathBuf>,
+    pub out: PathBuf,
+    pub grid: Grid,
+    pub eval_views: usize,
+    pub jobs: usize,
+    /// Print one command per cell instead of running.
+    pub plan: bool,
+    /// Run only this cell (`SCENE-SIZE`, as `--plan` prints them).
+    pub cell: Option<String>,
+    /// Also prune the 128- and 256-wide base-depth models (large-sparse against small-dense).
+    pub large_sparse: bool,
+    /// Train nothing: render every finished cell's kept model again on all threads, one at
+    /// a time, and rewrite the outputs.
+    pub retime: bool,
+    /// Train nothing: write the outputs from the cells finished so far.
+    pub report: bool,
+    /// Fixed PSNRs: the report also names the smallest model that reaches each.
+    pub targets_db: Vec<f64>,
+}
+
+impl CapacityArgs {
+    /// The command-line flags that make a cell what this sweep's cell is (preset, budget,
+    /// grid, scored views, large-sparse, output folder), each with a leading space: `--plan`
+    /// prints them so that a scheduled cell hashes like the cell a whole run would make.
+    pub fn flags(&self) -> String {
+        let c = &self.config;
+        let mut f = format!(" --preset {}", c.preset);
+        for (name, v) in [("steps", c.steps), ("rays", c.rays)] {
+            if let Some(v) = v {
+                f += &format!(" --{name} {v}");
+            }
+        }
+        if let Some(seed) = c.seed {
+            f += &format!(" --seed {seed}");
+        }
+        if let Some(b) = c.sigma_bias_init {
+            f += &format!(" --sigma-bias-init {b}");
+        }
+        if let Some(m) = c.collapse_margin_db {
+            f += &format!(" --collapse-margin-db {m}");
+        }
+        let grid = match self.grid {
+            Grid::Full => "full",
+            Grid::Axes => "axes",
+        };
+        f += &format!(" --grid {grid} --eval-views {}", self.eval_views);
+        if self.large_sparse {
+            f += " --large-sparse";
+        }
+        f + &format!(" --out {}", self.out.display())
+    }
+
+    /// The jobs of the sweep: the grid's dense sizes, then (with `large_sparse`) the pruned.
+    pub fn work(&self) -> Vec<Job> {
+        let sizes = grid(self.grid);
+        let mut work: Vec<Job> = sizes.iter().map(|s| Job::Dense(*s)).collect();
+        if self.large_sparse {
+            work.extend(pruned_grid(&sizes).into_iter().map(Job::Pruned));
+        }
+        work
+    }
+}

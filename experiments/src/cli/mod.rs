@@ -1,0 +1,374 @@
+//! Command-line arguments of the `experiments` binary.
+
+pub mod capacity;
+mod config;
+
+pub use config::config_from;
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+/// Replays and extends "Accelerating Neural Radiance Field by network pruning".
+#[derive(Parser, Debug)]
+#[command(name = "experiments", version)]
+pub struct Cli {
+    /// Worker threads (rayon and gemm); results are deterministic for a given count.
+    #[arg(long, global = true, default_value_t = 2)]
+    pub threads: usize,
+    /// Hide progress bars.
+    #[arg(long, global = true)]
+    pub quiet: bool,
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+/// A preset and the fields a user may override on the command line.
+#[derive(Args, Debug, Clone)]
+pub struct ConfigArgs {
+    /// smoke, reduced or paper.
+    #[arg(long, default_value = "reduced")]
+    pub preset: String,
+    /// Training steps (the learning-rate decay is scaled with them).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Field width (any even width; 32, 64, 128 and 256 are tested).
+    #[arg(long)]
+    pub width: Option<usize>,
+    /// Field depth (the skip layer moves to depth / 2).
+    #[arg(long)]
+    pub depth: Option<usize>,
+    /// Coarse samples per ray.
+    #[arg(long)]
+    pub nc: Option<usize>,
+    /// Extra fine samples per ray.
+    #[arg(long)]
+    pub nf: Option<usize>,
+    /// Rays per training step.
+    #[arg(long)]
+    pub rays: Option<usize>,
+    /// Random seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Start both fields' density bias at this value instead of PyTorch's random init
+    /// (0.1 keeps a depth-8 field's density from starting dead; see `TrainConfig`).
+    #[arg(long)]
+    pub sigma_bias_init: Option<f32>,
+    /// Report a run collapsed when its train PSNR at the collapse check is within this many
+    /// dB of the all-white image's (the presets: 1.5; 0.5 lets slow small models through).
+    #[arg(long)]
+    pub collapse_margin_db: Option<f32>,
+    /// What computes a step's gradients: fused (the whole step block by block) or dfdx (the
+    /// reference, one layer at a time on dfdx's tape).
+    #[arg(long, default_value = "fused")]
+    pub engine: nerf::fast::Engine,
+    /// Operands of the fused step's products: fp32, or bf16 (fp32 sums, master weights and
+    /// optimizer state).
+    #[arg(long, default_value = "fp32")]
+    pub precision: nerf::fast::Precision,
+}
+
+/// Where a replay runs and what it covers.
+#[derive(Args, Debug, Clone)]
+pub struct ReplayArgs {
+    /// smoke, reduced or paper.
+    #[arg(long, default_value = "reduced")]
+    pub preset: String,
+    /// The scene.
+    #[arg(long, default_value = "data/lego_100")]
+    pub data: PathBuf,
+    /// Output folder (default: results/<preset>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Repeat every cell with seeds 0..N.
+    #[arg(long, default_value_t = 1)]
+    pub seeds: u64,
+    /// Only these tables, comma-separated: dense, A1, A2, A3, A4, CFP, S (structured, beyond
+    /// the paper), table1 (= A1-A4).
+    #[arg(long, value_delimiter = ',')]
+    pub only: Option<Vec<String>>,
+    /// Cells run at once, each on threads / jobs worker threads (default: one cell per
+    /// thread). A cell's numbers depend on its thread count, so keep it fixed across a study.
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// What computes the training steps' gradients (as `train --engine`).
+    #[arg(long, default_value = "fused")]
+    pub engine: nerf::fast::Engine,
+    /// Operands of the fused step's products (as `train --precision`).
+    #[arg(long, default_value = "fp32")]
+    pub precision: nerf::fast::Precision,
+}
+
+/// What a capacity sweep trains and where it writes.
+#[derive(Args, Debug, Clone)]
+pub struct SweepArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// full (45 sizes) or axes (9: the reduced preset's 4x64 32+64 with one of width,
+    /// depth or samples changed).
+    #[arg(long, default_value = "axes")]
+    pub grid: String,
+    /// Test views scored per model.
+    #[arg(long, default_value_t = 5)]
+    pub eval_views: usize,
+    /// Output folder (default: results/capacity-<preset>, or results/size-<scene> for `size`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Models trained at once, each on threads / jobs threads (default: one per thread).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Replay the paper's study (the default with no subcommand): pretrain, run every cell,
+    /// merge the tables, plots and report.
+    Replay {
+        #[command(flatten)]
+        replay: ReplayArgs,
+    },
+    /// Print one command per cell (pretraining first), for a scheduler.
+    Plan {
+        #[command(flatten)]
+        replay: ReplayArgs,
+        /// Plan the stability study instead.
+        #[arg(long)]
+        stability: bool,
+    },
+    /// Pretrain the dense model of a seed (cached).
+    Pretrain {
+        #[command(flatten)]
+        replay: ReplayArgs,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Run one cell by id (as printed by `plan`).
+    RunCell {
+        id: String,
+        #[command(flatten)]
+        replay: ReplayArgs,
+    },
+    /// Build the tables, plots and report from the cells' files.
+    Merge {
+        #[command(flatten)]
+        replay: ReplayArgs,
+    },
+    /// Repeat the cells where the paper sees failure (fine >= 70%, both methods) and CFP
+    /// over several seeds.
+    Stability {
+        #[command(flatten)]
+        replay: ReplayArgs,
+    },
+    /// Prune a trained checkpoint, retrain it and evaluate it (one cell by hand).
+    Prune {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(long)]
+        data: PathBuf,
+        /// Fraction of the coarse network's weights to prune, in [0, 1].
+        #[arg(long, default_value_t = 0.0)]
+        coarse: f64,
+        /// Fraction of the fine network's weights to prune, in [0, 1].
+        #[arg(long, default_value_t = 0.0)]
+        fine: f64,
+        /// one-shot or iterative.
+        #[arg(long, default_value = "one-shot")]
+        method: String,
+        /// Preset whose time scale sets the retraining length.
+        #[arg(long, default_value = "reduced")]
+        preset: String,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Train a dense NeRF (resumes from OUT/checkpoint.safetensors if present).
+    Train {
+        #[arg(long)]
+        data: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        config: ConfigArgs,
+        /// Evaluate on `test` at the end (all views).
+        #[arg(long)]
+        eval: bool,
+        /// Print the mean train PSNR and loss every this many steps (0: never).
+        #[arg(long, default_value_t = 0)]
+        log_every: usize,
+        /// Train on past the collapse check (to watch a slow start with --log-every); the
+        /// config, and so a resumed --out, records it.
+        #[arg(long)]
+        no_collapse_check: bool,
+    },
+    /// Evaluate a checkpoint; the last stdout line is one JSON object.
+    Eval {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(long)]
+        data: PathBuf,
+        #[arg(long, default_value = "test")]
+        split: String,
+    },
+    /// Render a split to PNG files.
+    Render {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(long)]
+        data: PathBuf,
+        #[arg(long, default_value = "test")]
+        split: String,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Write an analytic scene (sphere, boxes, checker; or all, at 64 and 100 pixels) in the
+    /// Blender layout.
+    Scene {
+        /// sphere, boxes, checker, or all (each at 64 and 100 pixels, in OUT/NAME_SIZE).
+        name: String,
+        /// Image width and height in pixels.
+        #[arg(long, default_value_t = 64)]
+        size: usize,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// The capacity sweep: dense models of every size on each scene, the same steps and rays
+    /// per step; writes capacity.csv, capacity_choice.csv, capacity.md and charts.
+    Capacity {
+        #[command(flatten)]
+        sweep: SweepArgs,
+        /// Scene folders, comma-separated (`experiments scene all` writes the analytic ones).
+        #[arg(long, value_delimiter = ',')]
+        scenes: Vec<PathBuf>,
+        /// Print one command per cell (for a scheduler) instead of running.
+        #[arg(long)]
+        plan: bool,
+        /// Run only this cell (as `--plan` prints them).
+        #[arg(long)]
+        cell: Option<String>,
+        /// Also prune the 128- and 256-wide models (one-shot and iterative, 50-95%) and set
+        /// them against the small dense ones.
+        #[arg(long)]
+        large_sparse: bool,
+        /// Train nothing: render every finished cell's model again alone on all threads (the
+        /// sweep's own timings ran beside the other lanes, on one thread each), rewrite
+        /// render_ms and the outputs. Run it once the sweep is done.
+        #[arg(long)]
+        retime: bool,
+        /// Train nothing: write the tables, report and charts from the cells finished so far
+        /// (a sweep spread over sessions, or one still running elsewhere); a dense cell from
+        /// before `train_macs` gets it from its kept model.
+        #[arg(long)]
+        report: bool,
+        /// Fixed PSNRs, comma-separated: the report also names each scene's smallest model
+        /// that reaches each (for scenes whose own best is far above what is needed).
+        #[arg(long, value_delimiter = ',')]
+        target_db: Vec<f64>,
+    },
+    /// Recommend a width, depth and sample count for a scene from a short sweep.
+    Size {
+        #[arg(long)]
+        data: PathBuf,
+        /// How far below the best PSNR the recommended model may be.
+        #[arg(long, default_value_t = 0.5)]
+        tolerance_db: f64,
+        /// Recommend the smallest model reaching this PSNR instead (a fixed quality, rather
+        /// than one relative to the sweep's best).
+        #[arg(long, conflicts_with = "tolerance_db")]
+        target_db: Option<f64>,
+        #[command(flatten)]
+        sweep: SweepArgs,
+    },
+    /// Export a checkpoint's model without optimizer state: sparse (pruned weights take no
+    /// space; loadable by the inference engine) or --dense.
+    Export {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// Every weight as F32, zeros included (for comparison).
+        #[arg(long)]
+        dense: bool,
+    },
+    /// The capacity report (capacity.csv, capacity_choice.csv, capacity.md, charts) from
+    /// the tables of sweeps run apart (one scene per session, say): trains nothing.
+    CapacityReport {
+        /// Sweep output folders (their capacity.csv) or capacity CSV files, comma-separated;
+        /// all at one budget.
+        #[arg(long, value_delimiter = ',', required = true)]
+        sweeps: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        /// Fixed PSNRs, comma-separated: also name each scene's smallest model that reaches each.
+        #[arg(long, value_delimiter = ',')]
+        target_db: Vec<f64>,
+    },
+    /// Capacity sweeps run at different budgets set side by side by their training work:
+    /// which size is best for a given number of training multiply-adds; writes budget.md,
+    /// budget.csv and charts.
+    Budget {
+        /// Sweep output folders (each with a capacity.csv) or capacity CSV files, comma-separated.
+        #[arg(long, value_delimiter = ',', required = true)]
+        sweeps: Vec<PathBuf>,
+        #[arg(long, default_value = "results/budget")]
+        out: PathBuf,
+    },
+    /// Measure training throughput (rays per second) at a config.
+    BenchTrain {
+        #[arg(long, default_value = "data/lego_100")]
+        data: PathBuf,
+        #[command(flatten)]
+        config: ConfigArgs,
+        /// Steps to time (after 3 warm-up steps).
+        #[arg(long, default_value_t = 20)]
+        timed: usize,
+    },
+    /// Render benchmark of the replay's models (dense, sparse and dfdx paths) and the
+    /// kernel benchmark: writes bench.csv, kernels.csv, charts and speed.md.
+    Bench {
+        /// smoke, reduced or paper: whose replay's models are timed.
+        #[arg(long, default_value = "reduced")]
+        preset: String,
+        /// The replay folder holding the models (default: results/<preset>).
+        #[arg(long)]
+        models: Option<PathBuf>,
+        /// Output folder (default: the models' folder, so `merge` adds speed.md to report.md).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Scenes to render, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "data/lego_100,data/lego_200")]
+        scenes: Vec<PathBuf>,
+        /// Timed repetitions of every render (medians and spreads are over them); kernels
+        /// take at least 10.
+        #[arg(long, default_value_t = 3)]
+        reps: usize,
+        /// Time the kernels only (kernels.csv and speed.md; no models needed).
+        #[arg(long)]
+        kernels_only: bool,
+        /// Time only the cells of these tables, comma-separated (e.g. CFP,S,dense); the
+        /// pretrained model is always timed.
+        #[arg(long, value_delimiter = ',')]
+        only: Vec<String>,
+    },
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// Every subcommand says what it does in `--help`, in its own words (a doc comment
+    /// misplaced above the wrong variant leaves one empty and doubles another's).
+    #[test]
+    fn every_subcommand_has_its_own_help_line() {
+        let cli = super::Cli::command();
+        let mut seen = Vec::new();
+        for sub in cli.get_subcommands() {
+            let about = sub.get_about().map(|a| a.to_string()).unwrap_or_default();
+            assert!(!about.trim().is_empty(), "{} has no help text", sub.get_name());
+            assert!(!seen.contains(&about), "{} repeats another's help", sub.get_name());
+            seen.push(about);
+        }
+        assert!(seen.len() > 10);
+        let report = cli.find_subcommand("capacity-report").expect("exists");
+        let about = report.get_about().expect("has help").to_string();
+        assert!(!about.contains("budget.md"), "capacity-report's help: {about}");
+    }
+}

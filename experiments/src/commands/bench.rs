@@ -1,0 +1,298 @@
+//! `experiments bench`: runs the kernel and render benchmarks over the replay's models and
+//! writes `kernels.csv`, `bench.csv`, their charts and `speed.md`.
+
+use std::fmt::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use nerf::{write_atomic, Checkpoint, Scene};
+
+use crate::engine::timing::{break_even_density, kernel_row, model_row, KernelRow, ModelRow};
+use crate::plots::{self, Chart, Series};
+use crate::replay::preset::ReplayConfig;
+use crate::replay::runner::{load_cells, Layout};
+
+/// A model to time: (name, table, method, (coarse, fine) targets, checkpoint, test PSNR).
+type Entry = (String, String, String, (f64, f64), PathBuf, f64);
+
+/// Samples per kernel call of a preset's benchmark.
+fn kernel_samples(cfg: &ReplayConfig) -> usize {
+    match cfg.preset {
+        nerf::Preset::Smoke => 4096,
+        _ => 16384,
+    }
+}
+
+/// How much a benchmark measures.
+#[derive(Clone, Debug)]
+pub struct BenchOpts {
+    /// Timed repetitions of every kernel and render.
+    pub reps: usize,
+    /// Time the kernels only (no models needed).
+    pub kernels_only: bool,
+    /// Only the cells of these tables (e.g. `CFP`, `S`, `A1`; the pretrained model is always
+    /// timed); empty: every finished cell.
+    pub only: Vec<String>,
+}
+
+/// Runs the benchmark. `models`: the replay folder whose pretrained and cell models are
+/// timed; `scenes`: (name, folder) pairs rendered at the preset's downscale; `reps` timed
+/// repetitions of everything.
+pub fn bench(
+    cfg: &ReplayConfig,
+    models: &Layout,
+    scenes: &[(String, PathBuf)],
+    out: &Path,
+    opts: BenchOpts,
+    progress: bool,
+) -> Result<()> {
+    let reps = opts.reps;
+    if reps == 0 {
+        bail!("--reps must be at least 1");
+    }
+    let samples = kernel_samples(cfg);
+    let width = cfg.nerf.field.width;
+    let mut widths = vec![64, 256];
+    if !widths.contains(&width) {
+        widths.insert(0, width);
+    }
+    let sparsities = [0.0, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95];
+    let bar = nerf::progress::bar((widths.len() * sparsities.len()) as u64, progress, "kernels");
+    let mut krows: Vec<KernelRow> = Vec::new();
+    for &w in &widths {
+        for &s in &sparsities {
+            // Kernels take milliseconds: at least 10 reps, so one slow run cannot move the
+            // break-even that decides which layers go sparse.
+            krows.push(kernel_row(w, s, samples, reps.max(10)));
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    let own: Vec<KernelRow> = krows.iter().filter(|r| r.width == width).cloned().collect();
+    let sparse_below = break_even_density(&own);
+    write_csv(&out.join("kernels.csv"), &krows)?;
+    if opts.kernels_only {
+        let md = speed_md(&krows, &[], sparse_below, width);
+        write_atomic(&out.join("speed.md"), md.as_bytes())?;
+        print!("{md}");
+        return Ok(());
+    }
+
+    // The models: the pretrained dense model (seed 0) and every finished cell of seed 0.
+    let dense_ck = models.pretrain_dir(cfg, 0).join("checkpoint.safetensors");
+    if !dense_ck.is_file() {
+        bail!(
+            "no pretrained model at {}: run the replay first (or pass --models)",
+            dense_ck.display()
+        );
+    }
+    let mut list: Vec<Entry> = Vec::new();
+    let dense_psnr = std::fs::read_to_string(dense_ck.with_file_name("summary.json"))
+        .ok()
+        .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
+        .and_then(|v| v["test_mean_psnr"].as_f64())
+        .unwrap_or(f64::NAN);
+    list.push((
+        "pretrained".into(),
+        "dense".into(),
+        "-".into(),
+        (0.0, 0.0),
+        dense_ck,
+        dense_psnr,
+    ));
+    let wanted = |table: &str| opts.only.is_empty() || opts.only.iter().any(|t| t == table);
+    for c in load_cells(models, cfg)?
+        .into_iter()
+        .filter(|c| c.spec.seed == 0 && wanted(&c.spec.table))
+    {
+        let p = models.renders(&c.spec.id).join("model.safetensors");
+        if p.is_file() {
+            let psnr = c.rows.last().map_or(f64::NAN, |r| r.psnr_test);
+            list.push((
+                c.spec.id.clone(),
+                c.spec.table.clone(),
+                c.spec.method.name().into(),
+                (c.spec.coarse, c.spec.fine),
+                p,
+                psnr,
+            ));
+        }
+    }
+    let loaded: Vec<(String, Scene)> = scenes
+        .iter()
+        .map(|(n, d)| {
+            Ok((
+                n.clone(),
+                Scene::load(d, "test", cfg.nerf.downscale).with_context(|| format!("scene {}", d.display()))?,
+            ))
+        })
+        .collect::<Result<_>>()?;
+    let bar = nerf::progress::bar((list.len() * loaded.len()) as u64, progress, "models");
+    let mut mrows: Vec<ModelRow> = Vec::new();
+    for (name, table, method, targets, path, psnr) in &list {
+        let mut ck = Checkpoint::load(path)?;
+        // Bytes on disk, and the model the timed paths use read back from its sparse export.
+        let exports = out.join("exports");
+        let sparse_path = exports.join(format!("{name}.sparse.safetensors"));
+        let sparse_bytes = crate::engine::export::save_sparse(&ck.model, &ck.config, &sparse_path)?;
+        let dense_bytes =
+            crate::engine::export::save_dense(&ck.model, &exports.join(format!("{name}.dense.safetensors")))?;
+        let checkpoint_bytes = std::fs::metadata(path)?.len();
+        let (_, model) = crate::engine::export::load_sparse(&sparse_path)?;
+        if model != ck.model {
+            bail!(
+                "{} does not read back as the model it was written from",
+                sparse_path.display()
+            );
+        }
+        ck.model = model;
+        for (sn, scene) in &loaded {
+            // dfdx's forward is timed on the dense model only, for the comparison of paths.
+            let with_dfdx = table == "dense";
+            mrows.push(model_row(
+                name,
+                table,
+                method,
+                *targets,
+                &ck,
+                sn,
+                scene,
+                sparse_below,
+                reps,
+                *psnr,
+                with_dfdx,
+            ));
+            let r = mrows.last_mut().expect("pushed above");
+            (r.checkpoint_bytes, r.dense_bytes, r.sparse_bytes) = (checkpoint_bytes, dense_bytes, sparse_bytes);
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    write_csv(&out.join("bench.csv"), &mrows)?;
+    charts(out, &mrows, &loaded[0].0)?;
+    let md = speed_md(&krows, &mrows, sparse_below, width);
+    write_atomic(&out.join("speed.md"), md.as_bytes())?;
+    print!("{md}");
+    Ok(())
+}
+
+fn write_csv<T: serde::Serialize>(path: &Path, rows: &[T]) -> Result<()> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    for r in rows {
+        w.serialize(r)?;
+    }
+    write_atomic(path, &w.into_inner().map_err(|e| anyhow::anyhow!("csv: {e}"))?)?;
+    Ok(())
+}
+
+fn series_of(r: &ModelRow) -> &'static str {
+    match r.table.as_str() {
+        "dense" => "dense",
+        "CFP" => "CFP",
+        "A1" | "A2" => "one-shot",
+        "S" => "structured",
+        _ => "iterative",
+    }
+}
+
+fn charts(out: &Path, rows: &[ModelRow], scene: &str) -> Result<()> {
+    let rows: Vec<&ModelRow> = rows
+        .iter()
+        .filter(|r| r.scene == scene && r.psnr_test.is_finite())
+        .collect();
+    let mk = |x: fn(&ModelRow) -> f64, title: &str, xl: &str, log_x: bool| {
+        let mut series = Vec::new();
+        for name in ["dense", "CFP", "one-shot", "iterative", "structured"] {
+            let pts: Vec<(f64, f64)> = rows
+                .iter()
+                .filter(|r| series_of(r) == name)
+                .map(|r| (x(r), r.psnr_test))
+                .collect();
+            if !pts.is_empty() {
+                series.push(Series::scatter(name, pts));
+            }
+        }
+        let all: Vec<(f64, f64)> = rows.iter().map(|r| (x(r), r.psnr_test)).collect();
+        let marked = plots::pareto_front(&all).into_iter().map(|i| all[i]).collect();
+        let mut c = Chart::new(title, xl, "test PSNR (dB)");
+        c.series = series;
+        c.log_x = log_x;
+        c.marked = marked;
+        c.marked_name = "Pareto front".into();
+        c
+    };
+    for (name, chart) in [
+        (
+            "psnr_vs_ms",
+            mk(
+                |r| r.auto_ms,
+                &format!("PSNR against render time ({scene})"),
+                "ms per image",
+                false,
+            ),
+        ),
+        (
+            "psnr_vs_macs",
+            mk(
+                |r| r.nonzero_macs_per_image as f64,
+                &format!("PSNR against nonzero multiply-adds ({scene})"),
+                "nonzero MACs per image",
+                true,
+            ),
+        ),
+    ] {
+        plots::save(&chart, out, name)?;
+    }
+    Ok(())
+}
+
+/// The "what pruning really buys in time" section.
+pub fn speed_md(k: &[KernelRow], m: &[ModelRow], sparse_below: f64, width: usize) -> String {
+    let mut o = String::from("## What pruning really buys in time\n\n");
+    let _ = writeln!(
+        o,
+        "Measured side by side in one run on this machine; medians of repeated runs.\n"
+    );
+    let _ = writeln!(o, "### Sparse kernel (CSR) against the dense kernel, one layer\n\n| width | sparsity | dense ms | sparse ms | speedup | bound 1/(1-s) |\n|---|---|---|---|---|---|");
+    for r in k {
+        let _ = writeln!(
+            o,
+            "| {} | {:.0}% | {:.3} | {:.3} | {:.2}x | {:.1}x |",
+            r.width,
+            r.sparsity * 100.0,
+            r.dense_ms,
+            r.sparse_ms,
+            r.speedup,
+            r.bound
+        );
+    }
+    let _ = writeln!(o, "\nLayers of the {width}-wide models are stored sparse at density <= {sparse_below:.2} (the measured break-even), dense otherwise.\n");
+    let _ = writeln!(o, "Each model renders test view 0 through the all-dense engine (the cost of the dense model: the same shapes) and through the auto path (dead neurons removed, layers sparse where that is faster), after one warm-up render each, their timed renders interleaved; *speedup vs dense* is the ratio of the two medians and *of bound* that speedup over the bound its nonzero multiply-adds allow. Coarse and fine times include encoding the samples; *rest* is ray generation, sample positions, importance sampling and compositing.\n");
+    let _ = writeln!(o, "### Rendering one test image\n\n| model | scene | PSNR | nonzero MACs | bound | dfdx ms | dense-path ms | auto ms (min-max) | coarse / fine / rest ms | speedup vs dense | of bound | sparse layers |\n|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for r in m {
+        let _ = writeln!(
+            o,
+            "| {} | {} | {:.2} | {:.2e} | {:.2}x | {:.1} | {:.1} | {:.1} ({:.1}-{:.1}) | {:.1} / {:.1} / {:.1} | {:.2}x | {:.0}% | {} |",
+            r.model, r.scene, r.psnr_test, r.nonzero_macs_per_image as f64, r.bound_speedup, r.dfdx_ms, r.dense_path_ms, r.auto_ms, r.auto_min_ms, r.auto_max_ms, r.coarse_ms, r.fine_ms, r.rest_ms, r.speedup_vs_dense, 100.0 * r.speedup_vs_dense / r.bound_speedup, r.sparse_layers
+        );
+    }
+    let _ = writeln!(o, "\n### Bytes on disk\n\nThe training checkpoint holds weights and Adam moments; the dense model alone stores zeros like any weight; the sparse export (`experiments export`) stores each matrix as CSR (u16 indices) where that is smaller. The timed paths above read their model back from the sparse export.\n\n| model | nonzero params | checkpoint bytes | dense model bytes | sparse export bytes | sparse / dense |\n|---|---|---|---|---|---|");
+    let mut seen = Vec::new();
+    for r in m.iter().filter(|r| {
+        let new = !seen.contains(&r.model);
+        seen.push(r.model.clone());
+        new
+    }) {
+        let _ = writeln!(
+            o,
+            "| {} | {} | {} | {} | {} | {:.2} |",
+            r.model,
+            r.nonzero_params,
+            r.checkpoint_bytes,
+            r.dense_bytes,
+            r.sparse_bytes,
+            r.sparse_bytes as f64 / r.dense_bytes as f64
+        );
+    }
+    o
+}

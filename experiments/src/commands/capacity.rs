@@ -1,0 +1,195 @@
+//! `capacity`, `capacity-report` and `size`: the capacity sweep's subcommands.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+
+use crate::capacity::choice::{check_target, recommendation, Rule};
+use crate::capacity::report::{merge_rows, write_outputs};
+use crate::capacity::{CapacityRow, Job, Sweep, SweepScene};
+use crate::cli::capacity::CapacityArgs;
+
+/// `capacity`: the sweep (or its plan, or one cell), then its tables, report and charts.
+pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
+    if args.scenes.is_empty() {
+        bail!("no scenes: pass --scenes DIR[,DIR...] (experiments scene all --out DIR writes the analytic ones)");
+    }
+    if args.report && (args.retime || args.plan || args.cell.is_some()) {
+        bail!("--report trains and renders nothing: it cannot go with --retime, --plan or --cell");
+    }
+    let work = args.work();
+    let downscale = crate::cli::config_from(&args.config)?.downscale;
+    // Only a run that trains hears Ctrl-C: --retime, --report and --plan stop at once.
+    let trains = !(args.plan || args.report || args.retime);
+    let sweep = Sweep {
+        base: args.config.clone(),
+        eval_views: args.eval_views,
+        root: args.out.clone(),
+        stop: if trains {
+            crate::runtime::stop::Stop::on_signals()
+        } else {
+            crate::runtime::stop::Stop::default()
+        },
+    };
+    if args.plan {
+        let scenes: Vec<String> = args.scenes.iter().map(|p| p.display().to_string()).collect();
+        let flags = args.flags();
+        for dir in &args.scenes {
+            let name = dir
+                .file_name()
+                .map_or("scene".into(), |n| n.to_string_lossy().into_owned());
+            for s in &work {
+                println!(
+                    "experiments capacity --cell {} --scenes {}{flags}",
+                    Sweep::cell_id(&name, s),
+                    dir.display(),
+                );
+            }
+        }
+        // The closing whole run merges the cells; --retime then times every model alone.
+        println!("experiments capacity --scenes {}{flags}", scenes.join(","));
+        println!("experiments capacity --scenes {}{flags} --retime", scenes.join(","));
+        return Ok(());
+    }
+    let scenes = args
+        .scenes
+        .iter()
+        .map(|d| SweepScene::load(d, downscale))
+        .collect::<Result<Vec<_>>>()?;
+    let t0 = std::time::Instant::now();
+    let rows = match &args.cell {
+        Some(id) => {
+            let (scene, job) = find_cell(&scenes, &work, id)?;
+            vec![sweep.run_job(scene, &job, &nerf::progress::multi(progress))?]
+        }
+        None if args.retime => retime_all(&sweep, &scenes, &work, progress)?,
+        None if args.report => {
+            let mut rows = Vec::new();
+            for s in &scenes {
+                for job in &work {
+                    rows.extend(sweep.fill_train_macs(s, job)?);
+                }
+            }
+            eprintln!(
+                "capacity: {} of {} cells finished (the report covers those)",
+                rows.len(),
+                scenes.len() * work.len()
+            );
+            rows
+        }
+        None => sweep.run(&scenes, &work, args.jobs, progress)?,
+    };
+    eprintln!(
+        "capacity: {} cells in {:.0} s this run",
+        rows.len(),
+        t0.elapsed().as_secs_f64()
+    );
+    if args.cell.is_none() {
+        let (choices, reaches) = write_outputs(&args.out, &rows, &args.targets_db)?;
+        for c in choices {
+            println!("{}", c.summary());
+        }
+        for r in reaches {
+            println!("{}", r.summary());
+        }
+    }
+    Ok(())
+}
+
+/// `capacity-report`: the capacity outputs from the tables of sweeps run apart; prints the
+/// choices.
+///
+/// # Errors
+/// See [`crate::capacity::budget::read_sweeps`] and [`merge_rows`]; no rows; a file that cannot be written.
+pub fn capacity_report_cmd(sweeps: &[PathBuf], out: &Path, targets_db: &[f64]) -> Result<()> {
+    let rows = merge_rows(crate::capacity::budget::read_sweeps(sweeps)?)?;
+    if rows.is_empty() {
+        bail!("no rows in {}", crate::capacity::budget::list(sweeps));
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let (choices, reaches) = write_outputs(out, &rows, targets_db)?;
+    for c in choices {
+        println!("{}", c.summary());
+    }
+    for r in reaches {
+        println!("{}", r.summary());
+    }
+    Ok(())
+}
+
+/// `--retime`: every finished cell whose model was kept, rendered again alone on all
+/// threads (unfinished cells are left alone, not trained); then all finished rows.
+fn retime_all(sweep: &Sweep, scenes: &[SweepScene], work: &[Job], progress: bool) -> Result<Vec<CapacityRow>> {
+    let bar = nerf::progress::bar((scenes.len() * work.len()) as u64, progress, "retime");
+    let (mut done, mut skipped) = (0, 0);
+    for s in scenes {
+        for job in work {
+            match sweep.retime(s, job)? {
+                Some(_) => done += 1,
+                None => skipped += 1,
+            }
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    eprintln!(
+        "retimed {done} cells on {} threads ({skipped} unfinished or without a kept model)",
+        rayon::current_num_threads()
+    );
+    sweep.rows(scenes.iter(), work)
+}
+
+fn find_cell<'a>(scenes: &'a [SweepScene], work: &[Job], id: &str) -> Result<(&'a SweepScene, Job)> {
+    for s in scenes {
+        for job in work {
+            if Sweep::cell_id(&s.name, job) == id {
+                return Ok((s, *job));
+            }
+        }
+    }
+    bail!("no capacity cell {id:?} in this grid and these scenes (see --plan)")
+}
+
+/// `size`: a short sweep of the user's scene that prints the evidence and recommends a size.
+pub fn size_cmd(args: &CapacityArgs, rule: Rule, progress: bool) -> Result<()> {
+    match rule {
+        Rule::Within(t) if !(0.0..=10.0).contains(&t) => {
+            bail!("--tolerance-db must be between 0 and 10 dB (got {t})")
+        }
+        Rule::AtLeast(t) => {
+            check_target(t)?;
+        }
+        Rule::Within(_) => {}
+    }
+    let downscale = crate::cli::config_from(&args.config)?.downscale;
+    let scene = SweepScene::load(&args.scenes[0], downscale)?;
+    let sweep = Sweep {
+        base: args.config.clone(),
+        eval_views: args.eval_views,
+        root: args.out.clone(),
+        stop: crate::runtime::stop::Stop::on_signals(),
+    };
+    let rows = sweep.run(std::slice::from_ref(&scene), &args.work(), args.jobs, progress)?;
+    let targets: Vec<f64> = match rule {
+        Rule::AtLeast(t) => vec![t],
+        Rule::Within(_) => Vec::new(),
+    };
+    write_outputs(&args.out, &rows, &targets)?;
+    println!(
+        "{:<16} {:>10} {:>12} {:>8} {:>10}",
+        "size", "params", "GMAC/image", "PSNR", "ms/image"
+    );
+    for r in &rows {
+        println!(
+            "{:<16} {:>10} {:>12.3} {:>8.2} {:>10.0} {}",
+            format!("{}x{} {}+{}", r.depth, r.width, r.n_coarse, r.n_fine),
+            r.params,
+            r.macs_per_image as f64 / 1e9,
+            r.psnr_test,
+            r.render_ms,
+            if r.status == "ok" { "" } else { &r.status }
+        );
+    }
+    println!("{}", recommendation(&rows, rule)?);
+    Ok(())
+}

@@ -1,0 +1,178 @@
+//! The replay's subcommands: replay, plan, pretrain, run-cell, merge, stability, prune.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use nerf::{Checkpoint, Preset};
+
+use crate::cli::ReplayArgs;
+use crate::replay::cell::run_cell;
+use crate::replay::preset::ReplayConfig;
+use crate::replay::record::{Method, Network};
+use crate::replay::runner::{self, load_scenes, pretrain, replay_cells, run_cells, stability_cells, Layout};
+
+/// The config and output layout of a replay's arguments.
+pub fn setup(args: &ReplayArgs) -> Result<(ReplayConfig, Layout)> {
+    let preset: Preset = args.preset.parse()?;
+    let mut cfg = ReplayConfig::for_preset(preset);
+    cfg.nerf.train.engine = args.engine;
+    cfg.nerf.train.precision = args.precision;
+    if cfg.nerf.train.engine == nerf::fast::Engine::Dfdx && cfg.nerf.train.precision != nerf::fast::Precision::Fp32 {
+        bail!("--precision bf16 needs --engine fused (dfdx computes in fp32)");
+    }
+    let root = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("results").join(preset.name()));
+    if args.seeds == 0 {
+        bail!("--seeds must be at least 1");
+    }
+    Ok((cfg, Layout { root }))
+}
+
+/// Cells at once: `--jobs`, or one per worker thread.
+fn jobs(args: &ReplayArgs) -> usize {
+    args.jobs.unwrap_or_else(rayon::current_num_threads).max(1)
+}
+
+fn seeds(args: &ReplayArgs) -> Vec<u64> {
+    (0..args.seeds).collect()
+}
+
+/// `replay`: pretrain, run all cells, merge.
+pub fn replay(args: &ReplayArgs, progress: bool) -> Result<()> {
+    let (cfg, layout) = setup(args)?;
+    let cells = replay_cells(&cfg, &seeds(args), args.only.as_deref())?;
+    let scenes = load_scenes(&args.data, &cfg)?;
+    let t0 = std::time::Instant::now();
+    run_cells(&cfg, &layout, &scenes, &cells, progress, jobs(args))?;
+    eprintln!(
+        "replay: {} cells done in {:.0} s this run",
+        cells.len(),
+        t0.elapsed().as_secs_f64()
+    );
+    crate::analysis::merge::merge(&cfg, &layout, &args.data)
+}
+
+/// `stability`: the failure cells and CFP over `--seeds` (at least 3).
+pub fn stability(args: &ReplayArgs, progress: bool) -> Result<()> {
+    let (cfg, layout) = setup(args)?;
+    if args.seeds < 3 {
+        bail!("the stability study needs --seeds 3 or more (got {})", args.seeds);
+    }
+    let cells = stability_cells(&cfg, &seeds(args));
+    let scenes = load_scenes(&args.data, &cfg)?;
+    run_cells(&cfg, &layout, &scenes, &cells, progress, jobs(args))?;
+    crate::analysis::merge::merge(&cfg, &layout, &args.data)
+}
+
+/// `plan`: one shell command per unit of work, pretraining first.
+pub fn plan(args: &ReplayArgs, stability: bool) -> Result<()> {
+    let (cfg, layout) = setup(args)?;
+    let s = seeds(args);
+    let cells = if stability {
+        stability_cells(&cfg, &s)
+    } else {
+        replay_cells(&cfg, &s, args.only.as_deref())?
+    };
+    let common = format!(
+        "--preset {} --data {} --out {}",
+        args.preset,
+        args.data.display(),
+        layout.root.display()
+    );
+    for seed in &s {
+        println!("experiments pretrain --seed {seed} {common}");
+    }
+    for c in cells {
+        println!("experiments run-cell {} {common}", c.id);
+    }
+    println!("experiments merge {common}");
+    Ok(())
+}
+
+/// `pretrain`: the cached dense model of one seed.
+pub fn pretrain_cmd(args: &ReplayArgs, seed: u64, progress: bool) -> Result<()> {
+    let (cfg, layout) = setup(args)?;
+    let scenes = load_scenes(&args.data, &cfg)?;
+    pretrain(&cfg, &layout, &scenes, seed, progress)?;
+    Ok(())
+}
+
+/// `run-cell ID`: one cell, found among the replay's and the stability study's cells for
+/// seeds up to the one its id names.
+pub fn run_one(id: &str, args: &ReplayArgs, progress: bool) -> Result<()> {
+    let (cfg, layout) = setup(args)?;
+    let seed: u64 = id
+        .rsplit_once("-s")
+        .and_then(|(_, s)| s.parse().ok())
+        .with_context(|| format!("cell id '{id}' does not end in -s<seed>"))?;
+    let all: Vec<u64> = (0..=seed).collect();
+    let mut cells = replay_cells(&cfg, &all, None)?;
+    cells.extend(stability_cells(&cfg, &all));
+    let Some(spec) = cells.into_iter().find(|c| c.id == id) else {
+        bail!("no cell '{id}' in the {} replay (see `experiments plan`)", args.preset);
+    };
+    let scenes = load_scenes(&args.data, &cfg)?;
+    run_cells(&cfg, &layout, &scenes, &[spec], progress, jobs(args))
+}
+
+/// `merge`: tables, plots and report from the cells' files.
+pub fn merge(args: &ReplayArgs) -> Result<()> {
+    let (cfg, layout) = setup(args)?;
+    crate::analysis::merge::merge(&cfg, &layout, &args.data)
+}
+
+/// `prune`: one cell by hand on a user's checkpoint.
+#[allow(clippy::too_many_arguments)]
+pub fn prune_cmd(
+    checkpoint: &Path,
+    data: &Path,
+    coarse: f64,
+    fine: f64,
+    method: &str,
+    preset: &str,
+    out: &Path,
+    progress: bool,
+) -> Result<()> {
+    for (name, s) in [("--coarse", coarse), ("--fine", fine)] {
+        prune::check_sparsity(s).with_context(|| name.to_string())?;
+    }
+    let method = match method {
+        "one-shot" => Method::OneShot,
+        "iterative" => Method::Iterative,
+        other => bail!("unknown --method '{other}' (expected one-shot or iterative)"),
+    };
+    let preset: Preset = preset.parse()?;
+    let pre = Checkpoint::load(checkpoint)?;
+    let mut cfg = ReplayConfig::for_preset(preset);
+    if pre.config.field != cfg.nerf.field {
+        bail!(
+            "{} is of another architecture ({}) than the {} preset ({})",
+            checkpoint.display(),
+            pre.config.field.describe(),
+            preset.name(),
+            cfg.nerf.field.describe()
+        );
+    }
+    cfg.nerf = pre.config;
+    let scenes = load_scenes(data, &cfg)?;
+    let network = match (coarse > 0.0, fine > 0.0) {
+        (true, false) => Network::Coarse,
+        (false, true) => Network::Fine,
+        _ => Network::Both,
+    };
+    let spec = runner::cell("manual", network, method, coarse, fine, pre.config.train.seed);
+    let res = run_cell(&spec, &cfg, &pre, &scenes, &nerf::progress::multi(progress)).result;
+    crate::analysis::tables::write_tidy(&out.join("rows.csv"), &res.rows)?;
+    nerf::write_atomic(&out.join("cell.json"), serde_json::to_string_pretty(&res)?.as_bytes())?;
+    let last = res.rows.last().context("the cell produced no rows")?;
+    println!(
+        "{}",
+        serde_json::json!({
+            "status": res.status, "message": res.message, "final_psnr_test": last.psnr_test, "final_psnr_val": last.psnr_val,
+            "sparsity_coarse": last.sparsity_coarse, "sparsity_fine": last.sparsity_fine, "removed_frac": last.removed_frac,
+        })
+    );
+    Ok(())
+}

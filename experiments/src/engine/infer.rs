@@ -1,0 +1,360 @@
+//! A fast inference path for trained, possibly pruned fields: every layer dense or sparse
+//! (CSR, skipping pruned weights) by its measured break-even density, activations
+//! feature-major, samples processed in cache-sized blocks in parallel.
+//!
+//! It implements `nerf`'s [`FieldEval`], so the same renderer draws images with it; a test
+//! pins its images to the training-time (dfdx) forward pass.
+
+use nerf::fused::Act;
+use nerf::renderer::FieldEval;
+use nerf::{EvalResult, Field, FieldConfig, Model, RenderConfig, Scene};
+use prune::{spmm, spmm_bias_act, Csr, Epilogue};
+use rayon::prelude::*;
+
+/// Where a layer's input comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Source {
+    /// gamma(position), (63, n).
+    X,
+    /// gamma(direction), (27, n).
+    D,
+    /// The output of an earlier op.
+    Op(usize),
+}
+
+/// One weight matrix (out, in), stored dense or sparse.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Weight {
+    Dense { out: usize, cols: usize, w: Vec<f32> },
+    Sparse(Csr),
+}
+
+impl Weight {
+    /// Stores `w` (out, cols) sparse when its density is at most `max_sparse_density`.
+    pub fn choose(out: usize, cols: usize, w: &[f32], max_sparse_density: f64) -> Self {
+        let csr = Csr::from_dense(out, cols, w);
+        if csr.density() <= max_sparse_density {
+            Self::Sparse(csr)
+        } else {
+            Self::Dense {
+                out,
+                cols,
+                w: w.to_vec(),
+            }
+        }
+    }
+    /// Multiply-adds per sample actually performed.
+    pub fn macs(&self) -> usize {
+        match self {
+            Self::Dense { out, cols, .. } => out * cols,
+            Self::Sparse(c) => c.nnz(),
+        }
+    }
+    fn cols(&self) -> usize {
+        match self {
+            Self::Dense { cols, .. } => *cols,
+            Self::Sparse(c) => c.cols,
+        }
+    }
+    /// y (out, n) [+]= W x (cols, n).
+    fn apply(&self, x: &[f32], n: usize, y: &mut [f32], accumulate: bool) {
+        match self {
+            Self::Dense { out, cols, w } => {
+                nerf::matmul::matmul(*out, n, *cols, y, n, accumulate, w, (*cols, 1), x, (n, 1))
+            }
+            Self::Sparse(c) => spmm(c, x, n, y, accumulate),
+        }
+    }
+}
+
+/// One layer: `act(sum_k W_k in_k + b)`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Op {
+    pub out: usize,
+    pub inputs: Vec<(Source, Weight)>,
+    pub bias: Vec<f32>,
+    pub act: Act,
+}
+
+/// A field ready for fast inference.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Engine {
+    pub config: FieldConfig,
+    pub ops: Vec<Op>,
+    /// Ops whose outputs are sigma (1, n) and rgb (3, n).
+    pub sigma: usize,
+    pub rgb: usize,
+}
+
+/// Layers at most this dense are evaluated with the sparse kernel. The register-tiled
+/// kernel breaks even at 60% sparsity for 64-wide layers and 70% for 256-wide ones, and is
+/// 1.48x / 1.10x faster than dense at 70% (docs/results-bench-2026-12-15b/kernels.csv), so
+/// layers pruned to 70% and more go sparse; either way the image matches the dense forward
+/// to 1e-4.
+pub const EVAL_SPARSE_BELOW: f64 = 0.3;
+
+/// [`nerf::evaluate`] through the engine: each field compacted (dead neurons removed), its
+/// layers sparse at most [`EVAL_SPARSE_BELOW`] dense. The same scores as the training-time
+/// forward pass (to 1e-4 per pixel), in about half the time.
+pub fn evaluate(
+    model: &Model,
+    rc: &RenderConfig,
+    scene: &Scene,
+    max_views: Option<usize>,
+    progress: bool,
+) -> (EvalResult, Vec<Vec<f32>>) {
+    let (coarse, fine) = (
+        Engine::compacted(&model.coarse, EVAL_SPARSE_BELOW),
+        Engine::compacted(&model.fine, EVAL_SPARSE_BELOW),
+    );
+    nerf::eval::evaluate_with(&coarse, &fine, rc, scene, max_views, progress)
+}
+
+/// Finds a tensor by name: (shape, row-major values).
+type Lookup<'a> = dyn Fn(&str) -> (&'a [usize], &'a [f32]) + 'a;
+
+/// Samples per block: small enough that a block's activations stay in cache (a 64-wide
+/// layer's output is 64 KB), large enough for the register-blocked products.
+pub const BLOCK: usize = 256;
+
+impl Engine {
+    /// Builds the engine of a field; each weight matrix is stored sparse when its density is
+    /// at most `max_sparse_density` (0 keeps everything dense).
+    pub fn from_field(field: &Field, max_sparse_density: f64) -> Self {
+        let get = |name: &str| -> (&[usize], &[f32]) {
+            let t = field.params.get(name).unwrap_or_else(|| panic!("field has no {name}"));
+            (&t.shape, &t.data)
+        };
+        Self::from_tensors(field.config, &get, max_sparse_density)
+    }
+
+    /// The engine of a field with its dead neurons removed (`structured::compact`): smaller
+    /// dense (or sparse) layers that compute the same field. A field without dead neurons
+    /// gives the same engine as [`Engine::from_field`].
+    pub fn compacted(field: &Field, max_sparse_density: f64) -> Self {
+        let tensors = crate::bridge::structured::compact(field).expect("a field's own structure fits it");
+        let tensors = &tensors;
+        let get = |name: &str| -> (&[usize], &[f32]) {
+            let t = tensors
+                .iter()
+                .find(|t| t.name == name)
+                .unwrap_or_else(|| panic!("no {name}"));
+            (&t.shape, &t.data)
+        };
+        Self::from_tensors(field.config, &get, max_sparse_density)
+    }
+
+    /// Builds the engine from tensors named as in `FieldConfig::layout`, of any widths that
+    /// chain (each layer's width is its bias's length).
+    fn from_tensors<'a>(cfg: FieldConfig, get: &Lookup<'a>, max_sparse_density: f64) -> Self {
+        let w = |name: &str| {
+            let (shape, data) = get(name);
+            Weight::choose(shape[0], shape[1], data, max_sparse_density)
+        };
+        let b = |name: &str| get(name).1.to_vec();
+        let op = |inputs: Vec<(Source, Weight)>, bias: Vec<f32>, act: Act| Op {
+            out: bias.len(),
+            inputs,
+            bias,
+            act,
+        };
+        let mut ops = Vec::new();
+        for i in 0..cfg.depth {
+            let inputs = if i == 0 {
+                vec![(Source::X, w("pts.0.weight"))]
+            } else if Some(i) == cfg.skip {
+                vec![
+                    (Source::Op(i - 1), w(&format!("pts.{i}.h.weight"))),
+                    (Source::X, w(&format!("pts.{i}.x.weight"))),
+                ]
+            } else {
+                vec![(Source::Op(i - 1), w(&format!("pts.{i}.weight")))]
+            };
+            ops.push(op(inputs, b(&format!("pts.{i}.bias")), Act::Relu));
+        }
+        let trunk = Source::Op(cfg.depth - 1);
+        ops.push(op(vec![(trunk, w("sigma.weight"))], b("sigma.bias"), Act::Relu));
+        ops.push(op(vec![(trunk, w("feature.weight"))], b("feature.bias"), Act::Identity));
+        let feat = Source::Op(cfg.depth + 1);
+        ops.push(op(
+            vec![(feat, w("view.h.weight")), (Source::D, w("view.d.weight"))],
+            b("view.bias"),
+            Act::Relu,
+        ));
+        ops.push(op(
+            vec![(Source::Op(cfg.depth + 2), w("rgb.weight"))],
+            b("rgb.bias"),
+            Act::Sigmoid,
+        ));
+        Self {
+            config: cfg,
+            sigma: cfg.depth,
+            rgb: cfg.depth + 3,
+            ops,
+        }
+    }
+
+    /// Multiply-adds per sample actually performed.
+    pub fn macs_per_sample(&self) -> usize {
+        self.ops
+            .iter()
+            .flat_map(|o| o.inputs.iter())
+            .map(|(_, w)| w.macs())
+            .sum()
+    }
+
+    /// How many weight matrices are stored sparse, of how many.
+    pub fn sparse_layers(&self) -> (usize, usize) {
+        let all: Vec<&Weight> = self.ops.iter().flat_map(|o| o.inputs.iter().map(|(_, w)| w)).collect();
+        (all.iter().filter(|w| matches!(w, Weight::Sparse(_))).count(), all.len())
+    }
+
+    /// Runs one block of `n` samples into `outs` (one buffer per op, reused across blocks:
+    /// every product overwrites its output, so nothing is zeroed). x: (dx, n), d: (dd, n)
+    /// feature-major; afterwards `outs[self.sigma]` holds sigma (1, n), `outs[self.rgb]` rgb
+    /// (3, n).
+    fn run_block(&self, x: &[f32], d: &[f32], n: usize, outs: &mut Vec<Vec<f32>>) {
+        outs.resize_with(self.ops.len(), Vec::new);
+        for (i, op) in self.ops.iter().enumerate() {
+            let (done, rest) = outs.split_at_mut(i);
+            let y = &mut rest[0];
+            y.resize(op.out * n, 0.0);
+            if op.inputs.is_empty() {
+                // Nothing feeds it (every input removed): the layer is its bias.
+                y.fill(0.0);
+            }
+            let last = op.inputs.len().saturating_sub(1);
+            let mut fused = false;
+            for (k, (src, w)) in op.inputs.iter().enumerate() {
+                let input: &[f32] = match src {
+                    Source::X => x,
+                    Source::D => d,
+                    Source::Op(j) => &done[*j][..w.cols() * n],
+                };
+                debug_assert_eq!(input.len(), w.cols() * n);
+                match (w, op.act) {
+                    // The last product adds the bias and applies ReLU in registers.
+                    (Weight::Dense { out, cols, w }, Act::Relu | Act::Identity) if k == last => {
+                        let relu = op.act == Act::Relu;
+                        let (a, b) = ((*cols, 1), (n, 1));
+                        nerf::matmul::matmul_bias_act(*out, n, *cols, y, n, k > 0, w, a, input, b, &op.bias, relu);
+                        fused = true;
+                    }
+                    (Weight::Sparse(c), Act::Relu | Act::Identity) if k == last => {
+                        let ep = Epilogue {
+                            bias: Some(&op.bias),
+                            relu: op.act == Act::Relu,
+                        };
+                        spmm_bias_act(c, input, n, y, k > 0, ep);
+                        fused = true;
+                    }
+                    _ => w.apply(input, n, y, k > 0),
+                }
+            }
+            if !fused {
+                bias_act(y, n, &op.bias, op.act);
+            }
+        }
+    }
+
+    /// Copies a finished block's sigma and rgb (feature-major) into row-major outputs.
+    fn write_block(&self, outs: &[Vec<f32>], n: usize, sigma: &mut [f32], rgb: &mut [f32]) {
+        sigma.copy_from_slice(&outs[self.sigma][..n]);
+        let c = &outs[self.rgb];
+        for (j, px) in rgb.chunks_exact_mut(3).enumerate() {
+            for (k, v) in px.iter_mut().enumerate() {
+                *v = c[k * n + j];
+            }
+        }
+    }
+}
+
+impl Engine {
+    /// Widths of the position and direction encodings.
+    fn input_dims(&self) -> (usize, usize) {
+        (
+            nerf::encoding::encoded_dim(self.config.pos_freqs),
+            nerf::encoding::encoded_dim(self.config.dir_freqs),
+        )
+    }
+
+    /// Runs `n` samples in blocks of [`BLOCK`], in parallel: `inputs(scratch, first, len)`
+    /// fills a block's feature-major `x` and `d`. Returns (sigma (n), rgb (n, 3)).
+    fn run_blocks(&self, n: usize, inputs: impl Fn(&mut Scratch, usize, usize) + Sync) -> (Vec<f32>, Vec<f32>) {
+        let (mut sigma, mut rgb) = (vec![0.0; n], vec![0.0; 3 * n]);
+        sigma
+            .par_chunks_mut(BLOCK)
+            .zip(rgb.par_chunks_mut(3 * BLOCK))
+            .enumerate()
+            .for_each_init(Scratch::default, |s, (b, (so, co))| {
+                let m = so.len();
+                inputs(s, b * BLOCK, m);
+                let (x, d, outs) = (&s.x, &s.d, &mut s.outs);
+                self.run_block(x, d, m, outs);
+                self.write_block(outs, m, so, co);
+            });
+        (sigma, rgb)
+    }
+}
+
+/// y (rows, n) <- act(y + bias[row]): the pass after a product that could not carry its
+/// bias and activation itself (a sparse one, or a sigmoid head).
+pub fn bias_act(y: &mut [f32], n: usize, bias: &[f32], act: Act) {
+    for (row, b) in y.chunks_exact_mut(n).zip(bias) {
+        match act {
+            Act::Identity => row.iter_mut().for_each(|v| *v += b),
+            Act::Relu => row.iter_mut().for_each(|v| *v = (*v + b).max(0.0)),
+            Act::Sigmoid => row.iter_mut().for_each(|v| *v = 1.0 / (1.0 + (-(*v + b)).exp())),
+        }
+    }
+}
+
+/// One worker's buffers, reused from block to block.
+#[derive(Default)]
+struct Scratch {
+    x: Vec<f32>,
+    d: Vec<f32>,
+    outs: Vec<Vec<f32>>,
+}
+
+fn transpose(a: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut t = vec![0.0f32; a.len()];
+    for r in 0..rows {
+        for c in 0..cols {
+            t[c * rows + r] = a[r * cols + c];
+        }
+    }
+    t
+}
+
+impl FieldEval for Engine {
+    fn config(&self) -> &FieldConfig {
+        &self.config
+    }
+
+    fn eval(&self, x: Vec<f32>, d: Vec<f32>) -> (Vec<f32>, Vec<f32>) {
+        let (dx, dd) = self.input_dims();
+        self.run_blocks(x.len() / dx, |s, s0, m| {
+            s.x = transpose(&x[s0 * dx..(s0 + m) * dx], m, dx);
+            s.d = transpose(&d[s0 * dd..(s0 + m) * dd], m, dd);
+        })
+    }
+
+    /// Encodes each block of samples straight into its feature-major input (no (n, 63)
+    /// array, no transposes): the same values as encoding first, as a test checks.
+    fn eval_points(&self, pts: &[f32], view: &[f32], per_ray: usize) -> (Vec<f32>, Vec<f32>) {
+        let (dx, dd) = self.input_dims();
+        let views = nerf::encoding::encode(view, self.config.dir_freqs);
+        self.run_blocks(pts.len() / 3, |s, s0, m| {
+            s.x.resize(dx * m, 0.0);
+            nerf::encoding::encode_columns(&pts[3 * s0..3 * (s0 + m)], self.config.pos_freqs, &mut s.x);
+            s.d.resize(dd * m, 0.0);
+            for j in 0..m {
+                let e = &views[(s0 + j) / per_ray * dd..][..dd];
+                for (f, v) in e.iter().enumerate() {
+                    s.d[f * m + j] = *v;
+                }
+            }
+        })
+    }
+}

@@ -1,0 +1,8 @@
+//! Trained models at work: the fast inference engine (dense or CSR per layer), models on disk
+//! without optimizer state (export), the render benchmark's timing, and a training step's
+//! arithmetic and split for `bench-train`.
+
+pub mod export;
+pub mod infer;
+pub mod timing;
+pub mod train_cost;

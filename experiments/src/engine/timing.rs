@@ -1,0 +1,423 @@
+//! The render benchmark (`experiments bench`): real milliseconds per image of dense and
+//! pruned models through each inference path, beside the speedup their multiply-adds allow,
+//! and the kernel benchmark behind the per-layer dense/sparse choice.
+
+use std::cell::Cell;
+use std::time::{Duration, Instant};
+
+use nerf::renderer::{render_rays_with, DfField, FieldEval};
+use nerf::{Checkpoint, FieldConfig, Rays, Scene};
+use prune::{spmm_bias_act, Csr, Epilogue};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::engine::infer::Engine;
+
+/// Median, minimum and maximum of repeated timings, in milliseconds.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq)]
+pub struct Timing {
+    pub median_ms: f64,
+    pub min_ms: f64,
+    pub max_ms: f64,
+}
+
+impl Timing {
+    /// Summarises durations in seconds.
+    pub fn of(mut secs: Vec<f64>) -> Self {
+        secs.sort_by(|a, b| a.total_cmp(b));
+        let ms = |s: f64| s * 1e3;
+        Self {
+            median_ms: ms(secs[secs.len() / 2]),
+            min_ms: ms(secs[0]),
+            max_ms: ms(secs[secs.len() - 1]),
+        }
+    }
+}
+
+/// One row of `kernels.csv`: a (width x width) layer at a sparsity, on `samples` samples.
+#[derive(Clone, Debug, Serialize)]
+pub struct KernelRow {
+    pub width: usize,
+    pub sparsity: f64,
+    pub samples: usize,
+    pub dense_ms: f64,
+    pub sparse_ms: f64,
+    pub speedup: f64,
+    /// The speedup nonzero multiply-adds allow: 1 / (1 - sparsity).
+    pub bound: f64,
+}
+
+/// Times the dense and the sparse kernel on one random layer (weights pruned by magnitude,
+/// exactly round(s * n) of them) as the engine runs it: the samples in blocks of
+/// [`crate::engine::infer::BLOCK`], blocks in parallel, each product on one thread, with its bias and
+/// ReLU (fused into the dense product, a pass after the sparse one). One warm-up of each,
+/// then `reps` interleaved timings of each; the medians are kept.
+pub fn kernel_row(width: usize, sparsity: f64, samples: usize, reps: usize) -> KernelRow {
+    use rayon::prelude::*;
+    let block = crate::engine::infer::BLOCK;
+    let mut rng = ChaCha8Rng::seed_from_u64(width as u64);
+    let mut w: Vec<f32> = (0..width * width).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    let k = prune::prune_count(sparsity, w.len()).expect("sparsity in [0, 1]");
+    for i in prune::smallest(&w, k) {
+        w[i] = 0.0;
+    }
+    let bias: Vec<f32> = (0..width).map(|_| rng.gen_range(-0.1..0.1)).collect();
+    let blocks = samples.div_ceil(block);
+    // Each block's input (width, block) feature-major, as the engine holds it.
+    let x: Vec<Vec<f32>> = (0..blocks)
+        .map(|_| (0..width * block).map(|_| rng.gen_range(-1.0..1.0)).collect())
+        .collect();
+    let csr = Csr::from_dense(width, width, &w);
+    let mut y: Vec<Vec<f32>> = vec![vec![0.0f32; width * block]; blocks];
+    let dense = |y: &mut Vec<Vec<f32>>| {
+        y.par_iter_mut().zip(&x).for_each(|(yb, xb)| {
+            let s = (width, 1);
+            nerf::matmul::matmul_bias_act(
+                width,
+                block,
+                width,
+                yb,
+                block,
+                false,
+                &w,
+                s,
+                xb,
+                (block, 1),
+                &bias,
+                true,
+            )
+        })
+    };
+    let sparse = |y: &mut Vec<Vec<f32>>| {
+        y.par_iter_mut().zip(&x).for_each(|(yb, xb)| {
+            let ep = Epilogue {
+                bias: Some(&bias),
+                relu: true,
+            };
+            spmm_bias_act(&csr, xb, block, yb, false, ep);
+        })
+    };
+    dense(&mut y);
+    sparse(&mut y);
+    let (mut d, mut s) = (Vec::new(), Vec::new());
+    for _ in 0..reps {
+        let t = Instant::now();
+        dense(&mut y);
+        d.push(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        sparse(&mut y);
+        s.push(t.elapsed().as_secs_f64());
+    }
+    let (d, s) = (Timing::of(d).median_ms, Timing::of(s).median_ms);
+    KernelRow {
+        width,
+        sparsity,
+        samples: blocks * block,
+        dense_ms: d,
+        sparse_ms: s,
+        speedup: d / s,
+        bound: 1.0 / (1.0 - sparsity).max(1e-9),
+    }
+}
+
+/// The break-even as a density: the largest density d such that the sparse kernel was at
+/// least as fast as the dense one at every measured sparsity >= 1 - d (so one lucky
+/// measurement cannot switch a layer to sparse); 0 when it never was. Rows of one width.
+pub fn break_even_density(rows: &[KernelRow]) -> f64 {
+    let mut r: Vec<&KernelRow> = rows.iter().filter(|r| r.sparsity > 0.0).collect();
+    r.sort_by(|a, b| b.sparsity.total_cmp(&a.sparsity));
+    let mut density = 0.0;
+    for row in r {
+        if row.speedup < 1.0 {
+            break;
+        }
+        density = 1.0 - row.sparsity;
+    }
+    density
+}
+
+/// A field evaluator that adds up the time spent in it.
+pub struct Timed<'a> {
+    pub inner: &'a dyn FieldEval,
+    pub spent: Cell<Duration>,
+}
+
+impl FieldEval for Timed<'_> {
+    fn config(&self) -> &FieldConfig {
+        self.inner.config()
+    }
+    fn eval(&self, x: Vec<f32>, d: Vec<f32>) -> (Vec<f32>, Vec<f32>) {
+        let t = Instant::now();
+        let out = self.inner.eval(x, d);
+        self.spent.set(self.spent.get() + t.elapsed());
+        out
+    }
+    /// Forwarded, so that an engine's own block-wise encoding is what gets timed.
+    fn eval_points(&self, pts: &[f32], view: &[f32], per_ray: usize) -> (Vec<f32>, Vec<f32>) {
+        let t = Instant::now();
+        let out = self.inner.eval_points(pts, view, per_ray);
+        self.spent.set(self.spent.get() + t.elapsed());
+        out
+    }
+}
+
+/// Milliseconds to render one image, split into the coarse network, the fine network (each
+/// with the encoding of its samples) and the rest (rays, sample positions, importance
+/// sampling, compositing); medians over `reps` renders.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct RenderTiming {
+    pub total: Timing,
+    pub coarse_ms: f64,
+    pub fine_ms: f64,
+    pub rest_ms: f64,
+}
+
+/// Renders test view 0 of `scene` `reps` times with the given evaluators.
+pub fn time_render(
+    coarse: &dyn FieldEval,
+    fine: &dyn FieldEval,
+    ck: &Checkpoint,
+    scene: &Scene,
+    reps: usize,
+) -> (RenderTiming, Vec<f32>) {
+    let mut t = time_paths(&[(coarse, fine)], ck, scene, reps, false);
+    t.pop().expect("one path")
+}
+
+/// Renders test view 0 with each pair of evaluators: one untimed warm-up render each, then
+/// `reps` rounds in which every pair renders once, so that slow drifts of the machine fall
+/// on all paths alike and their ratios compare renders taken side by side.
+pub fn time_paths(
+    paths: &[(&dyn FieldEval, &dyn FieldEval)],
+    ck: &Checkpoint,
+    scene: &Scene,
+    reps: usize,
+    warm_up: bool,
+) -> Vec<(RenderTiming, Vec<f32>)> {
+    let (o, d) = scene.camera.rays(&scene.poses[0]);
+    let rays = Rays { origins: o, dirs: d };
+    let render = |coarse: &dyn FieldEval, fine: &dyn FieldEval| {
+        let c = Timed {
+            inner: coarse,
+            spent: Cell::new(Duration::ZERO),
+        };
+        let f = Timed {
+            inner: fine,
+            spent: Cell::new(Duration::ZERO),
+        };
+        let t = Instant::now();
+        let r = render_rays_with(&c, &f, &ck.config.render, &rays, scene.near, scene.far);
+        let total = t.elapsed().as_secs_f64();
+        (total, c.spent.get().as_secs_f64(), f.spent.get().as_secs_f64(), r.fine)
+    };
+    if warm_up {
+        for (c, f) in paths {
+            render(*c, *f);
+        }
+    }
+    let mut times = vec![(Vec::new(), Vec::new(), Vec::new()); paths.len()];
+    let mut images = vec![Vec::new(); paths.len()];
+    for _ in 0..reps {
+        for (i, (c, f)) in paths.iter().enumerate() {
+            let (tot, tc, tf, img) = render(*c, *f);
+            times[i].0.push(tot);
+            times[i].1.push(tc);
+            times[i].2.push(tf);
+            images[i] = img;
+        }
+    }
+    times
+        .into_iter()
+        .zip(images)
+        .map(|((tot, tc, tf), img)| {
+            let total = Timing::of(tot);
+            let (cm, fm) = (Timing::of(tc).median_ms, Timing::of(tf).median_ms);
+            (
+                RenderTiming {
+                    total,
+                    coarse_ms: cm,
+                    fine_ms: fm,
+                    rest_ms: (total.median_ms - cm - fm).max(0.0),
+                },
+                img,
+            )
+        })
+        .collect()
+}
+
+/// The inference paths of the benchmark.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Path {
+    /// dfdx's forward, as in training.
+    Dfdx,
+    /// [`Engine`] with every layer dense.
+    Dense,
+    /// [`Engine`] on the field with its dead neurons removed, each layer dense or sparse by
+    /// the measured break-even.
+    Auto,
+}
+
+/// Builds the two evaluators of a path.
+pub fn evaluators(path: Path, ck: &Checkpoint, sparse_below: f64) -> (Box<dyn FieldEval>, Box<dyn FieldEval>) {
+    let dev = nerf::field::device();
+    match path {
+        Path::Dfdx => (
+            Box::new(DfField::new(&dev, &ck.model.coarse)),
+            Box::new(DfField::new(&dev, &ck.model.fine)),
+        ),
+        Path::Dense => (
+            Box::new(Engine::from_field(&ck.model.coarse, 0.0)),
+            Box::new(Engine::from_field(&ck.model.fine, 0.0)),
+        ),
+        // Dead neurons (structured pruning) removed, then each layer dense or sparse.
+        Path::Auto => (
+            Box::new(Engine::compacted(&ck.model.coarse, sparse_below)),
+            Box::new(Engine::compacted(&ck.model.fine, sparse_below)),
+        ),
+    }
+}
+
+/// One row of `bench.csv`: a model rendering test view 0 of a scene.
+#[derive(Clone, Debug, Serialize)]
+pub struct ModelRow {
+    pub model: String,
+    pub table: String,
+    pub method: String,
+    pub target_coarse: f64,
+    pub target_fine: f64,
+    pub scene: String,
+    pub pixels: usize,
+    pub params: usize,
+    pub nonzero_params: usize,
+    pub dense_macs_per_image: u64,
+    pub nonzero_macs_per_image: u64,
+    /// dense MACs / nonzero MACs: the speedup the counts allow (networks only).
+    pub bound_speedup: f64,
+    pub sparse_layers: String,
+    pub dfdx_ms: f64,
+    pub dense_path_ms: f64,
+    pub auto_ms: f64,
+    pub auto_min_ms: f64,
+    pub auto_max_ms: f64,
+    pub coarse_ms: f64,
+    pub fine_ms: f64,
+    pub rest_ms: f64,
+    /// This model through the all-dense engine (the dense model's cost: the same shapes) /
+    /// through the auto path, their renders interleaved rep by rep.
+    pub speedup_vs_dense: f64,
+    /// Test PSNR from the replay (mean over its evaluated views).
+    pub psnr_test: f64,
+    /// PSNR of the benchmarked image against the scene's view 0.
+    pub psnr_view0: f64,
+    /// The training checkpoint (weights and Adam moments), bytes on disk.
+    pub checkpoint_bytes: u64,
+    /// The model alone, dense F32 (zeros cost as much as weights).
+    pub dense_bytes: u64,
+    /// The model alone, sparse export (`experiments export`), which the timed paths loaded.
+    pub sparse_bytes: u64,
+}
+
+/// Benchmarks one model on one scene through the engine's dense and auto paths, and
+/// through dfdx's forward when `with_dfdx` (NaN otherwise: it only needs measuring once),
+/// after a warm-up render of each, their timed renders interleaved.
+#[allow(clippy::too_many_arguments)]
+pub fn model_row(
+    name: &str,
+    table: &str,
+    method: &str,
+    targets: (f64, f64),
+    ck: &Checkpoint,
+    scene_name: &str,
+    scene: &Scene,
+    sparse_below: f64,
+    reps: usize,
+    psnr_test: f64,
+    with_dfdx: bool,
+) -> ModelRow {
+    let rc = ck.config.render;
+    let c = crate::bridge::pruning::cost(&ck.model, rc.n_coarse, rc.n_fine);
+    let pixels = scene.pixels();
+    let mut paths = vec![Path::Dense, Path::Auto];
+    if with_dfdx {
+        paths.insert(0, Path::Dfdx);
+    }
+    let evals: Vec<_> = paths.iter().map(|p| evaluators(*p, ck, sparse_below)).collect();
+    let pairs: Vec<(&dyn FieldEval, &dyn FieldEval)> = evals.iter().map(|(c, f)| (c.as_ref(), f.as_ref())).collect();
+    let mut timed = time_paths(&pairs, ck, scene, reps, true);
+    let auto = timed.pop();
+    let dense_ms = timed.pop().map_or(f64::NAN, |t| t.0.total.median_ms);
+    let dfdx_ms = timed.pop().map_or(f64::NAN, |t| t.0.total.median_ms);
+    let (t, img) = auto.expect("auto path timed");
+    let ms = [dfdx_ms, dense_ms];
+    let engine = (
+        Engine::compacted(&ck.model.coarse, sparse_below),
+        Engine::compacted(&ck.model.fine, sparse_below),
+    );
+    let (sc, nc) = engine.0.sparse_layers();
+    let (sf, nf) = engine.1.sparse_layers();
+    let params = ck.model.coarse.params.len() + ck.model.fine.params.len();
+    ModelRow {
+        model: name.into(),
+        table: table.into(),
+        method: method.into(),
+        target_coarse: targets.0,
+        target_fine: targets.1,
+        scene: scene_name.into(),
+        pixels,
+        params,
+        nonzero_params: c.nonzero_params,
+        dense_macs_per_image: c.dense_macs_per_ray * pixels as u64,
+        nonzero_macs_per_image: c.nonzero_macs_per_ray * pixels as u64,
+        bound_speedup: c.dense_macs_per_ray as f64 / c.nonzero_macs_per_ray.max(1) as f64,
+        sparse_layers: format!("coarse {sc}/{nc}, fine {sf}/{nf}"),
+        dfdx_ms: ms[0],
+        dense_path_ms: ms[1],
+        auto_ms: t.total.median_ms,
+        auto_min_ms: t.total.min_ms,
+        auto_max_ms: t.total.max_ms,
+        coarse_ms: t.coarse_ms,
+        fine_ms: t.fine_ms,
+        rest_ms: t.rest_ms,
+        speedup_vs_dense: dense_ms / t.total.median_ms,
+        psnr_test,
+        psnr_view0: nerf::metrics::psnr(&img, &scene.images[0]) as f64,
+        checkpoint_bytes: 0,
+        dense_bytes: 0,
+        sparse_bytes: 0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(s: f64, speedup: f64) -> KernelRow {
+        KernelRow {
+            width: 64,
+            sparsity: s,
+            samples: 1,
+            dense_ms: speedup,
+            sparse_ms: 1.0,
+            speedup,
+            bound: 1.0,
+        }
+    }
+
+    #[test]
+    fn break_even_needs_every_higher_sparsity_to_win() {
+        // Wins at 95, 90 and 80%, loses at 70%: sparse at density <= 0.2.
+        let r = [
+            row(0.0, 3.0),
+            row(0.7, 0.9),
+            row(0.8, 1.1),
+            row(0.9, 1.5),
+            row(0.95, 2.0),
+            row(0.5, 1.2),
+        ];
+        assert!((break_even_density(&r) - 0.2).abs() < 1e-12);
+        // Never wins at 95%: never sparse, whatever a noisy lower level says.
+        assert_eq!(break_even_density(&[row(0.95, 0.8), row(0.5, 1.3)]), 0.0);
+    }
+}

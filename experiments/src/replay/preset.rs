@@ -1,0 +1,68 @@
+//! The replay's configuration: the NeRF preset plus how the paper's schedule is scaled.
+
+use serde::{Deserialize, Serialize};
+
+use nerf::{NerfConfig, Preset};
+
+use crate::runtime::hash::fnv;
+
+/// Everything a replay run depends on; its hash keys the cached cells.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReplayConfig {
+    pub preset: Preset,
+    /// Pretraining (its `train.steps`) and rendering of the dense model.
+    pub nerf: NerfConfig,
+    /// Preset steps per paper step: the paper pretrains 200k steps, retrains 20k (one-shot)
+    /// or 30k (iterative) and evaluates every 5k; all are multiplied by this.
+    pub time_scale: f64,
+    /// Views of `test` and of `val` rendered at each checkpoint (all when larger than the split).
+    pub eval_views: usize,
+    /// The paper's sparsity levels.
+    pub sparsities: Vec<f64>,
+    /// CFP's (coarse, fine) sparsities.
+    pub cfp: (f64, f64),
+    /// Score a cell only at its last checkpoint (the capacity sweep needs no trajectory).
+    /// Not part of the hash: it changes what is measured along the way, not the model.
+    #[serde(skip, default)]
+    pub final_eval_only: bool,
+}
+
+/// The paper's pretraining length, the unit the time scale is measured against.
+pub const PAPER_PRETRAIN_STEPS: usize = 200_000;
+
+impl ReplayConfig {
+    /// The replay of a preset: the time scale follows from its pretraining length.
+    pub fn for_preset(preset: Preset) -> Self {
+        let nerf = preset.config();
+        let eval_views = match preset {
+            Preset::Smoke => 2,
+            // 3 of the 10 test and 3 of the 10 val views at every checkpoint: rendering one
+            // 100x100 view of the reduced model takes ~0.6 s on 2 cores, and the replay has
+            // ~150 checkpoints; all 10 + 10 would take longer than the retraining itself.
+            Preset::Reduced => 3,
+            Preset::Paper => usize::MAX,
+        };
+        Self {
+            preset,
+            time_scale: nerf.train.steps as f64 / PAPER_PRETRAIN_STEPS as f64,
+            nerf,
+            eval_views,
+            sparsities: vec![0.5, 0.6, 0.7, 0.8, 0.9, 0.95],
+            cfp: (0.9, 0.5),
+            final_eval_only: false,
+        }
+    }
+
+    /// A paper step count in preset steps (at least 1 for a positive count).
+    pub fn scaled(&self, paper_steps: usize) -> usize {
+        if paper_steps == 0 {
+            return 0;
+        }
+        ((paper_steps as f64 * self.time_scale).round() as usize).max(1)
+    }
+
+    /// A stable hash of the config (FNV-1a over its JSON), naming caches.
+    pub fn hash(&self) -> String {
+        fnv(&serde_json::to_string(self).expect("config serialises"))
+    }
+}

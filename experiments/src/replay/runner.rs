@@ -1,0 +1,307 @@
+//! The replay as a sweep: the list of cells, the cached pretraining, running cells with
+//! resume (one atomic file per finished cell), and loading them back for `merge`.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use nerf::eval::save_png;
+use nerf::{write_atomic, Checkpoint, NoHook, Scene, Trainer};
+
+use crate::replay::cell::{run_cell, CellOutput, Scenes};
+use crate::replay::preset::ReplayConfig;
+use crate::replay::record::{CellResult, CellSpec, Method, Network};
+use crate::runtime::hash::fnv;
+
+/// The tables a cell can belong to, in run order.
+pub const TABLES: [&str; 7] = ["dense", "A1", "A2", "A3", "A4", "CFP", "S"];
+
+/// Table S (beyond the paper): structured one-shot pruning of both networks, removing these
+/// fractions of the neurons of every hidden layer (about 1 - (1 - s)^2 of the weights).
+pub const STRUCTURED_LEVELS: [f64; 2] = [0.25, 0.5];
+
+fn pct(s: f64) -> String {
+    format!("{}", (s * 100.0).round() as i64)
+}
+
+/// A cell's spec; its id names the table, network, method, target(s) and seed.
+pub fn cell(table: &str, network: Network, method: Method, coarse: f64, fine: f64, seed: u64) -> CellSpec {
+    let target = match network {
+        Network::Coarse => pct(coarse),
+        Network::Fine => pct(fine),
+        Network::Both => format!("{}-{}", pct(coarse), pct(fine)),
+    };
+    let id = format!("{table}-{}-{}-{target}-s{seed}", network.name(), method.name());
+    CellSpec {
+        id,
+        table: table.into(),
+        network,
+        method,
+        coarse,
+        fine,
+        seed,
+    }
+}
+
+/// Every cell of the paper's study for each seed: the dense control (retrained as long as
+/// the iterative cells), Tables A1-A4 and CFP. `only` keeps the named tables (`table1`
+/// stands for A1-A4).
+pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) -> Result<Vec<CellSpec>> {
+    let wanted: Vec<String> = match only {
+        None => TABLES.iter().map(|s| s.to_string()).collect(),
+        Some(list) => {
+            let mut w = Vec::new();
+            for name in list {
+                match name.as_str() {
+                    "table1" => w.extend(["A1", "A2", "A3", "A4"].map(String::from)),
+                    t if TABLES.contains(&t) => w.push(t.to_string()),
+                    other => bail!(
+                        "unknown table '{other}' in --only (expected one of {}, table1)",
+                        TABLES.join(", ")
+                    ),
+                }
+            }
+            w
+        }
+    };
+    let mut cells = Vec::new();
+    for &seed in seeds {
+        for t in TABLES.iter().filter(|t| wanted.iter().any(|w| w == *t)) {
+            let (net, method) = match *t {
+                "A1" => (Network::Coarse, Method::OneShot),
+                "A2" => (Network::Fine, Method::OneShot),
+                "A3" => (Network::Coarse, Method::Iterative),
+                "A4" => (Network::Fine, Method::Iterative),
+                "S" => {
+                    for &s in &STRUCTURED_LEVELS {
+                        cells.push(cell("S", Network::Both, Method::OneShot, s, s, seed));
+                    }
+                    continue;
+                }
+                "CFP" => {
+                    cells.push(cfp_cell(cfg, seed));
+                    continue;
+                }
+                _ => {
+                    cells.push(dense_cell(seed));
+                    continue;
+                }
+            };
+            for &s in &cfg.sparsities {
+                cells.push(cell(t, net, method, s, s, seed));
+            }
+        }
+    }
+    Ok(cells)
+}
+
+/// The stability study: where the paper sees failure (the fine network at 70% and up, both
+/// methods), CFP, and the dense control, for every seed.
+pub fn stability_cells(cfg: &ReplayConfig, seeds: &[u64]) -> Vec<CellSpec> {
+    let mut cells = Vec::new();
+    for &seed in seeds {
+        cells.push(dense_cell(seed));
+        for (t, method) in [("A2", Method::OneShot), ("A4", Method::Iterative)] {
+            for &s in cfg.sparsities.iter().filter(|s| **s >= 0.7 - 1e-9) {
+                cells.push(cell(t, Network::Fine, method, s, s, seed));
+            }
+        }
+        cells.push(cfp_cell(cfg, seed));
+    }
+    cells
+}
+
+/// CFP: both networks pruned iteratively, the coarse and fine sparsities of the preset.
+fn cfp_cell(cfg: &ReplayConfig, seed: u64) -> CellSpec {
+    cell("CFP", Network::Both, Method::Iterative, cfg.cfp.0, cfg.cfp.1, seed)
+}
+
+/// The dense control: retrained as the pruned cells are, nothing pruned.
+fn dense_cell(seed: u64) -> CellSpec {
+    cell("dense", Network::Both, Method::Iterative, 0.0, 0.0, seed)
+}
+
+/// Where a replay keeps its files.
+pub struct Layout {
+    pub root: PathBuf,
+}
+
+impl Layout {
+    pub fn cells(&self) -> PathBuf {
+        self.root.join("cells")
+    }
+    pub fn cell_file(&self, id: &str) -> PathBuf {
+        self.cells().join(format!("{id}.json"))
+    }
+    pub fn renders(&self, id: &str) -> PathBuf {
+        self.cells().join(id)
+    }
+    /// The pretrained checkpoint of a seed, keyed by the exact NeRF config.
+    pub fn pretrain_dir(&self, cfg: &ReplayConfig, seed: u64) -> PathBuf {
+        self.root.join("pretrain").join(fnv(
+            &serde_json::to_string(&pretrain_config(cfg, seed)).expect("serialises")
+        ))
+    }
+}
+
+fn pretrain_config(cfg: &ReplayConfig, seed: u64) -> nerf::NerfConfig {
+    let mut c = cfg.nerf;
+    c.train.seed = seed;
+    c
+}
+
+/// Loads the training, validation and test splits.
+pub fn load_scenes(data: &Path, cfg: &ReplayConfig) -> Result<Scenes> {
+    let ds = cfg.nerf.downscale;
+    Ok(Scenes {
+        train: Scene::load(data, "train", ds)?,
+        val: Scene::load(data, "val", ds)?,
+        test: Scene::load(data, "test", ds)?,
+    })
+}
+
+/// The pretrained dense model of `seed`: loaded from the cache when finished, resumed when
+/// interrupted, trained otherwise.
+pub fn pretrain(cfg: &ReplayConfig, layout: &Layout, scenes: &Scenes, seed: u64, progress: bool) -> Result<Checkpoint> {
+    let dir = layout.pretrain_dir(cfg, seed);
+    let path = dir.join("checkpoint.safetensors");
+    let want = pretrain_config(cfg, seed);
+    let mut trainer = if path.is_file() {
+        let ck = Checkpoint::load(&path)?;
+        if ck.config != want {
+            bail!("{} holds another config; delete it", path.display());
+        }
+        if ck.step >= want.train.steps {
+            return Ok(ck);
+        }
+        Trainer::resume(ck, &scenes.train)
+    } else {
+        Trainer::new(want, &scenes.train)?
+    };
+    write_atomic(
+        &dir.join("config.json"),
+        serde_json::to_string_pretty(&want)?.as_bytes(),
+    )?;
+    let t0 = Instant::now();
+    let start = trainer.step;
+    trainer
+        .train_until(want.train.steps, &mut NoHook, Some(&path), progress)
+        .with_context(|| format!("pretraining seed {seed}"))?;
+    let secs = t0.elapsed().as_secs_f64();
+    let (test, _) = crate::engine::infer::evaluate(&trainer.model, &want.render, &scenes.test, None, false);
+    let summary = serde_json::json!({
+        "seed": seed, "steps": want.train.steps, "trained_steps_this_run": want.train.steps - start,
+        "train_seconds_this_run": secs, "test_mean_psnr": test.mean_psnr, "test_mean_ssim": test.mean_ssim,
+    });
+    write_atomic(
+        &dir.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    eprintln!(
+        "pretrained seed {seed}: {} steps in {secs:.0} s, test PSNR {:.2} dB",
+        want.train.steps - start,
+        test.mean_psnr
+    );
+    Ok(trainer.checkpoint())
+}
+
+/// A finished cell, if its file exists and was made under this config.
+pub fn finished(layout: &Layout, cfg: &ReplayConfig, id: &str) -> Result<Option<CellResult>> {
+    let p = layout.cell_file(id);
+    if !p.is_file() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+    let r: CellResult = serde_json::from_str(&text).with_context(|| format!("malformed cell file {}", p.display()))?;
+    Ok((r.config_hash == cfg.hash()).then_some(r))
+}
+
+/// Runs every cell not yet finished, writing each atomically as it ends; an overall bar
+/// shows the ETA.
+///
+/// Pretraining (one seed at a time) gets every worker thread; then `jobs` cells run at once
+/// ([`crate::runtime::lanes::run_in_lanes`]). A cell's numbers depend on its thread count (it is in
+/// each cell's file), never on which cells ran beside it or in what order.
+pub fn run_cells(
+    cfg: &ReplayConfig,
+    layout: &Layout,
+    scenes: &Scenes,
+    cells: &[CellSpec],
+    progress: bool,
+    jobs: usize,
+) -> Result<()> {
+    let todo: Vec<&CellSpec> = cells
+        .iter()
+        .filter(|c| !matches!(finished(layout, cfg, &c.id), Ok(Some(_))))
+        .collect();
+    if todo.len() < cells.len() {
+        eprintln!(
+            "{} of {} cells already finished, skipped",
+            cells.len() - todo.len(),
+            cells.len()
+        );
+    }
+    let mut seeds: Vec<u64> = todo.iter().map(|c| c.seed).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    let pretrained = seeds
+        .iter()
+        .map(|&seed| Ok((seed, pretrain(cfg, layout, scenes, seed, progress)?)))
+        .collect::<Result<Vec<(u64, Checkpoint)>>>()?;
+    let bars = nerf::progress::multi(progress);
+    let overall = bars.add(nerf::progress::bar(todo.len() as u64, true, "cells"));
+    let done = crate::runtime::lanes::run_in_lanes(&todo, jobs, |&spec| {
+        let pre = &pretrained
+            .iter()
+            .find(|p| p.0 == spec.seed)
+            .expect("pretrained above")
+            .1;
+        let out = run_cell(spec, cfg, pre, scenes, &bars);
+        save_cell(layout, scenes, spec, &out)?;
+        if !out.result.message.is_empty() {
+            bars.suspend(|| eprintln!("cell {}: {:?}: {}", spec.id, out.result.status, out.result.message));
+        }
+        overall.inc(1);
+        Ok(())
+    });
+    overall.finish_and_clear();
+    done
+}
+
+/// Writes a cell's renders, its retrained model and, last, its file (whose existence marks
+/// the cell finished), each atomically.
+fn save_cell(layout: &Layout, scenes: &Scenes, spec: &CellSpec, out: &CellOutput) -> Result<()> {
+    let dir = layout.renders(&spec.id);
+    let (w, h) = (scenes.test.camera.width, scenes.test.camera.height);
+    for (step, psnr, img) in &out.renders {
+        save_png(&dir.join(format!("test0_step{step:06}_psnr{psnr:.2}.png")), img, w, h)?;
+    }
+    if let Some(ck) = &out.checkpoint {
+        // The retrained model, for `eval`, `render` and `bench`.
+        ck.save(&dir.join("model.safetensors"))?;
+    }
+    write_atomic(
+        &layout.cell_file(&spec.id),
+        serde_json::to_string_pretty(&out.result)?.as_bytes(),
+    )?;
+    Ok(())
+}
+
+/// Every finished cell under `layout` made with `cfg`, sorted by id.
+pub fn load_cells(layout: &Layout, cfg: &ReplayConfig) -> Result<Vec<CellResult>> {
+    let dir = layout.cells();
+    let mut out = Vec::new();
+    if dir.is_dir() {
+        for e in std::fs::read_dir(&dir).with_context(|| format!("listing {}", dir.display()))? {
+            let p = e?.path();
+            if p.extension().is_some_and(|x| x == "json") {
+                let id = p.file_stem().and_then(|s| s.to_str()).unwrap_or_default().to_string();
+                if let Some(r) = finished(layout, cfg, &id)? {
+                    out.push(r);
+                }
+            }
+        }
+    }
+    out.sort_by(|a, b| a.spec.id.cmp(&b.spec.id));
+    Ok(out)
+}
