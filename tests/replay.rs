@@ -79,6 +79,25 @@ fn smoke_replay_end_to_end() {
     assert!((cfp.removed_frac - 0.7).abs() < 0.01, "removed {}", cfp.removed_frac);
     let report = read("report.md");
     assert!(report.contains("## Table S") && report.contains("| S-both-one-shot-50-50-s0 | 50% |"));
+    // The report opens with the verdicts: one row per claim, the coarse-network controls run
+    // on the cached pretrained model (and kept beside it), the collapse floor stated.
+    let glance = report.find("## Verdicts at a glance").expect("verdicts first");
+    assert!(glance < report.find("## Table 1").unwrap());
+    for id in [
+        "a", "b-coarse", "b-fine", "b-low", "c", "d", "knee", "recovery", "converge", "e",
+    ] {
+        assert!(
+            report.contains(&format!("| **{id}** |")),
+            "claim {id} missing from the table"
+        );
+    }
+    assert!(report.contains("| seed | views | model | even samples | untrained coarse | all-white |"));
+    assert!(report.contains("has collapsed"));
+    let controls: Vec<_> = walk(&dir.path().join("pretrain"))
+        .into_iter()
+        .filter(|p| p.ends_with("controls.json"))
+        .collect();
+    assert_eq!(controls.len(), 1, "one seed's controls cached");
     for f in [
         "tidy.csv",
         "summary.csv",
@@ -140,4 +159,18 @@ fn resumed_and_separately_run_cells_equal_one_run() {
         let b = std::fs::read_to_string(whole.root.join(f)).unwrap();
         assert_eq!(a, b, "{f} differs");
     }
+}
+
+/// Every file under `dir`, recursively.
+fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
 }

@@ -65,6 +65,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Pretrain { replay, seed }) => sweep::pretrain_cmd(&replay, seed, progress),
         Some(Command::RunCell { id, replay }) => sweep::run_one(&id, &replay, progress),
         Some(Command::Merge { replay }) => sweep::merge(&replay),
+        Some(Command::Report {
+            tidy,
+            preset,
+            data,
+            pretrained,
+            out,
+        }) => sweep::report_cmd(&tidy, &preset, &data, &pretrained, &out),
         Some(Command::Stability { replay }) => sweep::stability(&replay, progress),
         Some(Command::Prune {
             checkpoint,

@@ -85,15 +85,17 @@ struct World {
 
 const LEVELS: [u32; 6] = [50, 60, 70, 80, 90, 95];
 
-/// A world where every claim holds: coarse 36 > fine 30, iterative +0.5 over one-shot,
-/// step-0 drops 1 (coarse) vs 8 (fine) from 37 (below the final 30, so the one-shot fine max
-/// is its final), coarse 95% iterative 36.5 (gap 0.5), CFP 36.8 (gap 0.2).
+/// A world where every claim holds: coarse 36 > fine (35, 35, 32, 30, 30, 30: a knee between
+/// 60% and 80%), iterative +0.5 over one-shot from 60% (+0.2 and +0.25 at 50%: marginal),
+/// step-0 drops 1 (coarse) vs 8 (fine) from 37 (below the final fine PSNRs, so the one-shot
+/// fine max is its final), coarse 95% iterative 36.5 (gap 0.5), CFP 36.8 (above fine-50%
+/// iterative 35.25).
 fn passing() -> World {
     World {
         one_shot_coarse: [36.0; 6],
-        one_shot_fine: [30.0; 6],
-        iterative_coarse: [36.5; 6],
-        iterative_fine: [30.5; 6],
+        one_shot_fine: [35.0, 35.0, 32.0, 30.0, 30.0, 30.0],
+        iterative_coarse: [36.2, 36.5, 36.5, 36.5, 36.5, 36.5],
+        iterative_fine: [35.25, 35.5, 32.5, 30.5, 30.5, 30.5],
         step0_coarse: [36.0; 6],
         step0_fine: [29.0; 6],
         cfp: 36.8,
@@ -149,19 +151,21 @@ fn verdicts(rows: &[Row], protocol: Protocol) -> Vec<(&'static str, Verdict)> {
 
 /// The verdicts when exactly the claims in `failing` fail.
 fn expect_failing(failing: &[&str]) -> Vec<(&'static str, Verdict)> {
-    ["a", "b-coarse", "b-fine", "c", "d", "e"]
-        .into_iter()
-        .map(|id| {
-            (
-                id,
-                if failing.contains(&id) {
-                    Verdict::Fail
-                } else {
-                    Verdict::Pass
-                },
-            )
-        })
-        .collect()
+    [
+        "a", "b-coarse", "b-fine", "b-low", "c", "d", "knee", "recovery", "converge", "e",
+    ]
+    .into_iter()
+    .map(|id| {
+        (
+            id,
+            if failing.contains(&id) {
+                Verdict::Fail
+            } else {
+                Verdict::Pass
+            },
+        )
+    })
+    .collect()
 }
 
 #[test]
@@ -236,12 +240,13 @@ fn summary_of_the_paper_rows_reproduces_table1() {
 fn the_paper_passes_its_own_claims_a_to_d_and_states_no_cfp_psnr() {
     let got = verdicts(&paper_as_rows(), Protocol::MaxOverCheckpoints);
     let mut want = expect_failing(&[]);
-    want[5].1 = Verdict::NoData;
+    want[9].1 = Verdict::NoData;
     assert_eq!(got, want);
-    // The paper has no val numbers: only the step-0 claim (c) can be judged.
+    // The paper has no val numbers: only the step-0 claim (c) and the convergence claim (on
+    // checkpoints, not on a protocol's pick) can be judged.
     let val = verdicts(&paper_as_rows(), Protocol::ValSelected);
     let judged: Vec<_> = val.iter().filter(|(_, v)| *v != Verdict::NoData).collect();
-    assert_eq!(judged, vec![&("c", Verdict::Pass)]);
+    assert_eq!(judged, vec![&("c", Verdict::Pass), &("converge", Verdict::Pass)]);
 }
 
 #[test]
@@ -341,7 +346,7 @@ fn a_world_built_to_pass_passes_every_claim() {
 #[test]
 fn each_claim_fails_on_its_own_counterexample() {
     let mut w = passing();
-    w.one_shot_fine[3] = 36.2; // fine 36.2 > coarse 36 at 80% one-shot
+    w.one_shot_fine[2] = 36.2; // fine 36.2 > coarse 36 at 70% one-shot
     assert_eq!(verdicts(&rows_of(&w), Protocol::Final), expect_failing(&["a"]));
 
     let mut w = passing();
@@ -353,7 +358,7 @@ fn each_claim_fails_on_its_own_counterexample() {
     assert_eq!(verdicts(&rows_of(&w), Protocol::Final), expect_failing(&["b-fine"]));
 
     let mut w = passing();
-    w.step0_fine[0] = 35.5; // 50%: fine drop 1.5 < 2 x coarse drop 1
+    w.step0_coarse[5] = 32.0; // 95%: fine drop 8 < 2 x coarse drop 5
     assert_eq!(verdicts(&rows_of(&w), Protocol::Final), expect_failing(&["c"]));
 
     let mut w = passing();
@@ -361,36 +366,103 @@ fn each_claim_fails_on_its_own_counterexample() {
     assert_eq!(verdicts(&rows_of(&w), Protocol::Final), expect_failing(&["d"]));
 
     let mut w = passing();
-    w.cfp = 36.4; // gap 0.6 > 0.5
+    w.cfp = 34.7; // 0.55 below fine-50% iterative 35.25
     assert_eq!(verdicts(&rows_of(&w), Protocol::Final), expect_failing(&["e"]));
+
+    let mut w = passing();
+    w.iterative_fine[0] = 35.5; // 50% fine: iterative +0.5 over one-shot, not marginal
+    assert_eq!(verdicts(&rows_of(&w), Protocol::Final), expect_failing(&["b-low"]));
+
+    let mut w = passing();
+    (w.one_shot_fine[3], w.iterative_fine[3]) = (31.0, 31.5); // 80% loss 6 < 3 x 2 (one-shot)
+    assert_eq!(verdicts(&rows_of(&w), Protocol::Final), expect_failing(&["knee"]));
+}
+
+/// The one-shot cells of `rows` with the PSNR at paper step 5k (or 10k) replaced.
+fn set_at(rows: &mut [Row], paper_step: usize, f: impl Fn(&Row) -> Option<f64>) {
+    for r in rows
+        .iter_mut()
+        .filter(|r| r.method == Method::OneShot && r.paper_step == paper_step)
+    {
+        if let Some(v) = f(r) {
+            r.psnr_test = v;
+            r.psnr_val = v;
+        }
+    }
+}
+
+#[test]
+fn slow_recovery_and_late_gains_fail_their_claims() {
+    // Fine 60%: final 35; make step 0 at 20 and 5k at 22: 2 of 15 dB recovered by 5k.
+    let mut rows = rows_of(&passing());
+    for r in rows
+        .iter_mut()
+        .filter(|r| r.table == "A2" && r.target_fine == 0.6 && r.step == 0)
+    {
+        r.psnr_test = 20.0;
+    }
+    set_at(&mut rows, 5000, |r| {
+        (r.table == "A2" && r.target_fine == 0.6).then_some(22.0)
+    });
+    assert_eq!(verdicts(&rows, Protocol::Final), expect_failing(&["recovery"]));
+    // Every one-shot cell 1 dB lower at 10k than at its end: not converged by 10k.
+    let mut rows = rows_of(&passing());
+    rows.retain(|r| !(r.method == Method::OneShot && r.paper_step == 10000));
+    let mut late: Vec<Row> = rows
+        .iter()
+        .filter(|r| r.method == Method::OneShot && r.paper_step == 5000)
+        .cloned()
+        .collect();
+    for r in &mut late {
+        (r.step, r.paper_step) = (10000, 10000);
+        r.psnr_test -= 1.0;
+        r.psnr_val -= 1.0;
+    }
+    for r in rows
+        .iter()
+        .filter(|r| r.method == Method::OneShot && r.paper_step == 5000)
+    {
+        let mut end = r.clone();
+        (end.step, end.paper_step) = (15000, 15000);
+        late.push(end);
+    }
+    rows.extend(late);
+    assert_eq!(verdicts(&rows, Protocol::Final), expect_failing(&["converge"]));
 }
 
 #[test]
 fn margins_are_inclusive() {
     let mut w = passing();
-    // 37 - 34 = 3 and 37 - 36.5 = 0.5, both exact in binary: "within" holds at the margin.
-    (w.iterative_coarse[5], w.one_shot_coarse[5], w.cfp) = (34.0, 33.5, 36.5);
+    // 37 - 34 = 3 and 35.25 - 34.75 = 0.5, both exact in binary: "within" holds at the margin.
+    (w.iterative_coarse[5], w.one_shot_coarse[5], w.cfp) = (34.0, 33.5, 34.75);
     assert_eq!(verdicts(&rows_of(&w), Protocol::Final), expect_failing(&[]));
 }
 
 #[test]
 fn the_dense_control_is_the_reference_when_present() {
     let mut rows = rows_of(&passing());
-    // A dense control at 37.4 after retraining: CFP 36.8 is now 0.6 below it.
+    // A dense control at 39.6 after retraining: coarse 95% iterative 36.5 is now 3.1 below it.
     for r in rows.iter_mut().filter(|r| r.table == "dense" && r.step > 0) {
-        r.psnr_test = 37.4;
+        r.psnr_test = 39.6;
     }
     let s = Summary::from_rows(&rows, Protocol::Final);
-    assert_eq!(s.dense(), Some((37.4, DenseSource::Control)));
+    assert_eq!(s.dense(), Some((39.6, DenseSource::Control)));
     assert_eq!(s.pretrained, Some(DENSE));
-    let e = all_claims(&s).pop().unwrap();
-    assert_eq!(e.verdict, Verdict::Fail);
-    assert!(e.evidence.contains("dense control 37.40"), "{}", e.evidence);
-    // Without the control, the pretrained model is the reference and CFP passes.
+    let d = all_claims(&s).into_iter().find(|c| c.id == "d").unwrap();
+    assert_eq!(d.verdict, Verdict::Fail);
+    assert!(
+        d.evidence.contains("the dense control") && d.evidence.contains("dense 39.60"),
+        "{}",
+        d.evidence
+    );
+    // Without the control, the pretrained model is the reference and d passes.
     rows.retain(|r| r.table != "dense");
-    let e = all_claims(&Summary::from_rows(&rows, Protocol::Final)).pop().unwrap();
-    assert_eq!(e.verdict, Verdict::Pass);
-    assert!(e.evidence.contains("pretrained"), "{}", e.evidence);
+    let d = all_claims(&Summary::from_rows(&rows, Protocol::Final))
+        .into_iter()
+        .find(|c| c.id == "d")
+        .unwrap();
+    assert_eq!(d.verdict, Verdict::Pass);
+    assert!(d.evidence.contains("pretrained"), "{}", d.evidence);
 }
 
 #[test]
@@ -414,7 +486,7 @@ fn missing_cells_give_no_data_unless_another_comparison_fails() {
     assert!(a.evidence.contains("iterative 95%: missing"), "{}", a.evidence);
     // A comparison that fails makes the claim fail even with another one missing.
     let mut w = passing();
-    w.one_shot_fine[3] = 36.2;
+    w.one_shot_fine[2] = 36.2;
     let rows: Vec<Row> = rows_of(&w)
         .into_iter()
         .filter(|r| !(r.table == "A4" && r.target_fine == 0.95))

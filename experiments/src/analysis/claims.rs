@@ -1,14 +1,24 @@
-//! The paper's claims, judged PASS / FAIL / NO DATA from measured data.
+//! The paper's claims, in its words, judged PASS / FAIL / NO DATA from measured data.
 //!
-//! Each claim is a conjunction of comparisons. It fails as soon as one comparison that has
-//! data fails; it passes only if every comparison has data and holds; otherwise it has no
-//! data. The evidence lists every comparison with its numbers (dB, 2 decimals).
+//! Each claim is a conjunction of comparisons, each judged seed by seed ([`paired`]): a
+//! comparison is testable only on seeds where no compared value has collapsed or is still
+//! rising, and then holds or fails by a paired rule. A claim fails as soon as one testable
+//! comparison fails; it has no data when a comparison's cells are missing or when no
+//! comparison is testable; otherwise it passes on the comparisons that were testable, and
+//! says how many of them there were. Every threshold is derived from the paper's own
+//! numbers, and the paper's own tables pass every rule (`experiments/tests/claims.rs`).
 
+mod paired;
 mod stability;
 mod summary;
 
+pub use paired::{judge, Criteria, Excluded, Judged, Outcome, Test};
 pub use stability::{per_seed_values, spread, stability, Spread, Stability};
-pub use summary::{curves, percent, select, CellKey, Curve, CurvePoint, DenseSource, Protocol, Summary, SPARSITY_TOL};
+pub use summary::{
+    curves, percent, select, CellKey, Curve, CurvePoint, DenseSource, Protocol, Side, Summary, SPARSITY_TOL,
+};
+
+use std::collections::BTreeMap;
 
 use crate::replay::record::{Method, Network};
 
@@ -16,23 +26,45 @@ use crate::replay::record::{Method, Network};
 pub const TOLERANCE_LEVELS: [u32; 4] = [70, 80, 90, 95];
 /// Sparsities (%) at which iterative should beat one-shot (claim b).
 pub const HIGH_LEVELS: [u32; 2] = [90, 95];
+/// Claim b-low: at 50%, iterative gains at most this over one-shot (the paper's largest gain
+/// at 50% is 0.26 dB, coarse; on the fine network it loses 0.80).
+pub const LOW_GAIN_DB: f64 = 0.3;
 /// All the paper's sparsities (%), for the step-0 drops (claim c).
 pub const ALL_LEVELS: [u32; 6] = [50, 60, 70, 80, 90, 95];
-/// Claim c: the fine network's step-0 drop must exceed this multiple of the coarse one's.
+/// Claim c: the fine network's step-0 drop must exceed this multiple of the coarse one's
+/// (the paper's smallest ratio is 3.0, at 90% and 95%).
 pub const DROP_RATIO: f64 = 2.0;
-/// Claim d: coarse at 95% iterative within this many dB of dense.
+/// Claim d: coarse at 95% iterative within this many dB of dense (the paper: 2.73).
 pub const COARSE95_MARGIN_DB: f64 = 3.0;
-/// Claim e: CFP within this many dB of dense.
+/// Claim knee: the fine network's loss at 80% exceeds this multiple of its loss at 60%
+/// (the paper: 4.4 one-shot, 3.3 iterative).
+pub const KNEE_RATIO: f64 = 3.0;
+/// Claim recovery: the first 5k steps of retraining recover at least this fraction of what
+/// the whole retraining recovers, at 50% and 60% (the paper's smallest: 0.82, coarse 50%).
+pub const RECOVERY_FRACTION: f64 = 0.75;
+/// Claim recovery says nothing about a cell that lost less than this at pruning (the paper's
+/// smallest loss among these cells: 2.31 dB, coarse 50%).
+pub const RECOVERY_MIN_DB: f64 = 1.0;
+/// Claim converge: the median one-shot cell gains at most this from paper step 10k to its
+/// last checkpoint (the paper's median: 0.24 dB).
+pub const CONVERGE_GAIN_DB: f64 = 0.5;
+/// Claim e: CFP within this many dB below fine-50% iterative alone (coarse 90% on top costs
+/// at most this; the paper shows CFP's images only, "nearly identical").
 pub const CFP_MARGIN_DB: f64 = 0.5;
 /// CFP's targets (coarse %, fine %).
 pub const CFP_PCT: (u32, u32) = (90, 50);
+/// Claims about the coarse network's tolerance: vacuous when the coarse network does not
+/// matter (its controls cost less than [`COARSE_MATTERS_DB`]).
+pub const COARSE_CLAIMS: [&str; 5] = ["a", "b-coarse", "c", "d", "e"];
+/// The coarse network matters when removing its guidance costs at least this (dB).
+pub const COARSE_MATTERS_DB: f64 = 1.0;
 
 /// Outcome of a claim.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Verdict {
     Pass,
     Fail,
-    /// A comparison the claim needs has no data, and none of those with data fails.
+    /// A comparison the claim needs has no data, or none is testable, and none testable fails.
     NoData,
 }
 
@@ -50,97 +82,146 @@ impl Verdict {
 /// One claim of the paper and how the data judges it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Claim {
-    /// `a`, `b-coarse`, `b-fine`, `c`, `d`, `e`.
+    /// `a`, `b-coarse`, `b-fine`, `b-low`, `c`, `d`, `knee`, `recovery`, `converge`, `e`.
     pub id: &'static str,
-    /// The claim with its exact rule.
+    /// Where the paper says it.
+    pub section: &'static str,
+    /// The paper's words.
+    pub quote: &'static str,
+    /// The exact rule the data is held to.
     pub statement: String,
     pub verdict: Verdict,
-    /// The protocol, then every comparison with its numbers.
+    /// Comparisons that were testable (held or failed), of `total`.
+    pub tested: usize,
+    pub total: usize,
+    /// Why comparisons were not testable, in short (empty when all were).
+    pub why: String,
+    /// The comparison that decides the verdict: the first that fails, else the testable one
+    /// with the smallest mean margin, else the first untestable one.
+    pub deciding: String,
+    /// The protocol, then every comparison with its numbers (dB, 2 decimals).
     pub evidence: String,
 }
 
-/// One comparison of a claim: `None` when a value is missing.
-struct Check {
-    holds: Option<bool>,
-    text: String,
+/// A claim's text and comparisons, before judging.
+struct Spec {
+    id: &'static str,
+    section: &'static str,
+    quote: &'static str,
+    statement: String,
+    tests: Vec<Test>,
 }
 
-impl Check {
-    fn new(label: String, values: Option<(String, bool)>) -> Self {
-        match values {
-            Some((text, holds)) => Self {
-                holds: Some(holds),
-                text: format!("{label}: {text} ({})", if holds { "ok" } else { "FAILS" }),
-            },
-            None => Self {
-                holds: None,
-                text: format!("{label}: missing"),
-            },
-        }
+fn verdict_of(judged: &[Judged]) -> Verdict {
+    let any = |o: Outcome| judged.iter().any(|j| j.outcome == o);
+    if any(Outcome::Fails) {
+        Verdict::Fail
+    } else if any(Outcome::Missing) || !any(Outcome::Holds) {
+        Verdict::NoData
+    } else {
+        Verdict::Pass
     }
 }
 
-fn claim(id: &'static str, statement: String, s: &Summary, checks: Vec<Check>) -> Claim {
-    claim_with(id, statement, format!("protocol {}", s.protocol.name()), checks)
+fn why_of(judged: &[Judged]) -> String {
+    let mut ex = Excluded::default();
+    let (mut disagree, mut missing) = (0, 0);
+    for j in judged
+        .iter()
+        .filter(|j| matches!(j.outcome, Outcome::Untestable | Outcome::Missing))
+    {
+        ex.collapsed += j.excluded.collapsed;
+        ex.unconverged += j.excluded.unconverged;
+        ex.vacuous += j.excluded.vacuous;
+        disagree += usize::from(j.disagree);
+        missing += usize::from(j.outcome == Outcome::Missing);
+    }
+    let mut w = Vec::new();
+    if missing > 0 {
+        w.push(format!("{missing} missing"));
+    }
+    if ex.collapsed > 0 {
+        w.push(format!("{} collapsed seed-comparisons", ex.collapsed));
+    }
+    if ex.unconverged > 0 {
+        w.push(format!("{} unconverged seed-comparisons", ex.unconverged));
+    }
+    if ex.vacuous > 0 {
+        w.push(format!("{} seed-comparisons where the rule says nothing", ex.vacuous));
+    }
+    if disagree > 0 {
+        w.push(format!("{disagree} where seeds disagree"));
+    }
+    w.join(", ")
 }
 
-/// A claim whose evidence starts with `head`, then lists `checks`.
-fn claim_with(id: &'static str, statement: String, head: String, checks: Vec<Check>) -> Claim {
-    let verdict = if checks.iter().any(|c| c.holds == Some(false)) {
-        Verdict::Fail
-    } else if !checks.is_empty() && checks.iter().all(|c| c.holds == Some(true)) {
-        Verdict::Pass
-    } else {
-        Verdict::NoData
-    };
-    let body: Vec<String> = checks.into_iter().map(|c| c.text).collect();
+fn evaluate(spec: Spec, head: String, seeds: &BTreeMap<u64, Summary>, criteria: &Criteria) -> Claim {
+    let judged: Vec<Judged> = spec.tests.iter().map(|t| judge(t, seeds, criteria)).collect();
+    let tested = judged
+        .iter()
+        .filter(|j| matches!(j.outcome, Outcome::Holds | Outcome::Fails))
+        .count();
+    let body: Vec<&str> = judged.iter().map(|j| j.text.as_str()).collect();
+    let mean = |j: &Judged| j.margins.iter().sum::<f64>() / j.margins.len().max(1) as f64;
+    let deciding = judged
+        .iter()
+        .find(|j| j.outcome == Outcome::Fails)
+        .or_else(|| {
+            judged
+                .iter()
+                .filter(|j| j.outcome == Outcome::Holds)
+                .min_by(|a, b| mean(a).total_cmp(&mean(b)))
+        })
+        .or_else(|| judged.iter().find(|j| j.outcome != Outcome::Holds))
+        .map_or(String::new(), |j| j.text.clone());
     Claim {
-        id,
-        statement,
-        verdict,
+        id: spec.id,
+        section: spec.section,
+        quote: spec.quote,
+        statement: spec.statement,
+        verdict: verdict_of(&judged),
+        tested,
+        total: judged.len(),
+        why: why_of(&judged),
+        deciding,
         evidence: format!("{head}; {}", body.join("; ")),
     }
 }
 
-fn dense_text(s: &Summary) -> Option<(f64, String)> {
-    s.dense().map(|(v, src)| {
-        let what = match src {
-            DenseSource::Control => "dense control",
-            DenseSource::Pretrained => "dense (pretrained, step 0)",
-        };
-        (v, format!("{what} {v:.2}"))
-    })
-}
-
 /// (a) The coarse network is more tolerant than the fine: at every sparsity from 70% up, for
 /// both methods, PSNR(coarse) > PSNR(fine).
-pub fn coarse_more_tolerant(s: &Summary) -> Claim {
-    let mut checks = Vec::new();
+fn coarse_more_tolerant() -> Spec {
+    let mut tests = Vec::new();
     for m in [Method::OneShot, Method::Iterative] {
         for &p in &TOLERANCE_LEVELS {
-            let v = s.psnr(m, Network::Coarse, p).zip(s.psnr(m, Network::Fine, p));
-            let label = format!("{} {p}%", m.name());
-            checks.push(Check::new(
-                label,
-                v.map(|(c, f)| (format!("coarse {c:.2} vs fine {f:.2}"), c > f)),
+            tests.push(Test::new(
+                format!("{} {p}%", m.name()),
+                vec![Side::Cell(m, Network::Coarse, p), Side::Cell(m, Network::Fine, p)],
+                |v| v[0] - v[1],
             ));
         }
     }
-    let statement = "the coarse network is more tolerant than the fine: PSNR(coarse) > PSNR(fine) at 70, 80, 90 and 95%, for one-shot and for iterative";
-    claim("a", statement.into(), s, checks)
+    Spec {
+        id: "a",
+        section: "§4.3",
+        quote: "NeRF's coarse network is much more tolerant to pruning than its fine counterpart",
+        statement: "PSNR(coarse) > PSNR(fine) at 70, 80, 90 and 95%, for one-shot and for iterative".into(),
+        tests,
+    }
 }
 
-/// (b) Iterative beats one-shot on `network` at 90% and 95%: PSNR(iterative) > PSNR(one-shot).
-pub fn iterative_beats_one_shot(s: &Summary, network: Network) -> Claim {
-    let checks = HIGH_LEVELS
+/// (b) Iterative beats one-shot on `network` at 90% and 95%.
+fn iterative_beats_one_shot(network: Network) -> Spec {
+    let tests = HIGH_LEVELS
         .iter()
         .map(|&p| {
-            let v = s
-                .psnr(Method::Iterative, network, p)
-                .zip(s.psnr(Method::OneShot, network, p));
-            Check::new(
+            Test::new(
                 format!("{p}%"),
-                v.map(|(i, o)| (format!("iterative {i:.2} vs one-shot {o:.2}"), i > o)),
+                vec![
+                    Side::Cell(Method::Iterative, network, p),
+                    Side::Cell(Method::OneShot, network, p),
+                ],
+                |v| v[0] - v[1],
             )
         })
         .collect();
@@ -148,82 +229,243 @@ pub fn iterative_beats_one_shot(s: &Summary, network: Network) -> Claim {
         Network::Coarse => ("b-coarse", "coarse"),
         _ => ("b-fine", "fine"),
     };
-    let statement =
-        format!("iterative beats one-shot on the {n} network: PSNR(iterative) > PSNR(one-shot) at 90% and at 95%");
-    claim(id, statement, s, checks)
+    Spec {
+        id,
+        section: "§4.4",
+        quote: "iterative pruning is typically better than one-shot pruning, particularly when a significant portion of the parameters are pruned, such as 90% or 95%",
+        statement: format!("on the {n} network, PSNR(iterative) > PSNR(one-shot) at 90% and at 95%"),
+        tests,
+    }
 }
 
-/// (c) Right after one-shot pruning the fine network loses far more than the coarse: at every
-/// sparsity, (pretrained - step0(fine)) > 2 x (pretrained - step0(coarse)).
-pub fn fine_drops_more_at_step0(s: &Summary) -> Claim {
-    let checks = ALL_LEVELS
+/// (b-low) At 50% iterative is no better than one-shot, on both networks.
+fn iterative_marginal_at_low() -> Spec {
+    let tests = [Network::Coarse, Network::Fine]
+        .into_iter()
+        .map(|n| {
+            Test::new(
+                format!("{} 50%", n.name()),
+                vec![Side::Cell(Method::Iterative, n, 50), Side::Cell(Method::OneShot, n, 50)],
+                |v| LOW_GAIN_DB - (v[0] - v[1]),
+            )
+            .inclusive()
+        })
+        .collect();
+    Spec {
+        id: "b-low",
+        section: "§4.4",
+        quote: "when the sparsity level is low, the difference is marginal, if at all",
+        statement: format!("at 50%, PSNR(iterative) - PSNR(one-shot) <= {LOW_GAIN_DB} dB on each network"),
+        tests,
+    }
+}
+
+/// (c) Right after one-shot pruning the fine network loses far more than the coarse.
+fn fine_drops_more_at_step0() -> Spec {
+    let tests = ALL_LEVELS
         .iter()
         .map(|&p| {
-            let v = s
-                .pretrained
-                .zip(s.step0.get(&(Network::Fine, p)))
-                .zip(s.step0.get(&(Network::Coarse, p)));
-            Check::new(
+            let fine = Side::Step0(Network::Fine, p);
+            Test::new(
                 format!("{p}%"),
-                v.map(|((pre, &f), &c)| {
-                    let (df, dc) = (pre - f, pre - c);
-                    (
-                        format!(
-                            "fine drop {df:.2} vs coarse drop {dc:.2} (x{DROP_RATIO} = {:.2})",
-                            DROP_RATIO * dc
-                        ),
-                        df > DROP_RATIO * dc,
-                    )
-                }),
+                vec![Side::Pretrained, fine, Side::Step0(Network::Coarse, p)],
+                |v| (v[0] - v[1]) - DROP_RATIO * (v[0] - v[2]),
+            )
+            .collapse_ok(&[fine])
+        })
+        .collect();
+    Spec {
+        id: "c",
+        section: "§4.3, Fig. 7",
+        quote: "comparing the four images before any retraining clearly demonstrates that the fine network is less tolerant to pruning than its coarse counterpart",
+        statement: format!(
+            "drop = pretrained PSNR - step-0 PSNR (one-shot, before retraining); drop(fine) > {DROP_RATIO} x drop(coarse) at 50, 60, 70, 80, 90 and 95% (a collapsed fine network at step 0 is the effect, not excluded)"
+        ),
+        tests,
+    }
+}
+
+/// (d) Coarse at 95% iterative stays within 3 dB of dense.
+fn coarse95_near_dense() -> Spec {
+    Spec {
+        id: "d",
+        section: "§4.3",
+        quote: "Even when 95% of the parameters are pruned, the iterative pruning method still yields a maximum PSNR value of above 34",
+        statement: format!("dense - PSNR(coarse, 95%, iterative) <= {COARSE95_MARGIN_DB} dB (the paper: 37.02 - 34.29 = 2.73)"),
+        tests: vec![Test::new(
+            "iterative coarse 95%",
+            vec![Side::Dense, Side::Cell(Method::Iterative, Network::Coarse, 95)],
+            |v| COARSE95_MARGIN_DB - (v[0] - v[1]),
+        )
+        .inclusive()],
+    }
+}
+
+/// (knee) The fine network holds up to 60% and falls far from 80%.
+fn fine_knee() -> Spec {
+    let tests = [Method::OneShot, Method::Iterative]
+        .into_iter()
+        .map(|m| {
+            Test::new(
+                m.name(),
+                vec![
+                    Side::Dense,
+                    Side::Cell(m, Network::Fine, 60),
+                    Side::Cell(m, Network::Fine, 80),
+                ],
+                |v| (v[0] - v[2]) - KNEE_RATIO * (v[0] - v[1]),
             )
         })
         .collect();
-    let statement = format!(
-        "one-shot pruning costs the fine network far more PSNR at step 0 (before retraining) than the coarse: \
-         drop = pretrained PSNR - step-0 PSNR, and drop(fine) > {DROP_RATIO} x drop(coarse) at 50, 60, 70, 80, 90 and 95%"
-    );
-    // Step 0 precedes any checkpoint selection: no protocol applies.
-    let head = s
-        .pretrained
-        .map_or("pretrained missing".into(), |p| format!("pretrained {p:.2}"));
-    claim_with("c", statement, head, checks)
+    Spec {
+        id: "knee",
+        section: "§4.3",
+        quote: "for the fine network, the generation quality is good only when 60% or less of the parameters are pruned [...] When more parameters are pruned, the maximum PSNR value quickly decreases",
+        statement: format!(
+            "loss = dense - PSNR(fine); loss at 80% > {KNEE_RATIO} x loss at 60%, for each method"
+        ),
+        tests,
+    }
 }
 
-/// (d) Coarse at 95% iterative stays within 3 dB of dense: dense - PSNR <= 3.
-pub fn coarse95_near_dense(s: &Summary) -> Claim {
-    let v = dense_text(s).zip(s.psnr(Method::Iterative, Network::Coarse, 95));
-    let check = Check::new(
-        "iterative coarse 95%".into(),
-        v.map(|((d, dt), c)| (format!("{c:.2} vs {dt}, gap {:.2}", d - c), d - c <= COARSE95_MARGIN_DB)),
-    );
-    let statement = format!(
-        "coarse at 95% iterative stays within {COARSE95_MARGIN_DB} dB of dense: dense - PSNR <= {COARSE95_MARGIN_DB}"
-    );
-    claim("d", statement, s, vec![check])
+/// (recovery) Most of what retraining recovers comes in its first 5k steps.
+fn early_recovery() -> Spec {
+    let mut tests = Vec::new();
+    for n in [Network::Coarse, Network::Fine] {
+        for p in [50, 60] {
+            let (s0, at5) = (Side::Step0(n, p), Side::At(Method::OneShot, n, p, 5_000));
+            tests.push(
+                Test::new(
+                    format!("{} {p}%", n.name()),
+                    vec![s0, at5, Side::Cell(Method::OneShot, n, p)],
+                    |v| (v[1] - v[0]) - RECOVERY_FRACTION * (v[2] - v[0]),
+                )
+                .inclusive()
+                .collapse_ok(&[s0, at5])
+                .only_if(|v| v[2] - v[0] >= RECOVERY_MIN_DB, "less than 1 dB to recover"),
+            );
+        }
+    }
+    Spec {
+        id: "recovery",
+        section: "§4.3",
+        quote: "it increases significantly to 33.79 after only 5,000 steps of retraining",
+        statement: format!(
+            "one-shot at 50% and 60%, each network, where pruning cost at least {RECOVERY_MIN_DB} dB: PSNR(5k) - PSNR(0) >= {RECOVERY_FRACTION} x (PSNR - PSNR(0))"
+        ),
+        tests,
+    }
 }
 
-/// (e) CFP (90% coarse + 50% fine, iterative) stays within 0.5 dB of dense: dense - PSNR <= 0.5.
-pub fn cfp_near_dense(s: &Summary) -> Claim {
-    let v = dense_text(s).zip(s.cfp.get(&CFP_PCT).copied());
-    let check = Check::new(
-        "CFP 90/50".into(),
-        v.map(|((d, dt), c)| (format!("{c:.2} vs {dt}, gap {:.2}", d - c), d - c <= CFP_MARGIN_DB)),
-    );
-    let statement = format!("CFP (90% coarse + 50% fine, iterative) stays within {CFP_MARGIN_DB} dB of dense: dense - PSNR <= {CFP_MARGIN_DB}");
-    claim("e", statement, s, vec![check])
+/// (converge) One-shot cells have converged 10k steps before the end of retraining.
+fn converged_by_10k() -> Spec {
+    let mut sides = Vec::new();
+    for n in [Network::Coarse, Network::Fine] {
+        for &p in &ALL_LEVELS {
+            sides.push(Side::At(Method::OneShot, n, p, 10_000));
+            sides.push(Side::Last(Method::OneShot, n, p));
+        }
+    }
+    let all = sides.clone();
+    let test = Test::new("median one-shot cell", sides, |v| {
+        let mut gains: Vec<f64> = v.chunks(2).map(|c| c[1] - c[0]).collect();
+        gains.sort_by(f64::total_cmp);
+        let k = gains.len();
+        let median = if k % 2 == 1 {
+            gains[k / 2]
+        } else {
+            (gains[k / 2 - 1] + gains[k / 2]) / 2.0
+        };
+        CONVERGE_GAIN_DB - median
+    })
+    .inclusive()
+    .collapse_ok(&all)
+    .converge_ok(&all);
+    Spec {
+        id: "converge",
+        section: "Appendix",
+        quote: "the network typically converges 10,000 steps before the end of retraining",
+        statement: format!(
+            "over the 12 one-shot cells, the median PSNR(last) - PSNR(10k) <= {CONVERGE_GAIN_DB} dB (the paper: 0.24)"
+        ),
+        tests: vec![test],
+    }
 }
 
-/// Every claim, in the order a, b-coarse, b-fine, c, d, e.
-///
-/// Dense reference of d and e: the dense control cell under the same protocol when there is
-/// one, else the pretrained model's step-0 PSNR (the evidence says which).
-pub fn all_claims(s: &Summary) -> Vec<Claim> {
+/// (e) CFP: coarse 90% on top of fine 50% costs (almost) nothing.
+fn cfp_near_fine50() -> Spec {
+    let (c, f) = CFP_PCT;
+    Spec {
+        id: "e",
+        section: "§4.5",
+        quote: "the images before and after pruning are nearly identical",
+        statement: format!(
+            "PSNR(CFP {c}/{f}, iterative) >= PSNR(fine {f}%, iterative) - {CFP_MARGIN_DB} dB: pruning the coarse network {c}% on top costs at most {CFP_MARGIN_DB} dB (the paper prints no CFP PSNR)"
+        ),
+        tests: vec![Test::new(
+            "CFP against fine alone",
+            vec![Side::Cfp(c, f), Side::Cell(Method::Iterative, Network::Fine, f), Side::Dense],
+            |v| v[0] - v[1] + CFP_MARGIN_DB,
+        )
+        .inclusive()],
+    }
+}
+
+fn specs() -> Vec<Spec> {
     vec![
-        coarse_more_tolerant(s),
-        iterative_beats_one_shot(s, Network::Coarse),
-        iterative_beats_one_shot(s, Network::Fine),
-        fine_drops_more_at_step0(s),
-        coarse95_near_dense(s),
-        cfp_near_dense(s),
+        coarse_more_tolerant(),
+        iterative_beats_one_shot(Network::Coarse),
+        iterative_beats_one_shot(Network::Fine),
+        iterative_marginal_at_low(),
+        fine_drops_more_at_step0(),
+        coarse95_near_dense(),
+        fine_knee(),
+        early_recovery(),
+        converged_by_10k(),
+        cfp_near_fine50(),
     ]
+}
+
+/// Every claim judged on per-seed summaries (all under one protocol) with `criteria`.
+///
+/// Dense reference: each seed's dense control cell under the protocol when there is one, else
+/// its pretrained model's step-0 PSNR (the evidence says which).
+pub fn judge_claims(seeds: &BTreeMap<u64, Summary>, criteria: &Criteria) -> Vec<Claim> {
+    let (protocol, dense) = match seeds.values().next() {
+        Some(s) => (
+            s.protocol.name(),
+            match s.dense() {
+                Some((_, DenseSource::Control)) => "dense reference: the dense control",
+                Some((_, DenseSource::Pretrained)) => "dense reference: the pretrained model at step 0",
+                None => "no dense reference",
+            },
+        ),
+        None => ("none", "no rows"),
+    };
+    let mut head = format!("protocol {protocol}; {dense}; seeds {}", seeds.len());
+    if let Some(w) = criteria.white_db {
+        head += &format!(
+            "; collapsed below {:.2} dB (white {w:.2} + {})",
+            w + criteria.collapse_margin_db,
+            criteria.collapse_margin_db
+        );
+    }
+    if let Some(c) = criteria.converge_db {
+        head += &format!("; unconverged above {c} dB in the last interval");
+    }
+    specs()
+        .into_iter()
+        .map(|s| evaluate(s, head.clone(), seeds, criteria))
+        .collect()
+}
+
+/// Every claim on the rows of all seeds, under `protocol`, judged with `criteria`.
+pub fn claims_of_rows(rows: &[crate::replay::record::Row], protocol: Protocol, criteria: &Criteria) -> Vec<Claim> {
+    judge_claims(&Summary::per_seed(rows, protocol), criteria)
+}
+
+/// Every claim judged on one summary (one seed, or seeds already averaged), nothing excluded:
+/// the verdicts of the tables as they are.
+pub fn all_claims(s: &Summary) -> Vec<Claim> {
+    judge_claims(&BTreeMap::from([(0, s.clone())]), &Criteria::none())
 }

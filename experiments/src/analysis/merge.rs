@@ -2,16 +2,57 @@
 
 use std::path::Path;
 
-use anyhow::Result;
+use anyhow::{Context as _, Result};
 use nerf::write_atomic;
 
 use crate::analysis::claims::Protocol;
 use crate::analysis::figures;
 use crate::analysis::tables;
+use crate::analysis::verdicts::Context;
 use crate::plots::{self, Chart};
+use crate::replay::controls::{self, Controls};
 use crate::replay::preset::ReplayConfig;
 use crate::replay::record::{CellResult, Method, Network};
 use crate::replay::runner::{load_cells, Layout};
+
+/// The verdicts' context of a replay: the all-white PSNR on the test views the cells were
+/// scored on, and the coarse-network controls of every seed whose pretrained model is in the
+/// cache (run once, then kept beside the checkpoint as `controls.json`).
+///
+/// # Errors
+/// The scene cannot be loaded, or a checkpoint or controls file cannot be read or written.
+pub fn context(
+    cfg: &ReplayConfig,
+    layout: &Layout,
+    data: &Path,
+    seeds: &std::collections::BTreeSet<u64>,
+) -> Result<Context> {
+    let test = nerf::Scene::load(data, "test", cfg.nerf.downscale)?;
+    let mut ctx = Context {
+        white_db: Some(controls::white_psnr(&test, cfg.eval_views)),
+        controls: Vec::new(),
+    };
+    for &seed in seeds {
+        let dir = layout.pretrain_dir(cfg, seed);
+        let (ck, cached) = (dir.join("checkpoint.safetensors"), dir.join("controls.json"));
+        if let Ok(text) = std::fs::read_to_string(&cached) {
+            let c: Controls = serde_json::from_str(&text).with_context(|| format!("malformed {}", cached.display()))?;
+            ctx.controls.push((seed, c));
+            continue;
+        }
+        if !ck.is_file() {
+            continue;
+        }
+        let model = nerf::Checkpoint::load(&ck)?;
+        if model.step < model.config.train.steps {
+            continue; // pretraining unfinished: the controls would describe another model
+        }
+        let c = controls::controls(&model.model, &model.config.render, &test, cfg.eval_views)?;
+        write_atomic(&cached, serde_json::to_string_pretty(&c)?.as_bytes())?;
+        ctx.controls.push((seed, c));
+    }
+    Ok(ctx)
+}
 
 /// Writes the tables, tidy CSV, config and manifest under `layout.root`.
 pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
@@ -51,7 +92,9 @@ pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
         plots::save(chart, &root.join("plots"), name)?;
     }
     figures(layout, &cells)?;
-    let mut report = crate::analysis::report::report(cfg, &cells, &rows);
+    let seeds: std::collections::BTreeSet<u64> = rows.iter().map(|r| r.seed).collect();
+    let ctx = context(cfg, layout, data, &seeds)?;
+    let mut report = crate::analysis::report::report(cfg, &cells, &rows, &ctx);
     if let Ok(speed) = std::fs::read_to_string(root.join("speed.md")) {
         // Written by `experiments bench` into the same folder.
         report.push('\n');

@@ -7,3 +7,4 @@ pub mod figures;
 pub mod merge;
 pub mod report;
 pub mod tables;
+pub mod verdicts;

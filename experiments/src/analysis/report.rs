@@ -4,8 +4,9 @@
 use std::collections::BTreeMap;
 use std::fmt::Write;
 
-use crate::analysis::claims::{all_claims, curves, stability, Protocol, Summary};
+use crate::analysis::claims::{curves, stability, Protocol, Summary};
 use crate::analysis::tables::{step_table, table1};
+use crate::analysis::verdicts::{details, glance, Context};
 use crate::replay::paper::{paper_table, paper_table1, PAPER_DENSE_PSNR};
 use crate::replay::preset::ReplayConfig;
 use crate::replay::record::{CellResult, Network, Row, Status};
@@ -18,8 +19,9 @@ fn f(v: f64) -> String {
     }
 }
 
-/// The whole report.
-pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row]) -> String {
+/// The whole report: the verdicts at a glance first, then the tables and the details.
+/// `cells` gives the failed cells and their messages (the rows alone may come from a tidy CSV).
+pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row], ctx: &Context) -> String {
     let mut o = String::new();
     let n = &cfg.nerf;
     let _ = writeln!(
@@ -39,18 +41,23 @@ pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row]) -> String 
         cfg.time_scale,
         cfg.scaled(20_000),
         cfg.scaled(5_000),
-        cfg.eval_views.min(10),
-        cfg.eval_views.min(10),
+        cfg.eval_views,
+        cfg.eval_views,
     );
     let seeds: std::collections::BTreeSet<u64> = rows.iter().map(|r| r.seed).collect();
-    let wall: f64 = cells.iter().filter_map(|c| c.rows.last()).map(|r| r.wall_s).sum();
+    let mut last_wall: BTreeMap<&str, f64> = BTreeMap::new();
+    for r in rows {
+        let w = last_wall.entry(r.cell.as_str()).or_insert(0.0);
+        *w = w.max(r.wall_s);
+    }
     let _ = writeln!(
         o,
         "{} cells, seeds {:?}, {:.0} s of cell time (pretraining not included).\n",
-        cells.len(),
+        last_wall.len(),
         seeds,
-        wall
+        last_wall.values().sum::<f64>()
     );
+    o.push_str(&glance(rows, ctx));
     let failed: Vec<&CellResult> = cells.iter().filter(|c| c.status != Status::Ok).collect();
     if !failed.is_empty() {
         let _ = writeln!(o, "**Failed cells** (reported, not averaged in):\n");
@@ -144,21 +151,7 @@ pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row]) -> String 
 
     o.push_str(&structured_section(rows));
 
-    for p in Protocol::ALL {
-        let s = Summary::from_rows(rows, p);
-        let _ = writeln!(o, "## The paper's claims, protocol `{}`\n", p.name());
-        for c in all_claims(&s) {
-            let _ = writeln!(
-                o,
-                "- **{}** ({}) {}\n  - {}",
-                c.verdict.label(),
-                c.id,
-                c.statement,
-                c.evidence.replace('\n', "\n  - ")
-            );
-        }
-        o.push('\n');
-    }
+    o.push_str(&details(rows, ctx));
 
     if seeds.len() > 1 {
         o.push_str(&stability_section(rows));

@@ -148,6 +148,25 @@ pub enum Command {
         #[command(flatten)]
         replay: ReplayArgs,
     },
+    /// Write `report.md` from a tidy CSV of a replay (as `merge` writes it), judged by the code
+    /// of this build: re-judge a recorded replay without its cells' files.
+    Report {
+        /// The tidy CSV (one row per cell, seed and checkpoint).
+        #[arg(long)]
+        tidy: PathBuf,
+        /// The preset the replay ran (its schedule and evaluated views).
+        #[arg(long, default_value = "reduced")]
+        preset: String,
+        /// The scene it ran on (for the all-white PSNR on the test views).
+        #[arg(long, default_value = "data/lego_100")]
+        data: PathBuf,
+        /// Pretrained checkpoints to run the coarse-network controls on, one per seed
+        /// (`SEED=PATH`), comma-separated.
+        #[arg(long, value_delimiter = ',')]
+        pretrained: Vec<String>,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Build the tables, plots and report from the cells' files.
     Merge {
         #[command(flatten)]

@@ -1,4 +1,4 @@
-//! The replay's subcommands: replay, plan, pretrain, run-cell, merge, stability, prune.
+//! The replay's subcommands: replay, plan, pretrain, run-cell, merge, report, stability, prune.
 
 use std::path::{Path, PathBuf};
 
@@ -8,7 +8,7 @@ use nerf::{Checkpoint, Preset};
 use crate::cli::ReplayArgs;
 use crate::replay::cell::run_cell;
 use crate::replay::preset::ReplayConfig;
-use crate::replay::record::{Method, Network};
+use crate::replay::record::{Method, Network, Row};
 use crate::replay::runner::{self, load_scenes, pretrain, replay_cells, run_cells, stability_cells, Layout};
 
 /// The config and output layout of a replay's arguments.
@@ -121,6 +121,49 @@ pub fn run_one(id: &str, args: &ReplayArgs, progress: bool) -> Result<()> {
 pub fn merge(args: &ReplayArgs) -> Result<()> {
     let (cfg, layout) = setup(args)?;
     crate::analysis::merge::merge(&cfg, &layout, &args.data)
+}
+
+/// `report`: `report.md` from a tidy CSV, with the all-white PSNR of `data`'s test views and
+/// the coarse-network controls of the given `SEED=PATH` pretrained checkpoints.
+///
+/// # Errors
+/// An unreadable or malformed tidy CSV, a malformed `SEED=PATH`, a checkpoint that cannot be
+/// loaded, a scene that cannot be loaded, an output that cannot be written.
+pub fn report_cmd(tidy: &Path, preset: &str, data: &Path, pretrained: &[String], out: &Path) -> Result<()> {
+    let cfg = ReplayConfig::for_preset(preset.parse()?);
+    let mut reader = csv::Reader::from_path(tidy).with_context(|| format!("reading {}", tidy.display()))?;
+    let rows: Vec<Row> = reader
+        .deserialize()
+        .enumerate()
+        .map(|(i, r)| r.with_context(|| format!("{}: malformed row {}", tidy.display(), i + 2)))
+        .collect::<Result<_>>()?;
+    if rows.is_empty() {
+        bail!("{} has no rows", tidy.display());
+    }
+    let test = nerf::Scene::load(data, "test", cfg.nerf.downscale)?;
+    let mut ctx = crate::analysis::verdicts::Context {
+        white_db: Some(crate::replay::controls::white_psnr(&test, cfg.eval_views)),
+        controls: Vec::new(),
+    };
+    for p in pretrained {
+        let Some((seed, path)) = p.split_once('=') else {
+            bail!("--pretrained takes SEED=PATH, not {p:?}");
+        };
+        let seed: u64 = seed
+            .parse()
+            .with_context(|| format!("--pretrained: bad seed in {p:?}"))?;
+        let ck = nerf::Checkpoint::load(Path::new(path))?;
+        let c = crate::replay::controls::controls(&ck.model, &ck.config.render, &test, cfg.eval_views)?;
+        println!(
+            "seed {seed}: model {:.2} dB, even samples {:.2}, untrained coarse {:.2}, white {:.2} ({} views)",
+            c.model_db, c.even_db, c.untrained_coarse_db, c.white_db, c.views
+        );
+        ctx.controls.push((seed, c));
+    }
+    let report = crate::analysis::report::report(&cfg, &[], &rows, &ctx);
+    nerf::write_atomic(out, report.as_bytes())?;
+    println!("wrote {}", out.display());
+    Ok(())
 }
 
 /// `prune`: one cell by hand on a user's checkpoint.

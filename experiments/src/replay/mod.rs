@@ -2,6 +2,7 @@
 //! record, one cell's prune-retrain-evaluate, the resumable runner, and the paper's numbers.
 
 pub mod cell;
+pub mod controls;
 pub mod paper;
 pub mod preset;
 pub mod record;

@@ -192,6 +192,18 @@ impl Curve {
         self.selected(protocol).map(|p| p.psnr_test)
     }
 
+    /// What the last interval between eligible checkpoints gained (dB); `None` with fewer
+    /// than two eligible checkpoints with a finite test PSNR.
+    pub fn last_gain(&self) -> Option<f64> {
+        let e: Vec<f64> = self
+            .eligible()
+            .iter()
+            .map(|p| p.psnr_test)
+            .filter(|v| v.is_finite())
+            .collect();
+        (e.len() >= 2).then(|| e[e.len() - 1] - e[e.len() - 2])
+    }
+
     /// The checkpoint at step 0, if recorded.
     pub fn step0(&self) -> Option<&CurvePoint> {
         self.points.first().filter(|p| p.step == 0)
@@ -205,6 +217,40 @@ pub enum DenseSource {
     Control,
     /// The unpruned model at step 0 (the paper's 37.02).
     Pretrained,
+}
+
+/// One value a claim compares, as a [`Summary`] holds it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Side {
+    /// A single-network cell (Tables A1-A4) under the summary's protocol.
+    Cell(Method, Network, u32),
+    /// The same cell at its last checkpoint, whatever the protocol.
+    Last(Method, Network, u32),
+    /// The same cell at a checkpoint on the paper's time axis (e.g. 5,000).
+    At(Method, Network, u32, usize),
+    /// A one-shot cell at step 0: just pruned, not retrained.
+    Step0(Network, u32),
+    /// A cell of table `CFP` by (coarse %, fine %), under the protocol.
+    Cfp(u32, u32),
+    /// The dense reference (see [`Summary::dense`]).
+    Dense,
+    /// The unpruned model at step 0.
+    Pretrained,
+}
+
+impl Side {
+    /// How a report names the value: `fine one-shot 80%`, `CFP 90/50`, `dense`.
+    pub fn name(self) -> String {
+        match self {
+            Side::Cell(m, n, p) => format!("{} {} {p}%", n.name(), m.name()),
+            Side::Last(m, n, p) => format!("{} {} {p}% final", n.name(), m.name()),
+            Side::At(m, n, p, s) => format!("{} {} {p}% at {}k", n.name(), m.name(), s / 1000),
+            Side::Step0(n, p) => format!("{} one-shot {p}% step 0", n.name()),
+            Side::Cfp(c, f) => format!("CFP {c}/{f}"),
+            Side::Dense => "dense".into(),
+            Side::Pretrained => "pretrained".into(),
+        }
+    }
 }
 
 /// Table 1 and the references the claims need, under one protocol. PSNRs in dB (test).
@@ -221,6 +267,14 @@ pub struct Summary {
     pub dense_control: Option<f64>,
     /// Mean step-0 PSNR of the cells still unpruned at step 0 (iterative, CFP, dense control).
     pub pretrained: Option<f64>,
+    /// Single-network cells' test PSNR at every checkpoint, by (method, network, %, paper step).
+    pub at: BTreeMap<(Method, Network, u32, usize), f64>,
+    /// Single-network cells' test PSNR at their last checkpoint.
+    pub last: BTreeMap<(Method, Network, u32), f64>,
+    /// What each trained value's last checkpoint interval (among the checkpoints where
+    /// pruning is complete) gained in dB: how far from converged it still was. Keyed by
+    /// [`Side::Cell`], [`Side::Cfp`] and [`Side::Dense`] (the dense control only).
+    pub gains: BTreeMap<Side, f64>,
 }
 
 impl Summary {
@@ -233,6 +287,9 @@ impl Summary {
             cfp: BTreeMap::new(),
             dense_control: None,
             pretrained: None,
+            at: BTreeMap::new(),
+            last: BTreeMap::new(),
+            gains: BTreeMap::new(),
         };
         let mut unpruned_step0 = Vec::new();
         for c in curves(rows) {
@@ -251,18 +308,34 @@ impl Summary {
             {
                 s.step0.insert((k.network, k.pct()), p.psnr_test);
             }
+            if single {
+                for p in c.points.iter().filter(|p| p.psnr_test.is_finite()) {
+                    s.at.insert((k.method, k.network, k.pct(), p.paper_step), p.psnr_test);
+                }
+                if let Some(p) = c.points.last().filter(|p| p.psnr_test.is_finite()) {
+                    s.last.insert((k.method, k.network, k.pct()), p.psnr_test);
+                }
+            }
             let Some(psnr) = c.psnr(protocol) else {
                 continue;
             };
-            match k.table.as_str() {
-                "dense" => s.dense_control = s.dense_control.or(Some(psnr)),
+            let side = match k.table.as_str() {
+                "dense" => {
+                    s.dense_control = s.dense_control.or(Some(psnr));
+                    Some(Side::Dense)
+                }
                 "CFP" => {
                     s.cfp.insert((k.coarse_pct, k.fine_pct), psnr);
+                    Some(Side::Cfp(k.coarse_pct, k.fine_pct))
                 }
                 _ if single => {
                     s.cells.insert((k.method, k.network, k.pct()), psnr);
+                    Some(Side::Cell(k.method, k.network, k.pct()))
                 }
-                _ => {}
+                _ => None,
+            };
+            if let (Some(side), Some(g)) = (side, c.last_gain()) {
+                s.gains.entry(side).or_insert(g);
             }
         }
         let pre = finite_mean(unpruned_step0.into_iter());
@@ -285,6 +358,28 @@ impl Summary {
     /// PSNR of a single-network cell.
     pub fn psnr(&self, method: Method, network: Network, pct: u32) -> Option<f64> {
         self.cells.get(&(method, network, pct)).copied()
+    }
+
+    /// The value of `side`, if the rows have it.
+    pub fn value(&self, side: Side) -> Option<f64> {
+        match side {
+            Side::Cell(m, n, p) => self.psnr(m, n, p),
+            Side::Last(m, n, p) => self.last.get(&(m, n, p)).copied(),
+            Side::At(m, n, p, s) => self.at.get(&(m, n, p, s)).copied(),
+            Side::Step0(n, p) => self.step0.get(&(n, p)).copied(),
+            Side::Cfp(c, f) => self.cfp.get(&(c, f)).copied(),
+            Side::Dense => self.dense().map(|d| d.0),
+            Side::Pretrained => self.pretrained,
+        }
+    }
+
+    /// Whether `side` was retrained (and so can be unconverged): cells, CFP, the dense control.
+    pub fn trained(&self, side: Side) -> bool {
+        match side {
+            Side::Cell(..) | Side::Cfp(..) => true,
+            Side::Dense => self.dense_control.is_some(),
+            _ => false,
+        }
     }
 
     /// The dense reference: the dense control cell if there is one, else the pretrained model.

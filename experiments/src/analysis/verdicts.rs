@@ -1,0 +1,174 @@
+//! The report's verdicts: the one-screen table that opens `report.md` (one row per claim: the
+//! paper's words, the verdict under each protocol, testable or not and why, the deciding
+//! numbers), the coarse-network controls, and each claim's full evidence per protocol.
+
+use std::fmt::Write;
+
+use crate::analysis::claims::{
+    all_claims, claims_of_rows, Claim, Criteria, Protocol, Summary, Verdict, COARSE_CLAIMS, COARSE_MATTERS_DB,
+};
+use crate::replay::controls::Controls;
+use crate::replay::record::Row;
+
+/// What the verdicts need besides the rows.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Context {
+    /// PSNR of the all-white image on the evaluated test views (the collapse floor).
+    pub white_db: Option<f64>,
+    /// The coarse-network controls of each seed's pretrained model, where they were run.
+    pub controls: Vec<(u64, Controls)>,
+}
+
+impl Context {
+    /// The criteria every verdict of the report is judged with.
+    pub fn criteria(&self) -> Criteria {
+        Criteria::strict(self.white_db)
+    }
+
+    /// The mean over seeds of what removing the coarse network's guidance costs (dB), if run.
+    pub fn coarse_cost_db(&self) -> Option<f64> {
+        (!self.controls.is_empty())
+            .then(|| self.controls.iter().map(|(_, c)| c.cost_db()).sum::<f64>() / self.controls.len() as f64)
+    }
+
+    /// Whether the coarse network's tolerance can be tested: its guidance costs at least
+    /// [`COARSE_MATTERS_DB`]. `None` when the controls were not run.
+    pub fn coarse_matters(&self) -> Option<bool> {
+        self.coarse_cost_db().map(|c| c >= COARSE_MATTERS_DB)
+    }
+}
+
+/// A claim's verdict as the report states it: NO DATA for a coarse-tolerance claim when the
+/// coarse network was shown not to matter.
+fn stated(c: &Claim, ctx: &Context) -> Verdict {
+    if ctx.coarse_matters() == Some(false) && COARSE_CLAIMS.contains(&c.id) {
+        Verdict::NoData
+    } else {
+        c.verdict
+    }
+}
+
+fn testable(c: &Claim, ctx: &Context) -> String {
+    if ctx.coarse_matters() == Some(false) && COARSE_CLAIMS.contains(&c.id) {
+        return format!("no: the coarse network does not matter here (its controls cost < {COARSE_MATTERS_DB} dB)");
+    }
+    let mut t = format!("{} of {}", c.tested, c.total);
+    if !c.why.is_empty() {
+        t += &format!(" ({})", c.why);
+    }
+    t
+}
+
+/// The controls' lines: per seed, the model against its two controls and the white floor.
+pub fn controls_section(ctx: &Context) -> String {
+    let mut o = String::new();
+    if ctx.controls.is_empty() {
+        let _ = writeln!(
+            o,
+            "Coarse-network controls: not run (no pretrained checkpoint beside the cells), so whether the coarse network matters here is unknown.\n"
+        );
+        return o;
+    }
+    let _ = writeln!(
+        o,
+        "Does the coarse network matter? Each seed's pretrained model, no training: the fine network on evenly spaced samples (the coarse network's guidance removed), and guided by an untrained coarse network.\n"
+    );
+    let _ = writeln!(
+        o,
+        "| seed | views | model | even samples | untrained coarse | all-white |\n|---|---|---|---|---|---|"
+    );
+    for (seed, c) in &ctx.controls {
+        let _ = writeln!(
+            o,
+            "| {seed} | {} | {:.2} | {:.2} ({:+.2}) | {:.2} ({:+.2}) | {:.2} |",
+            c.views,
+            c.model_db,
+            c.even_db,
+            c.even_db - c.model_db,
+            c.untrained_coarse_db,
+            c.untrained_coarse_db - c.model_db,
+            c.white_db
+        );
+    }
+    if let Some(cost) = ctx.coarse_cost_db() {
+        let verdict = if cost >= COARSE_MATTERS_DB {
+            "the coarse network matters: its tolerance claims are testable"
+        } else {
+            "the coarse network's guidance is worth less than 1 dB here: the claims about its tolerance (a, b-coarse, c, d, e) are untestable at this scale"
+        };
+        let _ = writeln!(
+            o,
+            "\nRemoving the coarse network's guidance costs {cost:.2} dB: {verdict}.\n"
+        );
+    }
+    o
+}
+
+/// The one-screen table of every claim under every protocol.
+pub fn glance(rows: &[Row], ctx: &Context) -> String {
+    let criteria = ctx.criteria();
+    let by_protocol: Vec<Vec<Claim>> = Protocol::ALL
+        .iter()
+        .map(|&p| claims_of_rows(rows, p, &criteria))
+        .collect();
+    let before = all_claims(&Summary::from_rows(rows, Protocol::MaxOverCheckpoints));
+    let mut o = String::from("## Verdicts at a glance\n\n");
+    let floor = match ctx.white_db {
+        Some(w) => format!(
+            "a value below {:.2} dB (the all-white image's {w:.2} dB on the same views, + {}) has collapsed",
+            w + criteria.collapse_margin_db,
+            criteria.collapse_margin_db
+        ),
+        None => "collapse not judged (the all-white PSNR is unknown)".into(),
+    };
+    let _ = writeln!(
+        o,
+        "A comparison is judged per seed, only where no compared value has collapsed or is still rising: {floor}; a retrained value whose last checkpoint interval gained more than {} dB has not converged. Seeds are paired (same pretrained model): a comparison holds when its margin has the rule's sign on every seed, or its mean exceeds twice its standard error. A claim passes on the comparisons that were testable, and fails if one fails. The last column is the verdict on the tables as they are (seeds averaged, nothing excluded) under the paper's protocol.\n",
+        criteria.converge_db.unwrap_or(f64::NAN)
+    );
+    o.push_str(&controls_section(ctx));
+    let _ = writeln!(
+        o,
+        "| claim | the paper's words | max over checkpoints | final | val-selected | testable (max) | deciding comparison (max) | as the tables are |\n|---|---|---|---|---|---|---|---|"
+    );
+    for (i, c) in by_protocol[0].iter().enumerate() {
+        let v: Vec<&str> = by_protocol.iter().map(|cs| stated(&cs[i], ctx).label()).collect();
+        let _ = writeln!(
+            o,
+            "| **{}** | {} ({}) | {} | {} | {} | {} | {} | {} |",
+            c.id,
+            c.quote,
+            c.section,
+            v[0],
+            v[1],
+            v[2],
+            testable(c, ctx),
+            c.deciding.replace('|', "/"),
+            before[i].verdict.label()
+        );
+    }
+    o.push('\n');
+    o
+}
+
+/// Every claim's rule and evidence, per protocol.
+pub fn details(rows: &[Row], ctx: &Context) -> String {
+    let mut o = String::new();
+    for p in Protocol::ALL {
+        let _ = writeln!(o, "## The paper's claims, protocol `{}`\n", p.name());
+        for c in claims_of_rows(rows, p, &ctx.criteria()) {
+            let _ = writeln!(
+                o,
+                "- **{}** ({}, {}) \"{}\" — rule: {}\n  - {}",
+                stated(&c, ctx).label(),
+                c.id,
+                c.section,
+                c.quote,
+                c.statement,
+                c.evidence.replace("; ", "\n  - ")
+            );
+        }
+        o.push('\n');
+    }
+    o
+}
