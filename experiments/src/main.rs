@@ -22,6 +22,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 jobs: None,
                 engine: nerf::fast::Engine::Fused,
                 precision: nerf::fast::Precision::Fp32,
+                retrain_steps: None,
             };
             sweep::replay(&args, progress)
         }

@@ -16,8 +16,9 @@ pub struct TrainConfig {
     pub rays_per_step: usize,
     /// Initial learning rate (paper: 5e-4).
     pub lr: f32,
-    /// lr(step) = lr * 0.1^(step / lr_decay_steps); the paper's 250 * 1000. Reduced presets
-    /// scale it with their step count.
+    /// lr(step) = lr * 0.1^(step / lr_decay_steps); the paper's 250 * 1000, 1.25x its
+    /// pretraining. `reduced` keeps that ratio; `smoke` (a CI check, not a replay) decays
+    /// over twice its 200 steps.
     pub lr_decay_steps: usize,
     /// For the first `precrop_steps`, rays come only from the central `precrop_frac` of each
     /// image (nerf-pytorch's lego guard against the all-white collapse).
@@ -137,31 +138,11 @@ impl Preset {
         let paper = NerfConfig::default();
         match self {
             Self::Paper => paper,
-            // Sized for a 100x100 scene on 2 cores, measured on this workspace's machine:
-            // 4x64 fields reach 18.8 dB (test) after 1,000 steps and 20.0 dB after 2,000 at
-            // 0.29 s/step; 8x64 (the peer's default) costs 0.43 s/step and, at seed 0 with a
-            // 100-step precrop, collapsed into the all-white image; 512 rays halve the step
-            // (0.14 s) but also the rays seen. 2,000 steps keep the whole replay (26 cells,
-            // ~8,600 steps and ~150 evaluations) under an hour.
-            //
-            // The capacity sweep on lego_100 at this budget (2,000 x 1,024; `experiments
-            // capacity --sigma-bias-init 0.1 --collapse-margin-db 0.5`, 5 test views; record
-            // in docs/results-capacity-full-2026-12-15/): at equal steps PSNR still rises
-            // with width (4x16 18.56, 4x32 19.47, 4x64 20.10, 4x128 20.92, 4x256 21.65 dB), so
-            // the sweep's own choice is the widest and the curve does not saturate: it
-            // measures how fast a size learns. Set by training work instead (`experiments
-            // budget`, beside the same sweep at 1,000 x 512), more steps beat more width at
-            // equal work: 4x64 here scores 20.10 dB for 21.6 TMAC of training, 4x128 at a
-            // quarter of the rays 18.88 for 18.1; 4x128 here 20.92 for 72 TMAC, 4x256 at a
-            // quarter 20.28 for 65. The frontier (no point better for less work) holds this
-            // budget's 4x16, 4x32, 4x64 16+32, 4x64, 8x64, 4x128 and 4x256, and of the
-            // quarter's only 4x16, 4x32 (below 2 TMAC) and 4x256 (0.01 dB above 8x64 here,
-            // for twice its work). 4x256 costs 12x
-            // 4x64's training work (260.5 TMAC) and 12x per image (424 against 35 GMAC) for
-            // 1.55 dB. Depth 2 loses 0.53 dB, depth 8 gains 0.17 for 1.6x the work; 16+32
-            // samples score 0.11 dB below 32+64 and 64+128 0.02 above. So 4x64 at 32+64
-            // stays: the replay's 26 cells fit an hour, and CFP is about the coarse/fine
-            // split, which 16 coarse samples would make coarser still.
+            // The README's main job: the whole replay of the paper on a 100x100 scene in
+            // about an hour on 2 cores. Why 4x64, 32+64 samples, 1,024 rays and 2,000 steps,
+            // and what the capacity sweep said about it: docs/README.md (the capacity and
+            // replay records). Learning-rate decay over 1.25x the pretraining length, the
+            // paper's 250k for 200k, so the rate at pruning is the paper's (0.1^0.8 of it).
             Self::Reduced => NerfConfig {
                 field: FieldConfig::sized(4, 64),
                 render: RenderConfig {
@@ -172,7 +153,7 @@ impl Preset {
                 train: TrainConfig {
                     steps: 2000,
                     rays_per_step: 1024,
-                    lr_decay_steps: 2000,
+                    lr_decay_steps: 2500,
                     precrop_steps: 200,
                     collapse_check_step: 500,
                     checkpoint_every: 500,

@@ -101,15 +101,23 @@ impl Schedule {
         }
     }
 
-    /// The paper's iterative schedule: 10 cumulative rounds, 1,000 steps apart, then
-    /// 20,000 steps of retraining (30,000 steps in all).
+    /// The paper's iterative schedule: 10 cumulative rounds at steps 1,000, 2,000, ...,
+    /// 10,000 (step 0 is still dense, as Tables A3/A4 show 37.02 there), then retraining to
+    /// step 30,000 (20,000 steps after the last round).
     pub fn paper_iterative(sparsity: f64) -> Self {
+        Self::paper_iterative_every(sparsity, 1_000)
+    }
+
+    /// [`Schedule::paper_iterative`] on another time axis: rounds `every` steps apart (the
+    /// paper's 1,000), everything else scaled alike. The replay's iterative cells use it.
+    pub fn paper_iterative_every(sparsity: f64, every: u64) -> Self {
         Self::Cumulative {
             sparsity,
-            start: 0,
+            start: every,
             rounds: 10,
-            every: 1_000,
-            retrain: 20_000,
+            every,
+            // The last round at 10 every, its interval to 11 every, then to 30 every.
+            retrain: 19 * every,
         }
     }
 
@@ -299,15 +307,17 @@ mod tests {
         let ev = s.events().unwrap();
         assert_eq!(ev.len(), 10);
         for (k, e) in ev.iter().enumerate() {
-            // Round k+1 at step 1000 k, sparsity 0.9 (k+1) / 10 (the paper's 9%, 18%, ..., 90%).
-            assert_eq!(e.step, 1000 * k as u64);
+            // Round k+1 at step 1000 (k+1), sparsity 0.9 (k+1) / 10 (the paper's 9%, ..., 90%).
+            assert_eq!(e.step, 1000 * (k + 1) as u64);
             assert!((e.sparsity - 0.09 * (k + 1) as f64).abs() < 1e-12);
         }
         assert_eq!(ev[9].sparsity, 0.9);
-        // 10 rounds x 1,000 steps + 20,000 retraining (paper §3.1).
-        assert_eq!(s.total_steps(), 30_000);
-        assert_eq!(s.sparsity_at(2_500).unwrap(), ev[2].sparsity);
-        assert_eq!(s.round_at(3_000).unwrap(), Some(ev[3].sparsity));
+        // Step 0 dense (Tables A3/A4 start at 37.02); the last round at 10,000, then 20,000
+        // steps of retraining (paper §3.1): 30,000 in all.
+        assert_eq!(s.sparsity_at(0).unwrap(), 0.0);
+        assert_eq!((ev[9].step, s.total_steps()), (10_000, 30_000));
+        assert_eq!(s.sparsity_at(2_500).unwrap(), ev[1].sparsity);
+        assert_eq!(s.round_at(3_000).unwrap(), Some(ev[2].sparsity));
         assert_eq!(s.round_at(3_001).unwrap(), None);
     }
 

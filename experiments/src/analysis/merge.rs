@@ -171,8 +171,9 @@ fn figures(layout: &Layout, cells: &[CellResult]) -> Result<()> {
     for (t, net) in [("A1", Network::Coarse), ("A2", Network::Fine)] {
         for pct in [60, 95] {
             if let Some(c) = find(t, net, Method::OneShot, pct) {
-                let n = c.rows.len();
-                copy(c, "fig7", &[0, n / 2, usize::MAX])?;
+                // The paper's Fig. 7: steps 0, 5,000 and 20,000 of retraining.
+                let at5k = c.rows.iter().position(|r| r.paper_step == 5_000).unwrap_or(1);
+                copy(c, "fig7", &[0, at5k, usize::MAX])?;
             }
         }
     }

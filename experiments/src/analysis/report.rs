@@ -38,11 +38,19 @@ pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row], ctx: &Cont
         n.render.n_fine,
         n.train.rays_per_step,
         n.train.steps,
-        cfg.time_scale,
+        cfg.retrain_scale(),
         cfg.scaled(20_000),
         cfg.scaled(5_000),
         cfg.eval_views,
         cfg.eval_views,
+    );
+    let _ = writeln!(
+        o,
+        "Retraining continues the pretrained model's run: its Adam moments and step count, so the learning rate goes on decaying from where pretraining left it (lr 0.1^(step / {}) of {}; the paper's decay is over 1.25x its pretraining). The paper does not say what it continued; this is what fine-tuning from its checkpoint does. Retraining is {} preset steps per paper step{}.\n",
+        n.train.lr_decay_steps,
+        n.train.lr,
+        cfg.retrain_scale(),
+        if cfg.retrain_scale.is_some() { " (set apart from pretraining's scale)" } else { ", the pretraining's scale" },
     );
     let seeds: std::collections::BTreeSet<u64> = rows.iter().map(|r| r.seed).collect();
     let mut last_wall: BTreeMap<&str, f64> = BTreeMap::new();

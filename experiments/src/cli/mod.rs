@@ -97,6 +97,10 @@ pub struct ReplayArgs {
     /// Operands of the fused step's products (as `train --precision`).
     #[arg(long, default_value = "fp32")]
     pub precision: nerf::fast::Precision,
+    /// Steps of one-shot retraining, the paper's 20,000 (iterative cells take 1.5x, their
+    /// first third pruning; checkpoints every quarter). Default: scaled with pretraining.
+    #[arg(long)]
+    pub retrain_steps: Option<usize>,
 }
 
 /// What a capacity sweep trains and where it writes.

@@ -17,6 +17,12 @@ pub fn setup(args: &ReplayArgs) -> Result<(ReplayConfig, Layout)> {
     let mut cfg = ReplayConfig::for_preset(preset);
     cfg.nerf.train.engine = args.engine;
     cfg.nerf.train.precision = args.precision;
+    if let Some(n) = args.retrain_steps {
+        if n < 20 {
+            bail!("--retrain-steps must be at least 20 (4 checkpoints of 5 steps), not {n}");
+        }
+        cfg.retrain_scale = Some(n as f64 / 20_000.0);
+    }
     if cfg.nerf.train.engine == nerf::fast::Engine::Dfdx && cfg.nerf.train.precision != nerf::fast::Precision::Fp32 {
         bail!("--precision bf16 needs --engine fused (dfdx computes in fp32)");
     }

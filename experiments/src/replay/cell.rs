@@ -34,11 +34,9 @@ pub fn paper_checkpoints(method: Method) -> Vec<usize> {
 pub fn pruning_event(method: Method, target: f64, cfg: &ReplayConfig, step: usize) -> Option<f64> {
     match method {
         Method::OneShot => (step == 0).then_some(target),
-        Method::Iterative => {
-            let every = cfg.scaled(1_000);
-            (step > 0 && step.is_multiple_of(every) && step / every <= 10)
-                .then(|| target * (step / every) as f64 / 10.0)
-        }
+        Method::Iterative => prune::Schedule::paper_iterative_every(target, cfg.scaled(1_000) as u64)
+            .round_at(step as u64)
+            .expect("the paper's schedule with a sparsity in [0, 1] is valid"),
     }
 }
 

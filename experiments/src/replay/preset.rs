@@ -15,6 +15,11 @@ pub struct ReplayConfig {
     /// Preset steps per paper step: the paper pretrains 200k steps, retrains 20k (one-shot)
     /// or 30k (iterative) and evaluates every 5k; all are multiplied by this.
     pub time_scale: f64,
+    /// Preset steps per paper step of retraining (its 20k/30k steps and 5k checkpoints), when
+    /// set apart from pretraining's `time_scale` (`replay --retrain-steps`). Left out of the
+    /// config's JSON when unset, so replays from before the field keep their hashes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub retrain_scale: Option<f64>,
     /// Views of `test` and of `val` rendered at each checkpoint (all when larger than the split).
     pub eval_views: usize,
     /// The paper's sparsity levels.
@@ -45,6 +50,7 @@ impl ReplayConfig {
         Self {
             preset,
             time_scale: nerf.train.steps as f64 / PAPER_PRETRAIN_STEPS as f64,
+            retrain_scale: None,
             nerf,
             eval_views,
             sparsities: vec![0.5, 0.6, 0.7, 0.8, 0.9, 0.95],
@@ -53,12 +59,17 @@ impl ReplayConfig {
         }
     }
 
-    /// A paper step count in preset steps (at least 1 for a positive count).
+    /// Preset steps per paper step of retraining: `retrain_scale`, else `time_scale`.
+    pub fn retrain_scale(&self) -> f64 {
+        self.retrain_scale.unwrap_or(self.time_scale)
+    }
+
+    /// A paper retraining step count in preset steps (at least 1 for a positive count).
     pub fn scaled(&self, paper_steps: usize) -> usize {
         if paper_steps == 0 {
             return 0;
         }
-        ((paper_steps as f64 * self.time_scale).round() as usize).max(1)
+        ((paper_steps as f64 * self.retrain_scale()).round() as usize).max(1)
     }
 
     /// A stable hash of the config (FNV-1a over its JSON), naming caches.
