@@ -101,6 +101,10 @@ pub struct Claim {
     pub deciding: String,
     /// The protocol, then every comparison with its numbers (dB, 2 decimals).
     pub evidence: String,
+    /// How it was judged (protocol, dense reference, seeds, criteria).
+    pub head: String,
+    /// Every comparison, one line each.
+    pub checks: Vec<String>,
 }
 
 /// A claim's text and comparisons, before judging.
@@ -185,6 +189,8 @@ fn evaluate(spec: Spec, head: String, seeds: &BTreeMap<u64, Summary>, criteria: 
         why: why_of(&judged),
         deciding,
         evidence: format!("{head}; {}", body.join("; ")),
+        checks: body.iter().map(|s| s.to_string()).collect(),
+        head,
     }
 }
 

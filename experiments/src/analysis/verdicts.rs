@@ -159,13 +159,14 @@ pub fn details(rows: &[Row], ctx: &Context) -> String {
         for c in claims_of_rows(rows, p, &ctx.criteria()) {
             let _ = writeln!(
                 o,
-                "- **{}** ({}, {}) \"{}\" — rule: {}\n  - {}",
+                "- **{}** ({}, {}) \"{}\" — rule: {}\n  - {}\n  - {}",
                 stated(&c, ctx).label(),
                 c.id,
                 c.section,
                 c.quote,
                 c.statement,
-                c.evidence.replace("; ", "\n  - ")
+                c.head,
+                c.checks.join("\n  - ")
             );
         }
         o.push('\n');
