@@ -7,6 +7,7 @@
 
 use nerf::renderer::FieldEval;
 use nerf::{FieldConfig, Model, RenderConfig, Scene};
+
 use serde::{Deserialize, Serialize};
 
 use crate::engine::infer::Engine;
@@ -75,17 +76,30 @@ pub fn controls(model: &Model, rc: &RenderConfig, test: &Scene, views: usize) ->
     let fine = Engine::compacted(&model.fine, crate::engine::infer::EVAL_SPARSE_BELOW);
     let coarse = Engine::compacted(&model.coarse, crate::engine::infer::EVAL_SPARSE_BELOW);
     let untrained = Engine::from_field(&nerf::Field::new(model.coarse.config, UNTRAINED_SEED)?, 0.0);
-    let haze = Haze(model.coarse.config);
+    Ok(controls_with(&coarse, &fine, &untrained, rc, test, views))
+}
+
+/// The controls with any evaluators: `coarse` and `fine` the model's, `untrained` the coarse
+/// network it is compared with (for a model, an untrained field of the coarse one's shape).
+pub fn controls_with(
+    coarse: &dyn FieldEval,
+    fine: &dyn FieldEval,
+    untrained: &dyn FieldEval,
+    rc: &RenderConfig,
+    test: &Scene,
+    views: usize,
+) -> Controls {
+    let haze = Haze(*coarse.config());
     let run = |c: &dyn FieldEval| {
-        nerf::eval::evaluate_with(c, &fine, rc, test, Some(views), false)
+        nerf::eval::evaluate_with(c, fine, rc, test, Some(views), false)
             .0
             .mean_psnr as f64
     };
-    Ok(Controls {
+    Controls {
         views: views.min(test.len()),
-        model_db: run(&coarse),
+        model_db: run(coarse),
         even_db: run(&haze),
-        untrained_coarse_db: run(&untrained),
+        untrained_coarse_db: run(untrained),
         white_db: white_psnr(test, views),
-    })
+    }
 }
