@@ -174,3 +174,30 @@ fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
     }
     out
 }
+
+#[test]
+fn an_erring_cell_is_reported_not_saved_and_the_others_finish() {
+    let cfg = ReplayConfig::for_preset(Preset::Smoke);
+    let scenes = load_scenes(&common::lego(), &cfg).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let layout = Layout {
+        root: dir.path().to_path_buf(),
+    };
+    use experiments::replay::record::{Method, Network};
+    use experiments::replay::runner::cell;
+    // A sparsity of 1.5 makes pruning fail: a bug of the caller, not a property of the model.
+    let bad = cell("A2", Network::Fine, Method::OneShot, 0.0, 1.5, 0);
+    let good = cell("A2", Network::Fine, Method::OneShot, 0.0, 0.5, 0);
+    let err = run_cells(&cfg, &layout, &scenes, &[bad.clone(), good.clone()], false, 2).unwrap_err();
+    let msg = format!("{err:#}");
+    assert!(
+        msg.contains("not saved") && msg.contains(&bad.id) && msg.contains("pruning"),
+        "{msg}"
+    );
+    assert!(!layout.cell_file(&bad.id).exists(), "an error was saved as a result");
+    assert!(layout.cell_file(&good.id).is_file(), "the other cell did not finish");
+    // A rerun retries the erring cell (and fails again), and leaves the finished one alone.
+    let err = run_cells(&cfg, &layout, &scenes, &[bad.clone(), good], false, 2).unwrap_err();
+    assert!(format!("{err:#}").contains(&bad.id));
+    assert!(!layout.cell_file(&bad.id).exists());
+}

@@ -99,9 +99,15 @@ impl Sweep {
         };
         let mut status = "ok".to_string();
         while trainer.step < cfg.train.steps {
-            if let Err(e) = trainer.step(&mut NoHook) {
-                status = e.to_string();
-                break;
+            // Divergence and collapse are results about the size, saved; anything else is an
+            // error, which saves no cell (a rerun retries it from the partial checkpoint).
+            match trainer.step(&mut NoHook) {
+                Ok(_) => {}
+                Err(e @ (nerf::NerfError::Diverged { .. } | nerf::NerfError::Collapsed { .. })) => {
+                    status = e.to_string();
+                    break;
+                }
+                Err(e) => return Err(e.into()),
             }
             bar.inc(1);
             if trainer.step < cfg.train.steps {
@@ -165,20 +171,15 @@ impl Sweep {
                     p.sparsity,
                     pre.config.train.seed,
                 );
-                let out = run_cell(&spec, &rc, &pre, &scene.scenes, bars);
+                let out = run_cell(&spec, &rc, &pre, &scene.scenes, bars)?;
                 let status = if out.result.message.is_empty() {
                     "ok".into()
                 } else {
                     out.result.message.clone()
                 };
-                let model = match out.checkpoint {
-                    Some(c) => {
-                        // Kept so that `--retime` can render it again.
-                        c.save(&self.model_file(&id))?;
-                        c.model
-                    }
-                    None => pre.model,
-                };
+                // Kept so that `--retime` can render it again.
+                out.checkpoint.save(&self.model_file(&id))?;
+                let model = out.checkpoint.model;
                 (model, pre.config, status, p.method.name().to_string(), from, p.sparsity)
             }
         };

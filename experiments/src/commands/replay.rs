@@ -212,7 +212,7 @@ pub fn prune_cmd(
         _ => Network::Both,
     };
     let spec = runner::cell("manual", network, method, coarse, fine, pre.config.train.seed);
-    let res = run_cell(&spec, &cfg, &pre, &scenes, &nerf::progress::multi(progress)).result;
+    let res = run_cell(&spec, &cfg, &pre, &scenes, &nerf::progress::multi(progress))?.result;
     crate::analysis::tables::write_tidy(&out.join("rows.csv"), &res.rows)?;
     nerf::write_atomic(&out.join("cell.json"), serde_json::to_string_pretty(&res)?.as_bytes())?;
     let last = res.rows.last().context("the cell produced no rows")?;

@@ -45,21 +45,26 @@ pub struct CellOutput {
     pub result: CellResult,
     /// (step, test PSNR of that view, image (H, W, 3)).
     pub renders: Vec<(usize, f32, Vec<f32>)>,
-    /// The retrained model at the cell's end (None when the cell failed).
-    pub checkpoint: Option<Checkpoint>,
+    /// The retrained model at the cell's end (where it stopped, for a diverged cell).
+    pub checkpoint: Checkpoint,
 }
 
 /// Runs one cell from the pretrained checkpoint `pre`.
 ///
-/// A non-finite loss or PSNR ends the cell early with [`Status::Diverged`] and a message
-/// naming the step; it never panics the replay.
+/// A non-finite loss or PSNR ends the cell early with [`Status::Diverged`], a fall to the
+/// all-white image with [`Status::Collapsed`], each with a message naming the step: results,
+/// saved like any other.
+///
+/// # Errors
+/// Pruning or holding the masks fails, or training fails otherwise (a bug or a stop, not a
+/// property of the model): nothing of the cell is a result.
 pub fn run_cell(
     spec: &CellSpec,
     cfg: &ReplayConfig,
     pre: &Checkpoint,
     scenes: &Scenes,
     bars: &indicatif::MultiProgress,
-) -> CellOutput {
+) -> anyhow::Result<CellOutput> {
     let t0 = Instant::now();
     let mut trainer = Trainer::resume(pre.clone(), &scenes.train);
     trainer.config.train.seed = spec.seed;
@@ -91,7 +96,7 @@ pub fn run_cell(
                         prune_field(field, s, masks)
                     };
                     if let Err(e) = pruned {
-                        return failed(spec, cfg, rows, renders, format!("pruning at step {step}: {e}"));
+                        anyhow::bail!("cell {}: pruning at step {step}: {e}", spec.id);
                     }
                 }
             }
@@ -140,18 +145,24 @@ pub fn run_cell(
                 bar.set_position(step as u64 + 1);
                 bar.set_message(format!("psnr {:.2}", s.psnr_fine));
             }
-            Err(e) => {
+            Err(e @ nerf::NerfError::Diverged { .. }) => {
                 status = Status::Diverged;
                 message = format!("step {step}: {e}");
                 break;
             }
+            Err(e @ nerf::NerfError::Collapsed { .. }) => {
+                status = Status::Collapsed;
+                message = format!("step {step}: {e}");
+                break;
+            }
+            Err(e) => anyhow::bail!("cell {}: training at step {step}: {e}", spec.id),
         }
         if let Some(e) = &hook.error {
-            return failed(spec, cfg, rows, renders, format!("holding masks at step {step}: {e}"));
+            anyhow::bail!("cell {}: holding masks at step {step}: {e}", spec.id);
         }
     }
     bar.finish_and_clear();
-    CellOutput {
+    Ok(CellOutput {
         result: CellResult {
             spec: spec.clone(),
             config_hash: cfg.hash(),
@@ -161,28 +172,6 @@ pub fn run_cell(
             threads: rayon::current_num_threads(),
         },
         renders,
-        checkpoint: Some(trainer.checkpoint()),
-    }
-}
-
-fn failed(
-    spec: &CellSpec,
-    cfg: &ReplayConfig,
-    rows: Vec<Row>,
-    renders: Vec<(usize, f32, Vec<f32>)>,
-    message: String,
-) -> CellOutput {
-    let result = CellResult {
-        spec: spec.clone(),
-        config_hash: cfg.hash(),
-        status: Status::Diverged,
-        message,
-        rows,
-        threads: rayon::current_num_threads(),
-    };
-    CellOutput {
-        result,
-        renders,
-        checkpoint: None,
-    }
+        checkpoint: trainer.checkpoint(),
+    })
 }

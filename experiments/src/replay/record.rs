@@ -88,11 +88,15 @@ pub struct Row {
     pub wall_s: f64,
 }
 
-/// Outcome of a cell.
+/// Outcome of a finished cell: each is a result about the model and is saved. A failure of
+/// the code or the machine (pruning or mask-holding that errs, a file that cannot be read or
+/// written) is not an outcome: the cell is reported, not saved, and a rerun retries it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Status {
     Ok,
+    /// Training fell to the all-white image; the message names the step and PSNR.
+    Collapsed,
     /// Training produced a non-finite loss or PSNR; the message names the step.
     Diverged,
 }

@@ -250,13 +250,23 @@ pub fn run_cells(
         .collect::<Result<Vec<(u64, Checkpoint)>>>()?;
     let bars = nerf::progress::multi(progress);
     let overall = bars.add(nerf::progress::bar(todo.len() as u64, true, "cells"));
+    let errors = std::sync::Mutex::new(Vec::new());
     let done = crate::runtime::lanes::run_in_lanes(&todo, jobs, |&spec| {
         let pre = &pretrained
             .iter()
             .find(|p| p.0 == spec.seed)
             .expect("pretrained above")
             .1;
-        let out = run_cell(spec, cfg, pre, scenes, &bars);
+        // An error is no result: reported, not saved, retried by a rerun; the other cells go on.
+        let out = match run_cell(spec, cfg, pre, scenes, &bars) {
+            Ok(out) => out,
+            Err(e) => {
+                bars.suspend(|| eprintln!("error: {e:#}"));
+                errors.lock().expect("no panic holds the lock").push(format!("{e:#}"));
+                overall.inc(1);
+                return Ok(());
+            }
+        };
         save_cell(layout, scenes, spec, &out)?;
         if !out.result.message.is_empty() {
             bars.suspend(|| eprintln!("cell {}: {:?}: {}", spec.id, out.result.status, out.result.message));
@@ -265,7 +275,16 @@ pub fn run_cells(
         Ok(())
     });
     overall.finish_and_clear();
-    done
+    done?;
+    let errors = errors.into_inner().expect("no panic holds the lock");
+    if !errors.is_empty() {
+        bail!(
+            "{} cell(s) failed with an error and were not saved (a rerun retries them): {}",
+            errors.len(),
+            errors.join("; ")
+        );
+    }
+    Ok(())
 }
 
 /// Writes a cell's renders, its retrained model and, last, its file (whose existence marks
@@ -276,10 +295,8 @@ fn save_cell(layout: &Layout, scenes: &Scenes, spec: &CellSpec, out: &CellOutput
     for (step, psnr, img) in &out.renders {
         save_png(&dir.join(format!("test0_step{step:06}_psnr{psnr:.2}.png")), img, w, h)?;
     }
-    if let Some(ck) = &out.checkpoint {
-        // The retrained model, for `eval`, `render` and `bench`.
-        ck.save(&dir.join("model.safetensors"))?;
-    }
+    // The retrained model, for `eval`, `render` and `bench`.
+    out.checkpoint.save(&dir.join("model.safetensors"))?;
     write_atomic(
         &layout.cell_file(&spec.id),
         serde_json::to_string_pretty(&out.result)?.as_bytes(),
