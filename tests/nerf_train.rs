@@ -97,7 +97,16 @@ fn checkpoint_round_trips_and_refuses_other_architectures() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("a.safetensors");
     t.checkpoint().save(&p).unwrap();
-    assert!(!dir.path().join("a.safetensors.tmp").exists(), "temp file left behind");
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name())
+        .collect();
+    assert_eq!(
+        left,
+        vec![std::ffi::OsString::from("a.safetensors")],
+        "temp file left behind"
+    );
     assert_eq!(Checkpoint::load(&p).unwrap(), t.checkpoint());
     // The same checkpoint saved again is the same file, header included (safetensors
     // writes its metadata map in hash order; the header is rewritten sorted).
@@ -200,4 +209,28 @@ fn sigma_bias_init_keeps_a_deep_fields_density_alive() {
     let t = Trainer::new(cfg, &train).unwrap();
     assert_eq!(alive_density(&t.model.fine), 1.0);
     assert_eq!(alive_density(&t.model.coarse), 1.0);
+}
+
+#[test]
+fn a_failed_atomic_write_names_the_file_and_leaves_nothing_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    // The target is a folder: the final rename fails after the bytes were written.
+    let target = dir.path().join("cell.json");
+    std::fs::create_dir(&target).unwrap();
+    let err = nerf::write_atomic(&target, b"{}").unwrap_err().to_string();
+    assert!(err.contains("cell.json"), "{err}");
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name())
+        .collect();
+    assert_eq!(
+        left,
+        vec![std::ffi::OsString::from("cell.json")],
+        "a partial file was left"
+    );
+    // The same through prune's writer.
+    let err = prune::write_atomic(&target, b"{}").unwrap_err().to_string();
+    assert!(err.contains("cell.json"), "{err}");
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
 }

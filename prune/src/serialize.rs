@@ -9,8 +9,7 @@
 use std::collections::HashMap;
 use std::fs;
 use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::path::Path;
 
 use safetensors::tensor::{Dtype, TensorView};
 use safetensors::SafeTensors;
@@ -34,15 +33,6 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> PruneError + '_ {
         path: path.to_path_buf(),
         source,
     }
-}
-
-fn temp_path(path: &Path) -> PathBuf {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-    let file = path
-        .file_name()
-        .map_or_else(String::new, |f| f.to_string_lossy().into_owned());
-    path.with_file_name(format!(".{file}.{}.{n}.tmp", std::process::id()))
 }
 
 /// Writes `bytes` to `path` atomically: temporary file, `fsync`, rename. Creates the
@@ -75,21 +65,20 @@ where
 }
 
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PruneError> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        fs::create_dir_all(dir).map_err(io_error(dir))?;
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    fs::create_dir_all(dir).map_err(io_error(dir))?;
+    // A uniquely named temporary file in the same folder, removed on any failure when it drops.
+    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(io_error(dir))?;
+    tmp.write_all(bytes).map_err(io_error(path))?;
+    tmp.as_file().sync_all().map_err(io_error(path))?;
+    tmp.persist(path).map_err(|e| io_error(path)(e.error))?;
+    if let Ok(d) = fs::File::open(dir) {
+        let _ = d.sync_all();
     }
-    let tmp = temp_path(path);
-    let written = (|| {
-        let mut f = fs::File::create(&tmp).map_err(io_error(&tmp))?;
-        f.write_all(bytes).map_err(io_error(&tmp))?;
-        f.sync_all().map_err(io_error(&tmp))?;
-        fs::rename(&tmp, path).map_err(io_error(path))
-    })();
-    if written.is_err() {
-        // Best effort: the temporary file may not exist; the first error is the one to report.
-        let _ = fs::remove_file(&tmp);
-    }
-    written
+    Ok(())
 }
 
 fn read(path: &Path) -> Result<Vec<u8>, PruneError> {
