@@ -196,6 +196,7 @@ fn sweep_args(
 }
 
 fn main() {
+    experiments::runtime::stop::write_errors_not_signals();
     if let Err(e) = run(Cli::parse()) {
         // One line naming the problem, with its causes.
         let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();

@@ -15,6 +15,12 @@ pub enum NerfError {
         #[source]
         source: std::io::Error,
     },
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("malformed JSON in {path}: {msg}")]
     Json { path: PathBuf, msg: String },
     #[error("image {0} is missing")]

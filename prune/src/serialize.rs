@@ -72,7 +72,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PruneError> {
     fs::create_dir_all(dir).map_err(io_error(dir))?;
     // A uniquely named temporary file in the same folder, removed on any failure when it drops.
     let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(io_error(dir))?;
-    tmp.write_all(bytes).map_err(io_error(path))?;
+    tmp.as_file_mut().write_all(bytes).map_err(io_error(path))?;
     tmp.as_file().sync_all().map_err(io_error(path))?;
     tmp.persist(path).map_err(|e| io_error(path)(e.error))?;
     if let Ok(d) = fs::File::open(dir) {

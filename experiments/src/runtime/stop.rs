@@ -4,8 +4,8 @@
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering::SeqCst};
 use std::sync::Arc;
 
-/// Set by the signal handler.
-static SIGNALLED: AtomicBool = AtomicBool::new(false);
+/// Set by the signal handlers (signal-hook's flag, async-signal-safe).
+static SIGNALLED: std::sync::LazyLock<Arc<AtomicBool>> = std::sync::LazyLock::new(|| Arc::new(AtomicBool::new(false)));
 
 /// The error a stopped loop returns, after saving what it had.
 #[derive(Debug, thiserror::Error)]
@@ -24,17 +24,17 @@ pub struct Stop {
 }
 
 impl Stop {
-    /// Installs the SIGINT and SIGTERM handler and returns a stop that hears it. The first
-    /// signal asks the loops to stop at their next step; the second exits with status 130.
+    /// Installs the SIGINT and SIGTERM handlers and returns a stop that hears them. The
+    /// first signal asks the loops to stop at their next step; the second exits with status
+    /// 130 at once.
     pub fn on_signals() -> Self {
         #[cfg(unix)]
-        // SAFETY: the handler only touches an atomic and calls write(2) and _exit(2), which
-        // are async-signal-safe.
-        unsafe {
-            let handler = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
-            libc::signal(libc::SIGINT, handler);
-            libc::signal(libc::SIGTERM, handler);
+        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            // Registered first, so the flag is still unset when the first signal reaches it.
+            let _ = signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&SIGNALLED));
+            let _ = signal_hook::flag::register(sig, Arc::clone(&SIGNALLED));
         }
+        eprintln_once_on_signal();
         Self {
             signals: true,
             ..Self::default()
@@ -78,15 +78,27 @@ impl Stop {
     }
 }
 
-#[cfg(unix)]
-extern "C" fn on_signal(_: libc::c_int) {
-    if SIGNALLED.swap(true, SeqCst) {
-        // SAFETY: _exit is async-signal-safe.
-        unsafe { libc::_exit(130) };
+/// Prints, from a watcher thread, what the first signal does (a signal handler may not print).
+fn eprintln_once_on_signal() {
+    static WATCHING: std::sync::Once = std::sync::Once::new();
+    WATCHING.call_once(|| {
+        std::thread::spawn(|| {
+            while !SIGNALLED.load(SeqCst) {
+                std::thread::sleep(std::time::Duration::from_millis(200));
+            }
+            eprintln!("\nstopping: training saves its progress at the next step (signal again to quit at once)");
+        });
+    });
+}
+
+/// Makes a write past a file-size limit (`ulimit -f`) fail with an error naming the file,
+/// as a full disk does, instead of killing the process with SIGXFSZ mid-write.
+pub fn write_errors_not_signals() {
+    #[cfg(unix)]
+    {
+        // The flag is never read: catching the signal is what turns it into EFBIG.
+        let _ = signal_hook::flag::register(signal_hook::consts::SIGXFSZ, Arc::new(AtomicBool::new(false)));
     }
-    let msg = b"\nstopping: training saves its progress at the next step (signal again to quit at once)\n";
-    // SAFETY: write(2) on stderr with a valid buffer is async-signal-safe.
-    unsafe { libc::write(2, msg.as_ptr().cast(), msg.len()) };
 }
 
 #[cfg(test)]

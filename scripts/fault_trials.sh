@@ -1,0 +1,78 @@
+#!/usr/bin/env bash
+# Fault trials: kill -9 a run at random points, rerun the same command, and check that the
+# result equals an uninterrupted run's (timings aside). Also write faults: a file-size limit.
+#
+#   scripts/fault_trials.sh [KILLS_PER_COMMAND] [BIN]
+#
+# KILLS_PER_COMMAND (default 5) kill points for each of: train, replay, stability. BIN (default
+# target/release/experiments, built if missing). Everything runs on the smoke preset in a
+# temporary folder; the counts are printed at the end, and the exit status is non-zero if any
+# trial did not survive.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+KILLS=${1:-5}
+BIN=${2:-target/release/experiments}
+[ -x "$BIN" ] || cargo build --release -p experiments
+WORK=$(mktemp -d)
+trap 'rm -rf "$WORK"' EXIT
+DATA=data/lego_100
+tried=0
+survived=0
+
+# The comparable content of a finished run in $1 (a folder) for command kind $2.
+digest() {
+  case $2 in
+    train) sha256sum "$1/checkpoint.safetensors" | cut -d' ' -f1 ;;
+    # tidy.csv without its last column (wall seconds).
+    replay | stability) sed 's/,[^,]*$//' "$1/tidy.csv" | sha256sum | cut -d' ' -f1 ;;
+  esac
+}
+
+# Runs kind $1 into folder $2 to completion.
+run() {
+  case $1 in
+    train) "$BIN" --threads 1 --quiet train --data "$DATA" --preset smoke --out "$2" > /dev/null 2>&1 ;;
+    replay) "$BIN" --threads 2 --quiet replay --preset smoke --data "$DATA" --only A2,CFP --out "$2" > /dev/null 2>&1 ;;
+    stability) "$BIN" --threads 2 --quiet stability --preset smoke --data "$DATA" --seeds 2 --only CFP --out "$2" > /dev/null 2>&1 ;;
+  esac
+}
+
+for kind in train replay stability; do
+  ref="$WORK/$kind-ref"
+  t0=$(date +%s.%N)
+  run "$kind" "$ref"
+  secs=$(echo "$(date +%s.%N) - $t0" | bc)
+  want=$(digest "$ref" "$kind")
+  echo "$kind: uninterrupted run ${secs%.*} s"
+  for i in $(seq 1 "$KILLS"); do
+    dir="$WORK/$kind-$i"
+    # Kill points spread over the run, each at a random fraction of its length (never 0).
+    at=$(awk -v s="$secs" -v seed="$RANDOM" 'BEGIN { srand(seed); printf "%.2f", s * (0.05 + 0.9 * rand()) }')
+    ( run "$kind" "$dir" ) &
+    pid=$!
+    sleep "$at"
+    pkill -9 -P "$pid" 2> /dev/null || true
+    kill -9 "$pid" 2> /dev/null || true
+    wait "$pid" 2> /dev/null || true
+    tried=$((tried + 1))
+    if run "$kind" "$dir" && [ "$(digest "$dir" "$kind")" = "$want" ]; then
+      survived=$((survived + 1))
+      echo "  kill $i at ${at} s: resumed, equal"
+    else
+      echo "  kill $i at ${at} s: NOT EQUAL or failed"
+    fi
+  done
+done
+
+# A write that fails: a 1-block file-size limit. The run must fail with a message naming a
+# file and leave no partial file (a checkpoint is either absent or loads).
+wf="$WORK/ulimit"
+if (ulimit -f 1; "$BIN" --threads 1 --quiet train --data "$DATA" --preset smoke --out "$wf" > "$WORK/ulimit.log" 2>&1); then
+  echo "write fault: the run did not fail"
+else
+  leftovers=$(find "$wf" -name '.tmp*' 2> /dev/null | wc -l)
+  echo "write fault (ulimit -f 1): $(tail -1 "$WORK/ulimit.log"); temporary files left: $leftovers"
+fi
+
+echo "kill points tried: $tried, survived: $survived"
+[ "$tried" -eq "$survived" ]
