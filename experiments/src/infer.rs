@@ -53,7 +53,7 @@ impl Weight {
     fn cols(&self) -> usize {
         match self {
             Self::Dense { cols, .. } => *cols,
-            Self::Sparse(c) => c.cols,
+            Self::Sparse(c) => c.cols(),
         }
     }
     /// y (out, n) [+]= W x (cols, n).

@@ -5,6 +5,8 @@
 //! Knows nothing about pruning: parameters are plain named tensors ([`ParamStore`]) that
 //! other crates may edit between steps through a [`StepHook`].
 
+#![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
+
 pub mod adam;
 pub mod analytic;
 pub mod checkpoint;

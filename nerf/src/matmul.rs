@@ -13,6 +13,10 @@ use rayon::prelude::*;
 
 /// C (m x n) = [C +] A (m x k) B (k x n). `c_rs`: C's row stride (columns contiguous);
 /// A and B are given with (row stride, column stride).
+///
+/// # Panics
+/// If C, A or B is too short for its shape and strides, or C's rows overlap (`c_rs < n`
+/// with more than one row).
 #[allow(clippy::too_many_arguments)]
 pub fn matmul(
     m: usize,
@@ -29,15 +33,7 @@ pub fn matmul(
     if m == 0 || n == 0 {
         return;
     }
-    assert!(c.len() >= (m - 1) * c_rs + n, "matmul: C too short");
-    assert!(
-        k == 0 || a.len() > (m - 1) * a_s.0 + (k - 1) * a_s.1,
-        "matmul: A too short"
-    );
-    assert!(
-        k == 0 || b.len() > (k - 1) * b_s.0 + (n - 1) * b_s.1,
-        "matmul: B too short"
-    );
+    check_operands(m, n, k, c.len(), c_rs, a.len(), a_s, b.len(), b_s);
     if k == 0 {
         if !accumulate {
             c.chunks_mut(c_rs).take(m).for_each(|r| r[..n].fill(0.0));
@@ -62,6 +58,47 @@ pub fn threads_here() -> usize {
     }
 }
 
+/// Panics unless C (m x n, row stride `c_rs`, rows not overlapping), A (m x k) and B (k x n)
+/// with their (row, column) strides fit in their slices: what every kernel below reads and
+/// writes through raw pointers. All arithmetic is checked, so no wrapped product passes.
+#[allow(clippy::too_many_arguments)]
+fn check_operands(
+    m: usize,
+    n: usize,
+    k: usize,
+    c_len: usize,
+    c_rs: usize,
+    a_len: usize,
+    a_s: (usize, usize),
+    b_len: usize,
+    b_s: (usize, usize),
+) {
+    assert!(
+        m == 1 || c_rs >= n,
+        "matmul: C's row stride {c_rs} is below its {n} columns"
+    );
+    assert!(fits(c_len, m, n, (c_rs, 1)), "matmul: C too short");
+    assert!(fits(a_len, m, k, a_s), "matmul: A too short");
+    assert!(fits(b_len, k, n, b_s), "matmul: B too short");
+    let strides = [c_rs, a_s.0, a_s.1, b_s.0, b_s.1];
+    assert!(
+        strides.iter().all(|&s| isize::try_from(s).is_ok()),
+        "matmul: a stride exceeds isize::MAX"
+    );
+}
+
+/// Whether a (rows x cols) matrix whose element (i, j) is at `i * s.0 + j * s.1` lies in
+/// `len` values.
+fn fits(len: usize, rows: usize, cols: usize, s: (usize, usize)) -> bool {
+    if rows == 0 || cols == 0 {
+        return true;
+    }
+    let last = (rows - 1)
+        .checked_mul(s.0)
+        .and_then(|r| (cols - 1).checked_mul(s.1).and_then(|c| r.checked_add(c)));
+    last.is_some_and(|last| last < len)
+}
+
 /// `CFP_PORTABLE_GEMM=1` forces the `gemm` crate path (for comparing the two).
 fn force_portable() -> bool {
     static FLAG: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
@@ -69,8 +106,11 @@ fn force_portable() -> bool {
 }
 
 /// The `gemm` crate's product (AVX2/FMA or scalar, chosen by `gemm` at run time).
+///
+/// # Panics
+/// As [`matmul`]: it checks its own operands, as it hands raw pointers to `gemm`.
 #[allow(clippy::too_many_arguments)]
-pub fn portable(
+fn portable(
     m: usize,
     n: usize,
     k: usize,
@@ -82,13 +122,20 @@ pub fn portable(
     b: &[f32],
     b_s: (usize, usize),
 ) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    check_operands(m, n, k, c.len(), c_rs, a.len(), a_s, b.len(), b_s);
     let threads = threads_here();
     let par = if threads > 1 && m * n * k > 1 << 16 {
         gemm::Parallelism::Rayon(threads)
     } else {
         gemm::Parallelism::None
     };
-    // SAFETY: the asserts in `matmul` (or the caller's shapes) bound every addressed element.
+    // SAFETY: `check_operands` above: every element of C, A and B that gemm addresses
+    // (C's (i, j) at i * c_rs + j, A's and B's at their strides) lies in its slice, C's rows
+    // do not overlap (so gemm's threads write disjoint elements), the strides fit isize, and
+    // C is a `&mut` distinct from A and B.
     unsafe {
         gemm::gemm(
             m,
@@ -148,7 +195,13 @@ mod avx512 {
         }
     }
 
-    /// C tile (rows x cols <= MR x NR) [+]= A[rows, k0..k0+kc] . packed panel.
+    /// C tile (R x cols <= MR x NR) [+]= A[R rows, kc] . packed panel.
+    ///
+    /// # Safety
+    /// The CPU has AVX-512F; C's R rows of `cols` values from `c` (row stride `c_rs`), A's
+    /// R x kc elements from `a` (strides `a_s`), the panel's kc rows of NR values from `panel`
+    /// (row stride `pst`) lie in their buffers, a bias has at least R values, and no one else
+    /// touches that part of C during the call.
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
     unsafe fn tile<const R: usize>(
@@ -175,68 +228,69 @@ mod avx512 {
         } else {
             0
         };
-        let mut acc = [[_mm512_setzero_ps(); 2]; R];
-        // A row's second half (`+ 16`) is addressed with wrapping_add: it may lie past C when
-        // its mask is empty, and then the masked load and store touch no memory.
-        if load_c {
-            for (r, row) in acc.iter_mut().enumerate() {
+        // SAFETY: the caller's contract bounds every unmasked access: m0 and m1 cover only C's
+        // `cols` columns, so masked lanes of C are never touched. A row's second half (`+ 16`)
+        // is addressed with wrapping_add: it may lie past C when its mask is empty, and then
+        // the masked load and store touch no memory. The panel's rows hold NR values each.
+        unsafe {
+            let mut acc = [[_mm512_setzero_ps(); 2]; R];
+            if load_c {
+                for (r, row) in acc.iter_mut().enumerate() {
+                    let cp = c.add(r * c_rs);
+                    row[0] = _mm512_maskz_loadu_ps(m0, cp);
+                    row[1] = _mm512_maskz_loadu_ps(m1, cp.wrapping_add(16));
+                }
+            }
+            for p in 0..kc {
+                let b0 = _mm512_loadu_ps(panel.add(p * pst));
+                let b1 = _mm512_loadu_ps(panel.add(p * pst + 16));
+                let ap = a.add(p * a_s.1);
+                for (r, row) in acc.iter_mut().enumerate() {
+                    let av = _mm512_set1_ps(*ap.add(r * a_s.0));
+                    row[0] = _mm512_fmadd_ps(av, b0, row[0]);
+                    row[1] = _mm512_fmadd_ps(av, b1, row[1]);
+                }
+            }
+            if let Some(bias) = epi.bias {
+                for (r, row) in acc.iter_mut().enumerate() {
+                    let b = _mm512_set1_ps(*bias.as_ptr().add(r));
+                    row[0] = _mm512_add_ps(row[0], b);
+                    row[1] = _mm512_add_ps(row[1], b);
+                }
+            }
+            if epi.relu {
+                let zero = _mm512_setzero_ps();
+                for row in acc.iter_mut() {
+                    row[0] = _mm512_max_ps(row[0], zero);
+                    row[1] = _mm512_max_ps(row[1], zero);
+                }
+            }
+            for (r, row) in acc.iter().enumerate() {
                 let cp = c.add(r * c_rs);
-                row[0] = _mm512_maskz_loadu_ps(m0, cp);
-                row[1] = _mm512_maskz_loadu_ps(m1, cp.wrapping_add(16));
+                _mm512_mask_storeu_ps(cp, m0, row[0]);
+                _mm512_mask_storeu_ps(cp.wrapping_add(16), m1, row[1]);
             }
-        }
-        for p in 0..kc {
-            let b0 = _mm512_loadu_ps(panel.add(p * pst));
-            let b1 = _mm512_loadu_ps(panel.add(p * pst + 16));
-            let ap = a.add(p * a_s.1);
-            for (r, row) in acc.iter_mut().enumerate() {
-                let av = _mm512_set1_ps(*ap.add(r * a_s.0));
-                row[0] = _mm512_fmadd_ps(av, b0, row[0]);
-                row[1] = _mm512_fmadd_ps(av, b1, row[1]);
-            }
-        }
-        if !epi.bias.is_null() {
-            for (r, row) in acc.iter_mut().enumerate() {
-                let b = _mm512_set1_ps(*epi.bias.add(r));
-                row[0] = _mm512_add_ps(row[0], b);
-                row[1] = _mm512_add_ps(row[1], b);
-            }
-        }
-        if epi.relu {
-            let zero = _mm512_setzero_ps();
-            for row in acc.iter_mut() {
-                row[0] = _mm512_max_ps(row[0], zero);
-                row[1] = _mm512_max_ps(row[1], zero);
-            }
-        }
-        for (r, row) in acc.iter().enumerate() {
-            let cp = c.add(r * c_rs);
-            _mm512_mask_storeu_ps(cp, m0, row[0]);
-            _mm512_mask_storeu_ps(cp.wrapping_add(16), m1, row[1]);
         }
     }
 
-    /// What a tile does to its sums before storing them: add `bias[row]` (unless null), then
+    /// What a tile does to its sums before storing them: add `bias[row]` (when given), then
     /// ReLU. Only the last chunk of the reduction carries one.
     #[derive(Clone, Copy)]
-    pub(super) struct Epi {
-        pub bias: *const f32,
+    pub(super) struct Epi<'a> {
+        /// One value per row of C, from the tile's first row on.
+        pub bias: Option<&'a [f32]>,
         pub relu: bool,
     }
 
-    impl Epi {
-        pub const NONE: Epi = Epi {
-            bias: std::ptr::null(),
+    impl Epi<'_> {
+        pub const NONE: Epi<'static> = Epi {
+            bias: None,
             relu: false,
         };
-        fn rows_from(self, i: usize) -> Epi {
+        /// The epilogue of C's rows from `i` on.
+        fn rows_from(self, i: usize) -> Self {
             Epi {
-                // SAFETY (of the later reads): the caller's bias has a value per row of C.
-                bias: if self.bias.is_null() {
-                    self.bias
-                } else {
-                    self.bias.wrapping_add(i)
-                },
+                bias: self.bias.map(|b| &b[i..]),
                 relu: self.relu,
             }
         }
@@ -294,17 +348,28 @@ mod avx512 {
         ps: (usize, usize),
         epi: Epi,
     ) {
+        let panels = n.div_ceil(NR);
+        // What the tiles below read and write through raw pointers (checked here, where the
+        // unsafe call is, whatever the callers checked).
+        assert!(m == 1 || c_rs >= n, "matmul: C's rows overlap");
+        assert!(fits(c.len(), m, n, (c_rs, 1)), "matmul: C too short");
+        assert!(fits(a.len(), m, kc, a_s), "matmul: A too short");
+        // Every panel's kc rows of NR values: the last one ends NR - 1 past its first.
         assert!(
-            panels_data.len() >= (kc - 1) * ps.0 + (n.div_ceil(NR) - 1) * ps.1 + NR,
+            fits(panels_data.len().saturating_sub(NR - 1), kc, panels, ps),
             "matmul: panels too short"
         );
-        let panels = n.div_ceil(NR);
+        assert!(epi.bias.is_none_or(|b| b.len() >= m), "matmul: one bias per row of C");
+        assert!(std::arch::is_x86_feature_detected!("avx512f"), "matmul: no AVX-512F");
         for i in (0..m).step_by(MR) {
             let rows = MR.min(m - i);
             for jp in 0..panels {
                 let cols = NR.min(n - jp * NR);
-                // SAFETY: tile reads rows x kc of A from a[i * rs ..] and writes rows x cols of
-                // C from c[i * c_rs + jp * NR ..]; the callers' asserts bound both.
+                // SAFETY: tile reads rows x kc of A from a[i * a_s.0 ..], the panel's kc rows
+                // of NR values from jp * ps.1, rows bias values from i, and writes rows x cols
+                // of C from c[i * c_rs + jp * NR ..]: all inside their buffers (asserted above,
+                // i + rows <= m, jp * NR + cols <= n), C through its `&mut`; and the CPU has
+                // AVX-512F, the one feature `tile` is compiled for (asserted above).
                 unsafe {
                     let cp = c.as_mut_ptr().add(i * c_rs + jp * NR);
                     let ap = a.as_ptr().add(i * a_s.0);
@@ -378,7 +443,8 @@ mod avx512 {
         } else if m >= 4 * MR * threads {
             // Tall C: split rows across threads, B packed per thread.
             let rows_per = m.div_ceil(threads).div_ceil(MR) * MR;
-            let c_len = c.len();
+            // Only C's m rows: a longer slice would give chunks past row m.
+            let c_len = (m - 1) * c_rs + n;
             c[..c_len]
                 .par_chunks_mut(rows_per * c_rs)
                 .enumerate()
@@ -447,6 +513,9 @@ mod avx512 {
 /// with bias and activation applied to the sums in registers (AVX-512, when the product runs
 /// on one thread) instead of in a pass of their own. The same arithmetic either way: each
 /// element is rounded as sum, + bias, max.
+///
+/// # Panics
+/// As [`matmul`], and if `bias` does not have m values.
 #[allow(clippy::too_many_arguments)]
 pub fn matmul_bias_act(
     m: usize,
@@ -471,13 +540,8 @@ pub fn matmul_bias_act(
         && std::arch::is_x86_feature_detected!("avx512f")
         && !force_portable()
     {
-        assert!(c.len() >= (m - 1) * c_rs + n, "matmul: C too short");
-        assert!(a.len() > (m - 1) * a_s.0 + (k - 1) * a_s.1, "matmul: A too short");
-        assert!(b.len() > (k - 1) * b_s.0 + (n - 1) * b_s.1, "matmul: B too short");
-        let epi = avx512::Epi {
-            bias: bias.as_ptr(),
-            relu,
-        };
+        check_operands(m, n, k, c.len(), c_rs, a.len(), a_s, b.len(), b_s);
+        let epi = avx512::Epi { bias: Some(bias), relu };
         avx512::serial_with(m, n, k, c, c_rs, accumulate, a, a_s, b, b_s, epi);
         return;
     }
@@ -537,6 +601,54 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// A C longer than its m rows: the rows past m are left alone, on every path (checked
+    /// to fail: with the tall-C split over all of `c.len()`, a chunk starts past row m and
+    /// `m - i0` overflows; in a release build it read A out of bounds).
+    #[test]
+    fn rows_of_c_past_m_are_not_touched() {
+        // m = 100 >= 4 * MR * threads on up to 3 threads: the tall-C split, where it runs.
+        let (m, n, k) = (100, 40, 100);
+        let a: Vec<f32> = (0..m * k).map(|i| ((i * 7919 % 101) as f32 - 50.0) / 50.0).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| ((i * 104_729 % 97) as f32 - 48.0) / 48.0).collect();
+        let want = naive(m, n, k, &a, (k, 1), &b, (n, 1));
+        let mut c = vec![7.0f32; (m + 60) * n];
+        matmul(m, n, k, &mut c, n, false, &a, (k, 1), &b, (n, 1));
+        assert!(c[m * n..].iter().all(|&v| v == 7.0), "rows past m written");
+        for (x, y) in c.iter().zip(&want) {
+            assert!((x - y).abs() < 1e-3 * (1.0 + y.abs()), "{x} vs {y}");
+        }
+        let mut p = vec![7.0f32; (m + 60) * n];
+        portable(m, n, k, &mut p, n, false, &a, (k, 1), &b, (n, 1));
+        assert!(p[m * n..].iter().all(|&v| v == 7.0));
+    }
+
+    #[test]
+    #[should_panic(expected = "matmul: C's row stride 3 is below its 4 columns")]
+    fn overlapping_rows_of_c_are_refused() {
+        // Rows 3 apart and 4 wide overlap: two threads' tiles would write the same values.
+        let mut c = vec![0.0; 64];
+        matmul(2, 4, 1, &mut c, 3, false, &[1.0, 1.0], (1, 1), &[1.0; 4], (4, 1));
+    }
+
+    #[test]
+    #[should_panic(expected = "matmul: A too short")]
+    fn a_stride_that_wraps_is_refused() {
+        // (m - 1) * a_s.0 wraps to 0 in unchecked arithmetic: the kernel would read far past A.
+        let mut c = vec![0.0; 3 * 4];
+        matmul(
+            3,
+            4,
+            1,
+            &mut c,
+            4,
+            false,
+            &[1.0],
+            (1 << (usize::BITS - 1), 1),
+            &[1.0; 4],
+            (4, 1),
+        );
     }
 
     #[test]

@@ -19,6 +19,8 @@
 //! // After every optimizer step: masks.apply(&mut views_mut(&mut params)).
 //! ```
 
+#![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
+
 mod error;
 mod mask;
 mod report;
@@ -38,7 +40,7 @@ pub use schedule::{Event, Schedule};
 pub use scope::{Group, NameFilter, Scope, ScopeKind, Unit};
 pub use select::{grow_pruned, magnitude_order, prune_count, smallest, smallest_among};
 pub use serialize::{bake, load_masks, load_tensors, save_masks, save_tensors, write_atomic, MASK_PREFIX};
-pub use sparse::{spmm, spmm_bias_act, Csr, Epilogue};
+pub use sparse::{spmm, spmm_bias_act, Csr, CsrError, Epilogue};
 pub use sparse_file::{csr_bytes, load_sparse, save_sparse};
 pub use structured::{Block, Layer, NeuronMask, Source, Structure};
 pub use tensor::{views, views_mut, NamedTensor, TensorMut, TensorRef};

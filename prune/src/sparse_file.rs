@@ -71,14 +71,14 @@ pub fn save_sparse(
                     meta.insert(format!("{CSR_KEY}{}", t.name()), format!("{rows},{cols}"));
                     let wide = cols > 1 << 16;
                     let indices = if wide {
-                        csr.indices.iter().flat_map(|i| i.to_le_bytes()).collect()
+                        csr.indices().iter().flat_map(|i| i.to_le_bytes()).collect()
                     } else {
-                        csr.indices.iter().flat_map(|&i| (i as u16).to_le_bytes()).collect()
+                        csr.indices().iter().flat_map(|&i| (i as u16).to_le_bytes()).collect()
                     };
                     Stored::Csr {
-                        indptr: csr.indptr.iter().flat_map(|i| i.to_le_bytes()).collect(),
+                        indptr: csr.indptr().iter().flat_map(|i| i.to_le_bytes()).collect(),
                         indices,
-                        values: le_f32(&csr.values),
+                        values: le_f32(csr.values()),
                         wide,
                     }
                 } else {
@@ -181,25 +181,14 @@ pub fn load_sparse(path: &Path) -> Result<(Vec<NamedTensor>, HashMap<String, Str
         let indptr = read_u(&ip, path, name)?;
         let indices = read_u(&ix, path, name)?;
         let values = read_f32(&vs, path, name)?;
-        let bad = indptr.len() != rows + 1
-            || indptr.windows(2).any(|w| w[0] > w[1])
-            || indptr.last().map(|&e| e as usize) != Some(values.len())
-            || indices.len() != values.len()
-            || indices.iter().any(|&c| c as usize >= cols);
-        if bad {
-            return Err(st_error(
-                path,
-                format!("CSR parts of `{name}` do not fit its shape {rows}x{cols}"),
-            ));
-        }
-        let dense = Csr {
-            rows,
-            cols,
-            indptr,
-            indices,
-            values,
-        }
-        .to_dense();
+        let dense = Csr::new(rows, cols, indptr, indices, values)
+            .map_err(|e| {
+                st_error(
+                    path,
+                    format!("CSR parts of `{name}` do not fit its shape {rows}x{cols}: {e}"),
+                )
+            })?
+            .to_dense();
         out.push(NamedTensor::new(name.clone(), vec![rows, cols], dense)?);
     }
     for (name, view) in st.tensors() {

@@ -56,7 +56,7 @@ fn mask(cols: usize) -> __m256i {
 #[inline]
 unsafe fn tile<const R: usize>(args: &Args, i0: usize, j0: usize, m0: __m256i, m1: __m256i) {
     let ldc = args.ldc;
-    // SAFETY (this block's pointer arithmetic and accesses): (i0, j0) is inside C, A's rows
+    // SAFETY: of this block's pointer arithmetic and accesses: (i0, j0) is inside C, A's rows
     // i0..i0+R and B's columns j0.. exist; the second half of a row (`+ 8`) is computed with
     // wrapping_add because it may lie past the slice when its mask is empty, in which case the
     // masked load or store touches no memory.

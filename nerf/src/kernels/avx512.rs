@@ -100,7 +100,7 @@ fn mask(cols: usize) -> __mmask16 {
 #[inline]
 unsafe fn tile<const R: usize>(args: &Args, i0: usize, j0: usize, m0: __mmask16, m1: __mmask16) {
     let ldc = args.ldc;
-    // SAFETY (this block's pointer arithmetic and accesses): (i0, j0) is inside C, A's rows
+    // SAFETY: of this block's pointer arithmetic and accesses: (i0, j0) is inside C, A's rows
     // i0..i0+R exist, the panel has k rows of NR values; the second half of a row of C or of
     // the bias (`+ 16`) is computed with wrapping_add because it may lie past the slice when
     // its mask is empty, in which case the masked load or store touches no memory.
