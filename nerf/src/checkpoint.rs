@@ -110,8 +110,9 @@ impl Checkpoint {
     /// Loads a checkpoint, checking every tensor against the architecture its config names.
     ///
     /// # Errors
-    /// An unreadable or non-safetensors file, missing metadata, or a tensor missing or of the
-    /// wrong shape for the config ([`NerfError::Architecture`]).
+    /// An unreadable or non-safetensors file, metadata (`format`, `config`, `step`, `adam_t`)
+    /// missing or malformed ([`NerfError::Checkpoint`], naming the file and the field), or a
+    /// tensor missing or of the wrong shape for the config ([`NerfError::Architecture`]).
     pub fn load(path: &Path) -> Result<Self> {
         let ck = |msg: String| NerfError::Checkpoint {
             path: path.to_path_buf(),
@@ -126,17 +127,32 @@ impl Checkpoint {
         if meta.get("format").map(String::as_str) != Some(FORMAT) {
             return Err(ck(format!("not a {FORMAT} checkpoint (no or other 'format' metadata)")));
         }
-        let config: NerfConfig =
-            serde_json::from_str(meta.get("config").ok_or_else(|| ck("no config metadata".into()))?)
-                .map_err(|e| ck(format!("malformed config metadata: {e}")))?;
-        let step: usize = meta
-            .get("step")
-            .and_then(|s| s.parse().ok())
-            .ok_or_else(|| ck("no step metadata".into()))?;
-        let ts: Vec<u64> = meta
-            .get("adam_t")
-            .map(|s| s.split(',').filter_map(|x| x.parse().ok()).collect())
-            .unwrap_or_default();
+        let field = |key: &str, what: &str| {
+            meta.get(key)
+                .map(String::as_str)
+                .ok_or_else(|| ck(format!("no '{key}' metadata ({what})")))
+        };
+        let config: NerfConfig = serde_json::from_str(field("config", "the run's config")?)
+            .map_err(|e| ck(format!("malformed 'config' metadata: {e}")))?;
+        let step_s = field("step", "the steps completed")?;
+        let step: usize = step_s
+            .parse()
+            .map_err(|_| ck(format!("malformed 'step' metadata '{step_s}': expected a step count")))?;
+        // Adam's step counts set its bias correction: a default of 0 would resume with the
+        // wrong update, so a missing or garbled value is an error, not step 0.
+        let ts_s = field("adam_t", "Adam's step counts of the coarse and fine fields")?;
+        let ts: Vec<u64> = match ts_s
+            .split(',')
+            .map(str::parse)
+            .collect::<std::result::Result<Vec<u64>, _>>()
+        {
+            Ok(ts) if ts.len() == 2 => ts,
+            _ => {
+                return Err(ck(format!(
+                    "malformed 'adam_t' metadata '{ts_s}': expected two step counts 'coarse,fine'"
+                )))
+            }
+        };
         let st = SafeTensors::deserialize(&bytes).map_err(|e| ck(e.to_string()))?;
         let read = |name: &str, shape: &[usize]| -> Result<Vec<f32>> {
             let t = st.tensor(name).map_err(|_| NerfError::Architecture {
@@ -163,7 +179,7 @@ impl Checkpoint {
         for (k, net) in ["coarse", "fine"].iter().enumerate() {
             let mut store = ParamStore::default();
             let mut st_ = AdamState {
-                t: ts.get(k).copied().unwrap_or(0),
+                t: ts[k],
                 ..Default::default()
             };
             for (name, shape) in &layout {
@@ -191,5 +207,86 @@ impl Checkpoint {
             adam: [a0, a1],
             step,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Preset;
+    use crate::field::FieldConfig;
+
+    /// A small checkpoint (untrained 2 x 8 fields, Adam at step 3) saved in `dir`.
+    fn saved(dir: &Path) -> (Checkpoint, PathBuf) {
+        let mut config = Preset::Smoke.config();
+        config.field = FieldConfig::sized(2, 8);
+        let model = Model::new(config.field, 0).unwrap();
+        let adam = [&model.coarse, &model.fine].map(|f| AdamState {
+            t: 3,
+            ..AdamState::new(&f.params)
+        });
+        let ck = Checkpoint {
+            config,
+            model,
+            adam,
+            step: 3,
+        };
+        let p = dir.join("ck.safetensors");
+        ck.save(&p).unwrap();
+        (ck, p)
+    }
+
+    /// Rewrites `path` with its tensors and `edit` applied to its metadata.
+    fn edit_metadata(path: &Path, edit: impl FnOnce(&mut HashMap<String, String>)) {
+        let bytes = std::fs::read(path).unwrap();
+        let (_, header) = SafeTensors::read_metadata(&bytes).unwrap();
+        let mut meta = header.metadata().clone().unwrap();
+        edit(&mut meta);
+        let st = SafeTensors::deserialize(&bytes).unwrap();
+        let out = safetensors::tensor::serialize(st.tensors(), &Some(meta)).unwrap();
+        std::fs::write(path, out).unwrap();
+    }
+
+    /// Every metadata field a resume depends on is required: missing or garbled, the load
+    /// fails naming the file and the field (checked to fail: with the old
+    /// `unwrap_or_default` / `unwrap_or(0)` for `adam_t`, the file loaded with Adam at step
+    /// 0 and the missing and garbled `adam_t` cases returned Ok).
+    #[test]
+    fn missing_or_garbled_metadata_is_an_error_naming_file_and_field() {
+        let dir = tempfile::tempdir().unwrap();
+        let (ck, p) = saved(dir.path());
+        assert_eq!(Checkpoint::load(&p).unwrap(), ck);
+        edit_metadata(&p, |_| {});
+        assert_eq!(Checkpoint::load(&p).unwrap(), ck, "rewriting keeps a valid file");
+        let cases: [(&str, Option<&str>, &str); 8] = [
+            ("adam_t", None, "no 'adam_t' metadata"),
+            ("adam_t", Some(""), "malformed 'adam_t' metadata ''"),
+            ("adam_t", Some("3"), "malformed 'adam_t' metadata '3'"),
+            ("adam_t", Some("3,x"), "malformed 'adam_t' metadata '3,x'"),
+            ("adam_t", Some("3,3,3"), "malformed 'adam_t' metadata '3,3,3'"),
+            ("step", None, "no 'step' metadata"),
+            ("step", Some("-1"), "malformed 'step' metadata '-1'"),
+            ("config", Some("{"), "malformed 'config' metadata"),
+        ];
+        for (key, value, want) in cases {
+            let (_, p) = saved(dir.path());
+            edit_metadata(&p, |m| match value {
+                None => {
+                    m.remove(key);
+                }
+                Some(v) => {
+                    m.insert(key.into(), v.into());
+                }
+            });
+            // On failure, shows what a silent default loaded: (step, Adam's t coarse, fine).
+            let e = Checkpoint::load(&p)
+                .map(|c| (c.step, c.adam[0].t, c.adam[1].t))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains(want) && e.contains(&p.display().to_string()),
+                "{key} = {value:?}: {e}"
+            );
+        }
     }
 }
