@@ -107,3 +107,65 @@ fn bad_inputs_name_the_problem() {
     let e = err(d.path(), "val");
     assert!(matches!(e, NerfError::Image { .. }), "{e}");
 }
+
+/// A camera no image could come from is refused when the split loads, in one line naming
+/// the file and the problem (checked to fail: with `check_cameras`' angle and finiteness
+/// checks disabled, an angle of -1 loads with a focal length of -91.5, and 1e39, which
+/// serde_json reads as an f32 infinity, with a NaN one; before this change a matrix of 3 rows
+/// was a serde error naming no frame).
+#[test]
+fn impossible_cameras_are_refused() {
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(lego().join("transforms_val.json")).unwrap()).unwrap();
+    let load = |edit: &dyn Fn(&mut serde_json::Value)| {
+        let d = scratch();
+        let mut j = json.clone();
+        edit(&mut j);
+        std::fs::write(d.path().join("transforms_val.json"), j.to_string()).unwrap();
+        Scene::load(d.path(), "val", 1).map(|s| s.camera.focal)
+    };
+    // Just inside the bounds: accepted.
+    for angle in [1e-3, 0.69, 3.1] {
+        let f = load(&|j| j["camera_angle_x"] = angle.into()).unwrap();
+        assert!(f.is_finite() && f > 0.0, "angle {angle}: focal {f}");
+    }
+    let angle = |a: f64| move |j: &mut serde_json::Value| j["camera_angle_x"] = a.into();
+    type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+    let cases: Vec<(Edit, &str)> = vec![
+        (
+            Box::new(angle(-1.0)),
+            "camera_angle_x is -1, expected a field of view in (0, pi)",
+        ),
+        (Box::new(angle(0.0)), "camera_angle_x is 0,"),
+        (Box::new(angle(std::f64::consts::PI)), "camera_angle_x is 3.1415927,"),
+        (Box::new(angle(7.0)), "camera_angle_x is 7,"),
+        (Box::new(angle(1e39)), "camera_angle_x is inf,"),
+        (
+            Box::new(|j| j["frames"][3]["transform_matrix"].as_array_mut().unwrap().truncate(3)),
+            "frame 3 ('./val/r_16'): transform_matrix has rows of lengths [4, 4, 4], expected 4 x 4",
+        ),
+        (
+            Box::new(|j| {
+                j["frames"][0]["transform_matrix"][2]
+                    .as_array_mut()
+                    .unwrap()
+                    .push(1.0.into())
+            }),
+            "frame 0 ('./val/r_4'): transform_matrix has rows of lengths [4, 4, 5, 4]",
+        ),
+        (
+            Box::new(|j| j["frames"][5]["transform_matrix"][1][2] = 1e39.into()),
+            "frame 5 ('./val/r_53'): transform_matrix[1][2] is inf, expected a finite number",
+        ),
+    ];
+    for (edit, want) in cases {
+        let e = load(&*edit).unwrap_err();
+        let msg = e.to_string();
+        assert!(matches!(e, NerfError::Camera { .. }), "{msg}");
+        assert!(
+            msg.contains("transforms_val.json") && msg.contains(want),
+            "{msg}\nwant: {want}"
+        );
+        assert!(!msg.contains('\n'), "one line: {msg}");
+    }
+}

@@ -30,7 +30,9 @@ struct Transforms {
 #[derive(serde::Deserialize, serde::Serialize)]
 struct Frame {
     file_path: String,
-    transform_matrix: [[f32; 4]; 4],
+    /// Rows of the camera-to-world matrix; read as nested lists so that a matrix of another
+    /// shape is refused by [`check_cameras`] with its frame and shape named.
+    transform_matrix: Vec<Vec<f32>>,
 }
 
 /// Writes split `split` of a scene in the Blender layout: `transforms_{split}.json` and one
@@ -55,7 +57,7 @@ pub fn write_split(
         crate::eval::write_png(&path, img, w, h, 4)?;
         frames.push(Frame {
             file_path: rel,
-            transform_matrix: *pose,
+            transform_matrix: pose.iter().map(|row| row.to_vec()).collect(),
         });
     }
     let json = serde_json::to_string_pretty(&Transforms { camera_angle_x, frames }).expect("serialises");
@@ -67,8 +69,9 @@ impl Scene {
     /// (box filter; 1 keeps them).
     ///
     /// # Errors
-    /// A missing folder, split or image, malformed JSON, an undecodable image, or an image whose
-    /// size differs from the split's first: each a [`NerfError`] naming the file.
+    /// A missing folder, split or image, malformed JSON, an impossible camera (see
+    /// [`NerfError::Camera`]), an undecodable image, or an image whose size differs from the
+    /// split's first: each a [`NerfError`] naming the file.
     pub fn load(dir: &Path, split: &str, downscale: usize) -> Result<Self> {
         if !dir.is_dir() {
             return Err(NerfError::MissingFolder(dir.to_path_buf()));
@@ -88,6 +91,10 @@ impl Scene {
         if tf.frames.is_empty() {
             return Err(NerfError::EmptySplit(split.into()));
         }
+        let poses = check_cameras(&tf).map_err(|msg| NerfError::Camera {
+            path: json_path.clone(),
+            msg,
+        })?;
         let mut images = Vec::with_capacity(tf.frames.len());
         let mut size: Option<(u32, u32)> = None;
         for f in &tf.frames {
@@ -118,7 +125,7 @@ impl Scene {
                 height: h,
                 focal,
             },
-            poses: tf.frames.iter().map(|f| f.transform_matrix).collect(),
+            poses,
             images,
             near: 2.0,
             far: 6.0,
@@ -146,6 +153,46 @@ impl Scene {
         let v: Vec<f32> = self.images.iter().map(|im| crate::metrics::psnr(&white, im)).collect();
         v.iter().sum::<f32>() / v.len() as f32
     }
+}
+
+/// The frames' poses, once the cameras are possible: `camera_angle_x` a finite angle in
+/// (0, pi) radians (a pinhole's horizontal field of view; its focal length is
+/// `0.5 w / tan(angle / 2)`), and each `transform_matrix` 4 x 4 with finite entries.
+/// serde_json reads a number beyond f32's range (such as 1e39) as an infinity, so the
+/// finiteness checks are not redundant with JSON having no NaN.
+fn check_cameras(tf: &Transforms) -> std::result::Result<Vec<Pose>, String> {
+    let angle = tf.camera_angle_x;
+    if !(angle.is_finite() && angle > 0.0 && angle < std::f32::consts::PI) {
+        return Err(format!(
+            "camera_angle_x is {angle}, expected a field of view in (0, pi) radians"
+        ));
+    }
+    tf.frames
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            let m = &f.transform_matrix;
+            let frame = format!("frame {i} ('{}')", f.file_path);
+            if m.len() != 4 || m.iter().any(|row| row.len() != 4) {
+                let rows: Vec<usize> = m.iter().map(Vec::len).collect();
+                return Err(format!(
+                    "{frame}: transform_matrix has rows of lengths {rows:?}, expected 4 x 4"
+                ));
+            }
+            let mut pose = [[0.0f32; 4]; 4];
+            for (r, row) in m.iter().enumerate() {
+                for (c, &v) in row.iter().enumerate() {
+                    if !v.is_finite() {
+                        return Err(format!(
+                            "{frame}: transform_matrix[{r}][{c}] is {v}, expected a finite number"
+                        ));
+                    }
+                    pose[r][c] = v;
+                }
+            }
+            Ok(pose)
+        })
+        .collect()
 }
 
 fn image_path(dir: &Path, file_path: &str) -> PathBuf {

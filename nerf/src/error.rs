@@ -29,6 +29,10 @@ pub enum NerfError {
         want_w: u32,
         want_h: u32,
     },
+    /// A camera no image could come from: its field of view outside (0, pi) or not finite,
+    /// or a pose that is not a finite 4 x 4 matrix.
+    #[error("impossible camera in {path}: {msg}")]
+    Camera { path: PathBuf, msg: String },
     #[error("split '{0}' has no frames")]
     EmptySplit(String),
     #[error("checkpoint {path}: {msg}")]
