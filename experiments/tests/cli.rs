@@ -1,14 +1,64 @@
 //! The binary's contract on bad input: one line on stderr naming the problem, non-zero exit.
 
+use std::io::{BufRead, BufReader, Read};
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
 
+/// The longest any child of these tests may run. Each command here ends within a minute at
+/// the smoke preset; one that hangs is killed and its test fails, instead of the suite
+/// waiting forever on its output.
+const CHILD_LIMIT: Duration = Duration::from_secs(600);
+
+/// Waits for `child` until `deadline`; past it, kills the child and fails the test.
+fn wait_until(child: &mut Child, deadline: Instant, what: &str) -> ExitStatus {
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        if Instant::now() >= deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{what}: still running after its time limit; killed");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Reads `r` to its end on a thread of its own (so a full pipe never blocks the child).
+fn read_all(mut r: impl Read + Send + 'static) -> std::thread::JoinHandle<Vec<u8>> {
+    std::thread::spawn(move || {
+        let mut v = Vec::new();
+        let _ = r.read_to_end(&mut v);
+        v
+    })
+}
+
+/// Runs the binary with `args` (quiet), its output captured, killed after [`CHILD_LIMIT`].
 fn exp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_experiments"))
+    let mut child = Command::new(env!("CARGO_BIN_EXE_experiments"))
         .args(["--quiet"])
         .args(args)
-        .output()
-        .unwrap()
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (out, err) = (
+        read_all(child.stdout.take().unwrap()),
+        read_all(child.stderr.take().unwrap()),
+    );
+    let status = wait_until(
+        &mut child,
+        Instant::now() + CHILD_LIMIT,
+        &format!("experiments {args:?}"),
+    );
+    Output {
+        status,
+        stdout: out.join().unwrap(),
+        stderr: err.join().unwrap(),
+    }
 }
 
 fn fails_with(out: &Output, needle: &str) {
@@ -251,37 +301,54 @@ fn capacity_report_trains_nothing() {
     );
 }
 
-/// Starts the binary with `args`, waits for stderr to show `ready`, sends SIGINT
-/// and returns the exit code and the rest of stderr (failing if it runs on for 60 s).
+/// Starts the binary with `args`, waits (at most [`CHILD_LIMIT`]) for stderr to show
+/// `ready`, sends SIGINT and returns the exit code and the rest of stderr (failing if it
+/// runs on for 60 s after the signal).
 #[cfg(unix)]
 fn interrupt(args: &[&str], ready: &str) -> (Option<i32>, String) {
-    use std::io::{BufRead, BufReader, Read};
     let mut child = Command::new(env!("CARGO_BIN_EXE_experiments"))
         .args(["--quiet", "--threads", "1"])
         .args(args)
-        .stderr(std::process::Stdio::piped())
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut err = BufReader::new(child.stderr.take().unwrap());
+    // stderr's lines arrive on a channel, so that waiting for one can time out.
+    let (tx, lines) = mpsc::channel();
+    let err = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(err).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let deadline = Instant::now() + CHILD_LIMIT;
     let mut seen = String::new();
     while !seen.contains(ready) {
-        assert!(err.read_line(&mut seen).unwrap() > 0, "ended before '{ready}': {seen}");
+        let left = deadline.saturating_duration_since(Instant::now());
+        match lines.recv_timeout(left) {
+            Ok(line) => {
+                seen.push_str(&line);
+                seen.push('\n');
+            }
+            Err(e) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!("{args:?}: no '{ready}' on stderr ({e:?}; killed): {seen}");
+            }
+        }
     }
     // SAFETY: signals a child this test owns.
     assert_eq!(unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) }, 0);
-    let t0 = std::time::Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if t0.elapsed().as_secs() > 60 {
-            let _ = child.kill();
-            panic!("{args:?} did not stop within 60 s of SIGINT");
-        }
-        std::thread::sleep(std::time::Duration::from_millis(50));
-    };
+    let what = format!("{args:?} after SIGINT");
+    let status = wait_until(&mut child, Instant::now() + Duration::from_secs(60), &what);
+    // The child has exited: its stderr is at its end, and the reader thread ends with it.
     let mut rest = String::new();
-    err.read_to_string(&mut rest).unwrap();
+    while let Ok(line) = lines.recv_timeout(Duration::from_secs(10)) {
+        rest.push_str(&line);
+        rest.push('\n');
+    }
     (status.code(), rest)
 }
 
