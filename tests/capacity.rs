@@ -223,7 +223,8 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
             let was = sweep.rows(std::iter::once(s), &[*job]).unwrap();
             assert_eq!(r.render_threads, rayon::current_num_threads());
             assert_eq!(was[0].psnr_test, r.psnr_test, "{}", r.cell);
-            assert!(r.render_ms > 0.0);
+            // A time was measured (whatever its value): a failed render leaves NaN.
+            assert!(r.render_ms.is_finite() && r.render_ms >= 0.0, "{}", r.render_ms);
         }
     }
     assert!(sweep.finished(&scenes[0], &pruned).unwrap().is_some());
@@ -252,9 +253,18 @@ fn an_interrupted_dense_cell_resumes_from_its_partial_checkpoint() {
     assert_eq!(cut.config(&size(2, 16)).unwrap().train.checkpoint_every, 30);
     let (ck, secs) = leave_partial(&cut, &scenes[0], (2, 16), 30, rayon::current_num_threads());
 
-    let b = cut.run(&scenes, &work, 1, false).unwrap().remove(0);
+    // It resumed at step 30: asked once before the cell and once after each of steps 31..59,
+    // it finishes under a stop that a run from step 0 (59 more questions) would hear.
+    let b = Sweep {
+        stop: Stop::after(30),
+        ..sweep_in(cut_dir.path())
+    }
+    .run(&scenes, &work, 1, false)
+    .expect("resumed at step 30: 30 questions, not stopped")
+    .remove(0);
     assert_same_cell(&a, &whole, &b, &cut);
-    assert!(b.train_s > 1000.0 && a.train_s < 1000.0, "{} {}", a.train_s, b.train_s);
+    // The 1000 s recorded beside the partial are counted (whatever this run took).
+    assert!(b.train_s >= 1000.0, "{}", b.train_s);
     assert!(
         !ck.exists() && !secs.exists(),
         "the partial files are removed once the cell is done"
@@ -282,10 +292,25 @@ fn a_partial_checkpoint_resumes_only_on_its_thread_count() {
         stop: Stop::default(),
     };
     let all = rayon::current_num_threads();
-    leave_partial(&sweep, &scenes[0], (2, 16), 10, all + 1);
+    let (ck, _) = leave_partial(&sweep, &scenes[0], (2, 16), 10, all + 1);
+    // Its weights moved off the path of training, so that a resume from it would end
+    // elsewhere than a run from the start.
+    let mut bent = nerf::Checkpoint::load(&ck).unwrap();
+    bent.model.coarse.params.params[0]
+        .data
+        .iter_mut()
+        .for_each(|w| *w += 0.25);
+    bent.save(&ck).unwrap();
     let rows = sweep.run(&scenes, &[dense(2, 16)], 1, false).unwrap();
     assert_eq!(rows[0].threads, all);
-    assert!(rows[0].train_s < 1000.0, "resumed a partial of {} threads", all + 1);
+    let fresh_dir = tempfile::tempdir().unwrap();
+    let fresh = Sweep {
+        root: fresh_dir.path().to_path_buf(),
+        ..sweep.clone()
+    };
+    let from_start = fresh.run(&scenes, &[dense(2, 16)], 1, false).unwrap();
+    // Not resumed: the same cell as a run from step 0.
+    assert_same_cell(&from_start[0], &fresh, &rows[0], &sweep);
 
     // A cell file from before `train_macs` (`capacity --report` fills it from the kept model).
     let want = rows[0].train_macs;

@@ -179,8 +179,16 @@ fn interleaved_paths_time_the_images_they_render() {
     assert_eq!(timed.len(), 3);
     for (t, img) in &timed {
         assert_eq!(img.len(), 3 * scene.pixels());
-        assert!(t.total.median_ms > 0.0 && t.coarse_ms > 0.0 && t.fine_ms > 0.0);
-        assert!(t.coarse_ms + t.fine_ms <= t.total.median_ms * 1.5);
+        // Whatever the machine's speed: every figure measured, and the summary ordered.
+        let tt = t.total;
+        let all = [tt.min_ms, tt.median_ms, tt.max_ms, t.coarse_ms, t.fine_ms, t.rest_ms];
+        assert!(all.iter().all(|v| v.is_finite() && *v >= 0.0), "{t:?}");
+        assert!(tt.min_ms <= tt.median_ms && tt.median_ms <= tt.max_ms, "{t:?}");
         assert!(max_abs_diff(img, &timed[2].1) < 1e-4);
+    }
+    // In one render the networks' spans lie inside the render's own, so their sum cannot
+    // exceed it however loaded the machine is (medians of several renders need not add up).
+    for (t, _) in time_paths(&pairs, &ck, &scene, 1, false) {
+        assert!(t.coarse_ms + t.fine_ms <= t.total.median_ms * (1.0 + 1e-9), "{t:?}");
     }
 }
