@@ -223,6 +223,7 @@ mod tests {
     use super::*;
     use crate::config::Preset;
     use crate::field::FieldConfig;
+    use std::path::PathBuf;
 
     /// A small checkpoint (untrained 2 x 8 fields, Adam at step 3) saved in `dir`.
     fn saved(dir: &Path) -> (Checkpoint, PathBuf) {
