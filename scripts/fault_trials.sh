@@ -2,7 +2,7 @@
 # Fault trials: kill -9 a run at random points, rerun the same command, and check that the
 # result equals an uninterrupted run's (timings aside). Also write faults: a file-size limit.
 #
-#   scripts/fault_trials.sh [KILLS_PER_COMMAND] [BIN]
+#   [KINDS="train replay stability"] scripts/fault_trials.sh [KILLS_PER_COMMAND] [BIN]
 #
 # KILLS_PER_COMMAND (default 5) kill points for each of: train, replay, stability. BIN (default
 # target/release/experiments, built if missing). Everything runs on the smoke preset in a
@@ -33,11 +33,11 @@ run() {
   case $1 in
     train) "$BIN" --threads 1 --quiet train --data "$DATA" --preset smoke --out "$2" > /dev/null 2>&1 ;;
     replay) "$BIN" --threads 2 --quiet replay --preset smoke --data "$DATA" --only A2,CFP --out "$2" > /dev/null 2>&1 ;;
-    stability) "$BIN" --threads 2 --quiet stability --preset smoke --data "$DATA" --seeds 2 --only CFP --out "$2" > /dev/null 2>&1 ;;
+    stability) "$BIN" --threads 2 --quiet stability --preset smoke --data "$DATA" --seeds 3 --only CFP --out "$2" > /dev/null 2>&1 ;;
   esac
 }
 
-for kind in train replay stability; do
+for kind in ${KINDS:-train replay stability}; do
   ref="$WORK/$kind-ref"
   t0=$(date +%s.%N)
   run "$kind" "$ref"
