@@ -97,14 +97,9 @@ fn checkpoint_round_trips_and_refuses_other_architectures() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("a.safetensors");
     t.checkpoint().save(&p).unwrap();
-    let left: Vec<_> = std::fs::read_dir(dir.path())
-        .unwrap()
-        .flatten()
-        .map(|e| e.file_name())
-        .collect();
     assert_eq!(
-        left,
-        vec![std::ffi::OsString::from("a.safetensors")],
+        names_in(dir.path()),
+        vec!["a.safetensors".to_string()],
         "temp file left behind"
     );
     assert_eq!(Checkpoint::load(&p).unwrap(), t.checkpoint());
@@ -219,18 +214,22 @@ fn a_failed_atomic_write_names_the_file_and_leaves_nothing_behind() {
     std::fs::create_dir(&target).unwrap();
     let err = nerf::write_atomic(&target, b"{}").unwrap_err().to_string();
     assert!(err.contains("cell.json"), "{err}");
-    let left: Vec<_> = std::fs::read_dir(dir.path())
-        .unwrap()
-        .flatten()
-        .map(|e| e.file_name())
-        .collect();
     assert_eq!(
-        left,
-        vec![std::ffi::OsString::from("cell.json")],
+        names_in(dir.path()),
+        vec!["cell.json".to_string()],
         "a partial file was left"
     );
     // The same through prune's writer.
     let err = prune::write_atomic(&target, b"{}").unwrap_err().to_string();
     assert!(err.contains("cell.json"), "{err}");
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+}
+
+/// The names of the entries of `dir`.
+fn names_in(dir: &std::path::Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect()
 }

@@ -28,10 +28,7 @@ pub fn context(
     seeds: &std::collections::BTreeSet<u64>,
 ) -> Result<Context> {
     let test = nerf::Scene::load(data, "test", cfg.nerf.downscale)?;
-    let mut ctx = Context {
-        white_db: Some(controls::white_psnr(&test, cfg.eval_views)),
-        controls: Vec::new(),
-    };
+    let mut ctx = Context::for_views(&test, cfg.eval_views);
     for &seed in seeds {
         let dir = layout.pretrain_dir(cfg, seed);
         let (ck, cached) = (dir.join("checkpoint.safetensors"), dir.join("controls.json"));

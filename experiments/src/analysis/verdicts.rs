@@ -20,6 +20,15 @@ pub struct Context {
 }
 
 impl Context {
+    /// The context of a replay scored on the first `views` views of `test`: its all-white
+    /// floor, no controls yet.
+    pub fn for_views(test: &nerf::Scene, views: usize) -> Self {
+        Self {
+            white_db: Some(crate::replay::controls::white_psnr(test, views)),
+            controls: Vec::new(),
+        }
+    }
+
     /// The criteria every verdict of the report is judged with.
     pub fn criteria(&self) -> Criteria {
         Criteria::strict(self.white_db)

@@ -147,10 +147,7 @@ pub fn report_cmd(tidy: &Path, preset: &str, data: &Path, pretrained: &[String],
         bail!("{} has no rows", tidy.display());
     }
     let test = nerf::Scene::load(data, "test", cfg.nerf.downscale)?;
-    let mut ctx = crate::analysis::verdicts::Context {
-        white_db: Some(crate::replay::controls::white_psnr(&test, cfg.eval_views)),
-        controls: Vec::new(),
-    };
+    let mut ctx = crate::analysis::verdicts::Context::for_views(&test, cfg.eval_views);
     for p in pretrained {
         let Some((seed, path)) = p.split_once('=') else {
             bail!("--pretrained takes SEED=PATH, not {p:?}");
