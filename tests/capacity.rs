@@ -107,6 +107,7 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
         eval_views: 2,
         root: out.path().to_path_buf(),
         stop: Stop::default(),
+        work_macs: None,
     };
     // Three dense sizes, and the widest pruned one-shot to 75% (a large-sparse model).
     let pruned = Job::Pruned(Pruned {
@@ -241,6 +242,7 @@ fn an_interrupted_dense_cell_resumes_from_its_partial_checkpoint() {
         eval_views: 1,
         root: root.to_path_buf(),
         stop: Stop::default(),
+        work_macs: None,
     };
     let work = [dense(2, 16)];
     let whole_dir = tempfile::tempdir().unwrap();
@@ -290,6 +292,7 @@ fn a_partial_checkpoint_resumes_only_on_its_thread_count() {
         eval_views: 1,
         root: out.path().to_path_buf(),
         stop: Stop::default(),
+        work_macs: None,
     };
     let all = rayon::current_num_threads();
     let (ck, _) = leave_partial(&sweep, &scenes[0], (2, 16), 10, all + 1);
@@ -345,6 +348,7 @@ fn a_stopped_sweep_saves_its_step_and_resumes_to_the_same_model() {
         eval_views: 1,
         root: root.to_path_buf(),
         stop,
+        work_macs: None,
     };
     let work = [dense(2, 16)];
     let whole_dir = tempfile::tempdir().unwrap();
@@ -377,4 +381,78 @@ fn a_stopped_sweep_saves_its_step_and_resumes_to_the_same_model() {
     assert!(
         !idle.path().join("models").exists() || std::fs::read_dir(idle.path().join("models")).unwrap().next().is_none()
     );
+}
+
+#[test]
+fn under_a_work_budget_every_size_and_every_large_sparse_model_trains_the_same_work() {
+    let data = tempfile::tempdir().unwrap();
+    let scenes = sphere(data.path(), 32);
+    let out = tempfile::tempdir().unwrap();
+    let work_macs = 3e10;
+    let sweep = Sweep {
+        base: smoke(150),
+        eval_views: 1,
+        root: out.path().to_path_buf(),
+        stop: Stop::default(),
+        work_macs: Some(work_macs),
+    };
+    let from = size(2, 32);
+    let pruned = |method| {
+        Job::Pruned(Pruned {
+            from,
+            method,
+            sparsity: 0.75,
+        })
+    };
+    let work = [
+        dense(2, 16),
+        dense(2, 32),
+        Job::Pretrain(from),
+        pruned(Method::OneShot),
+        pruned(Method::Iterative),
+    ];
+    let rows = sweep.run(&scenes, &work, 2, false).unwrap();
+    // The pretraining makes a model, not a row.
+    assert_eq!(rows.len(), 4);
+    let per_step = |r: &experiments::capacity::CapacityRow| 3 * r.rays_per_step as u64 * (r.macs_per_image / 256);
+    for r in &rows {
+        assert_eq!(r.work_budget, Some(work_macs), "{}", r.cell);
+        // Within two steps of the budget: steps are whole (pretraining and retraining each
+        // round once).
+        let off = (r.train_macs as f64 - work_macs).abs();
+        assert!(
+            off <= 2.0 * per_step(r) as f64,
+            "{}: {} against {work_macs}",
+            r.cell,
+            r.train_macs
+        );
+    }
+    let (narrow, wide) = (&rows[0], &rows[1]);
+    assert!(
+        narrow.steps > 2 * wide.steps,
+        "{} vs {} steps",
+        narrow.steps,
+        wide.steps
+    );
+    // The large-sparse models were pretrained for less than the dense size of their shape
+    // and spent the rest of the budget retraining.
+    for p in &rows[2..] {
+        assert!(p.from.ends_with("-pretrain"), "{}", p.from);
+        assert!(
+            p.steps < wide.steps,
+            "{} pretrained {} steps, dense {}",
+            p.cell,
+            p.steps,
+            wide.steps
+        );
+        assert!(p.train_macs > per_step(p) * p.steps as u64);
+    }
+    // A rerun finds everything finished, the pretraining included.
+    assert!(work.iter().all(|j| sweep.is_done(&scenes[0], j).unwrap()));
+    // Another budget is another sweep: nothing of this one is finished there.
+    let other = Sweep {
+        work_macs: Some(2.0 * work_macs),
+        ..sweep.clone()
+    };
+    assert!(work.iter().all(|j| !other.is_done(&scenes[0], j).unwrap()));
 }

@@ -13,6 +13,7 @@ pub mod capacity;
 pub mod cli;
 pub mod commands;
 pub mod engine;
+pub mod pilot;
 pub mod plots;
 pub mod replay;
 pub mod runtime;

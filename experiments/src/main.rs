@@ -166,9 +166,32 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             experiments::commands::capacity::capacity_report_cmd(&sweeps, &out, &targets)
         }
         Some(Command::Budget { sweeps, out }) => experiments::capacity::budget::budget_cmd(&sweeps, &out),
-        Some(Command::BenchTrain { data, config, timed }) => {
-            commands::bench_train(&data, experiments::cli::config_from(&config)?, timed)
+        Some(Command::Pilot {
+            data_root,
+            out,
+            candidate,
+            seeds,
+            jobs,
+            list,
+            report_only,
+        }) => {
+            let args = experiments::commands::pilot::PilotArgs {
+                data_root,
+                out,
+                candidates: candidate,
+                seeds,
+                jobs,
+                list,
+                report_only,
+            };
+            experiments::commands::pilot::pilot_cmd(&args)
         }
+        Some(Command::BenchTrain {
+            data,
+            config,
+            timed,
+            block_samples,
+        }) => commands::bench_train(&data, experiments::cli::config_from(&config)?, timed, block_samples),
     }
 }
 
@@ -192,6 +215,7 @@ fn sweep_args(
         retime: false,
         report: false,
         targets_db: Vec::new(),
+        work_macs: s.work,
     })
 }
 

@@ -67,6 +67,9 @@ pub struct Trainer<'a> {
     /// Time every step's stages (for benchmarks); the last step's are in `last_profile`.
     pub profile: bool,
     pub last_profile: Option<StepProfile>,
+    /// Fine samples per block of the fused step (see [`FusedOptions::block_samples`]); the
+    /// sums' order, so the result to rounding, depends on it. Benchmarks vary it.
+    pub block_samples: usize,
     scene: &'a Scene,
     dev: Cpu,
     adam_cfg: AdamConfig,
@@ -112,6 +115,7 @@ impl<'a> Trainer<'a> {
             stop: None,
             profile: false,
             last_profile: None,
+            block_samples: FusedOptions::default().block_samples,
         }
     }
 
@@ -201,6 +205,7 @@ impl<'a> Trainer<'a> {
                 let opts = FusedOptions {
                     precision,
                     profile: self.profile,
+                    block_samples: self.block_samples,
                     ..FusedOptions::default()
                 };
                 let (g, s) = train_grads_fused(&self.model, rc, &rays, &target, near, far, &mut rng, &opts);

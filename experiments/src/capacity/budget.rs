@@ -281,6 +281,7 @@ mod tests {
             threads: 1,
             render_threads: 1,
             status: "ok".into(),
+            work_budget: None,
         }
     }
 
@@ -295,6 +296,7 @@ mod tests {
             // Collapsed models and pruned ones are left out.
             CapacityRow {
                 status: "collapsed".into(),
+                work_budget: None,
                 psnr_test: f64::NAN,
                 ..row(16, 1000, 1.0, 0.0)
             },

@@ -9,6 +9,7 @@ use anyhow::{bail, Result};
 use nerf::{write_atomic, NerfConfig, NoHook, Scene, Trainer};
 
 use super::sweep::CellFile;
+use crate::capacity::sweep::RETRAIN_FRACTION;
 use crate::capacity::{CapacityRow, Job, Partial, Sweep, SweepScene};
 use crate::replay::cell::run_cell;
 use crate::replay::preset::{ReplayConfig, PAPER_PRETRAIN_STEPS};
@@ -26,7 +27,45 @@ fn set_train_macs(row: &mut CapacityRow, ck: &nerf::Checkpoint) {
     row.train_macs = train_macs(ck.step, ck.config.train.rays_per_step, &c);
 }
 
+/// What a finished pretraining (a [`Job::Pretrain`]) kept beside its model.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Pretrained {
+    config_hash: String,
+    scene_fingerprint: String,
+    steps: usize,
+    train_s: f64,
+}
+
 impl Sweep {
+    fn pretrained_file(&self, id: &str) -> PathBuf {
+        self.root.join("models").join(format!("{id}.json"))
+    }
+
+    /// A finished pretraining of `size` on `scene` (under this config): its checkpoint and
+    /// training seconds.
+    ///
+    /// # Errors
+    /// Its record names this config, but its model cannot be read.
+    pub fn pretrained(
+        &self,
+        scene: &SweepScene,
+        size: &crate::capacity::Size,
+    ) -> Result<Option<(nerf::Checkpoint, f64)>> {
+        let job = Job::Pretrain(*size);
+        let id = Self::cell_id(&scene.name, &job);
+        let Some(rec) = std::fs::read_to_string(self.pretrained_file(&id))
+            .ok()
+            .and_then(|t| serde_json::from_str::<Pretrained>(&t).ok())
+        else {
+            return Ok(None);
+        };
+        if rec.config_hash != self.hash(&job, &scene.name)? || rec.scene_fingerprint != scene.fingerprint {
+            return Ok(None);
+        }
+        let ck = nerf::Checkpoint::load(&self.model_file(&id))?;
+        Ok((ck.step == rec.steps).then_some((ck, rec.train_s)))
+    }
+
     /// Where an unfinished dense cell keeps its progress: a checkpoint, and its [`Partial`].
     pub fn partial_files(&self, id: &str) -> (PathBuf, PathBuf) {
         let dir = self.root.join("models");
@@ -127,12 +166,38 @@ impl Sweep {
     }
 
     /// Runs one job on one scene and writes its cell file (and, for a dense size, its model,
-    /// which the pruned jobs start from).
+    /// which the pruned jobs start from); a pretraining writes its model and no row (`None`).
     ///
     /// # Errors
     /// A pruned job whose dense model has not been trained, or a file that cannot be written.
-    pub fn run_job(&self, scene: &SweepScene, job: &Job, bars: &indicatif::MultiProgress) -> Result<CapacityRow> {
+    pub fn run_job(
+        &self,
+        scene: &SweepScene,
+        job: &Job,
+        bars: &indicatif::MultiProgress,
+    ) -> Result<Option<CapacityRow>> {
         let id = Self::cell_id(&scene.name, job);
+        if let Job::Pretrain(size) = job {
+            let cfg = self.pretrain_config(size)?;
+            let t0 = Instant::now();
+            let (trainer, status, before_s) = self.train_dense(&id, cfg, &scene.scenes.train, bars)?;
+            if status != "ok" {
+                bail!("pretraining {id} for the pruned cells failed: {status}");
+            }
+            trainer.checkpoint().save(&self.model_file(&id))?;
+            let rec = Pretrained {
+                config_hash: self.hash(job, &scene.name)?,
+                scene_fingerprint: scene.fingerprint.clone(),
+                steps: trainer.step,
+                train_s: before_s + t0.elapsed().as_secs_f64(),
+            };
+            write_atomic(
+                &self.pretrained_file(&id),
+                serde_json::to_string_pretty(&rec)?.as_bytes(),
+            )?;
+            self.remove_partial(&id);
+            return Ok(None);
+        }
         let t0 = Instant::now();
         // Training seconds spent before an interruption this run resumed from.
         let mut spent_before = 0.0;
@@ -147,19 +212,41 @@ impl Sweep {
                 trained_steps = trainer.step;
                 (trainer.model, cfg, status, "dense".to_string(), String::new(), 0.0)
             }
+            Job::Pretrain(_) => unreachable!("handled above"),
             Job::Pruned(p) => {
-                let from = Self::cell_id(&scene.name, &Job::Dense(p.from));
-                let path = self.model_file(&from);
-                if !path.is_file() {
-                    bail!(
-                        "pruned cell {id} needs the dense model {} (run the dense sizes first)",
-                        path.display()
-                    );
-                }
-                let pre = nerf::Checkpoint::load(&path)?;
+                let (from, pre) = if self.work_macs.is_some() {
+                    let from = Self::cell_id(&scene.name, &Job::Pretrain(p.from));
+                    let Some((pre, pre_s)) = self.pretrained(scene, &p.from)? else {
+                        bail!("pruned cell {id} needs the pretraining {from} (run the dense phase first)");
+                    };
+                    spent_before = pre_s;
+                    trained_steps = pre.step;
+                    (from, pre)
+                } else {
+                    let from = Self::cell_id(&scene.name, &Job::Dense(p.from));
+                    let path = self.model_file(&from);
+                    if !path.is_file() {
+                        bail!(
+                            "pruned cell {id} needs the dense model {} (run the dense sizes first)",
+                            path.display()
+                        );
+                    }
+                    (from, nerf::Checkpoint::load(&path)?)
+                };
                 let mut rc = ReplayConfig::for_preset(self.base.preset.parse()?);
                 rc.nerf = pre.config;
                 rc.time_scale = pre.config.train.steps as f64 / PAPER_PRETRAIN_STEPS as f64;
+                if self.work_macs.is_some() {
+                    // Both methods retrain for the same steps (their paper lengths are 20k
+                    // and 30k), so pretraining and retraining spend the budget.
+                    let retrain = (pre.step as f64 * RETRAIN_FRACTION).round().max(1.0);
+                    let paper = crate::replay::cell::paper_checkpoints(p.method)
+                        .last()
+                        .copied()
+                        .unwrap_or(1);
+                    rc.retrain_scale = Some(retrain / paper as f64);
+                    trained_steps += retrain as usize;
+                }
                 rc.eval_views = self.eval_views;
                 // Only the retrained model is scored (below); no trajectory is kept.
                 rc.final_eval_only = true;
@@ -217,9 +304,10 @@ impl Sweep {
             threads: rayon::current_num_threads(),
             render_threads: rayon::current_num_threads(),
             status,
+            work_budget: self.work_macs,
         };
         self.write_cell(scene, job, &row)?;
-        Ok(row)
+        Ok(Some(row))
     }
 
     /// Writes `row` as the cell file of `job` on `scene`, atomically.

@@ -25,6 +25,11 @@ pub struct Choice {
     pub macs_vs_best: f64,
     pub render_ms: f64,
     pub params: usize,
+    /// How the chosen model was trained: steps of `rays_per_step` rays, in `train_s` seconds
+    /// on the sweep's machine (beside the sweep's other lanes).
+    pub steps: usize,
+    pub rays_per_step: usize,
+    pub train_s: f64,
 }
 
 impl Choice {
@@ -65,6 +70,9 @@ impl Choice {
             macs_vs_best: chosen.macs_per_image as f64 / best.macs_per_image as f64,
             render_ms: chosen.render_ms,
             params: chosen.params,
+            steps: chosen.steps,
+            rays_per_step: chosen.rays_per_step,
+            train_s: chosen.train_s,
         }
     }
 }
@@ -208,13 +216,18 @@ pub fn recommendation(rows: &[CapacityRow], rule: Rule) -> Result<String> {
         }
     };
     let mut out = format!(
-        "recommended: width {}, depth {}, {} + {} samples ({:.2} dB, {why}; {:.0}% of its multiply-adds)",
+        "recommended: width {}, depth {}, {} + {} samples ({:.2} dB, {why}; {:.0}% of its multiply-adds)\n\
+         train it for {} steps of {} rays ({:.0} s on the sweep's machine); it renders a test view in {:.0} ms",
         c.width,
         c.depth,
         c.n_coarse,
         c.n_fine,
         c.psnr_test,
-        100.0 * c.macs_vs_best
+        100.0 * c.macs_vs_best,
+        c.steps,
+        c.rays_per_step,
+        c.train_s,
+        c.render_ms
     );
     if let Some(w) = unsaturated(rows, &c) {
         out += &format!("\nwarning: {w}");
@@ -253,6 +266,7 @@ pub(crate) mod tests {
             threads: 1,
             render_threads: 1,
             status: "ok".into(),
+            work_budget: None,
         }
     }
 

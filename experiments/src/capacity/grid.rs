@@ -119,6 +119,10 @@ pub fn pruned_grid(sizes: &[Size]) -> Vec<Pruned> {
 pub enum Job {
     Dense(Size),
     Pruned(Pruned),
+    /// Under a work budget, the pretraining of a large size that its pruned jobs start from:
+    /// shorter than the dense cell, so that pretraining and retraining together spend the
+    /// budget. Makes a model, not a row.
+    Pretrain(Size),
 }
 
 impl Job {
@@ -127,13 +131,14 @@ impl Job {
         match self {
             Job::Dense(s) => s.id(),
             Job::Pruned(p) => p.id(),
+            Job::Pretrain(s) => format!("{}-pretrain", s.id()),
         }
     }
     /// A rough cost, to run the biggest first so that small ones fill the lanes at the end.
     pub(crate) fn cost(&self) -> usize {
         let size = |s: &Size| s.width * s.width * s.depth * (2 * s.n_coarse + s.n_fine);
         match self {
-            Job::Dense(s) => size(s) * 10,
+            Job::Dense(s) | Job::Pretrain(s) => size(s) * 10,
             Job::Pruned(p) => size(&p.from),
         }
     }

@@ -15,7 +15,14 @@ use crate::plots::{self, Chart, Series};
 /// that reach the `--target-db` PSNRs.
 pub fn report(rows: &[CapacityRow], choices: &[Choice], reaches: &[Reach]) -> String {
     let mut md = String::from("# Capacity sweep\n\n");
-    md.push_str("Dense models of each size trained for the same steps with the same rays per step; PSNR is the mean over the scored test views.\n\n");
+    let works: Vec<f64> = rows.iter().filter_map(|r| r.work_budget).collect();
+    match works.first() {
+        Some(w) => md.push_str(&format!(
+            "Every model trained with the same work: {w:.2e} training multiply-adds (forward and backward), its steps set inversely to its cost per step and its learning-rate decay to its own length; a large-sparse model spends the same work on pretraining and retraining together (retraining {:.0}% of its pretraining). PSNR is the mean over the scored test views.\n\n",
+            100.0 * crate::capacity::sweep::RETRAIN_FRACTION
+        )),
+        None => md.push_str("Dense models of each size trained for the same steps with the same rays per step; PSNR is the mean over the scored test views.\n\n"),
+    }
     let mut threads: Vec<usize> = rows
         .iter()
         .filter(|r| r.render_ms.is_finite())
@@ -286,7 +293,13 @@ pub fn merge_rows(rows: Vec<CapacityRow>) -> Result<Vec<CapacityRow>> {
             if q.scene != r.scene {
                 continue;
             }
-            if (q.steps, q.rays_per_step) != (r.steps, r.rays_per_step) {
+            // Under --work each size has its own steps; the budget is the work.
+            let same = match (q.work_budget, r.work_budget) {
+                (Some(a), Some(b)) => a == b,
+                (None, None) => (q.steps, q.rays_per_step) == (r.steps, r.rays_per_step),
+                _ => false,
+            };
+            if !same {
                 bail!(
                     "{} has rows at two budgets ({} steps x {} rays and {} x {}): report one budget at a time (`experiments budget` sets budgets side by side)",
                     r.scene,

@@ -38,7 +38,8 @@ pub struct CapacityRow {
     pub train_s: f64,
     /// Multiply-adds a dense cell's training did, estimated: the weight products of the
     /// forward pass for every ray and sample of the steps it trained, times 3 for the
-    /// backward pass (0 for pruned cells and for files from before the field).
+    /// backward pass (for pruned cells under `--work`, pretraining and retraining; 0 for
+    /// other pruned cells and for files from before the field).
     #[serde(default)]
     pub train_macs: u64,
     /// Median over the scored test views of one view's render (inference engine; pruned
@@ -53,6 +54,10 @@ pub struct CapacityRow {
     pub render_threads: usize,
     /// `ok`, or why training stopped (collapse to white, divergence).
     pub status: String,
+    /// The sweep's `--work` (training multiply-adds per cell), when every size was given the
+    /// same work rather than the same steps; empty otherwise.
+    #[serde(default)]
+    pub work_budget: Option<f64>,
 }
 
 /// JSON has no NaN: serde_json writes it as null (a model whose training failed has no

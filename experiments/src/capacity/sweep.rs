@@ -40,6 +40,29 @@ pub struct Sweep {
     /// Heard by the dense training loop and between cells: a stop saves a partial checkpoint
     /// and returns [`crate::runtime::stop::Stopped`].
     pub stop: crate::runtime::stop::Stop,
+    /// Training multiply-adds per cell (`--work`): every size gets the same training work, its
+    /// steps set inversely to its cost per step (the learning-rate decay follows each cell's
+    /// own length); a large-sparse cell spends it on pretraining and retraining together.
+    /// `None`: every size trains for the preset's steps.
+    pub work_macs: Option<f64>,
+}
+
+/// Under a work budget, a pruned cell retrains for this fraction of its pretraining (both
+/// methods: the paper's iterative 30k of 200k steps; one-shot gets as long, so that the two
+/// spend equal work).
+pub const RETRAIN_FRACTION: f64 = 0.15;
+
+/// Training multiply-adds of one step of `cfg`: the forward pass of both fields over every
+/// sample (coarse at `n_coarse`, fine at `n_coarse + n_fine`), times 3 for the backward pass
+/// ([`CapacityRow::train_macs`]'s convention).
+pub fn train_macs_per_step(cfg: &NerfConfig) -> f64 {
+    let samples = 2 * cfg.render.n_coarse + cfg.render.n_fine;
+    3.0 * (cfg.train.rays_per_step * samples * cfg.field.macs_per_sample()) as f64
+}
+
+/// The steps `macs` training multiply-adds buy at `cfg`'s cost per step (at least 1).
+pub fn steps_for(macs: f64, cfg: &NerfConfig) -> usize {
+    ((macs / train_macs_per_step(cfg)).round() as usize).max(1)
 }
 
 /// A scene of the sweep, loaded once for all its cells.
@@ -85,15 +108,40 @@ impl SweepScene {
 const RENDER_SPARSE_BELOW: f64 = 0.3;
 
 impl Sweep {
-    /// The full config of a size.
+    /// The full config of a size: under a work budget, trained for the steps it buys.
     pub fn config(&self, size: &Size) -> Result<NerfConfig> {
-        crate::cli::config_from(&ConfigArgs {
+        self.config_for(size, self.work_macs)
+    }
+
+    /// The config of the pretraining a large size's pruned cells start from: the preset's
+    /// dense cell, or under a work budget the steps that leave [`RETRAIN_FRACTION`] of them
+    /// for retraining within the budget.
+    pub fn pretrain_config(&self, size: &Size) -> Result<NerfConfig> {
+        self.config_for(size, self.work_macs.map(|w| w / (1.0 + RETRAIN_FRACTION)))
+    }
+
+    fn config_for(&self, size: &Size, macs: Option<f64>) -> Result<NerfConfig> {
+        let args = ConfigArgs {
             width: Some(size.width),
             depth: Some(size.depth),
             nc: Some(size.n_coarse),
             nf: Some(size.n_fine),
             ..self.base.clone()
-        })
+        };
+        let cfg = crate::cli::config_from(&args)?;
+        match macs {
+            None => Ok(cfg),
+            Some(m) => {
+                anyhow::ensure!(
+                    m.is_finite() && m > 0.0,
+                    "--work must be a positive number of multiply-adds, not {m}"
+                );
+                crate::cli::config_from(&ConfigArgs {
+                    steps: Some(steps_for(m, &cfg)),
+                    ..args
+                })
+            }
+        }
     }
 
     /// The cell id of a job on a scene.
@@ -110,20 +158,33 @@ impl Sweep {
     }
 
     pub(super) fn hash(&self, job: &Job, scene: &str) -> Result<String> {
-        let size = match job {
-            Job::Dense(s) => s,
-            Job::Pruned(p) => &p.from,
+        let cfg = match job {
+            Job::Dense(s) => self.config(s)?,
+            Job::Pruned(p) => self.pretrain_config(&p.from)?,
+            Job::Pretrain(s) => self.pretrain_config(s)?,
         };
         Ok(fnv(&format!(
             "{}|{scene}|{}|{}",
-            serde_json::to_string(&self.config(size)?).expect("serialises"),
+            serde_json::to_string(&cfg).expect("serialises"),
             self.eval_views,
             job.id()
         )))
     }
 
-    /// The job's row if it finished under this config, on this scene.
+    /// Whether the job is done: its row finished, or for a pretraining its model kept.
+    pub fn is_done(&self, scene: &SweepScene, job: &Job) -> Result<bool> {
+        match job {
+            Job::Pretrain(s) => Ok(self.pretrained(scene, s)?.is_some()),
+            _ => Ok(self.finished(scene, job)?.is_some()),
+        }
+    }
+
+    /// The job's row if it finished under this config, on this scene (never for a pretraining,
+    /// which makes no row).
     pub fn finished(&self, scene: &SweepScene, job: &Job) -> Result<Option<CapacityRow>> {
+        if matches!(job, Job::Pretrain(_)) {
+            return Ok(None);
+        }
         let p = self.cell_file(&Self::cell_id(&scene.name, job));
         if !p.is_file() {
             return Ok(None);
@@ -174,7 +235,7 @@ impl Sweep {
             let mut todo = Vec::new();
             for (i, s) in scenes.iter().enumerate() {
                 for job in work.iter().filter(|j| matches!(j, Job::Pruned(_)) == pruned) {
-                    if self.finished(s, job)?.is_none() {
+                    if !self.is_done(s, job)? {
                         todo.push((i, *job));
                     } else {
                         done += 1;
@@ -198,7 +259,10 @@ impl Sweep {
             let finished = std::sync::atomic::AtomicUsize::new(0);
             crate::runtime::lanes::run_in_lanes(&todo, jobs, |(i, job)| {
                 self.stop.check()?;
-                let row = self.run_job(&scenes[*i], job, &bars)?;
+                let Some(row) = self.run_job(&scenes[*i], job, &bars)? else {
+                    overall.inc(1);
+                    return Ok(());
+                };
                 let k = finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                 bars.suspend(|| {
                     eprintln!(

@@ -26,6 +26,9 @@ pub struct CapacityArgs {
     pub report: bool,
     /// Fixed PSNRs: the report also names the smallest model that reaches each.
     pub targets_db: Vec<f64>,
+    /// Training multiply-adds per cell (`--work`): each size trains for as many steps as the
+    /// budget buys it, instead of the preset's steps.
+    pub work_macs: Option<f64>,
 }
 
 impl CapacityArgs {
@@ -57,6 +60,9 @@ impl CapacityArgs {
         if self.large_sparse {
             f += " --large-sparse";
         }
+        if let Some(w) = self.work_macs {
+            f += &format!(" --work {w:e}");
+        }
         f + &format!(" --out {}", self.out.display())
     }
 
@@ -65,7 +71,13 @@ impl CapacityArgs {
         let sizes = grid(self.grid);
         let mut work: Vec<Job> = sizes.iter().map(|s| Job::Dense(*s)).collect();
         if self.large_sparse {
-            work.extend(pruned_grid(&sizes).into_iter().map(Job::Pruned));
+            let pruned = pruned_grid(&sizes);
+            if self.work_macs.is_some() {
+                let mut froms: Vec<_> = pruned.iter().map(|p| p.from).collect();
+                froms.dedup();
+                work.extend(froms.into_iter().map(Job::Pretrain));
+            }
+            work.extend(pruned.into_iter().map(Job::Pruned));
         }
         work
     }

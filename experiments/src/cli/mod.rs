@@ -121,6 +121,11 @@ pub struct SweepArgs {
     /// Models trained at once, each on threads / jobs threads (default: one per thread).
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Training multiply-adds per model (e.g. 2e12; the capacity rows' `train_macs`): every
+    /// size trains for the steps this buys it, instead of --steps, and a large-sparse model
+    /// spends it on pretraining and retraining together.
+    #[arg(long)]
+    pub work: Option<f64>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -334,6 +339,32 @@ pub enum Command {
         #[arg(long, default_value = "results/budget")]
         out: PathBuf,
     },
+    /// The pilot: dense runs of candidate configurations (scene, width, depth, samples, rays,
+    /// steps) with their validation curves and the coarse-network controls, judged against
+    /// the testability criteria; writes pilot.csv, pilot.md, curves.csv and a chart.
+    Pilot {
+        /// The folder holding the candidates' scenes (`lego_100`, `lego_200`).
+        #[arg(long, default_value = "data")]
+        data_root: PathBuf,
+        #[arg(long, default_value = "results/pilot")]
+        out: PathBuf,
+        /// Candidates as SCENE:DEPTHxWIDTH:NC+NF:RAYS:STEPS (repeatable or comma-separated;
+        /// default: the built-in grid, `pilot --list` prints it).
+        #[arg(long, value_delimiter = ',')]
+        candidate: Vec<String>,
+        /// Seeds, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "0")]
+        seeds: Vec<u64>,
+        /// Runs at once, each on threads / jobs worker threads.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Print the candidates and their training work, and run nothing.
+        #[arg(long)]
+        list: bool,
+        /// Only rewrite the report from the finished runs in OUT.
+        #[arg(long)]
+        report_only: bool,
+    },
     /// Measure training throughput (rays per second) at a config.
     BenchTrain {
         #[arg(long, default_value = "data/lego_100")]
@@ -343,6 +374,9 @@ pub enum Command {
         /// Steps to time (after 3 warm-up steps).
         #[arg(long, default_value_t = 20)]
         timed: usize,
+        /// Fine samples per block of the fused step (default: the trainer's).
+        #[arg(long)]
+        block_samples: Option<usize>,
     },
     /// Render benchmark of the replay's models (dense, sparse and dfdx paths) and the
     /// kernel benchmark: writes bench.csv, kernels.csv, charts and speed.md.

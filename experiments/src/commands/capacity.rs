@@ -25,6 +25,7 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
         base: args.config.clone(),
         eval_views: args.eval_views,
         root: args.out.clone(),
+        work_macs: args.work_macs,
         stop: if trains {
             crate::runtime::stop::Stop::on_signals()
         } else {
@@ -60,7 +61,10 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
     let rows = match &args.cell {
         Some(id) => {
             let (scene, job) = find_cell(&scenes, &work, id)?;
-            vec![sweep.run_job(scene, &job, &nerf::progress::multi(progress))?]
+            sweep
+                .run_job(scene, &job, &nerf::progress::multi(progress))?
+                .into_iter()
+                .collect()
         }
         None if args.retime => retime_all(&sweep, &scenes, &work, progress)?,
         None if args.report => {
@@ -167,6 +171,7 @@ pub fn size_cmd(args: &CapacityArgs, rule: Rule, progress: bool) -> Result<()> {
         base: args.config.clone(),
         eval_views: args.eval_views,
         root: args.out.clone(),
+        work_macs: args.work_macs,
         stop: crate::runtime::stop::Stop::on_signals(),
     };
     let rows = sweep.run(std::slice::from_ref(&scene), &args.work(), args.jobs, progress)?;

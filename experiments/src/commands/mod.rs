@@ -4,5 +4,6 @@
 pub mod bench;
 pub mod capacity;
 pub mod model;
+pub mod pilot;
 pub mod replay;
 pub mod scene;

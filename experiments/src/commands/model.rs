@@ -100,9 +100,13 @@ pub fn render(checkpoint: &Path, data: &Path, split: &str, out: &Path, progress:
 }
 
 /// `bench`: rays per second of the training step at a config.
-pub fn bench_train(data: &Path, cfg: NerfConfig, steps: usize) -> Result<()> {
+pub fn bench_train(data: &Path, cfg: NerfConfig, steps: usize, block_samples: Option<usize>) -> Result<()> {
     let scene = Scene::load(data, "train", cfg.downscale)?;
     let mut trainer = Trainer::new(cfg, &scene)?;
+    if let Some(b) = block_samples {
+        anyhow::ensure!(b > 0, "--block-samples must be positive");
+        trainer.block_samples = b;
+    }
     for _ in 0..3 {
         trainer.step(&mut NoHook)?;
     }
@@ -140,7 +144,7 @@ pub fn bench_train(data: &Path, cfg: NerfConfig, steps: usize) -> Result<()> {
             "min_sec_per_step": times[0], "max_sec_per_step": times[times.len() - 1],
             "rays_per_sec": rays / med, "threads": rayon::current_num_threads(),
             "engine": cfg.train.engine.name(), "precision": cfg.train.precision.name(), "kernel": kernel,
-            "gflop_per_step": flop / 1e9, "gflops": flop / med / 1e9,
+            "gflop_per_step": flop / 1e9, "block_samples": trainer.block_samples, "gflops": flop / med / 1e9,
             "split": split.shares(),
             "product_rate_gflops": rate, "products_gflops": products_gflops,
             "share_of_product_rate": products_gflops.map(|g| g / rate),

@@ -1,0 +1,91 @@
+//! `pilot`: runs the candidates (resumable) in lanes and writes the report after each run.
+
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+use anyhow::{bail, Result};
+
+use crate::pilot::{candidate, report, run, Candidate, PilotRun};
+use crate::runtime::{lanes::run_in_lanes, stop::Stop};
+
+/// What `pilot` was asked for.
+#[derive(Clone, Debug)]
+pub struct PilotArgs {
+    pub data_root: PathBuf,
+    pub out: PathBuf,
+    /// Candidate specs; empty: the built-in grid.
+    pub candidates: Vec<String>,
+    pub seeds: Vec<u64>,
+    pub jobs: usize,
+    pub list: bool,
+    pub report_only: bool,
+}
+
+/// Runs the pilot.
+///
+/// # Errors
+/// A malformed candidate, a missing scene, a failed run or write.
+pub fn pilot_cmd(a: &PilotArgs) -> Result<()> {
+    let cands: Vec<Candidate> = if a.candidates.is_empty() {
+        candidate::default_grid()
+    } else {
+        a.candidates
+            .iter()
+            .map(|s| Candidate::parse(s))
+            .collect::<Result<_>>()?
+    };
+    if a.seeds.is_empty() {
+        bail!("--seeds: give at least one seed");
+    }
+    // The costliest first, so the lanes finish together.
+    let mut items: Vec<(Candidate, u64)> = cands
+        .iter()
+        .flat_map(|c| a.seeds.iter().map(move |&s| (c.clone(), s)))
+        .collect();
+    items.sort_by(|x, y| y.0.train_flop().total_cmp(&x.0.train_flop()).then(x.1.cmp(&y.1)));
+    if a.list {
+        for (c, s) in &items {
+            println!("{} seed {s}: {:.1} TFLOP", c.id(), c.train_flop() / 1e12);
+        }
+        return Ok(());
+    }
+    for c in &cands {
+        let dir = a.data_root.join(&c.scene);
+        if !dir.is_dir() {
+            bail!("candidate {}: no scene folder {}", c.id(), dir.display());
+        }
+    }
+    std::fs::create_dir_all(&a.out)?;
+    let finished = Mutex::new(Vec::<PilotRun>::new());
+    let jobs = a.jobs.max(1);
+    // Finished runs are loaded in the lanes' thread count, the one they were run with.
+    let per_lane = (rayon::current_num_threads() / jobs).max(1);
+    let write = |runs: &[PilotRun]| -> Result<String> {
+        let mut runs = runs.to_vec();
+        runs.sort_by_key(|r| (items.iter().position(|i| i.0 == r.candidate && i.1 == r.seed), r.seed));
+        report::write(&a.out, &runs)
+    };
+    if a.report_only {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(per_lane).build()?;
+        let runs: Vec<PilotRun> = pool.install(|| {
+            items
+                .iter()
+                .filter_map(|(c, s)| run::load_finished(&run::run_dir(&a.out, c, *s), c, *s))
+                .collect()
+        });
+        print!("{}", write(&runs)?);
+        return Ok(());
+    }
+    let stop = Stop::on_signals();
+    let log = |m: &str| eprintln!("{m}");
+    run_in_lanes(&items, jobs, |(c, s)| {
+        let r = run::run(c, *s, &a.data_root, &a.out, &stop, &log)?;
+        let mut f = finished.lock().map_err(|_| anyhow::anyhow!("a lane panicked"))?;
+        f.push(r);
+        write(&f)?;
+        Ok(())
+    })?;
+    let f = finished.into_inner().map_err(|_| anyhow::anyhow!("a lane panicked"))?;
+    print!("{}", write(&f)?);
+    Ok(())
+}

@@ -1,0 +1,146 @@
+//! The testability criteria of a pilot run (pure): is the paper's study judgeable on a model
+//! trained this way?
+
+use nerf::FieldConfig;
+use serde::Serialize;
+
+/// Plateau: at most this many dB gained over the last quarter of training.
+pub const PLATEAU_DB: f64 = 0.2;
+/// The dense model at least this far above the all-white image (dB).
+pub const ABOVE_WHITE_DB: f64 = 15.0;
+/// The coarse network matters: removing its guidance costs at least this (dB).
+pub const CONTROL_DB: f64 = 1.0;
+/// Pruning at [`HIGH_SPARSITY`] per layer leaves at least this many weights per output row
+/// on average over the layers.
+pub const ROW_WEIGHTS: f64 = 6.0;
+/// The paper's highest sparsity.
+pub const HIGH_SPARSITY: f64 = 0.95;
+
+/// A value against its bar: `None` where the run gives no value (it collapsed, say).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Criterion {
+    pub value: Option<f64>,
+    pub pass: bool,
+}
+
+impl Criterion {
+    fn at_least(value: Option<f64>, bar: f64) -> Self {
+        Self {
+            value,
+            pass: value.is_some_and(|v| v >= bar),
+        }
+    }
+    fn at_most(value: Option<f64>, bar: f64) -> Self {
+        Self {
+            value,
+            pass: value.is_some_and(|v| v <= bar),
+        }
+    }
+}
+
+/// The four criteria the pilot can judge from dense runs (the fifth, that retrained cells
+/// converge, needs pruned cells: the replay's own verdicts judge it).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Judgement {
+    /// dB gained over the last quarter of training.
+    pub plateau: Criterion,
+    /// Final validation PSNR minus the all-white image's.
+    pub above_white: Criterion,
+    /// The larger drop of the two coarse-network controls.
+    pub control: Criterion,
+    /// Mean over the layers of the weights per output row left at 95%.
+    pub row_weights: Criterion,
+}
+
+impl Judgement {
+    /// Whether every criterion passes.
+    pub fn testable(&self) -> bool {
+        self.plateau.pass && self.above_white.pass && self.control.pass && self.row_weights.pass
+    }
+}
+
+/// The gain over the last quarter of a curve of `(step, psnr)` points that ends at `steps`:
+/// the last point's PSNR minus the one at three quarters of `steps`; `None` when either is
+/// missing.
+pub fn plateau_gain(points: &[(usize, f64)], steps: usize) -> Option<f64> {
+    let at = |s: usize| points.iter().find(|p| p.0 == s).map(|p| p.1);
+    Some(at(steps)? - at(steps * 3 / 4)?)
+}
+
+/// Weights per output row left in each pruned layer of `field` at `sparsity` (the per-layer
+/// scope: split layers, the skip layer's and the view layer's, count as one layer): the mean
+/// over the layers and the least.
+pub fn row_weights(field: &FieldConfig, sparsity: f64) -> (f64, f64) {
+    let mut layers: Vec<(String, usize, usize)> = Vec::new();
+    for (name, shape) in field.layout() {
+        let Some(stem) = name.strip_suffix(".weight") else {
+            continue;
+        };
+        let layer = stem
+            .trim_end_matches(".h")
+            .trim_end_matches(".x")
+            .trim_end_matches(".d")
+            .to_string();
+        let (rows, cols) = (shape[0], shape[1]);
+        match layers.iter_mut().find(|l| l.0 == layer) {
+            Some(l) => l.2 += cols,
+            None => layers.push((layer, rows, cols)),
+        }
+    }
+    let per_row: Vec<f64> = layers.iter().map(|l| l.2 as f64 * (1.0 - sparsity)).collect();
+    let mean = per_row.iter().sum::<f64>() / per_row.len().max(1) as f64;
+    (mean, per_row.iter().copied().fold(f64::INFINITY, f64::min))
+}
+
+/// Judges a run: its curve of validation PSNRs (ending at `steps`), the all-white PSNR of the
+/// same views, the controls' cost (`None` when it did not finish) and its field.
+pub fn judge(
+    points: &[(usize, f64)],
+    steps: usize,
+    white_db: f64,
+    control_cost: Option<f64>,
+    field: &FieldConfig,
+) -> Judgement {
+    let last = points.iter().find(|p| p.0 == steps).map(|p| p.1);
+    Judgement {
+        plateau: Criterion::at_most(plateau_gain(points, steps), PLATEAU_DB),
+        above_white: Criterion::at_least(last.map(|v| v - white_db), ABOVE_WHITE_DB),
+        control: Criterion::at_least(control_cost, CONTROL_DB),
+        row_weights: Criterion::at_least(Some(row_weights(field, HIGH_SPARSITY).0), ROW_WEIGHTS),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn width_64_leaves_too_few_weights_per_row_and_width_128_enough() {
+        // 4x64: pts.0 63, pts.1 64, pts.2 (skip) 64+63, pts.3 64, sigma 64, feature 64,
+        // view 64+27, rgb 32 inputs per row; 5% of each.
+        let (mean, least) = row_weights(&FieldConfig::sized(4, 64), 0.95);
+        let expect = (63.0 + 64.0 + 127.0 + 64.0 + 64.0 + 64.0 + 91.0 + 32.0) * 0.05 / 8.0;
+        assert!((mean - expect).abs() < 1e-9 && (least - 1.6).abs() < 1e-9, "{mean} {least}");
+        assert!(row_weights(&FieldConfig::sized(4, 128), 0.95).0 >= ROW_WEIGHTS);
+        assert!(row_weights(&FieldConfig::sized(4, 64), 0.95).0 < ROW_WEIGHTS);
+    }
+
+    #[test]
+    fn each_criterion_can_fail_on_its_own() {
+        let field = FieldConfig::sized(4, 128);
+        let curve = [(0, 10.0), (750, 25.0), (1000, 25.1)];
+        let ok = judge(&curve, 1000, 9.6, Some(1.5), &field);
+        assert!(ok.testable(), "{ok:?}");
+        assert!((ok.plateau.value.unwrap() - 0.1).abs() < 1e-9);
+        let rising = judge(&[(750, 24.0), (1000, 25.1)], 1000, 9.6, Some(1.5), &field);
+        assert!(!rising.plateau.pass && rising.above_white.pass);
+        let low = judge(&curve, 1000, 10.2, Some(1.5), &field);
+        assert!(!low.above_white.pass && low.plateau.pass);
+        let blind = judge(&curve, 1000, 9.6, Some(0.4), &field);
+        assert!(!blind.control.pass && !blind.testable());
+        let thin = judge(&curve, 1000, 9.6, Some(1.5), &FieldConfig::sized(4, 64));
+        assert!(!thin.row_weights.pass && thin.plateau.pass);
+        let unfinished = judge(&curve[..2], 1000, 9.6, None, &field);
+        assert!(!unfinished.plateau.pass && unfinished.plateau.value.is_none() && !unfinished.control.pass);
+    }
+}

@@ -1,0 +1,188 @@
+//! One pilot run: a candidate trained densely on one seed, its validation PSNR recorded every
+//! `steps / SEGMENTS` steps, then the coarse-network controls on its final model. Resumable:
+//! the curve is saved before the checkpoint at every point, so a run killed anywhere resumes
+//! from its last checkpoint with the curve (and its training seconds) up to that step.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use nerf::{Checkpoint, NerfError, NoHook, Scene, Trainer};
+use serde::{Deserialize, Serialize};
+
+use super::candidate::{Candidate, SEGMENTS};
+use crate::replay::controls::{controls, white_psnr, Controls};
+use crate::runtime::stop::Stop;
+
+/// A point of a run's curve.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Point {
+    pub step: usize,
+    /// Mean PSNR over every `val` view (dB).
+    pub val_db: f64,
+    /// Training seconds up to this step (evaluation not included).
+    pub train_s: f64,
+}
+
+/// How a run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Ending {
+    Finished,
+    /// The trainer's collapse check fired (the all-white image).
+    Collapsed,
+    Diverged,
+}
+
+/// A run's record: `result.json` once it has ended, `curve.json` (without controls) before.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PilotRun {
+    pub candidate: Candidate,
+    pub seed: u64,
+    pub threads: usize,
+    pub kernel: String,
+    pub ending: Ending,
+    pub points: Vec<Point>,
+    /// All-white PSNR on the same views.
+    pub white_db: f64,
+    /// The controls on `val`, for a finished run.
+    pub controls: Option<Controls>,
+}
+
+impl PilotRun {
+    /// The curve as (step, PSNR).
+    pub fn curve(&self) -> Vec<(usize, f64)> {
+        self.points.iter().map(|p| (p.step, p.val_db)).collect()
+    }
+    /// Training seconds of the whole run (to its last point).
+    pub fn train_s(&self) -> f64 {
+        self.points.last().map_or(0.0, |p| p.train_s)
+    }
+    /// The last point's validation PSNR.
+    pub fn final_db(&self) -> Option<f64> {
+        self.points.last().map(|p| p.val_db)
+    }
+}
+
+/// The folder of a run under the pilot's output.
+pub fn run_dir(out: &Path, c: &Candidate, seed: u64) -> PathBuf {
+    out.join("runs").join(format!("{}-seed{seed}", c.id()))
+}
+
+fn save(path: &Path, run: &PilotRun) -> Result<()> {
+    Ok(nerf::write_atomic(path, serde_json::to_string_pretty(run)?.as_bytes())?)
+}
+
+/// Loads a finished run, if `dir` holds one of this candidate, seed and thread count.
+pub fn load_finished(dir: &Path, c: &Candidate, seed: u64) -> Option<PilotRun> {
+    let text = std::fs::read_to_string(dir.join("result.json")).ok()?;
+    let r: PilotRun = serde_json::from_str(&text).ok()?;
+    (r.candidate == *c && r.seed == seed && r.threads == rayon::current_num_threads()).then_some(r)
+}
+
+/// Runs (or resumes, or loads) candidate `c` on `seed`, its scene read from `data_root`.
+///
+/// # Errors
+/// The scene cannot be read, a file cannot be written, a stop was asked for (the run keeps
+/// its last checkpoint), or training failed for another reason than collapse or divergence.
+pub fn run(
+    c: &Candidate,
+    seed: u64,
+    data_root: &Path,
+    out: &Path,
+    stop: &Stop,
+    log: &dyn Fn(&str),
+) -> Result<PilotRun> {
+    let dir = run_dir(out, c, seed);
+    if let Some(r) = load_finished(&dir, c, seed) {
+        return Ok(r);
+    }
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let cfg = c.config(seed);
+    let data = data_root.join(&c.scene);
+    let train = Scene::load(&data, "train", cfg.downscale)?;
+    let val = Scene::load(&data, "val", cfg.downscale)?;
+    let threads = rayon::current_num_threads();
+    let (ck_path, curve_path) = (dir.join("checkpoint.safetensors"), dir.join("curve.json"));
+    let mut rec = PilotRun {
+        candidate: c.clone(),
+        seed,
+        threads,
+        kernel: nerf::kernels::Kernel::detect().name().to_string(),
+        ending: Ending::Finished,
+        points: Vec::new(),
+        white_db: white_psnr(&val, val.len()),
+        controls: None,
+    };
+    let mut trainer = match resume(&ck_path, &curve_path, &rec, &train) {
+        Some((t, points)) => {
+            log(&format!("{}: resuming at step {}", dir.display(), t.step));
+            rec.points = points;
+            t
+        }
+        None => Trainer::new(cfg, &train)?,
+    };
+    let seg = c.steps / SEGMENTS;
+    while trainer.step < c.steps {
+        if stop.requested() {
+            bail!(crate::runtime::stop::Stopped);
+        }
+        let until = (trainer.step / seg + 1) * seg;
+        let before = rec.train_s();
+        let t0 = Instant::now();
+        let done = trainer.train_until(until, &mut NoHook, None, false);
+        let secs = t0.elapsed().as_secs_f64();
+        match done {
+            Ok(()) => {}
+            Err(NerfError::Collapsed { .. }) => rec.ending = Ending::Collapsed,
+            Err(NerfError::Diverged { .. }) => rec.ending = Ending::Diverged,
+            Err(e) => return Err(e.into()),
+        }
+        if rec.ending != Ending::Finished {
+            log(&format!("{}: {:?} at step {}", c.id(), rec.ending, trainer.step));
+            break;
+        }
+        let (res, _) = crate::engine::infer::evaluate(&trainer.model, &cfg.render, &val, None, false);
+        rec.points.push(Point {
+            step: trainer.step,
+            val_db: f64::from(res.mean_psnr),
+            train_s: before + secs,
+        });
+        // The curve first: a checkpoint never runs ahead of the curve that resumes it.
+        save(&curve_path, &rec)?;
+        trainer.checkpoint().save(&ck_path)?;
+        log(&format!(
+            "{} seed {seed}: step {} val {:.2} dB ({:.0} s)",
+            c.id(),
+            trainer.step,
+            res.mean_psnr,
+            before + secs
+        ));
+    }
+    if rec.ending == Ending::Finished {
+        rec.controls = Some(controls(&trainer.model, &cfg.render, &val, val.len())?);
+    }
+    save(&dir.join("result.json"), &rec)?;
+    Ok(rec)
+}
+
+/// The trainer and curve of an interrupted run, when its checkpoint is of this config and its
+/// curve of this thread count and reaches the checkpoint's step.
+fn resume<'s>(
+    ck_path: &Path,
+    curve_path: &Path,
+    rec: &PilotRun,
+    train: &'s Scene,
+) -> Option<(Trainer<'s>, Vec<Point>)> {
+    let ck = Checkpoint::load(ck_path).ok()?;
+    let text = std::fs::read_to_string(curve_path).ok()?;
+    let curve: PilotRun = serde_json::from_str(&text).ok()?;
+    if ck.config != rec.candidate.config(rec.seed) || curve.threads != rec.threads || curve.candidate != rec.candidate {
+        return None;
+    }
+    let points: Vec<Point> = curve.points.into_iter().filter(|p| p.step <= ck.step).collect();
+    if points.last().map(|p| p.step) != Some(ck.step) {
+        return None;
+    }
+    Some((Trainer::resume(ck, train), points))
+}
