@@ -97,6 +97,9 @@ impl Default for NerfConfig {
     }
 }
 
+/// Pretraining steps of [`Preset::Testable`].
+const TESTABLE_STEPS: usize = 12_000;
+
 /// The named presets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -105,6 +108,10 @@ pub enum Preset {
     Smoke,
     /// The default: sized for `lego_100` on a 2-core CPU.
     Reduced,
+    /// The smallest scale the pilot found at which the paper's claims can be judged on a
+    /// 2-core CPU: a field wide enough that 95% pruning leaves weights in every row, trained
+    /// long enough to flatten (`experiments pilot`; docs/README.md has its record).
+    Testable,
     /// The paper's exact setting; for machines with far more compute.
     Paper,
 }
@@ -115,9 +122,10 @@ impl std::str::FromStr for Preset {
         match s {
             "smoke" => Ok(Self::Smoke),
             "reduced" => Ok(Self::Reduced),
+            "testable" => Ok(Self::Testable),
             "paper" => Ok(Self::Paper),
             other => Err(NerfError::Config(format!(
-                "unknown preset '{other}' (expected smoke, reduced or paper)"
+                "unknown preset '{other}' (expected smoke, reduced, testable or paper)"
             ))),
         }
     }
@@ -129,6 +137,7 @@ impl Preset {
         match self {
             Self::Smoke => "smoke",
             Self::Reduced => "reduced",
+            Self::Testable => "testable",
             Self::Paper => "paper",
         }
     }
@@ -157,6 +166,24 @@ impl Preset {
                     precrop_steps: 200,
                     collapse_check_step: 500,
                     checkpoint_every: 500,
+                    ..paper.train
+                },
+                ..paper
+            },
+            Self::Testable => NerfConfig {
+                field: FieldConfig::sized(4, 128),
+                render: RenderConfig {
+                    n_coarse: 16,
+                    n_fine: 32,
+                    chunk: 4096,
+                },
+                train: TrainConfig {
+                    steps: TESTABLE_STEPS,
+                    rays_per_step: 256,
+                    lr_decay_steps: TESTABLE_STEPS * 5 / 4,
+                    precrop_steps: 200,
+                    collapse_check_step: 500,
+                    checkpoint_every: 1000,
                     ..paper.train
                 },
                 ..paper

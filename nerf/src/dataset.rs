@@ -89,7 +89,7 @@ impl Scene {
             msg: e.to_string(),
         })?;
         if tf.frames.is_empty() {
-            return Err(NerfError::EmptySplit(split.into()));
+            return Err(NerfError::EmptySplit(json_path));
         }
         let poses = check_cameras(&tf).map_err(|msg| NerfError::Camera {
             path: json_path.clone(),
@@ -100,6 +100,12 @@ impl Scene {
         for f in &tf.frames {
             let path = image_path(dir, &f.file_path);
             let (w, h, rgb) = load_rgba_on_white(&path)?;
+            if downscale.max(1) > w.min(h) as usize {
+                return Err(NerfError::Config(format!(
+                    "downscale {downscale} is larger than the {w}x{h} image {}",
+                    path.display()
+                )));
+            }
             match size {
                 None => size = Some((w, h)),
                 Some((sw, sh)) if (sw, sh) != (w, h) => {

@@ -39,8 +39,8 @@ pub enum NerfError {
     /// or a pose that is not a finite 4 x 4 matrix.
     #[error("impossible camera in {path}: {msg}")]
     Camera { path: PathBuf, msg: String },
-    #[error("split '{0}' has no frames")]
-    EmptySplit(String),
+    #[error("split file {0} has no frames")]
+    EmptySplit(PathBuf),
     #[error("checkpoint {path}: {msg}")]
     Checkpoint { path: PathBuf, msg: String },
     #[error("checkpoint {path} is of another architecture: it holds {found}, expected {expected}")]

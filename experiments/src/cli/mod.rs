@@ -26,7 +26,7 @@ pub struct Cli {
 /// A preset and the fields a user may override on the command line.
 #[derive(Args, Debug, Clone)]
 pub struct ConfigArgs {
-    /// smoke, reduced or paper.
+    /// smoke, reduced, testable or paper.
     #[arg(long, default_value = "reduced")]
     pub preset: String,
     /// Training steps (the learning-rate decay is scaled with them).
@@ -71,7 +71,7 @@ pub struct ConfigArgs {
 /// Where a replay runs and what it covers.
 #[derive(Args, Debug, Clone)]
 pub struct ReplayArgs {
-    /// smoke, reduced or paper.
+    /// smoke, reduced, testable or paper.
     #[arg(long, default_value = "reduced")]
     pub preset: String,
     /// The scene.
@@ -381,7 +381,7 @@ pub enum Command {
     /// Render benchmark of the replay's models (dense, sparse and dfdx paths) and the
     /// kernel benchmark: writes bench.csv, kernels.csv, charts and speed.md.
     Bench {
-        /// smoke, reduced or paper: whose replay's models are timed.
+        /// smoke, reduced, testable or paper: whose replay's models are timed.
         #[arg(long, default_value = "reduced")]
         preset: String,
         /// The replay folder holding the models (default: results/<preset>).

@@ -91,7 +91,14 @@ pub fn bench(
         .ok()
         .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
         .and_then(|v| v["test_mean_psnr"].as_f64())
-        .unwrap_or(f64::NAN);
+        .unwrap_or_else(|| {
+            // The PSNR is a column of the table, not a timing: say why it is blank.
+            eprintln!(
+                "warning: no readable test_mean_psnr in {}; the pretrained model's PSNR is left blank",
+                dense_ck.with_file_name("summary.json").display()
+            );
+            f64::NAN
+        });
     list.push((
         "pretrained".into(),
         "dense".into(),

@@ -44,7 +44,7 @@ impl ReplayConfig {
             // 3 of the 10 test and 3 of the 10 val views at every checkpoint: rendering one
             // 100x100 view of the reduced model takes ~0.6 s on 2 cores, and the replay has
             // ~150 checkpoints; all 10 + 10 would take longer than the retraining itself.
-            Preset::Reduced => 3,
+            Preset::Reduced | Preset::Testable => 3,
             Preset::Paper => usize::MAX,
         };
         Self {
