@@ -109,7 +109,11 @@ fn bad_inputs_name_the_problem() {
 
     // A split with no frames names its file.
     let d = scratch();
-    std::fs::write(d.path().join("transforms_val.json"), r#"{"camera_angle_x": 0.69, "frames": []}"#).unwrap();
+    std::fs::write(
+        d.path().join("transforms_val.json"),
+        r#"{"camera_angle_x": 0.69, "frames": []}"#,
+    )
+    .unwrap();
     let e = err(d.path(), "val");
     assert!(
         matches!(e, NerfError::EmptySplit(_)) && e.to_string().contains("transforms_val.json"),
@@ -119,7 +123,10 @@ fn bad_inputs_name_the_problem() {
     // A downscale larger than the images (100 x 100) is refused, naming the image.
     let d = scratch();
     let e = Scene::load(d.path(), "val", 101).expect_err("no pixel would be left");
-    assert!(e.to_string().contains("downscale 101 is larger than the 100x100 image"), "{e}");
+    assert!(
+        e.to_string().contains("downscale 101 is larger than the 100x100 image"),
+        "{e}"
+    );
     assert_eq!(Scene::load(d.path(), "val", 100).unwrap().camera.width, 1);
 }
 

@@ -166,6 +166,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             experiments::commands::capacity::capacity_report_cmd(&sweeps, &out, &targets)
         }
         Some(Command::Budget { sweeps, out }) => experiments::capacity::budget::budget_cmd(&sweeps, &out),
+        Some(Command::Scales { replay, out }) => {
+            let scales = replay
+                .iter()
+                .map(|d| experiments::analysis::scales::Scale::load(d))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let md = experiments::analysis::scales::markdown(&scales);
+            nerf::write_atomic(&out, md.as_bytes())?;
+            print!("{md}");
+            Ok(())
+        }
         Some(Command::Pilot {
             data_root,
             out,

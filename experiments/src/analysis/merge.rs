@@ -99,6 +99,26 @@ pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
     }
     write_atomic(&root.join("report.md"), report.as_bytes())?;
     write_atomic(&root.join("config.json"), serde_json::to_string_pretty(cfg)?.as_bytes())?;
+    // The record is self-contained: the controls and pretraining summaries beside the tables
+    // (`experiments scales` reads them).
+    let controls: Vec<serde_json::Value> = ctx
+        .controls
+        .iter()
+        .map(|(seed, c)| serde_json::json!({ "seed": seed, "controls": c }))
+        .collect();
+    write_atomic(
+        &root.join("controls.json"),
+        serde_json::to_string_pretty(&controls)?.as_bytes(),
+    )?;
+    let summaries: Vec<serde_json::Value> = seeds
+        .iter()
+        .filter_map(|&s| std::fs::read_to_string(layout.pretrain_dir(cfg, s).join("summary.json")).ok())
+        .filter_map(|t| serde_json::from_str(&t).ok())
+        .collect();
+    write_atomic(
+        &root.join("pretrain_summary.json"),
+        serde_json::to_string_pretty(&summaries)?.as_bytes(),
+    )?;
     let manifest = serde_json::json!({
         "git_revision": git_revision(),
         "threads": rayon::current_num_threads(),

@@ -6,5 +6,6 @@ pub mod claims;
 pub mod figures;
 pub mod merge;
 pub mod report;
+pub mod scales;
 pub mod tables;
 pub mod verdicts;

@@ -49,7 +49,7 @@ impl Context {
 
 /// A claim's verdict as the report states it: NO DATA for a coarse-tolerance claim when the
 /// coarse network was shown not to matter.
-fn stated(c: &Claim, ctx: &Context) -> Verdict {
+pub fn stated(c: &Claim, ctx: &Context) -> Verdict {
     if ctx.coarse_matters() == Some(false) && COARSE_CLAIMS.contains(&c.id) {
         Verdict::NoData
     } else {
@@ -57,7 +57,8 @@ fn stated(c: &Claim, ctx: &Context) -> Verdict {
     }
 }
 
-fn testable(c: &Claim, ctx: &Context) -> String {
+/// How many of a claim's comparisons were testable, and why the others were not.
+pub fn testable(c: &Claim, ctx: &Context) -> String {
     if ctx.coarse_matters() == Some(false) && COARSE_CLAIMS.contains(&c.id) {
         return format!("no: the coarse network does not matter here (its controls cost < {COARSE_MATTERS_DB} dB)");
     }

@@ -113,3 +113,28 @@ pub fn cost(model: &Model, n_coarse: usize, n_fine: usize) -> Cost {
         dense_macs_per_ray: rc.dense_macs + rf.dense_macs,
     }
 }
+
+/// Weights per output row left in each pruned layer of `field` at `sparsity` (the per-layer
+/// scope: split layers, the skip layer's and the view layer's, count as one layer): the mean
+/// over the layers and the least.
+pub fn row_weights(field: &nerf::FieldConfig, sparsity: f64) -> (f64, f64) {
+    let mut layers: Vec<(String, usize, usize)> = Vec::new();
+    for (name, shape) in field.layout() {
+        let Some(stem) = name.strip_suffix(".weight") else {
+            continue;
+        };
+        let layer = stem
+            .trim_end_matches(".h")
+            .trim_end_matches(".x")
+            .trim_end_matches(".d")
+            .to_string();
+        let (rows, cols) = (shape[0], shape[1]);
+        match layers.iter_mut().find(|l| l.0 == layer) {
+            Some(l) => l.2 += cols,
+            None => layers.push((layer, rows, cols)),
+        }
+    }
+    let per_row: Vec<f64> = layers.iter().map(|l| l.2 as f64 * (1.0 - sparsity)).collect();
+    let mean = per_row.iter().sum::<f64>() / per_row.len().max(1) as f64;
+    (mean, per_row.iter().copied().fold(f64::INFINITY, f64::min))
+}

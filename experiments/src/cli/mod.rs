@@ -176,6 +176,15 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Replays at several scales side by side with the paper: each one's setup, what makes
+    /// claims testable there, and every claim's verdict and testability (one markdown file).
+    Scales {
+        /// Replay folders after `merge` (config.json, tidy.csv, controls.json), comma-separated.
+        #[arg(long, value_delimiter = ',', required = true)]
+        replay: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Build the tables, plots and report from the cells' files.
     Merge {
         #[command(flatten)]

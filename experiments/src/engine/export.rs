@@ -71,8 +71,11 @@ pub fn load_sparse(path: &Path) -> Result<(NerfConfig, Model)> {
             path.display()
         );
     }
-    let config: NerfConfig = serde_json::from_str(meta.get("config").with_context(|| format!("{} has no config metadata", path.display()))?)
-        .with_context(|| format!("malformed config metadata in {}", path.display()))?;
+    let config: NerfConfig = serde_json::from_str(
+        meta.get("config")
+            .with_context(|| format!("{} has no config metadata", path.display()))?,
+    )
+    .with_context(|| format!("malformed config metadata in {}", path.display()))?;
     config.field.validate()?;
     let mut by_name: HashMap<String, prune::NamedTensor> = tensors.into_iter().map(|t| (t.name.clone(), t)).collect();
     let mut field = |net: &str| -> Result<Field> {

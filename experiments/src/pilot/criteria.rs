@@ -67,30 +67,7 @@ pub fn plateau_gain(points: &[(usize, f64)], steps: usize) -> Option<f64> {
     Some(at(steps)? - at(steps * 3 / 4)?)
 }
 
-/// Weights per output row left in each pruned layer of `field` at `sparsity` (the per-layer
-/// scope: split layers, the skip layer's and the view layer's, count as one layer): the mean
-/// over the layers and the least.
-pub fn row_weights(field: &FieldConfig, sparsity: f64) -> (f64, f64) {
-    let mut layers: Vec<(String, usize, usize)> = Vec::new();
-    for (name, shape) in field.layout() {
-        let Some(stem) = name.strip_suffix(".weight") else {
-            continue;
-        };
-        let layer = stem
-            .trim_end_matches(".h")
-            .trim_end_matches(".x")
-            .trim_end_matches(".d")
-            .to_string();
-        let (rows, cols) = (shape[0], shape[1]);
-        match layers.iter_mut().find(|l| l.0 == layer) {
-            Some(l) => l.2 += cols,
-            None => layers.push((layer, rows, cols)),
-        }
-    }
-    let per_row: Vec<f64> = layers.iter().map(|l| l.2 as f64 * (1.0 - sparsity)).collect();
-    let mean = per_row.iter().sum::<f64>() / per_row.len().max(1) as f64;
-    (mean, per_row.iter().copied().fold(f64::INFINITY, f64::min))
-}
+pub use crate::bridge::pruning::row_weights;
 
 /// Judges a run: its curve of validation PSNRs (ending at `steps`), the all-white PSNR of the
 /// same views, the controls' cost (`None` when it did not finish) and its field.
@@ -120,7 +97,10 @@ mod tests {
         // view 64+27, rgb 32 inputs per row; 5% of each.
         let (mean, least) = row_weights(&FieldConfig::sized(4, 64), 0.95);
         let expect = (63.0 + 64.0 + 127.0 + 64.0 + 64.0 + 64.0 + 91.0 + 32.0) * 0.05 / 8.0;
-        assert!((mean - expect).abs() < 1e-9 && (least - 1.6).abs() < 1e-9, "{mean} {least}");
+        assert!(
+            (mean - expect).abs() < 1e-9 && (least - 1.6).abs() < 1e-9,
+            "{mean} {least}"
+        );
         assert!(row_weights(&FieldConfig::sized(4, 128), 0.95).0 >= ROW_WEIGHTS);
         assert!(row_weights(&FieldConfig::sized(4, 64), 0.95).0 < ROW_WEIGHTS);
     }

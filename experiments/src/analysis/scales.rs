@@ -1,0 +1,225 @@
+//! Replays at several scales side by side with the paper (`experiments scales`): per scale its
+//! setup (field, samples, schedule), what makes claims testable there (dense PSNR above white,
+//! what the coarse network is worth, weights per row at 95%), and every claim's verdict with
+//! its testability, so a reader sees what changed between scales.
+
+use std::fmt::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context as _, Result};
+use serde::Deserialize;
+
+use crate::analysis::claims::{all_claims, claims_of_rows, Claim, Protocol, Summary};
+use crate::analysis::verdicts::{self, Context};
+use crate::replay::controls::Controls;
+use crate::replay::preset::ReplayConfig;
+use crate::replay::record::Row;
+
+/// One replay's record, as `merge` leaves it in its folder.
+pub struct Scale {
+    pub dir: PathBuf,
+    pub cfg: ReplayConfig,
+    pub rows: Vec<Row>,
+    pub ctx: Context,
+    /// The pretrained dense model's test PSNR per seed (from `pretrain_summary.json`).
+    pub dense_db: Vec<f64>,
+}
+
+/// `controls.json`: one object (seed 0, as older records keep it) or one per seed.
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum ControlsFile {
+    PerSeed(Vec<SeedControls>),
+    One(Controls),
+}
+
+#[derive(Deserialize)]
+struct SeedControls {
+    seed: u64,
+    controls: Controls,
+}
+
+/// `pretrain_summary.json`: one summary or one per seed.
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum SummaryFile {
+    PerSeed(Vec<PretrainSummary>),
+    One(PretrainSummary),
+}
+
+#[derive(Deserialize)]
+struct PretrainSummary {
+    test_mean_psnr: f64,
+}
+
+fn read<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Option<T>> {
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok(Some(
+            serde_json::from_str(&text).with_context(|| format!("malformed {}", path.display()))?,
+        )),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
+    }
+}
+
+impl Scale {
+    /// Loads a replay's folder: `config.json` and `tidy.csv` (required), `controls.json` and
+    /// `pretrain_summary.json` (where `merge` wrote them).
+    ///
+    /// # Errors
+    /// A required file is missing or malformed.
+    pub fn load(dir: &Path) -> Result<Self> {
+        let cfg: ReplayConfig = read(&dir.join("config.json"))?.with_context(|| {
+            format!(
+                "{} has no config.json: is it a replay's folder (after merge)?",
+                dir.display()
+            )
+        })?;
+        let tidy = dir.join("tidy.csv");
+        let mut reader = csv::Reader::from_path(&tidy).with_context(|| format!("reading {}", tidy.display()))?;
+        let rows: Vec<Row> = reader
+            .deserialize()
+            .enumerate()
+            .map(|(i, r)| r.with_context(|| format!("{}: malformed row {}", tidy.display(), i + 2)))
+            .collect::<Result<_>>()?;
+        if rows.is_empty() {
+            bail!("{} has no rows", tidy.display());
+        }
+        let controls: Vec<(u64, Controls)> = match read::<ControlsFile>(&dir.join("controls.json"))? {
+            None => Vec::new(),
+            Some(ControlsFile::One(c)) => vec![(0, c)],
+            Some(ControlsFile::PerSeed(v)) => v.into_iter().map(|s| (s.seed, s.controls)).collect(),
+        };
+        let ctx = Context {
+            white_db: controls.first().map(|(_, c)| c.white_db),
+            controls,
+        };
+        let dense_db = match read::<SummaryFile>(&dir.join("pretrain_summary.json"))? {
+            None => Vec::new(),
+            Some(SummaryFile::One(s)) => vec![s.test_mean_psnr],
+            Some(SummaryFile::PerSeed(v)) => v.into_iter().map(|s| s.test_mean_psnr).collect(),
+        };
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            cfg,
+            rows,
+            ctx,
+            dense_db,
+        })
+    }
+
+    fn claims(&self) -> Vec<Claim> {
+        claims_of_rows(&self.rows, Protocol::MaxOverCheckpoints, &self.ctx.criteria())
+    }
+
+    fn seeds(&self) -> usize {
+        let mut s: Vec<u64> = self.rows.iter().map(|r| r.seed).collect();
+        s.sort_unstable();
+        s.dedup();
+        s.len()
+    }
+}
+
+fn mean(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+fn db(v: Option<f64>) -> String {
+    v.map_or("—".into(), |v| format!("{v:.2}"))
+}
+
+/// The side-by-side report of `scales` (the paper first, then each scale in order).
+pub fn markdown(scales: &[Scale]) -> String {
+    let mut o = String::from("# The paper's claims at each scale\n\n");
+    let _ = writeln!(
+        o,
+        "Each column is one replay, judged by this build's rules (protocol: max over checkpoints; per-seed testability, paired seeds, coarse-network controls; see a replay's own `report.md` for the evidence). The paper's column judges its tables as printed (one run each, no val split): seeds, collapse and convergence cannot be checked there.\n"
+    );
+    let names: Vec<String> = scales
+        .iter()
+        .map(|s| format!("`{}` ({})", s.cfg.preset.name(), s.dir.display()))
+        .collect();
+    let _ = writeln!(o, "## Setup\n");
+    let _ = writeln!(o, "| | paper | {} |", names.join(" | "));
+    let _ = writeln!(o, "|---|---|{}", "---|".repeat(scales.len()));
+    let paper = nerf::Preset::Paper.config();
+    let line = |o: &mut String, what: &str, paper: String, f: &dyn Fn(&Scale) -> String| {
+        let cols: Vec<String> = scales.iter().map(f).collect();
+        let _ = writeln!(o, "| {what} | {paper} | {} |", cols.join(" | "));
+    };
+    line(&mut o, "field", paper.field.describe(), &|s| {
+        s.cfg.nerf.field.describe()
+    });
+    line(
+        &mut o,
+        "samples (coarse + fine)",
+        format!("{} + {}", paper.render.n_coarse, paper.render.n_fine),
+        &|s| format!("{} + {}", s.cfg.nerf.render.n_coarse, s.cfg.nerf.render.n_fine),
+    );
+    line(&mut o, "rays per step", paper.train.rays_per_step.to_string(), &|s| {
+        s.cfg.nerf.train.rays_per_step.to_string()
+    });
+    line(&mut o, "pretraining steps", paper.train.steps.to_string(), &|s| {
+        s.cfg.nerf.train.steps.to_string()
+    });
+    line(
+        &mut o,
+        "retraining steps (one-shot / iterative)",
+        "20000 / 30000".into(),
+        &|s| format!("{} / {}", s.cfg.scaled(20_000), s.cfg.scaled(30_000)),
+    );
+    line(&mut o, "seeds", "1".into(), &|s| s.seeds().to_string());
+    line(&mut o, "dense test PSNR (dB)", "37.02".into(), &|s| {
+        db(mean(&s.dense_db))
+    });
+    line(&mut o, "all-white PSNR on the scored views (dB)", "—".into(), &|s| {
+        db(s.ctx.white_db)
+    });
+    line(&mut o, "coarse guidance is worth (dB)", "—".into(), &|s| {
+        db(s.ctx.coarse_cost_db())
+    });
+    let rows95 = |f: &nerf::FieldConfig| format!("{:.1}", crate::bridge::pruning::row_weights(f, 0.95).0);
+    line(&mut o, "weights per output row at 95%", rows95(&paper.field), &|s| {
+        rows95(&s.cfg.nerf.field)
+    });
+    o.push('\n');
+
+    let _ = writeln!(o, "## Verdicts\n");
+    let _ = writeln!(
+        o,
+        "Each cell: the verdict as stated (a coarse-network claim is NO DATA where the coarse network's guidance is worth < 1 dB), then how many of its comparisons were testable and why not.\n"
+    );
+    // The paper's tables as printed (one run, no val split, no white floor): judged as the
+    // tables are, as `report.md`'s last column judges a replay's.
+    let paper_claims = all_claims(&Summary::from_rows(
+        &crate::replay::paper::paper_as_rows(),
+        Protocol::MaxOverCheckpoints,
+    ));
+    let per_scale: Vec<Vec<Claim>> = scales.iter().map(Scale::claims).collect();
+    let _ = writeln!(o, "| claim | the paper's words | paper | {} |", names.join(" | "));
+    let _ = writeln!(o, "|---|---|---|{}", "---|".repeat(scales.len()));
+    for (i, pc) in paper_claims.iter().enumerate() {
+        let cols: Vec<String> = scales
+            .iter()
+            .zip(&per_scale)
+            .map(|(s, cs)| {
+                let c = &cs[i];
+                format!(
+                    "{} ({})",
+                    verdicts::stated(c, &s.ctx).label(),
+                    verdicts::testable(c, &s.ctx).replace('|', "/")
+                )
+            })
+            .collect();
+        let _ = writeln!(
+            o,
+            "| **{}** | {} ({}) | {} | {} |",
+            pc.id,
+            pc.quote,
+            pc.section,
+            pc.verdict.label(),
+            cols.join(" | ")
+        );
+    }
+    o
+}
