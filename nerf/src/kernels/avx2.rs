@@ -27,13 +27,14 @@ pub(super) unsafe fn gemm(args: &Args) {
             // SAFETY: rows x cols of C from (i0, j0) lie inside C's m x n (the caller's
             // contract), so every unmasked access of the tile is in bounds.
             unsafe {
-                match rows {
-                    6 => tile::<6>(args, i0, j0, m0, m1),
-                    5 => tile::<5>(args, i0, j0, m0, m1),
-                    4 => tile::<4>(args, i0, j0, m0, m1),
-                    3 => tile::<3>(args, i0, j0, m0, m1),
-                    2 => tile::<2>(args, i0, j0, m0, m1),
-                    _ => tile::<1>(args, i0, j0, m0, m1),
+                match (rows, cols == NR) {
+                    (6, true) => tile::<6, true>(args, i0, j0, m0, m1),
+                    (6, false) => tile::<6, false>(args, i0, j0, m0, m1),
+                    (5, _) => tile::<5, false>(args, i0, j0, m0, m1),
+                    (4, _) => tile::<4, false>(args, i0, j0, m0, m1),
+                    (3, _) => tile::<3, false>(args, i0, j0, m0, m1),
+                    (2, _) => tile::<2, false>(args, i0, j0, m0, m1),
+                    _ => tile::<1, false>(args, i0, j0, m0, m1),
                 }
             }
             i0 += rows;
@@ -48,13 +49,16 @@ fn mask(cols: usize) -> __m256i {
     _mm256_cmpgt_epi32(_mm256_set1_epi32(cols.min(8) as i32), lanes)
 }
 
-/// C[i0..i0+R, j0..j0+16] over all of k, lanes outside (m0, m1) masked.
+/// C[i0..i0+R, j0..j0+16] over all of k, lanes outside (m0, m1) masked; with `FULL` all 16
+/// columns exist and B and C are read with plain loads (a masked load is two micro-ops on
+/// Zen 3, and B is loaded twice per term).
 ///
 /// # Safety
-/// As [`gemm`]; rows i0..i0+R exist in C, and (m0, m1) cover only columns below n.
+/// As [`gemm`]; rows i0..i0+R exist in C, and (m0, m1) cover only columns below n; with
+/// `FULL`, columns j0..j0+16 exist in B, C and the bias.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-unsafe fn tile<const R: usize>(args: &Args, i0: usize, j0: usize, m0: __m256i, m1: __m256i) {
+unsafe fn tile<const R: usize, const FULL: bool>(args: &Args, i0: usize, j0: usize, m0: __m256i, m1: __m256i) {
     let ldc = args.ldc;
     // SAFETY: of this block's pointer arithmetic and accesses: (i0, j0) is inside C, A's rows
     // i0..i0+R and B's columns j0.. exist; the second half of a row (`+ 8`) is computed with
@@ -73,8 +77,11 @@ unsafe fn tile<const R: usize>(args: &Args, i0: usize, j0: usize, m0: __m256i, m
         let a = args.a.wrapping_add(i0 * args.a_rs);
         let mut bp = args.b.wrapping_add(j0);
         for p in 0..args.k {
-            let b0 = _mm256_maskload_ps(bp, m0);
-            let b1 = _mm256_maskload_ps(bp.wrapping_add(8), m1);
+            let (b0, b1) = if FULL {
+                (_mm256_loadu_ps(bp), _mm256_loadu_ps(bp.wrapping_add(8)))
+            } else {
+                (_mm256_maskload_ps(bp, m0), _mm256_maskload_ps(bp.wrapping_add(8), m1))
+            };
             let ap = a.wrapping_add(p * args.a_cs);
             for (r, row) in acc.iter_mut().enumerate() {
                 let av = _mm256_set1_ps(*ap.add(r * args.a_rs));
