@@ -102,11 +102,6 @@ impl SweepScene {
     }
 }
 
-/// Layers at most this dense render through the sparse kernel: the kernel benchmark, timed
-/// as the engine runs (blocks of 256 samples), breaks even at 60% sparsity for 64-wide
-/// layers and 70% for 256-wide ones (docs/results-bench-2026-12-15b/kernels.csv).
-const RENDER_SPARSE_BELOW: f64 = 0.3;
-
 impl Sweep {
     /// The full config of a size: under a work budget, trained for the steps it buys.
     pub fn config(&self, size: &Size) -> Result<NerfConfig> {
@@ -199,8 +194,8 @@ impl Sweep {
     /// Scores a model on the first test views: (mean PSNR, mean SSIM, median render ms).
     pub(super) fn score(&self, model: &nerf::Model, rc: &nerf::RenderConfig, test: &Scene) -> (f64, f64, f64) {
         let (coarse, fine) = (
-            Engine::compacted(&model.coarse, RENDER_SPARSE_BELOW),
-            Engine::compacted(&model.fine, RENDER_SPARSE_BELOW),
+            Engine::compacted(&model.coarse, crate::engine::infer::EVAL_SPARSE_BELOW),
+            Engine::compacted(&model.fine, crate::engine::infer::EVAL_SPARSE_BELOW),
         );
         let (w, h) = (test.camera.width, test.camera.height);
         let (mut psnrs, mut ssims, mut ms) = (Vec::new(), Vec::new(), Vec::new());

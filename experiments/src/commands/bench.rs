@@ -70,7 +70,7 @@ pub fn bench(
     bar.finish_and_clear();
     let own: Vec<KernelRow> = krows.iter().filter(|r| r.width == width).cloned().collect();
     let sparse_below = break_even_density(&own);
-    write_csv(&out.join("kernels.csv"), &krows)?;
+    crate::analysis::tables::write_rows(&out.join("kernels.csv"), &krows)?;
     if opts.kernels_only {
         let md = speed_md(&krows, &[], sparse_below, width);
         write_atomic(&out.join("speed.md"), md.as_bytes())?;
@@ -175,20 +175,11 @@ pub fn bench(
         }
     }
     bar.finish_and_clear();
-    write_csv(&out.join("bench.csv"), &mrows)?;
+    crate::analysis::tables::write_rows(&out.join("bench.csv"), &mrows)?;
     charts(out, &mrows, &loaded[0].0)?;
     let md = speed_md(&krows, &mrows, sparse_below, width);
     write_atomic(&out.join("speed.md"), md.as_bytes())?;
     print!("{md}");
-    Ok(())
-}
-
-fn write_csv<T: serde::Serialize>(path: &Path, rows: &[T]) -> Result<()> {
-    let mut w = csv::Writer::from_writer(Vec::new());
-    for r in rows {
-        w.serialize(r)?;
-    }
-    write_atomic(path, &w.into_inner().map_err(|e| anyhow::anyhow!("csv: {e}"))?)?;
     Ok(())
 }
 
