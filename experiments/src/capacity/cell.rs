@@ -95,7 +95,12 @@ impl Sweep {
         bars: &indicatif::MultiProgress,
     ) -> Result<(Trainer<'s>, String, f64)> {
         let (ck_path, secs_path) = self.partial_files(id);
-        let resumed = match nerf::Checkpoint::load(&ck_path) {
+        let loaded = nerf::Checkpoint::load(&ck_path);
+        if let (Err(e), true) = (&loaded, ck_path.is_file()) {
+            // Said apart from "another config": a garbled partial is a fault, not a change.
+            bars.suspend(|| eprintln!("cell {id}: its partial checkpoint is unreadable ({e}); training from the start"));
+        }
+        let resumed = match loaded {
             Ok(ck) if ck.config == cfg => {
                 let secs = std::fs::read_to_string(&secs_path)
                     .ok()
@@ -111,7 +116,7 @@ impl Sweep {
                 r
             }
             None => {
-                if ck_path.is_file() {
+                if ck_path.is_file() && nerf::Checkpoint::load(&ck_path).is_ok() {
                     bars.suspend(|| {
                         eprintln!(
                             "cell {id}: its partial checkpoint is of another config or thread count ({} now); training from the start",
