@@ -225,6 +225,34 @@ fn a_failed_atomic_write_names_the_file_and_leaves_nothing_behind() {
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
 }
 
+/// Written results get the mode a plain `File::create` gives them (the umask's), not the
+/// temporary file's private 0600: a result others should read is readable after the rename
+/// (checked to fail with tempfile's default).
+#[cfg(unix)]
+#[test]
+fn an_atomic_write_leaves_the_file_with_a_plain_files_mode() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let plain = dir.path().join("plain");
+    std::fs::write(&plain, b"x").unwrap();
+    let want = std::fs::metadata(&plain).unwrap().permissions().mode() & 0o777;
+    for (name, write) in [
+        (
+            "nerf",
+            &(|p: &std::path::Path| nerf::write_atomic(p, b"{}").unwrap()) as &dyn Fn(&std::path::Path),
+        ),
+        ("prune", &|p: &std::path::Path| prune::write_atomic(p, b"{}").unwrap()),
+    ] {
+        let p = dir.path().join(name);
+        write(&p);
+        assert_eq!(
+            std::fs::metadata(&p).unwrap().permissions().mode() & 0o777,
+            want,
+            "{name}"
+        );
+    }
+}
+
 /// The names of the entries of `dir`.
 fn names_in(dir: &std::path::Path) -> Vec<String> {
     std::fs::read_dir(dir)

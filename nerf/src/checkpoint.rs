@@ -44,6 +44,19 @@ fn sorted_header(mut buf: Vec<u8>) -> Vec<u8> {
     buf
 }
 
+/// A temporary file beside the target, created with the mode `File::create` gives (0666 less
+/// the umask) rather than tempfile's private 0600, so results others should read stay
+/// readable once renamed.
+fn sibling_temp(dir: &Path) -> std::io::Result<tempfile::NamedTempFile> {
+    let mut b = tempfile::Builder::new();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        b.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    b.tempfile_in(dir)
+}
+
 /// Writes `bytes` to `path` atomically: a sibling temp file, fsync, rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     use std::io::Write;
@@ -58,7 +71,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         path: path.to_path_buf(),
         source,
     };
-    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(write_err)?;
+    let mut tmp = sibling_temp(dir).map_err(write_err)?;
     tmp.as_file_mut().write_all(bytes).map_err(write_err)?;
     tmp.as_file().sync_all().map_err(write_err)?;
     tmp.persist(path).map_err(|e| write_err(e.error))?;

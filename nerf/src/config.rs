@@ -98,7 +98,7 @@ impl Default for NerfConfig {
 }
 
 /// Pretraining steps of [`Preset::Testable`].
-const TESTABLE_STEPS: usize = 12_000;
+const TESTABLE_STEPS: usize = 8_000;
 
 /// The named presets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -148,24 +148,24 @@ impl Preset {
         match self {
             Self::Paper => paper,
             // The README's main job: the whole replay of the paper on a 100x100 scene in
-            // about an hour on 2 cores. Why 4x64, 32+64 samples, 1,024 rays and 2,000 steps,
-            // and what the capacity sweep said about it: docs/README.md (the capacity and
-            // replay records). Learning-rate decay over 1.25x the pretraining length, the
-            // paper's 250k for 200k, so the rate at pruning is the paper's (0.1^0.8 of it).
+            // about 20 minutes on 2 cores. Chosen by the pilot (docs/README.md): at equal
+            // training work, more steps of fewer rays and samples train further. Learning-rate
+            // decay over 1.25x the pretraining length, the paper's 250k for 200k, so the rate
+            // at pruning is the paper's (0.1^0.8 of it).
             Self::Reduced => NerfConfig {
                 field: FieldConfig::sized(4, 64),
                 render: RenderConfig {
-                    n_coarse: 32,
-                    n_fine: 64,
+                    n_coarse: 16,
+                    n_fine: 32,
                     chunk: 4096,
                 },
                 train: TrainConfig {
-                    steps: 2000,
-                    rays_per_step: 1024,
-                    lr_decay_steps: 2500,
+                    steps: 4000,
+                    rays_per_step: 512,
+                    lr_decay_steps: 5000,
                     precrop_steps: 200,
                     collapse_check_step: 500,
-                    checkpoint_every: 500,
+                    checkpoint_every: 1000,
                     ..paper.train
                 },
                 ..paper
@@ -183,7 +183,7 @@ impl Preset {
                     lr_decay_steps: TESTABLE_STEPS * 5 / 4,
                     precrop_steps: 200,
                     collapse_check_step: 500,
-                    checkpoint_every: 1000,
+                    checkpoint_every: 500,
                     ..paper.train
                 },
                 ..paper

@@ -64,6 +64,20 @@ where
     Ok(buf)
 }
 
+/// A temporary file beside the target, created with the mode `File::create` gives (0666 less
+/// the umask) rather than tempfile's private 0600, so results others should read stay
+/// readable once renamed.
+fn sibling_temp(dir: &Path) -> std::io::Result<tempfile::NamedTempFile> {
+    let mut b = tempfile::Builder::new();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        b.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    b.tempfile_in(dir)
+}
+
+/// Writes `bytes` to `path` atomically: a sibling temp file, fsync, rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PruneError> {
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
@@ -71,7 +85,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PruneError> {
     };
     fs::create_dir_all(dir).map_err(io_error(dir))?;
     // A uniquely named temporary file in the same folder, removed on any failure when it drops.
-    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(io_error(dir))?;
+    let mut tmp = sibling_temp(dir).map_err(io_error(dir))?;
     tmp.as_file_mut().write_all(bytes).map_err(io_error(path))?;
     tmp.as_file().sync_all().map_err(io_error(path))?;
     tmp.persist(path).map_err(|e| io_error(path)(e.error))?;

@@ -34,6 +34,14 @@ struct Pretrained {
     scene_fingerprint: String,
     steps: usize,
     train_s: f64,
+    /// `ok`, or why training stopped (a collapse is a result about the size at this budget:
+    /// its pruned cells are recorded with it, not run).
+    #[serde(default = "ok")]
+    status: String,
+}
+
+fn ok() -> String {
+    "ok".into()
 }
 
 impl Sweep {
@@ -50,7 +58,7 @@ impl Sweep {
         &self,
         scene: &SweepScene,
         size: &crate::capacity::Size,
-    ) -> Result<Option<(nerf::Checkpoint, f64)>> {
+    ) -> Result<Option<(nerf::Checkpoint, f64, String)>> {
         let job = Job::Pretrain(*size);
         let id = Self::cell_id(&scene.name, &job);
         let Some(rec) = std::fs::read_to_string(self.pretrained_file(&id))
@@ -63,7 +71,7 @@ impl Sweep {
             return Ok(None);
         }
         let ck = nerf::Checkpoint::load(&self.model_file(&id))?;
-        Ok((ck.step == rec.steps).then_some((ck, rec.train_s)))
+        Ok((ck.step == rec.steps).then_some((ck, rec.train_s, rec.status)))
     }
 
     /// Where an unfinished dense cell keeps its progress: a checkpoint, and its [`Partial`].
@@ -98,7 +106,9 @@ impl Sweep {
         let loaded = nerf::Checkpoint::load(&ck_path);
         if let (Err(e), true) = (&loaded, ck_path.is_file()) {
             // Said apart from "another config": a garbled partial is a fault, not a change.
-            bars.suspend(|| eprintln!("cell {id}: its partial checkpoint is unreadable ({e}); training from the start"));
+            bars.suspend(|| {
+                eprintln!("cell {id}: its partial checkpoint is unreadable ({e}); training from the start")
+            });
         }
         let resumed = match loaded {
             Ok(ck) if ck.config == cfg => {
@@ -186,15 +196,13 @@ impl Sweep {
             let cfg = self.pretrain_config(size)?;
             let t0 = Instant::now();
             let (trainer, status, before_s) = self.train_dense(&id, cfg, &scene.scenes.train, bars)?;
-            if status != "ok" {
-                bail!("pretraining {id} for the pruned cells failed: {status}");
-            }
             trainer.checkpoint().save(&self.model_file(&id))?;
             let rec = Pretrained {
                 config_hash: self.hash(job, &scene.name)?,
                 scene_fingerprint: scene.fingerprint.clone(),
                 steps: trainer.step,
                 train_s: before_s + t0.elapsed().as_secs_f64(),
+                status,
             };
             write_atomic(
                 &self.pretrained_file(&id),
@@ -207,6 +215,8 @@ impl Sweep {
         // Training seconds spent before an interruption this run resumed from.
         let mut spent_before = 0.0;
         let mut trained_steps = 0;
+        // Under a work budget, why the pretraining a pruned cell starts from did not finish.
+        let mut failed_pretraining: Option<String> = None;
         let (model, cfg, status, kind, from, target) = match job {
             Job::Dense(size) => {
                 let cfg = self.config(size)?;
@@ -221,9 +231,12 @@ impl Sweep {
             Job::Pruned(p) => {
                 let (from, pre) = if self.work_macs.is_some() {
                     let from = Self::cell_id(&scene.name, &Job::Pretrain(p.from));
-                    let Some((pre, pre_s)) = self.pretrained(scene, &p.from)? else {
+                    let Some((pre, pre_s, pre_status)) = self.pretrained(scene, &p.from)? else {
                         bail!("pruned cell {id} needs the pretraining {from} (run the dense phase first)");
                     };
+                    if pre_status != "ok" {
+                        failed_pretraining = Some(pre_status);
+                    }
                     spent_before = pre_s;
                     trained_steps = pre.step;
                     (from, pre)
@@ -263,16 +276,31 @@ impl Sweep {
                     p.sparsity,
                     pre.config.train.seed,
                 );
-                let out = run_cell(&spec, &rc, &pre, &scene.scenes, bars)?;
-                let status = if out.result.message.is_empty() {
-                    "ok".into()
+                if let Some(why) = failed_pretraining {
+                    // Nothing to prune: the row says why, the budget bought no model; only
+                    // the pretraining's work was spent.
+                    trained_steps = pre.step;
+                    let status = format!("pretraining: {why}");
+                    (
+                        pre.model,
+                        pre.config,
+                        status,
+                        p.method.name().to_string(),
+                        from,
+                        p.sparsity,
+                    )
                 } else {
-                    out.result.message.clone()
-                };
-                // Kept so that `--retime` can render it again.
-                out.checkpoint.save(&self.model_file(&id))?;
-                let model = out.checkpoint.model;
-                (model, pre.config, status, p.method.name().to_string(), from, p.sparsity)
+                    let out = run_cell(&spec, &rc, &pre, &scene.scenes, bars)?;
+                    let status = if out.result.message.is_empty() {
+                        "ok".into()
+                    } else {
+                        out.result.message.clone()
+                    };
+                    // Kept so that `--retime` can render it again.
+                    out.checkpoint.save(&self.model_file(&id))?;
+                    let model = out.checkpoint.model;
+                    (model, pre.config, status, p.method.name().to_string(), from, p.sparsity)
+                }
             }
         };
         let train_s = spent_before + t0.elapsed().as_secs_f64();

@@ -139,4 +139,11 @@ mod tests {
         assert!(Candidate::parse("l:4x63:16+32:512:8000").is_err(), "odd width refused");
         assert_eq!(default_grid().len(), 6);
     }
+
+    #[test]
+    fn the_testable_preset_is_the_pilot_candidate_it_was_chosen_from() {
+        // Its pilot run's curve is the preset's seed-0 pretraining.
+        let c = Candidate::parse("lego_100:4x128:16+32:256:8000").unwrap();
+        assert_eq!(c.config(0), Preset::Testable.config());
+    }
 }
