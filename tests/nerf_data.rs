@@ -161,7 +161,6 @@ fn impossible_cameras_are_refused() {
         (Box::new(angle(0.0)), "camera_angle_x is 0,"),
         (Box::new(angle(std::f64::consts::PI)), "camera_angle_x is 3.1415927,"),
         (Box::new(angle(7.0)), "camera_angle_x is 7,"),
-        (Box::new(angle(1e39)), "camera_angle_x is inf,"),
         (
             Box::new(|j| j["frames"][3]["transform_matrix"].as_array_mut().unwrap().truncate(3)),
             "frame 3 ('./val/r_16'): transform_matrix has rows of lengths [4, 4, 4], expected 4 x 4",
@@ -175,11 +174,20 @@ fn impossible_cameras_are_refused() {
             }),
             "frame 0 ('./val/r_4'): transform_matrix has rows of lengths [4, 4, 5, 4]",
         ),
-        (
-            Box::new(|j| j["frames"][5]["transform_matrix"][1][2] = 1e39.into()),
-            "frame 5 ('./val/r_53'): transform_matrix[1][2] is inf, expected a finite number",
-        ),
     ];
+    // A number no f32 holds (1e39) is refused by the parser (serde_json's exact float
+    // parsing), naming the file, before any camera check.
+    for edit in [
+        Box::new(angle(1e39)) as Edit,
+        Box::new(|j: &mut serde_json::Value| j["frames"][5]["transform_matrix"][1][2] = 1e39.into()),
+    ] {
+        let e = load(&*edit).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            matches!(e, NerfError::Json { .. }) && msg.contains("transforms_val.json") && msg.contains("out of range"),
+            "{msg}"
+        );
+    }
     for (edit, want) in cases {
         let e = load(&*edit).unwrap_err();
         let msg = e.to_string();

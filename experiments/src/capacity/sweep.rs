@@ -131,10 +131,15 @@ impl Sweep {
                     m.is_finite() && m > 0.0,
                     "--work must be a positive number of multiply-adds, not {m}"
                 );
-                crate::cli::config_from(&ConfigArgs {
+                let mut cfg = crate::cli::config_from(&ConfigArgs {
                     steps: Some(steps_for(m, &cfg)),
                     ..args
-                })
+                })?;
+                // No collapse check: at equal work a size that has not left the all-white
+                // image by its check is slow, not broken (a small budget buys a wide field
+                // a few dozen steps), and its PSNR at the end of its work is the answer.
+                cfg.train.collapse_check_step = 0;
+                Ok(cfg)
             }
         }
     }
