@@ -6,7 +6,7 @@
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context as _, Result};
+use anyhow::{Context as _, Result};
 use serde::Deserialize;
 
 use crate::analysis::claims::{all_claims, claims_of_rows, Claim, Protocol, Summary};
@@ -75,16 +75,7 @@ impl Scale {
                 dir.display()
             )
         })?;
-        let tidy = dir.join("tidy.csv");
-        let mut reader = csv::Reader::from_path(&tidy).with_context(|| format!("reading {}", tidy.display()))?;
-        let rows: Vec<Row> = reader
-            .deserialize()
-            .enumerate()
-            .map(|(i, r)| r.with_context(|| format!("{}: malformed row {}", tidy.display(), i + 2)))
-            .collect::<Result<_>>()?;
-        if rows.is_empty() {
-            bail!("{} has no rows", tidy.display());
-        }
+        let rows = crate::analysis::tables::read_tidy(&dir.join("tidy.csv"))?;
         let controls: Vec<(u64, Controls)> = match read::<ControlsFile>(&dir.join("controls.json"))? {
             None => Vec::new(),
             Some(ControlsFile::One(c)) => vec![(0, c)],

@@ -177,6 +177,22 @@ pub fn write_summaries(path: &Path, rows: &[Row]) -> Result<()> {
 }
 
 /// Writes the tidy CSV: one line per (cell, seed, step).
+/// Reads a tidy CSV back (as `write_tidy` writes it); a malformed row is named by its line.
+///
+/// # Errors
+/// The file cannot be read, a row is malformed, or there are no rows.
+pub fn read_tidy(path: &Path) -> Result<Vec<Row>> {
+    use anyhow::Context as _;
+    let mut reader = csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    let rows: Vec<Row> = reader
+        .deserialize()
+        .enumerate()
+        .map(|(i, r)| r.with_context(|| format!("{}: malformed row {}", path.display(), i + 2)))
+        .collect::<Result<_>>()?;
+    anyhow::ensure!(!rows.is_empty(), "{} has no rows", path.display());
+    Ok(rows)
+}
+
 pub fn write_tidy(path: &Path, rows: &[Row]) -> Result<()> {
     write_rows(path, rows)
 }

@@ -110,6 +110,8 @@ impl Sweep {
                 eprintln!("cell {id}: its partial checkpoint is unreadable ({e}); training from the start")
             });
         }
+        // A partial of another config or thread count (unreadable ones were said above).
+        let readable = loaded.is_ok();
         let resumed = match loaded {
             Ok(ck) if ck.config == cfg => {
                 let secs = std::fs::read_to_string(&secs_path)
@@ -126,7 +128,7 @@ impl Sweep {
                 r
             }
             None => {
-                if ck_path.is_file() && nerf::Checkpoint::load(&ck_path).is_ok() {
+                if readable {
                     bars.suspend(|| {
                         eprintln!(
                             "cell {id}: its partial checkpoint is of another config or thread count ({} now); training from the start",

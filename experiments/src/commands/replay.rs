@@ -8,7 +8,7 @@ use nerf::{Checkpoint, Preset};
 use crate::cli::ReplayArgs;
 use crate::replay::cell::run_cell;
 use crate::replay::preset::ReplayConfig;
-use crate::replay::record::{Method, Network, Row};
+use crate::replay::record::{Method, Network};
 use crate::replay::runner::{self, load_scenes, pretrain, replay_cells, run_cells, stability_cells, Layout};
 
 /// The config and output layout of a replay's arguments.
@@ -137,15 +137,7 @@ pub fn merge(args: &ReplayArgs) -> Result<()> {
 /// loaded, a scene that cannot be loaded, an output that cannot be written.
 pub fn report_cmd(tidy: &Path, preset: &str, data: &Path, pretrained: &[String], out: &Path) -> Result<()> {
     let cfg = ReplayConfig::for_preset(preset.parse()?);
-    let mut reader = csv::Reader::from_path(tidy).with_context(|| format!("reading {}", tidy.display()))?;
-    let rows: Vec<Row> = reader
-        .deserialize()
-        .enumerate()
-        .map(|(i, r)| r.with_context(|| format!("{}: malformed row {}", tidy.display(), i + 2)))
-        .collect::<Result<_>>()?;
-    if rows.is_empty() {
-        bail!("{} has no rows", tidy.display());
-    }
+    let rows = crate::analysis::tables::read_tidy(tidy)?;
     let test = nerf::Scene::load(data, "test", cfg.nerf.downscale)?;
     let mut ctx = crate::analysis::verdicts::Context::for_views(&test, cfg.eval_views);
     for p in pretrained {

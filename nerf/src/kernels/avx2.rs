@@ -25,7 +25,9 @@ pub(super) unsafe fn gemm(args: &Args) {
         while i0 < args.m {
             let rows = (args.m - i0).min(MR);
             // SAFETY: rows x cols of C from (i0, j0) lie inside C's m x n (the caller's
-            // contract), so every unmasked access of the tile is in bounds.
+            // contract), so every unmasked access of the tile is in bounds; FULL is passed
+            // only when cols == NR, i.e. j0 + 16 <= n, so the plain loads of B's columns
+            // j0..j0+16 (B has n columns) are in bounds too.
             unsafe {
                 match (rows, cols == NR) {
                     (6, true) => tile::<6, true>(args, i0, j0, m0, m1),
@@ -63,7 +65,8 @@ unsafe fn tile<const R: usize, const FULL: bool>(args: &Args, i0: usize, j0: usi
     // SAFETY: of this block's pointer arithmetic and accesses: (i0, j0) is inside C, A's rows
     // i0..i0+R and B's columns j0.. exist; the second half of a row (`+ 8`) is computed with
     // wrapping_add because it may lie past the slice when its mask is empty, in which case the
-    // masked load or store touches no memory.
+    // masked load or store touches no memory; with FULL both halves of B's row lie inside it
+    // (the caller's guarantee), so the plain loads read only B's elements.
     unsafe {
         let c = args.c.add(i0 * ldc + j0);
         let mut acc = [[_mm256_setzero_ps(); 2]; R];
