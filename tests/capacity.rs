@@ -10,7 +10,7 @@ use experiments::runtime::stop::{Stop, Stopped};
 
 fn smoke(steps: usize) -> ConfigArgs {
     ConfigArgs {
-        preset: "smoke".into(),
+        preset: nerf::Preset::Smoke,
         steps: Some(steps),
         width: None,
         depth: None,

@@ -1,5 +1,6 @@
 //! The `experiments` binary: parses arguments and dispatches to [`experiments::commands`].
 
+use clap::error::ErrorKind;
 use clap::Parser;
 use experiments::cli::ReplayArgs;
 use experiments::cli::{Cli, Command};
@@ -14,7 +15,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         None => {
             let args = ReplayArgs {
-                preset: "reduced".into(),
+                preset: nerf::Preset::Reduced,
                 data: "data/lego_100".into(),
                 out: None,
                 seeds: 1,
@@ -35,7 +36,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             kernels_only,
             only,
         }) => {
-            let cfg = experiments::replay::preset::ReplayConfig::for_preset(preset.parse()?);
+            let cfg = experiments::replay::preset::ReplayConfig::for_preset(preset);
             let root = models.unwrap_or_else(|| std::path::PathBuf::from("results").join(cfg.preset.name()));
             let out = out.unwrap_or_else(|| root.clone());
             let named: Vec<(String, std::path::PathBuf)> = scenes
@@ -72,7 +73,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             data,
             pretrained,
             out,
-        }) => sweep::report_cmd(&tidy, &preset, &data, &pretrained, &out),
+        }) => sweep::report_cmd(&tidy, preset, &data, &pretrained, &out),
         Some(Command::Stability { replay }) => sweep::stability(&replay, progress),
         Some(Command::Prune {
             checkpoint,
@@ -82,7 +83,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             method,
             preset,
             out,
-        }) => sweep::prune_cmd(&checkpoint, &data, coarse, fine, &method, &preset, &out, progress),
+        }) => sweep::prune_cmd(&checkpoint, &data, coarse, fine, method, preset, &out, progress),
         Some(Command::Train {
             data,
             out,
@@ -121,7 +122,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let out = sweep
                 .out
                 .clone()
-                .unwrap_or_else(|| format!("results/capacity-{}", sweep.config.preset).into());
+                .unwrap_or_else(|| format!("results/capacity-{}", sweep.config.preset.name()).into());
             let mut args = sweep_args(&sweep, scenes, out, plan, cell)?;
             args.large_sparse = large_sparse;
             args.retime = retime;
@@ -216,7 +217,7 @@ fn sweep_args(
         config: s.config.clone(),
         scenes,
         out,
-        grid: s.grid.parse()?,
+        grid: s.grid,
         eval_views: s.eval_views,
         jobs: s.jobs.unwrap_or_else(rayon::current_num_threads),
         plan,
@@ -229,9 +230,23 @@ fn sweep_args(
     })
 }
 
+/// The command line, parsed. A value clap refuses (an unknown preset, a sparsity that is not
+/// a number) is reported in one line, as every other bad input is, without clap's hint line.
+fn parse_args() -> Cli {
+    match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if matches!(e.kind(), ErrorKind::InvalidValue | ErrorKind::ValueValidation) => {
+            let msg = e.to_string();
+            eprintln!("{}", msg.lines().next().unwrap_or("error: invalid value"));
+            std::process::exit(2);
+        }
+        Err(e) => e.exit(),
+    }
+}
+
 fn main() {
     experiments::runtime::stop::write_errors_not_signals();
-    if let Err(e) = run(Cli::parse()) {
+    if let Err(e) = run(parse_args()) {
         // One line naming the problem, with its causes.
         let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
         eprintln!("error: {}", chain.join(": "));

@@ -422,3 +422,29 @@ fn train_stops_on_sigint_with_a_checkpoint_that_resumes() {
     let (_, rest) = interrupt(&args, "resuming from step");
     assert!(rest.contains("training stopped at step"), "{rest}");
 }
+
+/// A listing read only in part (`plan | head`) ends quietly: the reader closing the pipe
+/// is not an error (before, the binary panicked with "failed printing to stdout").
+#[test]
+fn a_plan_read_in_part_ends_quietly() {
+    // 40 seeds: far more than a pipe's buffer, so the binary is still writing when the
+    // reader goes away.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_experiments"))
+        .args([
+            "--quiet", "plan", "--preset", "smoke", "--seeds", "40", "--out", "unused",
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let err = read_all(child.stderr.take().unwrap());
+    let mut first = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    assert!(first.starts_with("experiments pretrain --seed 0"), "{first}");
+    let status = wait_until(&mut child, Instant::now() + CHILD_LIMIT, "plan");
+    let err = String::from_utf8_lossy(&err.join().unwrap()).into_owned();
+    assert!(status.success() && err.is_empty(), "{status}: {err}");
+}

@@ -21,7 +21,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::encoding::encoded_dim;
 use crate::error::{NerfError, Result};
-use crate::fused::{dense, Act, Node};
+use crate::fused::{dense, Node};
+use crate::layers::{FieldLayers, Input};
 use crate::params::ParamStore;
 
 /// A 2-D activation or weight tensor of dynamic shape.
@@ -85,31 +86,14 @@ impl FieldConfig {
         Ok(())
     }
 
-    /// Weight and bias tensors in forward order: (name, shape).
+    /// Weight and bias tensors in forward order: (name, shape), as [`FieldLayers`] has them.
     pub fn layout(&self) -> Vec<(String, Vec<usize>)> {
-        let (w, dx, dd) = (self.width, encoded_dim(self.pos_freqs), encoded_dim(self.dir_freqs));
-        let mut l = Vec::new();
-        for i in 0..self.depth {
-            if i == 0 {
-                l.push((format!("pts.{i}.weight"), vec![w, dx]));
-            } else if Some(i) == self.skip {
-                l.push((format!("pts.{i}.h.weight"), vec![w, w]));
-                l.push((format!("pts.{i}.x.weight"), vec![w, dx]));
-            } else {
-                l.push((format!("pts.{i}.weight"), vec![w, w]));
-            }
-            l.push((format!("pts.{i}.bias"), vec![w]));
-        }
-        l.push(("sigma.weight".into(), vec![1, w]));
-        l.push(("sigma.bias".into(), vec![1]));
-        l.push(("feature.weight".into(), vec![w, w]));
-        l.push(("feature.bias".into(), vec![w]));
-        l.push(("view.h.weight".into(), vec![w / 2, w]));
-        l.push(("view.d.weight".into(), vec![w / 2, dd]));
-        l.push(("view.bias".into(), vec![w / 2]));
-        l.push(("rgb.weight".into(), vec![3, w / 2]));
-        l.push(("rgb.bias".into(), vec![3]));
-        l
+        FieldLayers::of(self).tensors()
+    }
+
+    /// The field's layers ([`FieldLayers::of`]).
+    pub fn layers(&self) -> FieldLayers {
+        FieldLayers::of(self)
     }
 
     /// Multiply-adds of one evaluation of the field (dense).
@@ -149,23 +133,15 @@ impl Field {
         config.validate()?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut params = ParamStore::default();
-        let layout = config.layout();
-        // fan_in of a layer is its total input width (both halves of a split layer).
-        let fan_in = |name: &str| -> usize {
-            let prefix = name.rsplit_once('.').map(|p| p.0).unwrap_or("");
-            let layer = prefix
-                .trim_end_matches(".h")
-                .trim_end_matches(".x")
-                .trim_end_matches(".d");
-            layout
-                .iter()
-                .filter(|(n, _)| n.ends_with("weight") && n.starts_with(layer) && n[layer.len()..].starts_with('.'))
-                .map(|(_, s)| s[1])
-                .sum()
-        };
-        for (name, shape) in &layout {
-            let bound = 1.0 / (fan_in(name) as f32).sqrt();
-            params.push_uniform(name.clone(), shape.clone(), bound, &mut rng);
+        // PyTorch's bound 1 / sqrt(fan_in), fan_in a layer's total input width (both parts
+        // of a layer on a concatenation), for its weights and its bias, in layout order.
+        for l in config.layers().layers {
+            let fan_in: usize = l.blocks.iter().map(|b| b.in_dim).sum();
+            let bound = 1.0 / (fan_in as f32).sqrt();
+            for b in &l.blocks {
+                params.push_uniform(b.weight.clone(), vec![l.out, b.in_dim], bound, &mut rng);
+            }
+            params.push_uniform(l.bias.clone(), vec![l.out], bound, &mut rng);
         }
         Ok(Self { config, params })
     }
@@ -234,24 +210,36 @@ impl<T: Tape<f32, Cpu>> Weights<T> {
 /// Tensors are consumed in [`FieldConfig::layout`] order. Each layer is one fused op
 /// ([`crate::fused::dense`]).
 pub fn forward<T: Tape<f32, Cpu>>(cfg: &FieldConfig, mut p: Weights<T>, x: &Node, d: &Node) -> FieldOut<T> {
-    let mut h: Option<Node<T>> = None;
-    for i in 0..cfg.depth {
-        h = Some(if i == 0 {
-            dense(None, &[x], vec![p.w()], p.b(), Act::Relu)
-        } else if Some(i) == cfg.skip {
-            let ws = vec![p.w(), p.w()];
-            dense(h.take(), &[x], ws, p.b(), Act::Relu)
-        } else {
-            dense(h.take(), &[], vec![p.w()], p.b(), Act::Relu)
-        });
+    let layers = cfg.layers();
+    let mut readers: Vec<usize> = (0..layers.layers.len()).map(|i| layers.readers(i)).collect();
+    let mut outs: Vec<Option<Node<T>>> = (0..layers.layers.len()).map(|_| None).collect();
+    for (i, l) in layers.layers.iter().enumerate() {
+        let (mut prev, mut extra) = (None, Vec::new());
+        let mut ws = Vec::with_capacity(l.blocks.len());
+        for b in &l.blocks {
+            ws.push(p.w());
+            match b.input {
+                Input::Position => extra.push(x),
+                Input::Direction => extra.push(d),
+                Input::Layer(j) => {
+                    // The last reader takes the traced output; earlier ones read it on a
+                    // fresh tape (the leaky tape still carries their gradients back).
+                    readers[j] -= 1;
+                    let out = if readers[j] == 0 {
+                        outs[j].take()
+                    } else {
+                        outs[j].as_ref().map(|o| o.with_empty_tape())
+                    };
+                    prev = Some(out.expect("layers read only earlier layers"));
+                }
+            }
+        }
+        outs[i] = Some(dense(prev, &extra, ws, p.b(), l.act));
     }
-    let h = h.expect("depth >= 1");
-    let sigma = dense(Some(h.with_empty_tape()), &[], vec![p.w()], p.b(), Act::Relu);
-    let feat = dense(Some(h), &[], vec![p.w()], p.b(), Act::Identity);
-    let ws = vec![p.w(), p.w()];
-    let v = dense(Some(feat), &[d], ws, p.b(), Act::Relu);
-    let rgb = dense(Some(v), &[], vec![p.w()], p.b(), Act::Sigmoid);
-    FieldOut { sigma, rgb }
+    FieldOut {
+        sigma: outs[layers.sigma].take().expect("the density head ran"),
+        rgb: outs[layers.rgb].take().expect("the colour head ran"),
+    }
 }
 
 /// Evaluates a field without gradients. x: (n, 63) and d: (n, 27) row-major.

@@ -17,13 +17,8 @@ use std::rc::Rc;
 
 use crate::matmul::matmul;
 
-/// The activation after the affine map.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Act {
-    Identity,
-    Relu,
-    Sigmoid,
-}
+/// The activation after the affine map (the field description's).
+pub use crate::layers::Activation as Act;
 
 /// Rows per parallel chunk of the elementwise passes (fixed, so results do not depend on
 /// how rayon schedules them).

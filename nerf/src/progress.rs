@@ -87,7 +87,18 @@ fn target(visible: bool) -> ProgressDrawTarget {
 
 /// A bar of `len` steps showing position, rate, ETA and a message (no bar graphic in a log).
 pub fn bar(len: u64, visible: bool, prefix: &str) -> ProgressBar {
-    let b = ProgressBar::with_draw_target(Some(len), target(visible));
+    styled(ProgressBar::with_draw_target(Some(len), target(visible)), prefix)
+}
+
+/// A bar of `len` steps as [`bar`] styles it, drawn by `bars` (and so shown only where
+/// `bars` is): built hidden, so that nothing is drawn before it joins them.
+pub fn bar_in(bars: &MultiProgress, len: u64, prefix: &str) -> ProgressBar {
+    let b = styled(ProgressBar::hidden(), prefix);
+    b.set_length(len);
+    bars.add(b)
+}
+
+fn styled(b: ProgressBar, prefix: &str) -> ProgressBar {
     let template = if std::io::stderr().is_terminal() {
         "{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} ({per_sec}, ETA {eta}) {msg}"
     } else {

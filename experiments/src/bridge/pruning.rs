@@ -27,15 +27,18 @@ pub fn tensors(field: &Field) -> Vec<TensorRef<'_>> {
 }
 
 /// Per-layer magnitude pruning of every weight matrix (biases kept), as the paper's
-/// "weights pruned (%)". The skip layer's two halves (`pts.<k>.h/x.weight`) and the view
-/// layer's (`view.h/d.weight`) are one matrix each in nerf-pytorch, so each pair is one group.
+/// "weights pruned (%)". A layer on a concatenation (the skip layer's `pts.<k>.h/x.weight`,
+/// the view layer's `view.h/d.weight`) is one matrix in nerf-pytorch, so its blocks are one
+/// group, named after the layer ([`nerf::FieldLayers`]).
 pub fn field_scope(cfg: &FieldConfig) -> Scope {
-    let mut scope = Scope::per_layer();
-    if let Some(k) = cfg.skip {
-        let (h, x) = (format!("pts.{k}.h.weight"), format!("pts.{k}.x.weight"));
-        scope = scope.with_group(format!("pts.{k}"), &[&h, &x]);
-    }
-    scope.with_group("view", &["view.h.weight", "view.d.weight"])
+    cfg.layers()
+        .layers
+        .iter()
+        .filter(|l| l.blocks.len() > 1)
+        .fold(Scope::per_layer(), |scope, l| {
+            let names: Vec<&str> = l.blocks.iter().map(|b| b.weight.as_str()).collect();
+            scope.with_group(l.name.clone(), &names)
+        })
 }
 
 /// Grows `masks` so each layer of `field` is pruned to `sparsity`, and zeroes those weights.

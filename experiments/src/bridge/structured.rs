@@ -2,81 +2,46 @@
 //! `prune::Structure`, neurons removed by L2 norm (held at zero by masks while retraining),
 //! and the smaller dense field the inference engine runs.
 
+use nerf::layers::Input;
 use nerf::{encoding::encoded_dim, Field, FieldConfig};
 use prune::{Block, Layer, MaskSet, NamedTensor, NeuronMask, PruneError, Source, Structure};
 
 use crate::bridge::pruning::{apply_masks, tensors};
 
-fn layer(name: &str, out: usize, blocks: Vec<(String, Source)>, bias: &str, prunable: bool) -> Layer {
-    Layer {
-        name: name.into(),
-        out,
-        blocks: blocks
-            .into_iter()
-            .map(|(tensor, source)| Block { tensor, source })
-            .collect(),
-        bias: Some(bias.into()),
-        prunable,
-    }
-}
-
-/// The field's layers and what each reads: the trunk (the skip layer reads the previous
-/// layer and the encoded position through two tensors), sigma and rgb (never pruned: they
-/// leave the network), the feature layer, and the view layer (feature + encoded direction).
+/// The field's layers ([`nerf::FieldLayers`]) as `prune` sees them: each block's tensor and
+/// what it reads (gamma(x) as input `x`, gamma(d) as `d`, or an earlier layer by name); the
+/// heads (sigma and rgb: their neurons leave the network) are never pruned.
 pub fn field_structure(cfg: &FieldConfig) -> Structure {
-    let (w, dx, dd) = (cfg.width, encoded_dim(cfg.pos_freqs), encoded_dim(cfg.dir_freqs));
-    let x = || Source::Input {
-        name: "x".into(),
-        width: dx,
-    };
-    let prev = |i: usize| Source::Layer(format!("pts.{}", i - 1));
-    let mut layers = Vec::new();
-    for i in 0..cfg.depth {
-        let blocks = if i == 0 {
-            vec![("pts.0.weight".to_string(), x())]
-        } else if Some(i) == cfg.skip {
-            vec![
-                (format!("pts.{i}.h.weight"), prev(i)),
-                (format!("pts.{i}.x.weight"), x()),
-            ]
-        } else {
-            vec![(format!("pts.{i}.weight"), prev(i))]
-        };
-        layers.push(layer(&format!("pts.{i}"), w, blocks, &format!("pts.{i}.bias"), true));
-    }
-    let trunk = || Source::Layer(format!("pts.{}", cfg.depth - 1));
-    layers.push(layer(
-        "sigma",
-        1,
-        vec![("sigma.weight".into(), trunk())],
-        "sigma.bias",
-        false,
-    ));
-    layers.push(layer(
-        "feature",
-        w,
-        vec![("feature.weight".into(), trunk())],
-        "feature.bias",
-        true,
-    ));
-    let view = vec![
-        ("view.h.weight".into(), Source::Layer("feature".into())),
-        (
-            "view.d.weight".into(),
-            Source::Input {
-                name: "d".into(),
-                width: dd,
-            },
-        ),
-    ];
-    layers.push(layer("view", w / 2, view, "view.bias", true));
-    layers.push(layer(
-        "rgb",
-        3,
-        vec![("rgb.weight".into(), Source::Layer("view".into()))],
-        "rgb.bias",
-        false,
-    ));
+    let f = cfg.layers();
+    let (dx, dd) = (encoded_dim(cfg.pos_freqs), encoded_dim(cfg.dir_freqs));
+    let layers = f
+        .layers
+        .iter()
+        .map(|l| Layer {
+            name: l.name.clone(),
+            out: l.out,
+            blocks: l
+                .blocks
+                .iter()
+                .map(|b| Block {
+                    tensor: b.weight.clone(),
+                    source: match b.input {
+                        Input::Position => Source::Input {
+                            name: "x".into(),
+                            width: dx,
+                        },
+                        Input::Direction => Source::Input {
+                            name: "d".into(),
+                            width: dd,
+                        },
+                        Input::Layer(j) => Source::Layer(f.layers[j].name.clone()),
+                    },
+                })
+                .collect(),
+            bias: Some(l.bias.clone()),
+            prunable: !l.head,
+        })
+        .collect();
     Structure { layers }
 }
 

@@ -141,7 +141,7 @@ impl Sweep {
             }
         };
         let t0 = Instant::now();
-        let bar = bars.add(nerf::progress::bar(cfg.train.steps as u64, true, id));
+        let bar = nerf::progress::bar_in(bars, cfg.train.steps as u64, id);
         bar.set_position(trainer.step as u64);
         let every = cfg.train.checkpoint_every;
         let save = |trainer: &Trainer| -> Result<()> {
@@ -253,7 +253,7 @@ impl Sweep {
                     }
                     (from, nerf::Checkpoint::load(&path)?)
                 };
-                let mut rc = ReplayConfig::for_preset(self.base.preset.parse()?);
+                let mut rc = ReplayConfig::for_preset(self.base.preset);
                 rc.nerf = pre.config;
                 rc.time_scale = pre.config.train.steps as f64 / PAPER_PRETRAIN_STEPS as f64;
                 if self.work_macs.is_some() {

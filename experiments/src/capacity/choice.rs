@@ -41,7 +41,7 @@ impl Choice {
     /// The summary's line under another rule's name (`at least 30.0 dB`).
     fn line(&self, rule: &str) -> String {
         format!(
-            "{} ({rule}): {} at {:.2} dB (best {} at {:.2} dB), {:.3} GMAC/image ({:.0}% of the best's), {:.0} ms/image, {} params",
+            "{} ({rule}): {} at {:.2} dB (best {} at {:.2} dB), {:.3} GMAC/image ({:.0}% of the best's), {:.0} ms/image, {} params; trained {} steps x {} rays in {:.0} s",
             self.scene,
             self.chosen,
             self.psnr_test,
@@ -50,7 +50,10 @@ impl Choice {
             self.macs_per_image as f64 / 1e9,
             100.0 * self.macs_vs_best,
             self.render_ms,
-            self.params
+            self.params,
+            self.steps,
+            self.rays_per_step,
+            self.train_s
         )
     }
 

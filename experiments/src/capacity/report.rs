@@ -44,10 +44,10 @@ pub fn report(rows: &[CapacityRow], choices: &[Choice], reaches: &[Reach]) -> St
     for r in reaches {
         md.push_str(&format!("- {}\n", r.summary()));
     }
-    md.push_str("\n| scene | size | kind | nonzero params | nonzero GMAC/image | PSNR | SSIM | train s | render ms | status |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    md.push_str("\n| scene | size | kind | nonzero params | nonzero GMAC/image | steps | PSNR | SSIM | train s | render ms | status |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         md.push_str(&format!(
-            "| {} | {}x{} {}+{} | {} | {} | {:.3} | {:.2} | {:.3} | {:.0} | {:.0} | {} |\n",
+            "| {} | {}x{} {}+{} | {} | {} | {:.3} | {} | {:.2} | {:.3} | {:.0} | {:.0} | {} |\n",
             r.scene,
             r.depth,
             r.width,
@@ -60,6 +60,7 @@ pub fn report(rows: &[CapacityRow], choices: &[Choice], reaches: &[Reach]) -> St
             },
             r.nonzero_params,
             r.nonzero_macs_per_image as f64 / 1e9,
+            r.steps,
             r.psnr_test,
             r.ssim_test,
             r.train_s,

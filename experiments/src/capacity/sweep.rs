@@ -255,7 +255,7 @@ impl Sweep {
                 todo.len(),
                 if pruned { "pruned" } else { "dense" }
             );
-            let overall = bars.add(nerf::progress::bar(todo.len() as u64, true, "capacity"));
+            let overall = nerf::progress::bar_in(&bars, todo.len() as u64, "capacity");
             let finished = std::sync::atomic::AtomicUsize::new(0);
             crate::runtime::lanes::run_in_lanes(&todo, jobs, |(i, job)| {
                 self.stop.check()?;

@@ -37,7 +37,7 @@ impl CapacityArgs {
     /// prints them so that a scheduled cell hashes like the cell a whole run would make.
     pub fn flags(&self) -> String {
         let c = &self.config;
-        let mut f = format!(" --preset {}", c.preset);
+        let mut f = format!(" --preset {}", c.preset.name());
         for (name, v) in [("steps", c.steps), ("rays", c.rays)] {
             if let Some(v) = v {
                 f += &format!(" --{name} {v}");

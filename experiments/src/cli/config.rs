@@ -1,7 +1,7 @@
 //! A `NerfConfig` from the command line: the preset named in `ConfigArgs` with its overrides.
 
 use anyhow::{bail, Result};
-use nerf::{FieldConfig, NerfConfig, Preset};
+use nerf::{FieldConfig, NerfConfig};
 
 use crate::cli::ConfigArgs;
 
@@ -10,7 +10,7 @@ use crate::cli::ConfigArgs;
 /// Overriding the step count scales the learning-rate decay (and the precrop and collapse
 /// checks) by the same factor, so the schedule keeps its shape.
 pub fn config_from(args: &ConfigArgs) -> Result<NerfConfig> {
-    let preset: Preset = args.preset.parse()?;
+    let preset = args.preset;
     let mut cfg = preset.config();
     if args.width.is_some() || args.depth.is_some() {
         let f = cfg.field;

@@ -28,7 +28,7 @@ pub struct Cli {
 pub struct ConfigArgs {
     /// smoke, reduced, testable or paper.
     #[arg(long, default_value = "reduced")]
-    pub preset: String,
+    pub preset: nerf::Preset,
     /// Training steps (the learning-rate decay is scaled with them).
     #[arg(long)]
     pub steps: Option<usize>,
@@ -73,7 +73,7 @@ pub struct ConfigArgs {
 pub struct ReplayArgs {
     /// smoke, reduced, testable or paper.
     #[arg(long, default_value = "reduced")]
-    pub preset: String,
+    pub preset: nerf::Preset,
     /// The scene.
     #[arg(long, default_value = "data/lego_100")]
     pub data: PathBuf,
@@ -111,7 +111,7 @@ pub struct SweepArgs {
     /// full (45 sizes) or axes (9: the reduced preset's 4x64 32+64 with one of width,
     /// depth or samples changed).
     #[arg(long, default_value = "axes")]
-    pub grid: String,
+    pub grid: crate::capacity::Grid,
     /// Test views scored per model.
     #[arg(long, default_value_t = 5)]
     pub eval_views: usize,
@@ -165,7 +165,7 @@ pub enum Command {
         tidy: PathBuf,
         /// The preset the replay ran (its schedule and evaluated views).
         #[arg(long, default_value = "reduced")]
-        preset: String,
+        preset: nerf::Preset,
         /// The scene it ran on (for the all-white PSNR on the test views).
         #[arg(long, default_value = "data/lego_100")]
         data: PathBuf,
@@ -210,10 +210,10 @@ pub enum Command {
         fine: f64,
         /// one-shot or iterative.
         #[arg(long, default_value = "one-shot")]
-        method: String,
+        method: crate::replay::record::Method,
         /// Preset whose time scale sets the retraining length.
         #[arg(long, default_value = "reduced")]
-        preset: String,
+        preset: nerf::Preset,
         #[arg(long)]
         out: PathBuf,
     },
@@ -392,7 +392,7 @@ pub enum Command {
     Bench {
         /// smoke, reduced, testable or paper: whose replay's models are timed.
         #[arg(long, default_value = "reduced")]
-        preset: String,
+        preset: nerf::Preset,
         /// The replay folder holding the models (default: results/<preset>).
         #[arg(long)]
         models: Option<PathBuf>,

@@ -35,21 +35,26 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
     if args.plan {
         let scenes: Vec<String> = args.scenes.iter().map(|p| p.display().to_string()).collect();
         let flags = args.flags();
+        let mut lines = Vec::new();
         for dir in &args.scenes {
             let name = dir
                 .file_name()
                 .map_or("scene".into(), |n| n.to_string_lossy().into_owned());
             for s in &work {
-                println!(
+                lines.push(format!(
                     "experiments capacity --cell {} --scenes {}{flags}",
                     Sweep::cell_id(&name, s),
                     dir.display(),
-                );
+                ));
             }
         }
         // The closing whole run merges the cells; --retime then times every model alone.
-        println!("experiments capacity --scenes {}{flags}", scenes.join(","));
-        println!("experiments capacity --scenes {}{flags} --retime", scenes.join(","));
+        lines.push(format!("experiments capacity --scenes {}{flags}", scenes.join(",")));
+        lines.push(format!(
+            "experiments capacity --scenes {}{flags} --retime",
+            scenes.join(",")
+        ));
+        crate::runtime::print::print_lines(lines)?;
         return Ok(());
     }
     let scenes = args

@@ -13,7 +13,7 @@ use crate::replay::runner::{self, load_scenes, pretrain, replay_cells, run_cells
 
 /// The config and output layout of a replay's arguments.
 pub fn setup(args: &ReplayArgs) -> Result<(ReplayConfig, Layout)> {
-    let preset: Preset = args.preset.parse()?;
+    let preset = args.preset;
     let mut cfg = ReplayConfig::for_preset(preset);
     cfg.nerf.train.engine = args.engine;
     cfg.nerf.train.precision = args.precision;
@@ -83,17 +83,16 @@ pub fn plan(args: &ReplayArgs, stability: bool) -> Result<()> {
     };
     let common = format!(
         "--preset {} --data {} --out {}",
-        args.preset,
+        args.preset.name(),
         args.data.display(),
         layout.root.display()
     );
-    for seed in &s {
-        println!("experiments pretrain --seed {seed} {common}");
-    }
-    for c in cells {
-        println!("experiments run-cell {} {common}", c.id);
-    }
-    println!("experiments merge {common}");
+    let pretrain = s
+        .iter()
+        .map(|seed| format!("experiments pretrain --seed {seed} {common}"));
+    let run = cells.iter().map(|c| format!("experiments run-cell {} {common}", c.id));
+    let merge = std::iter::once(format!("experiments merge {common}"));
+    crate::runtime::print::print_lines(pretrain.chain(run).chain(merge))?;
     Ok(())
 }
 
@@ -117,7 +116,10 @@ pub fn run_one(id: &str, args: &ReplayArgs, progress: bool) -> Result<()> {
     let mut cells = replay_cells(&cfg, &all, None)?;
     cells.extend(stability_cells(&cfg, &all));
     let Some(spec) = cells.into_iter().find(|c| c.id == id) else {
-        bail!("no cell '{id}' in the {} replay (see `experiments plan`)", args.preset);
+        bail!(
+            "no cell '{id}' in the {} replay (see `experiments plan`)",
+            args.preset.name()
+        );
     };
     let scenes = load_scenes(&args.data, &cfg)?;
     run_cells(&cfg, &layout, &scenes, &[spec], progress, jobs(args))
@@ -135,8 +137,8 @@ pub fn merge(args: &ReplayArgs) -> Result<()> {
 /// # Errors
 /// An unreadable or malformed tidy CSV, a malformed `SEED=PATH`, a checkpoint that cannot be
 /// loaded, a scene that cannot be loaded, an output that cannot be written.
-pub fn report_cmd(tidy: &Path, preset: &str, data: &Path, pretrained: &[String], out: &Path) -> Result<()> {
-    let cfg = ReplayConfig::for_preset(preset.parse()?);
+pub fn report_cmd(tidy: &Path, preset: Preset, data: &Path, pretrained: &[String], out: &Path) -> Result<()> {
+    let cfg = ReplayConfig::for_preset(preset);
     let rows = crate::analysis::tables::read_tidy(tidy)?;
     let test = nerf::Scene::load(data, "test", cfg.nerf.downscale)?;
     let mut ctx = crate::analysis::verdicts::Context::for_views(&test, cfg.eval_views);
@@ -168,20 +170,14 @@ pub fn prune_cmd(
     data: &Path,
     coarse: f64,
     fine: f64,
-    method: &str,
-    preset: &str,
+    method: Method,
+    preset: Preset,
     out: &Path,
     progress: bool,
 ) -> Result<()> {
     for (name, s) in [("--coarse", coarse), ("--fine", fine)] {
         prune::check_sparsity(s).with_context(|| name.to_string())?;
     }
-    let method = match method {
-        "one-shot" => Method::OneShot,
-        "iterative" => Method::Iterative,
-        other => bail!("unknown --method '{other}' (expected one-shot or iterative)"),
-    };
-    let preset: Preset = preset.parse()?;
     let pre = Checkpoint::load(checkpoint)?;
     let mut cfg = ReplayConfig::for_preset(preset);
     if pre.config.field != cfg.nerf.field {

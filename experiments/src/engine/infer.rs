@@ -6,6 +6,7 @@
 //! pins its images to the training-time (dfdx) forward pass.
 
 use nerf::fused::Act;
+use nerf::layers::Input;
 use nerf::renderer::FieldEval;
 use nerf::{EvalResult, Field, FieldConfig, Model, RenderConfig, Scene};
 use prune::{spmm, spmm_bias_act, Csr, Epilogue};
@@ -158,38 +159,30 @@ impl Engine {
             bias,
             act,
         };
-        let mut ops = Vec::new();
-        for i in 0..cfg.depth {
-            let inputs = if i == 0 {
-                vec![(Source::X, w("pts.0.weight"))]
-            } else if Some(i) == cfg.skip {
-                vec![
-                    (Source::Op(i - 1), w(&format!("pts.{i}.h.weight"))),
-                    (Source::X, w(&format!("pts.{i}.x.weight"))),
-                ]
-            } else {
-                vec![(Source::Op(i - 1), w(&format!("pts.{i}.weight")))]
-            };
-            ops.push(op(inputs, b(&format!("pts.{i}.bias")), Act::Relu));
-        }
-        let trunk = Source::Op(cfg.depth - 1);
-        ops.push(op(vec![(trunk, w("sigma.weight"))], b("sigma.bias"), Act::Relu));
-        ops.push(op(vec![(trunk, w("feature.weight"))], b("feature.bias"), Act::Identity));
-        let feat = Source::Op(cfg.depth + 1);
-        ops.push(op(
-            vec![(feat, w("view.h.weight")), (Source::D, w("view.d.weight"))],
-            b("view.bias"),
-            Act::Relu,
-        ));
-        ops.push(op(
-            vec![(Source::Op(cfg.depth + 2), w("rgb.weight"))],
-            b("rgb.bias"),
-            Act::Sigmoid,
-        ));
+        let layers = cfg.layers();
+        let ops = layers
+            .layers
+            .iter()
+            .map(|l| {
+                let inputs = l
+                    .blocks
+                    .iter()
+                    .map(|blk| {
+                        let source = match blk.input {
+                            Input::Position => Source::X,
+                            Input::Direction => Source::D,
+                            Input::Layer(j) => Source::Op(j),
+                        };
+                        (source, w(&blk.weight))
+                    })
+                    .collect();
+                op(inputs, b(&l.bias), l.act)
+            })
+            .collect();
         Self {
             config: cfg,
-            sigma: cfg.depth,
-            rgb: cfg.depth + 3,
+            sigma: layers.sigma,
+            rgb: layers.rgb,
             ops,
         }
     }

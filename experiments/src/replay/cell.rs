@@ -77,7 +77,7 @@ pub fn run_cell(
         evals.drain(..evals.len().saturating_sub(1));
     }
     let total = evals.last().map_or(0, |e| e.0);
-    let bar = bars.add(nerf::progress::bar(total as u64, true, &spec.id));
+    let bar = nerf::progress::bar_in(bars, total as u64, &spec.id);
     let (mut rows, mut status, mut message) = (Vec::new(), Status::Ok, String::new());
     let mut renders = Vec::new();
     let rc = cfg.nerf.render;

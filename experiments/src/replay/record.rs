@@ -41,6 +41,17 @@ impl Method {
     }
 }
 
+impl std::str::FromStr for Method {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> anyhow::Result<Self> {
+        match s {
+            "one-shot" => Ok(Self::OneShot),
+            "iterative" => Ok(Self::Iterative),
+            other => anyhow::bail!("unknown method '{other}' (expected one-shot or iterative)"),
+        }
+    }
+}
+
 /// One experiment of the replay: prune the named network(s) of the pretrained model to the
 /// target sparsities with a method, retrain, and evaluate at the paper's checkpoints.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -249,7 +249,7 @@ pub fn run_cells(
         .map(|&seed| Ok((seed, pretrain(cfg, layout, scenes, seed, progress)?)))
         .collect::<Result<Vec<(u64, Checkpoint)>>>()?;
     let bars = nerf::progress::multi(progress);
-    let overall = bars.add(nerf::progress::bar(todo.len() as u64, true, "cells"));
+    let overall = nerf::progress::bar_in(&bars, todo.len() as u64, "cells");
     let errors = std::sync::Mutex::new(Vec::new());
     let done = crate::runtime::lanes::run_in_lanes(&todo, jobs, |&spec| {
         let pre = &pretrained

@@ -1,7 +1,8 @@
-//! How long runs run: jobs in lanes of threads, stopping on a signal, allocator tuning, and
-//! the stable hashes that name caches and finished cells.
+//! How long runs run: jobs in lanes of threads, stopping on a signal, allocator tuning, the
+//! stable hashes that name caches and finished cells, and listings printed to a pipe.
 
 pub mod alloc;
 pub mod hash;
 pub mod lanes;
+pub mod print;
 pub mod stop;

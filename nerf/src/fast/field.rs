@@ -1,7 +1,8 @@
 //! One field's forward and backward pass on a block of samples, row-major (samples x
 //! features), every product on a [`Kernel`].
 //!
-//! The field is the one [`crate::field`] describes and dfdx runs: `depth` ReLU layers on
+//! The field is the one [`crate::layers::FieldLayers`] describes and dfdx runs (its slots are
+//! read off the description, which is checked to be this chain): `depth` ReLU layers on
 //! gamma(x) with gamma(x) re-injected at the skip layer, a density head (ReLU) and a linear
 //! feature layer on the last, a view layer (ReLU) on [feature, gamma(d)], an rgb head
 //! (sigmoid). Two things are computed once per ray instead of once per sample, with the same
@@ -13,6 +14,7 @@ use super::Precision;
 use crate::encoding::{encode_columns, encode_into, encoded_dim};
 use crate::field::{Field, FieldConfig};
 use crate::kernels::{Epilogue, Kernel};
+use crate::layers::{Input, Layer};
 
 /// Rounds every value to the nearest bfloat16 (ties to even), kept as f32: the operand a
 /// bf16 kernel would read. NaN stays NaN.
@@ -42,8 +44,12 @@ struct Slots {
 }
 
 impl Slots {
+    /// The slots of `field`'s layers ([`crate::FieldLayers`]), checked to be the chain this
+    /// pass computes: a trunk whose first layer reads gamma(x) and each later one the layer
+    /// before (and gamma(x) at most once more); density and feature on the trunk's last;
+    /// view on [feature, gamma(d)]; rgb on view.
     fn of(field: &Field) -> Self {
-        let at = |name: String| -> usize {
+        let at = |name: &str| -> usize {
             field
                 .params
                 .params
@@ -51,28 +57,41 @@ impl Slots {
                 .position(|p| p.name == name)
                 .unwrap_or_else(|| panic!("field has no tensor {name}"))
         };
-        let cfg = &field.config;
-        let trunk = (0..cfg.depth)
-            .map(|i| {
-                if Some(i) == cfg.skip {
-                    (
-                        at(format!("pts.{i}.h.weight")),
-                        Some(at(format!("pts.{i}.x.weight"))),
-                        at(format!("pts.{i}.bias")),
-                    )
-                } else {
-                    (at(format!("pts.{i}.weight")), None, at(format!("pts.{i}.bias")))
-                }
+        let f = field.config.layers();
+        let depth = field.config.depth;
+        let layer = |name: &str, inputs: &[Input]| -> &Layer {
+            let l = &f.layers[f.index(name).unwrap_or_else(|| panic!("field has no layer {name}"))];
+            let got: Vec<Input> = l.blocks.iter().map(|b| b.input).collect();
+            assert_eq!(got, inputs, "the fused pass computes another {name} layer");
+            l
+        };
+        let trunk = f.layers[..depth]
+            .iter()
+            .enumerate()
+            .map(|(i, l)| {
+                let main = if i == 0 { Input::Position } else { Input::Layer(i - 1) };
+                assert_eq!(l.blocks[0].input, main, "trunk layer {i} reads another input");
+                let x = l.blocks.get(1).map(|b| {
+                    assert_eq!(b.input, Input::Position, "trunk layer {i}'s second input");
+                    at(&b.weight)
+                });
+                (at(&l.blocks[0].weight), x, at(&l.bias))
             })
             .collect();
+        let trunk_out = Input::Layer(depth - 1);
+        let pair = |l: &Layer| (at(&l.blocks[0].weight), at(&l.bias));
+        let sigma = layer("sigma", &[trunk_out]);
+        let feature = layer("feature", &[trunk_out]);
+        let view = layer("view", &[Input::Layer(depth + 1), Input::Direction]);
+        let rgb = layer("rgb", &[Input::Layer(depth + 2)]);
         Self {
             trunk,
-            sigma: (at("sigma.weight".into()), at("sigma.bias".into())),
-            feature: (at("feature.weight".into()), at("feature.bias".into())),
-            view_h: at("view.h.weight".into()),
-            view_d: at("view.d.weight".into()),
-            view_b: at("view.bias".into()),
-            rgb: (at("rgb.weight".into()), at("rgb.bias".into())),
+            sigma: pair(sigma),
+            feature: pair(feature),
+            view_h: at(&view.blocks[0].weight),
+            view_d: at(&view.blocks[1].weight),
+            view_b: at(&view.bias),
+            rgb: pair(rgb),
         }
     }
 }
