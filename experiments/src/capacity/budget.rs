@@ -22,6 +22,8 @@ pub struct BudgetPoint {
     pub key: (usize, usize, usize, usize),
     pub steps: usize,
     pub rays_per_step: usize,
+    /// The sweep's `--work`, when every size of it had the same training work.
+    pub work_budget: Option<f64>,
     /// The row's [`CapacityRow::train_macs`].
     pub train_macs: u64,
     pub psnr_test: f64,
@@ -32,11 +34,19 @@ pub struct BudgetPoint {
 }
 
 impl BudgetPoint {
-    /// The budget, as `steps x rays`.
+    /// The budget: `steps x rays` for a sweep at equal steps, `equal work W TMAC` for one at
+    /// equal work (`--work`), whose sizes each trained their own number of steps.
     pub fn budget(&self) -> String {
-        format!("{} x {}", self.steps, self.rays_per_step)
+        match self.work_budget {
+            Some(w) => format!("equal work {:.1} TMAC", w / 1e12),
+            None => format!("{} x {}", self.steps, self.rays_per_step),
+        }
     }
 }
+
+/// Work within this factor counts as equal on the frontier: under `--work` each size's
+/// steps are rounded, so equal budgets differ in their last digits.
+const SAME_WORK: f64 = 1.02;
 
 /// The dense rows that trained, as points, with each scene's Pareto frontier of (training
 /// work, PSNR) marked; in scene order, then by size, then by work.
@@ -58,7 +68,11 @@ pub fn points(rows: &[CapacityRow]) -> Result<Vec<BudgetPoint>> {
         let size = format!("{}x{} {}+{}", r.depth, r.width, r.n_coarse, r.n_fine);
         if pts
             .iter()
-            .any(|p| p.scene == r.scene && p.size == size && (p.steps, p.rays_per_step) == (r.steps, r.rays_per_step))
+            .any(|p| {
+                p.scene == r.scene
+                    && p.size == size
+                    && (p.steps, p.rays_per_step, p.work_budget) == (r.steps, r.rays_per_step, r.work_budget)
+            })
         {
             bail!(
                 "cell {} at {} x {} is given twice (the same sweep passed twice?)",
@@ -73,6 +87,7 @@ pub fn points(rows: &[CapacityRow]) -> Result<Vec<BudgetPoint>> {
             key: (r.depth, r.width, r.n_coarse, r.n_fine),
             steps: r.steps,
             rays_per_step: r.rays_per_step,
+            work_budget: r.work_budget,
             train_macs: r.train_macs,
             psnr_test: r.psnr_test,
             train_s: r.train_s,
@@ -86,7 +101,9 @@ pub fn points(rows: &[CapacityRow]) -> Result<Vec<BudgetPoint>> {
         let mut group: Vec<BudgetPoint> = pts.iter().filter(|p| p.scene == s).cloned().collect();
         let xy: Vec<(f64, f64)> = group.iter().map(|p| (p.train_macs as f64, p.psnr_test)).collect();
         for i in plots::pareto_front(&xy) {
-            group[i].frontier = true;
+            // Not on the frontier when another point did better for the same work.
+            let (w, q) = xy[i];
+            group[i].frontier = !xy.iter().any(|&(w2, q2)| q2 > q && w2 <= w * SAME_WORK);
         }
         group.sort_by_key(|p| (p.key, p.train_macs));
         out.extend(group);
@@ -119,12 +136,19 @@ pub fn markdown(pts: &[BudgetPoint]) -> String {
     );
     for scene in scene_order(pts) {
         let group: Vec<&BudgetPoint> = pts.iter().filter(|p| p.scene == scene).collect();
-        let mut budgets: Vec<(usize, usize)> = group.iter().map(|p| (p.steps, p.rays_per_step)).collect();
-        budgets.sort_by_key(|&(s, r)| s * r);
-        budgets.dedup();
+        // Budgets as columns, by the least work any size did under them.
+        let mut budgets: Vec<(u64, String)> = Vec::new();
+        for p in &group {
+            match budgets.iter_mut().find(|b| b.1 == p.budget()) {
+                Some(b) => b.0 = b.0.min(p.train_macs),
+                None => budgets.push((p.train_macs, p.budget())),
+            }
+        }
+        budgets.sort();
+        let budgets: Vec<String> = budgets.into_iter().map(|b| b.1).collect();
         md.push_str(&format!("\n## {scene}\n\n| size |"));
-        for (s, r) in &budgets {
-            md.push_str(&format!(" {s} x {r}: PSNR | TMAC |"));
+        for b in &budgets {
+            md.push_str(&format!(" {b}: PSNR | TMAC |"));
         }
         md.push_str("\n|---|");
         md.push_str(&"---|---|".repeat(budgets.len()));
@@ -132,25 +156,25 @@ pub fn markdown(pts: &[BudgetPoint]) -> String {
         for (size, at) in by_size(&group) {
             md.push_str(&format!("| {size} |"));
             for b in &budgets {
-                match at.iter().find(|p| (p.steps, p.rays_per_step) == *b) {
+                match at.iter().find(|p| p.budget() == *b) {
                     Some(p) => md.push_str(&format!(" {:.2} | {:.1} |", p.psnr_test, p.train_macs as f64 / 1e12)),
                     None => md.push_str(" | |"),
                 }
             }
             md.push('\n');
         }
-        md.push_str("\nBest at equal steps:\n\n");
+        md.push_str("\nBest at each budget:\n\n");
         for b in &budgets {
             let best = group
                 .iter()
-                .filter(|p| (p.steps, p.rays_per_step) == *b)
+                .filter(|p| p.budget() == *b)
                 .max_by(|x, y| x.psnr_test.total_cmp(&y.psnr_test))
                 .expect("a budget has a point");
             md.push_str(&format!(
-                "- {} x {}: {} at {:.2} dB, {:.1} TMAC\n",
-                b.0,
-                b.1,
+                "- {b}: {} ({} steps x {} rays) at {:.2} dB, {:.1} TMAC\n",
                 best.size,
+                best.steps,
+                best.rays_per_step,
                 best.psnr_test,
                 best.train_macs as f64 / 1e12
             ));
@@ -326,12 +350,29 @@ mod tests {
             ]
         );
         let md = markdown(&pts);
-        assert!(md.contains("- 1000 x 512: 4x256 32+64 at 19.50 dB"), "{md}");
+        assert!(md.contains("- 1000 x 512: 4x256 32+64 (1000 steps x 512 rays) at 19.50 dB"), "{md}");
         assert!(md.contains("| 40.0 | 4x64 32+64 | 4000 x 512 | 20.00 |"), "{md}");
         assert!(!md.contains("| 40.0 | 4x256"), "{md}");
         let c = chart("s", &pts);
         assert_eq!(c.series.len(), 2);
         assert_eq!(c.marked.len(), 3);
+    }
+
+    /// A sweep at equal work is one budget, whatever steps each size took, and of two sizes
+    /// that did the same work (to the rounding of their steps) only the better is on the
+    /// frontier.
+    #[test]
+    fn an_equal_work_sweep_is_one_budget_and_ties_in_work_go_to_the_better() {
+        let at = |width, steps, macs_t, psnr| CapacityRow {
+            work_budget: Some(1e13),
+            ..row(width, steps, macs_t, psnr)
+        };
+        let pts = points(&[at(64, 3000, 10.0, 19.0), at(256, 190, 9.9, 12.0)]).unwrap();
+        assert_eq!(pts.iter().filter(|p| p.frontier).count(), 1);
+        assert!(pts.iter().find(|p| p.frontier).unwrap().size.starts_with("4x64"));
+        let md = markdown(&pts);
+        assert!(md.contains("| size | equal work 10.0 TMAC: PSNR | TMAC |\n"), "{md}");
+        assert!(md.contains("- equal work 10.0 TMAC: 4x64 32+64 (3000 steps x 512 rays) at 19.00 dB"), "{md}");
     }
 
     #[test]

@@ -268,8 +268,9 @@ impl Sweep {
                     trained_steps += retrain as usize;
                 }
                 rc.eval_views = self.eval_views;
-                // Only the retrained model is scored (below); no trajectory is kept.
-                rc.final_eval_only = true;
+                // Only the retrained model is scored (below, on the sweep's test views);
+                // no trajectory is kept, and no views are rendered twice.
+                rc.no_eval = true;
                 let spec = crate::replay::runner::cell(
                     "capacity",
                     Network::Both,

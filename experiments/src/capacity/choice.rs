@@ -164,18 +164,28 @@ pub fn check_target(target_db: f64) -> Result<f64> {
     Ok(target_db)
 }
 
-/// A warning when a choice says less about the scene than about the budget: the chosen
-/// model is the most expensive dense model of its scene that trained, so the curve had not
-/// flattened within the sizes tried (at this step budget, more capacity still paid).
+/// A warning when a choice says less about the scene than about the grid: the chosen model
+/// is the most expensive dense model of its scene that trained, so the curve had not
+/// flattened within the sizes tried (more capacity still paid); or the scene's best model is
+/// its cheapest, so a model smaller than the grid's may do as well or better (under a work
+/// budget, a smaller field trains for more steps).
 pub fn unsaturated(rows: &[CapacityRow], c: &Choice) -> Option<String> {
-    let largest = rows
-        .iter()
-        .filter(|r| r.scene == c.scene && r.kind == "dense" && r.status == "ok" && r.psnr_test.is_finite())
-        .max_by_key(|r| r.macs_per_image)?;
-    (largest.cell == c.chosen).then(|| {
-        format!(
+    let trained = || {
+        rows.iter()
+            .filter(|r| r.scene == c.scene && r.kind == "dense" && r.status == "ok" && r.psnr_test.is_finite())
+    };
+    let largest = trained().max_by_key(|r| r.macs_per_image)?;
+    let smallest = trained().min_by_key(|r| r.macs_per_image)?;
+    if largest.cell == c.chosen && smallest.cell != c.chosen {
+        return Some(format!(
             "not saturated: {} is the largest model that trained; the scene may need more, or the budget ({} steps x {} rays) may be too short for smaller models to catch up (a sweep at another --steps/--rays and `experiments budget` set the sizes by training work)",
             c.chosen, largest.steps, largest.rays_per_step
+        ));
+    }
+    (smallest.cell == c.best && largest.cell != smallest.cell).then(|| {
+        format!(
+            "at the grid's edge: the best model, {}, is the smallest that trained; a smaller one may do as well or better at this budget (the grid stops there)",
+            c.best
         )
     })
 }
@@ -313,6 +323,13 @@ pub(crate) mod tests {
         let c = &choose(&flat, 0.5)[0];
         assert_eq!(c.chosen, "small");
         assert!(unsaturated(&flat, c).is_none());
+        // The best is the smallest (a work budget favours small fields): the grid's lower
+        // edge is flagged, and with one size alone nothing is.
+        let edge = vec![row("a", "big", 1000, 20.0), row("a", "small", 10, 25.0)];
+        let c = &choose(&edge, 0.5)[0];
+        assert!(unsaturated(&edge, c).unwrap().contains("grid's edge"));
+        let one = vec![row("a", "only", 10, 25.0)];
+        assert!(unsaturated(&one, &choose(&one, 0.5)[0]).is_none());
     }
 
     #[test]

@@ -173,6 +173,10 @@ impl Sweep {
 
     /// Whether the job is done: its row finished, or for a pretraining its model kept.
     pub fn is_done(&self, scene: &SweepScene, job: &Job) -> Result<bool> {
+        if !matches!(job, Job::Pretrain(_)) {
+            let p = self.cell_file(&Self::cell_id(&scene.name, job));
+            crate::runtime::damaged::set_aside_if_damaged::<CellFile>(&p)?;
+        }
         match job {
             Job::Pretrain(s) => Ok(self.pretrained(scene, s)?.is_some()),
             _ => Ok(self.finished(scene, job)?.is_some()),

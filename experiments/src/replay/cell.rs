@@ -73,10 +73,10 @@ pub fn run_cell(
         .into_iter()
         .map(|p| (cfg.scaled(p), p))
         .collect();
-    if cfg.final_eval_only {
-        evals.drain(..evals.len().saturating_sub(1));
-    }
     let total = evals.last().map_or(0, |e| e.0);
+    if cfg.no_eval {
+        evals.clear();
+    }
     let bar = nerf::progress::bar_in(bars, total as u64, &spec.id);
     let (mut rows, mut status, mut message) = (Vec::new(), Status::Ok, String::new());
     let mut renders = Vec::new();

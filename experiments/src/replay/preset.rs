@@ -26,10 +26,11 @@ pub struct ReplayConfig {
     pub sparsities: Vec<f64>,
     /// CFP's (coarse, fine) sparsities.
     pub cfp: (f64, f64),
-    /// Score a cell only at its last checkpoint (the capacity sweep needs no trajectory).
-    /// Not part of the hash: it changes what is measured along the way, not the model.
+    /// Score nothing along the way: the caller scores the retrained model itself (the
+    /// capacity sweep, which needs no trajectory and renders its own test views). Not part
+    /// of the hash: it changes what is measured, not the model.
     #[serde(skip, default)]
-    pub final_eval_only: bool,
+    pub no_eval: bool,
 }
 
 /// The paper's pretraining length, the unit the time scale is measured against.
@@ -55,7 +56,7 @@ impl ReplayConfig {
             eval_views,
             sparsities: vec![0.5, 0.6, 0.7, 0.8, 0.9, 0.95],
             cfp: (0.9, 0.5),
-            final_eval_only: false,
+            no_eval: false,
         }
     }
 

@@ -230,6 +230,9 @@ pub fn run_cells(
     progress: bool,
     jobs: usize,
 ) -> Result<()> {
+    for c in cells {
+        crate::runtime::damaged::set_aside_if_damaged::<CellResult>(&layout.cell_file(&c.id))?;
+    }
     let todo: Vec<&CellSpec> = cells
         .iter()
         .filter(|c| !matches!(finished(layout, cfg, &c.id), Ok(Some(_))))
