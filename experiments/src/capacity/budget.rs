@@ -66,14 +66,11 @@ pub fn points(rows: &[CapacityRow]) -> Result<Vec<BudgetPoint>> {
             );
         }
         let size = format!("{}x{} {}+{}", r.depth, r.width, r.n_coarse, r.n_fine);
-        if pts
-            .iter()
-            .any(|p| {
-                p.scene == r.scene
-                    && p.size == size
-                    && (p.steps, p.rays_per_step, p.work_budget) == (r.steps, r.rays_per_step, r.work_budget)
-            })
-        {
+        if pts.iter().any(|p| {
+            p.scene == r.scene
+                && p.size == size
+                && (p.steps, p.rays_per_step, p.work_budget) == (r.steps, r.rays_per_step, r.work_budget)
+        }) {
             bail!(
                 "cell {} at {} x {} is given twice (the same sweep passed twice?)",
                 r.cell,
@@ -350,7 +347,10 @@ mod tests {
             ]
         );
         let md = markdown(&pts);
-        assert!(md.contains("- 1000 x 512: 4x256 32+64 (1000 steps x 512 rays) at 19.50 dB"), "{md}");
+        assert!(
+            md.contains("- 1000 x 512: 4x256 32+64 (1000 steps x 512 rays) at 19.50 dB"),
+            "{md}"
+        );
         assert!(md.contains("| 40.0 | 4x64 32+64 | 4000 x 512 | 20.00 |"), "{md}");
         assert!(!md.contains("| 40.0 | 4x256"), "{md}");
         let c = chart("s", &pts);
@@ -372,7 +372,10 @@ mod tests {
         assert!(pts.iter().find(|p| p.frontier).unwrap().size.starts_with("4x64"));
         let md = markdown(&pts);
         assert!(md.contains("| size | equal work 10.0 TMAC: PSNR | TMAC |\n"), "{md}");
-        assert!(md.contains("- equal work 10.0 TMAC: 4x64 32+64 (3000 steps x 512 rays) at 19.00 dB"), "{md}");
+        assert!(
+            md.contains("- equal work 10.0 TMAC: 4x64 32+64 (3000 steps x 512 rays) at 19.00 dB"),
+            "{md}"
+        );
     }
 
     #[test]
