@@ -79,10 +79,12 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
                     rows.extend(sweep.fill_train_macs(s, job)?);
                 }
             }
+            // A large model's pretraining makes a model, not a row: count the rows' cells.
+            let with_rows = work.iter().filter(|j| !matches!(j, Job::Pretrain(_))).count();
             eprintln!(
                 "capacity: {} of {} cells finished (the report covers those)",
                 rows.len(),
-                scenes.len() * work.len()
+                scenes.len() * with_rows
             );
             rows
         }
