@@ -115,8 +115,9 @@ for kind in ${KINDS:-train replay stability capacity}; do
   ref="$WORK/$kind-ref"
   case $kind in
     replay) damage_cell replay "$ref" "$(find "$ref/cells" -maxdepth 1 -name '*.json' | sort | head -1)"
+      # (`pretrain`: a replay whose cells are all finished needs no pretrained model.)
       damage_checkpoint "pretrained checkpoint" "$(find "$ref/pretrain" -name checkpoint.safetensors | head -1)" \
-        "$BIN" --threads 2 --quiet replay --preset smoke --data "$DATA" --only A2,CFP --out "$ref" ;;
+        "$BIN" --threads 2 --quiet pretrain --seed 0 --preset smoke --data "$DATA" --out "$ref" ;;
     capacity) damage_cell capacity "$ref" "$(find "$ref/cells" -maxdepth 1 -name '*.json' | sort | head -1)" ;;
     train) damage_checkpoint "train checkpoint" "$ref/checkpoint.safetensors" \
         "$BIN" --threads 1 --quiet train --data "$DATA" --preset smoke --out "$ref" ;;
