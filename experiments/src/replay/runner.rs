@@ -260,6 +260,12 @@ pub fn run_cells(
             .find(|p| p.0 == spec.seed)
             .expect("pretrained above")
             .1;
+        // Finished meanwhile by another process (a `run-cell` beside this run, or during the
+        // pretraining): not run twice.
+        if matches!(finished(layout, cfg, &spec.id), Ok(Some(_))) {
+            overall.inc(1);
+            return Ok(());
+        }
         // An error is no result: reported, not saved, retried by a rerun; the other cells go on.
         let out = match run_cell(spec, cfg, pre, scenes, &bars) {
             Ok(out) => out,
