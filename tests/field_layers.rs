@@ -87,15 +87,7 @@ fn tensors_init_and_structure_follow_the_description() {
 /// samples, relative to the reference's size.
 fn field_diff(got: &dyn FieldEval, want: &dyn FieldEval) -> f32 {
     let (per_ray, n_rays) = (9, 60);
-    let pts: Vec<f32> = (0..per_ray * n_rays * 3)
-        .map(|i| (i as f32 * 0.37).sin() * 1.5)
-        .collect();
-    let view: Vec<f32> = (0..n_rays)
-        .flat_map(|r| {
-            let a = r as f32 * 0.1;
-            [a.cos() * 0.6, a.sin() * 0.6, 0.8]
-        })
-        .collect();
+    let (pts, view) = common::sample_points(per_ray, n_rays);
     let (x, d) = encode_points(want.config(), &pts, &view, per_ray);
     let (s1, c1) = got.eval(x.clone(), d.clone());
     let (s2, c2) = want.eval(x, d);

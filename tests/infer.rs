@@ -61,15 +61,7 @@ fn engine_encodes_block_by_block_exactly() {
     let mut model = Model::new(cfg.field, 11).unwrap();
     prune_field(model.field_mut("coarse").unwrap(), 0.9, &mut MaskSet::new()).unwrap();
     let (per_ray, n_rays) = (7, 100);
-    let pts: Vec<f32> = (0..per_ray * n_rays * 3)
-        .map(|i| (i as f32 * 0.37).sin() * 1.5)
-        .collect();
-    let view: Vec<f32> = (0..n_rays)
-        .flat_map(|r| {
-            let a = r as f32 * 0.1;
-            [a.cos() * 0.6, a.sin() * 0.6, 0.8]
-        })
-        .collect();
+    let (pts, view) = common::sample_points(per_ray, n_rays);
     for (field, density) in [(&model.coarse, 0.5), (&model.fine, 0.0)] {
         let e = Engine::from_field(field, density);
         let (x, d) = encode_points(&field.config, &pts, &view, per_ray);
