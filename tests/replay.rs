@@ -98,6 +98,17 @@ fn smoke_replay_end_to_end() {
         .filter(|p| p.ends_with("controls.json"))
         .collect();
     assert_eq!(controls.len(), 1, "one seed's controls cached");
+    // Figs. 7-9 as labelled images: Fig. 7 has four rows (coarse and fine, 60% and 95%) of
+    // three checkpoints and the ground truth, each tile enlarged to at least 192 px.
+    let fig7 = image::open(dir.path().join("figures/fig7.png")).unwrap();
+    assert!(
+        fig7.width() >= 4 * 192 && fig7.height() >= 4 * 192,
+        "{:?}",
+        (fig7.width(), fig7.height())
+    );
+    for f in ["fig8", "fig9"] {
+        image::open(dir.path().join(format!("figures/{f}.png"))).unwrap();
+    }
     for f in [
         "tidy.csv",
         "summary.csv",

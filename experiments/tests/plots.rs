@@ -15,40 +15,64 @@ fn two_series() -> Chart {
 }
 
 #[test]
-fn svg_has_one_polyline_per_line_series_and_a_legend() {
+fn svg_has_the_series_text_colours_ticks_and_a_legend() {
     let mut c = two_series();
     c.series
         .push(Series::scatter("dots", vec![(2.0, 3.0), (4.0, 5.0), (f64::NAN, 1.0)]));
     c.marked = vec![(2.0, 3.0)];
     c.marked_name = "front".into();
     let svg = to_svg(&c);
-    assert!(svg.starts_with("<svg xmlns=\"http://www.w3.org/2000/svg\""));
+    assert!(svg.starts_with("<svg ") && svg.contains(r#"xmlns="http://www.w3.org/2000/svg""#));
     assert!(svg.trim_end().ends_with("</svg>"));
-    // Two line series -> two polylines; the scatter series draws markers only.
-    assert_eq!(svg.matches("<polyline").count(), 2);
+    // Text is real (mixed case, escaped): title, legend names.
     for name in ["flat &amp; low", "corner", "dots", "front", "Test &lt;chart&gt;"] {
-        assert!(svg.contains(&format!(">{name}</text>")), "missing {name}");
+        assert!(svg.contains(&format!("\n{name}\n</text>")), "missing {name}");
     }
     assert_eq!(svg.matches("<text").count(), svg.matches("</text>").count());
     // Distinct colours for the first two series (palette 0 and 1).
-    assert!(svg.contains("stroke=\"#1f77b4\"") && svg.contains("stroke=\"#ff7f0e\""));
+    assert!(svg.contains(r##"stroke="#1F77B4""##) && svg.contains(r##"stroke="#FF7F0E""##));
     // Numeric tick labels: y spans 0..10 -> step 2 (10 / 5), labels 0, 2, ..., 10.
     for t in ["0", "2", "4", "6", "8", "10"] {
-        assert!(svg.contains(&format!(">{t}</text>")), "tick {t}");
+        assert!(svg.contains(&format!("\n{t}\n</text>")), "tick {t}");
     }
+    // 2-px lines: the one two-point line series, and the two line series' legend swatches
+    // (the one-point series draws no line, the scatter series none at all).
+    let wide = svg
+        .lines()
+        .filter(|l| l.starts_with("<polyline") && l.contains(r#"stroke-width="2""#))
+        .count();
+    assert_eq!(wide, 3);
     // Markers: 2 + 1 line points, 2 finite dots, 3 legend swatches = 8 filled circles.
     let filled = svg
         .lines()
-        .filter(|l| l.starts_with("<circle") && !l.contains("fill=\"none\""))
+        .filter(|l| l.starts_with("<circle") && !l.contains(r#"fill="none""#))
         .count();
     assert_eq!(filled, 8);
     // Rings: the marked point and its legend entry.
-    assert_eq!(
-        svg.lines()
-            .filter(|l| l.starts_with("<circle") && l.contains("fill=\"none\""))
-            .count(),
-        2
-    );
+    let rings = svg
+        .lines()
+        .filter(|l| l.starts_with("<circle") && l.contains(r#"fill="none""#))
+        .count();
+    assert_eq!(rings, 2);
+    // The legend sits right of the plot area: every legend text starts beyond its right edge.
+    let f = Frame::new(&c, 720, 480).unwrap();
+    assert!(svg.contains(&format!(r#"<text x="{}""#, f.legend_x().round() as i32 + 32)));
+}
+
+#[test]
+fn error_bars_span_the_spread_and_widen_the_axis() {
+    let mut c = Chart::new("spread", "x", "y");
+    c.series
+        .push(Series::line("mean", vec![(0.0, 5.0), (1.0, 6.0)]).with_spread(vec![(0.0, 4.0, 6.0), (1.0, 5.0, 12.0)]));
+    let f = Frame::new(&c, 400, 300).unwrap();
+    // The y axis covers the bars (12), not only the means (6).
+    assert!(f.y.hi >= 12.0);
+    let img = image::load_from_memory(&to_png(&c, 400, 300).unwrap())
+        .unwrap()
+        .to_rgb8();
+    let (u, v) = f.to_px(1.0, 9.0).unwrap();
+    // Halfway up the second bar, far above the line: the bar's colour.
+    assert_eq!(img.get_pixel(u.round() as u32, v.round() as u32).0, [31, 119, 180]);
 }
 
 #[test]
@@ -165,4 +189,60 @@ fn psnr_vs_removed_marks_the_pareto_front() {
     front.sort_by(|a, b| a.0.total_cmp(&b.0));
     assert_eq!(front, c.series[2].points);
     assert_eq!(front[0], (25.0, 36.57));
+}
+
+#[test]
+fn fig6_draws_the_spread_over_seeds_as_error_bars() {
+    let one = paper_as_rows();
+    assert!(fig6(&one, Protocol::MaxOverCheckpoints)
+        .series
+        .iter()
+        .all(|s| s.spread.is_empty()));
+    // A second seed 1 dB better everywhere: the mean moves up 0.5 dB, the bars span 1 dB.
+    let mut two = one.clone();
+    two.extend(one.iter().cloned().map(|mut r| {
+        r.seed = 1;
+        r.psnr_test += 1.0;
+        r
+    }));
+    let a = fig6(&one, Protocol::MaxOverCheckpoints);
+    let b = fig6(&two, Protocol::MaxOverCheckpoints);
+    for (sa, sb) in a.series.iter().zip(&b.series) {
+        assert_eq!(sb.spread.len(), sa.points.len(), "{}", sb.name);
+        for ((&(x, y), &(bx, by)), &(ex, lo, hi)) in sa.points.iter().zip(&sb.points).zip(&sb.spread) {
+            assert_eq!((bx, ex), (x, x));
+            assert!((by - (y + 0.5)).abs() < 1e-9 && (lo - y).abs() < 1e-9 && (hi - (y + 1.0)).abs() < 1e-9);
+        }
+    }
+}
+
+#[test]
+fn a_mosaic_places_every_tile_and_labels_it() {
+    use experiments::plots::mosaic::{to_png as mosaic_png, Mosaic, Tile};
+    let solid = |c: [u8; 3]| Tile {
+        image: image::RgbImage::from_pixel(10, 10, image::Rgb(c)),
+        caption: "20.00 dB".into(),
+    };
+    let (red, green, blue, gold) = ([200, 0, 0], [0, 200, 0], [0, 0, 200], [200, 200, 0]);
+    let m = Mosaic {
+        title: "Fig. 7: test".into(),
+        columns: vec!["first".into(), "last".into()],
+        rows: vec![
+            ("coarse 60%".into(), vec![Some(solid(red)), Some(solid(green))]),
+            ("fine 95%".into(), vec![Some(solid(blue)), None]),
+        ],
+        reference: Some(solid(gold)),
+    };
+    assert!(m.has_cells());
+    let img = image::load_from_memory(&mosaic_png(&m).unwrap()).unwrap().to_rgb8();
+    let count = |c: [u8; 3]| img.pixels().filter(|p| p.0 == c).count();
+    // Each 10 px tile is enlarged 20x (nearest neighbour) to 200 x 200 px, drawn once.
+    for c in [red, green, blue, gold] {
+        assert_eq!(count(c), 200 * 200, "{c:?}");
+    }
+    // Three columns of tiles (two checkpoints and the ground truth) beside the row labels.
+    assert!(img.width() > 3 * 200 && img.width() < 3 * 200 + 250);
+    // Labels are drawn: black pixels beside and above the tiles.
+    assert!(count([0, 0, 0]) > 200);
+    assert!(!Mosaic::default().has_cells());
 }

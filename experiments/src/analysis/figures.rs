@@ -13,9 +13,25 @@ fn column_names() -> [String; 4] {
 }
 
 /// Fig. 6: PSNR against sparsity (%), one series per (method, network) in Table 1's column
-/// order, each cell's PSNR chosen by `protocol` (the paper's is max over checkpoints).
+/// order, each cell's PSNR chosen by `protocol` (the paper's is max over checkpoints): the
+/// mean over seeds, with error bars from the lowest to the highest seed where there are two
+/// or more.
 pub fn fig6(rows: &[Row], protocol: Protocol) -> Chart {
     let table = Summary::from_rows(rows, protocol).table1();
+    let per_seed: Vec<_> = Summary::per_seed(rows, protocol)
+        .into_values()
+        .map(|s| s.table1())
+        .collect();
+    let spread = |j: usize, sparsity: f64| -> Option<(f64, f64, f64)> {
+        let vals: Vec<f64> = per_seed
+            .iter()
+            .filter_map(|t| t.iter().find(|(s, _)| *s == sparsity).and_then(|(_, c)| c[j]))
+            .collect();
+        let (lo, hi) = vals
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+        (vals.len() >= 2).then_some((sparsity * 100.0, lo, hi))
+    };
     let mut chart = Chart::new(
         format!("Fig. 6: PSNR vs sparsity ({})", protocol.name()),
         "weights pruned (%)",
@@ -26,7 +42,10 @@ pub fn fig6(rows: &[Row], protocol: Protocol) -> Chart {
             .iter()
             .filter_map(|(s, cols)| cols[j].map(|v| (s * 100.0, v)))
             .collect();
-        chart.series.push(Series::line(name, points).with_color(PALETTE[j]));
+        let bars = table.iter().filter_map(|(s, _)| spread(j, *s)).collect();
+        chart
+            .series
+            .push(Series::line(name, points).with_color(PALETTE[j]).with_spread(bars));
     }
     chart
 }

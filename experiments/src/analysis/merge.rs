@@ -7,12 +7,12 @@ use nerf::write_atomic;
 
 use crate::analysis::claims::Protocol;
 use crate::analysis::figures;
+use crate::analysis::renders;
 use crate::analysis::tables;
 use crate::analysis::verdicts::Context;
 use crate::plots::{self, Chart};
 use crate::replay::controls::{self, Controls};
 use crate::replay::preset::ReplayConfig;
-use crate::replay::record::{CellResult, Method, Network};
 use crate::replay::runner::{load_cells, Layout};
 
 /// The verdicts' context of a replay: the all-white PSNR on the test views the cells were
@@ -24,11 +24,10 @@ use crate::replay::runner::{load_cells, Layout};
 pub fn context(
     cfg: &ReplayConfig,
     layout: &Layout,
-    data: &Path,
+    test: &nerf::Scene,
     seeds: &std::collections::BTreeSet<u64>,
 ) -> Result<Context> {
-    let test = nerf::Scene::load(data, "test", cfg.nerf.downscale)?;
-    let mut ctx = Context::for_views(&test, cfg.eval_views);
+    let mut ctx = Context::for_views(test, cfg.eval_views);
     for &seed in seeds {
         let dir = layout.pretrain_dir(cfg, seed);
         let (ck, cached) = (dir.join("checkpoint.safetensors"), dir.join("controls.json"));
@@ -44,7 +43,7 @@ pub fn context(
         if model.step < model.config.train.steps {
             continue; // pretraining unfinished: the controls would describe another model
         }
-        let c = controls::controls(&model.model, &model.config.render, &test, cfg.eval_views)?;
+        let c = controls::controls(&model.model, &model.config.render, test, cfg.eval_views)?;
         write_atomic(&cached, serde_json::to_string_pretty(&c)?.as_bytes())?;
         ctx.controls.push((seed, c));
     }
@@ -88,9 +87,10 @@ pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
     for (name, chart) in &charts {
         plots::save(chart, &root.join("plots"), name)?;
     }
-    figures(layout, &cells)?;
+    let test = nerf::Scene::load(data, "test", cfg.nerf.downscale)?;
+    renders::write_figures(layout, &cells, first_view(&test))?;
     let seeds: std::collections::BTreeSet<u64> = rows.iter().map(|r| r.seed).collect();
-    let ctx = context(cfg, layout, data, &seeds)?;
+    let ctx = context(cfg, layout, &test, &seeds)?;
     let mut report = crate::analysis::report::report(cfg, &cells, &rows, &ctx);
     if let Ok(speed) = std::fs::read_to_string(root.join("speed.md")) {
         // Written by `experiments bench` into the same folder.
@@ -141,73 +141,16 @@ pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Figs. 7-9 as image files named with their PSNR, copied from the cells' renders of the
-/// first test view: Fig. 7, coarse and fine at 60% and 95% one-shot at the first, middle
-/// and last checkpoint; Fig. 8, fine at 70% and 95%, one-shot beside iterative, final;
-/// Fig. 9, the dense control beside CFP, final.
-fn figures(layout: &Layout, cells: &[CellResult]) -> Result<()> {
-    let find = |table: &str, net: Network, method: Method, pct: u32| {
-        cells.iter().find(|c| {
-            let s = &c.spec;
-            let t = if net == Network::Fine { s.fine } else { s.coarse };
-            s.table == table
-                && s.network == net
-                && s.method == method
-                && s.seed == 0
-                && (t * 100.0).round() as u32 == pct
-        })
-    };
-    let copy = |cell: &CellResult, fig: &str, which: &[usize]| -> Result<()> {
-        let dir = layout.renders(&cell.spec.id);
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            return Ok(());
-        };
-        let mut files: Vec<std::path::PathBuf> = entries
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().is_some_and(|x| x == "png"))
-            .collect();
-        files.sort();
-        let n = files.len();
-        for &i in which {
-            let idx = if i == usize::MAX {
-                n.wrapping_sub(1)
-            } else {
-                i.min(n.saturating_sub(1))
-            };
-            if let Some(src) = files.get(idx) {
-                let name = format!(
-                    "{}_{}",
-                    cell.spec.id,
-                    src.file_name().and_then(|s| s.to_str()).unwrap_or("render.png")
-                );
-                write_atomic(&layout.root.join("figures").join(fig).join(name), &std::fs::read(src)?)?;
-            }
-        }
-        Ok(())
-    };
-    for (t, net) in [("A1", Network::Coarse), ("A2", Network::Fine)] {
-        for pct in [60, 95] {
-            if let Some(c) = find(t, net, Method::OneShot, pct) {
-                // The paper's Fig. 7: steps 0, 5,000 and 20,000 of retraining.
-                let at5k = c.rows.iter().position(|r| r.paper_step == 5_000).unwrap_or(1);
-                copy(c, "fig7", &[0, at5k, usize::MAX])?;
-            }
-        }
-    }
-    for pct in [70, 95] {
-        for (t, m) in [("A2", Method::OneShot), ("A4", Method::Iterative)] {
-            if let Some(c) = find(t, Network::Fine, m, pct) {
-                copy(c, "fig8", &[usize::MAX])?;
-            }
-        }
-    }
-    for c in cells
+/// The scene's first view as an 8-bit image (the ground truth of Figs. 7-9).
+fn first_view(scene: &nerf::Scene) -> Option<image::RgbImage> {
+    let (w, h) = (scene.camera.width as u32, scene.camera.height as u32);
+    let bytes = scene
+        .images
+        .first()?
         .iter()
-        .filter(|c| (c.spec.table == "dense" || c.spec.table == "CFP") && c.spec.seed == 0)
-    {
-        copy(c, "fig9", &[usize::MAX])?;
-    }
-    Ok(())
+        .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+        .collect();
+    image::RgbImage::from_raw(w, h, bytes)
 }
 
 fn git_revision() -> String {

@@ -2,8 +2,8 @@
 
 use super::Chart;
 
-/// Average width of a legend character in px (12 px sans-serif in SVG, 6 px in the PNG font).
-const CHAR_W: f64 = 7.0;
+/// Average width of a legend character in px (DejaVu Sans at 12 px per em).
+const CHAR_W: f64 = 7.5;
 
 /// One axis: its range (rounded out to ticks) and tick values.
 #[derive(Clone, Debug, PartialEq)]
@@ -125,9 +125,14 @@ impl Frame {
             .iter()
             .flat_map(|s| s.points.iter())
             .chain(chart.marked.iter());
+        let bars = chart
+            .series
+            .iter()
+            .flat_map(|s| s.spread.iter().flat_map(|&(x, lo, hi)| [(x, lo), (x, hi)]));
         let drawn: Vec<(f64, f64)> = pts
-            .filter(|p| probe(p.0, chart.log_x) && probe(p.1, false))
             .copied()
+            .chain(bars)
+            .filter(|p| probe(p.0, chart.log_x) && probe(p.1, false))
             .collect();
         let xs: Vec<f64> = drawn.iter().map(|p| p.0).collect();
         let ys: Vec<f64> = drawn.iter().map(|p| p.1).collect();

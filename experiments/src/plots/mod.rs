@@ -1,20 +1,77 @@
-//! Dependency-free charts: line and scatter series on linear or log axes, as SVG or PNG.
+//! Charts: line and scatter series on linear or log axes, with error bars, as SVG or PNG.
 //!
-//! A [`Chart`] is plain data; [`to_svg`] and [`to_png`] draw the same layout ([`Frame`]).
-//! PNG text (title, tick labels, axis labels, legend) uses a built-in 5x7 bitmap font of
-//! digits, capital letters and a little punctuation: lower case is drawn as upper case and
-//! any other character as a hollow box. That keeps PNGs readable without a font file.
+//! A [`Chart`] is plain data; [`Frame`] lays it out (plot area, nice ticks, a legend column
+//! beside the plot) and plotters draws it ([`draw`]), into an SVG document ([`to_svg`]) or
+//! a bitmap encoded as PNG ([`to_png`]), with text in a bundled font ([`font`]).
 
-mod font;
+mod draw;
+pub mod font;
 mod frame;
+pub mod mosaic;
 mod pareto;
-mod png;
-mod svg;
 
+pub use draw::SVG_SIZE;
 pub use frame::{Axis, Frame};
 pub use pareto::pareto_front;
-pub use png::to_png;
-pub use svg::{to_svg, to_svg_sized, SVG_SIZE};
+
+use plotters::prelude::{BitMapBackend, IntoDrawingArea, SVGBackend};
+
+/// The chart as an SVG document at [`SVG_SIZE`].
+pub fn to_svg(chart: &Chart) -> String {
+    to_svg_sized(chart, SVG_SIZE.0, SVG_SIZE.1)
+}
+
+/// [`to_svg`] on a `width` x `height` canvas (grown to 240 x 160 if smaller, which always
+/// leaves a plot area: the legend takes at most half the width).
+pub fn to_svg_sized(chart: &Chart, width: u32, height: u32) -> String {
+    let (width, height) = (width.max(240), height.max(160));
+    let f = Frame::new(chart, width, height).expect("240 x 160 leaves a plot area");
+    font::register();
+    let mut s = String::new();
+    {
+        let root = SVGBackend::with_string(&mut s, (width, height)).into_drawing_area();
+        // The SVG backend writes into a String: it has no failure of its own, and text is
+        // written as <text> without rasterising, so drawing cannot fail.
+        let _ = draw::draw(chart, &f, &root);
+        let _ = root.present();
+    }
+    s
+}
+
+/// The chart as PNG bytes, `width` x `height` px, white background.
+///
+/// # Errors
+/// [`PlotError::TooSmall`] if the canvas leaves no plot area (under about 200 x 100 px);
+/// [`PlotError::Draw`] or [`PlotError::Encode`] if drawing or encoding fails.
+pub fn to_png(chart: &Chart, width: u32, height: u32) -> Result<Vec<u8>, PlotError> {
+    let f = Frame::new(chart, width, height).ok_or_else(|| PlotError::TooSmall {
+        width,
+        height,
+        title: chart.title.clone(),
+    })?;
+    font::register();
+    let mut buf = vec![255u8; width as usize * height as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (width, height)).into_drawing_area();
+        draw::draw(chart, &f, &root)?;
+        root.present().map_err(|e| PlotError::Draw {
+            title: chart.title.clone(),
+            message: e.to_string(),
+        })?;
+    }
+    let img = image::RgbImage::from_raw(width, height, buf).expect("buffer sized width x height x 3");
+    encode_png(&img).map_err(|source| PlotError::Encode {
+        title: chart.title.clone(),
+        source,
+    })
+}
+
+/// `img` encoded as PNG.
+pub fn encode_png(img: &image::RgbImage) -> Result<Vec<u8>, image::ImageError> {
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut out, image::ImageOutputFormat::Png)?;
+    Ok(out.into_inner())
+}
 
 /// Writes `chart` as `dir/name.svg` and `dir/name.png` (960 x 640), each atomically.
 pub fn save(chart: &Chart, dir: &std::path::Path, name: &str) -> anyhow::Result<()> {
@@ -77,6 +134,8 @@ impl Default for Style {
 pub struct Series {
     pub name: String,
     pub points: Vec<(f64, f64)>,
+    /// Error bars, `(x, y_low, y_high)`: for example the spread over seeds of a mean.
+    pub spread: Vec<(f64, f64, f64)>,
     pub style: Style,
 }
 
@@ -86,6 +145,7 @@ impl Series {
         Self {
             name: name.into(),
             points,
+            spread: Vec::new(),
             style: Style::default(),
         }
     }
@@ -95,6 +155,7 @@ impl Series {
         Self {
             name: name.into(),
             points,
+            spread: Vec::new(),
             style: Style {
                 line: false,
                 ..Style::default()
@@ -105,6 +166,12 @@ impl Series {
     /// The same series dashed.
     pub fn dashed(mut self) -> Self {
         self.style.dashed = true;
+        self
+    }
+
+    /// The same series with error bars, `(x, y_low, y_high)`.
+    pub fn with_spread(mut self, spread: Vec<(f64, f64, f64)>) -> Self {
+        self.spread = spread;
         self
     }
 
@@ -155,6 +222,8 @@ impl Chart {
 pub enum PlotError {
     #[error("image of {width}x{height} px is too small for chart {title:?}: the plot area would be empty")]
     TooSmall { width: u32, height: u32, title: String },
+    #[error("drawing chart {title:?}: {message}")]
+    Draw { title: String, message: String },
     #[error("encoding the PNG of chart {title:?}: {source}")]
     Encode { title: String, source: image::ImageError },
 }
