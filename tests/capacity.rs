@@ -251,7 +251,7 @@ fn an_interrupted_dense_cell_resumes_from_its_partial_checkpoint() {
 
     let cut_dir = tempfile::tempdir().unwrap();
     let cut = sweep_in(cut_dir.path());
-    // The smoke preset checkpoints every 100 of 200 steps: every 30 at 60 steps.
+    // The smoke preset checkpoints every 400 of 800 steps: every 30 at 60 steps.
     assert_eq!(cut.config(&size(2, 16)).unwrap().train.checkpoint_every, 30);
     let (ck, secs) = leave_partial(&cut, &scenes[0], (2, 16), 30, rayon::current_num_threads());
 

@@ -4,7 +4,7 @@
 mod common;
 
 use experiments::replay::preset::ReplayConfig;
-use experiments::replay::record::Row;
+use experiments::replay::record::{Method, Network, Row};
 use experiments::replay::runner::{load_cells, load_scenes, replay_cells, run_cells, Layout};
 use nerf::Preset;
 
@@ -42,6 +42,93 @@ fn rounded(csv: &str, step: f64) -> String {
         .join("\n")
 }
 
+/// The sparsity measured on every row of the single-network tables: one-shot cells at their
+/// target from the first checkpoint, iterative ones rising to it by the last, the other
+/// network untouched. Pruning that prunes nothing, or masks not held through retraining,
+/// fail here whatever the PSNRs.
+fn check_sparsity_on_every_row(rows: &[Row]) {
+    let one = |r: &Row| {
+        if r.network == Network::Coarse {
+            (r.sparsity_coarse, r.sparsity_fine, r.target_coarse)
+        } else {
+            (r.sparsity_fine, r.sparsity_coarse, r.target_fine)
+        }
+    };
+    let mut last: std::collections::BTreeMap<&str, (usize, f64)> = Default::default();
+    for r in rows
+        .iter()
+        .filter(|r| ["A1", "A2", "A3", "A4"].contains(&r.table.as_str()))
+    {
+        let (pruned, other, target) = one(r);
+        assert_eq!(other, 0.0, "the other network was pruned: {r:?}");
+        if r.method == Method::OneShot {
+            assert!((pruned - target).abs() < 1e-3, "one-shot off target: {r:?}");
+        } else {
+            assert!(pruned <= target + 1e-3, "iterative past its target: {r:?}");
+            let prev = last.insert(&r.cell, (r.step, pruned));
+            if let Some((step, s)) = prev {
+                assert!(r.step > step && pruned >= s - 1e-9, "iterative sparsity fell: {r:?}");
+            }
+        }
+    }
+    for r in rows
+        .iter()
+        .filter(|r| r.method == Method::Iterative && r.paper_step == 30_000 && r.table.starts_with('A'))
+    {
+        assert!(
+            (one(r).0 - one(r).2).abs() < 1e-3,
+            "iterative short of its target at the end: {r:?}"
+        );
+    }
+    assert!(rows.iter().filter(|r| r.table.starts_with('A')).count() >= 4 * 6 * 5);
+}
+
+/// What the smoke scene learns well enough to show (dense about 10 dB above white): the
+/// fine network's PSNR falls with sparsity under both methods, and pruning costs the fine
+/// network more than the coarse one at step 0 at every sparsity. Margins are wide (0.2 dB
+/// and more) so CPUs that round differently agree.
+fn check_the_papers_orderings(rows: &[Row]) {
+    let at = |table: &str, pct: u32, paper_step: usize| -> f64 {
+        let r = rows
+            .iter()
+            .find(|r| {
+                r.table == table
+                    && r.paper_step == paper_step
+                    && ((r.target_coarse.max(r.target_fine)) * 100.0).round() as u32 == pct
+            })
+            .unwrap_or_else(|| panic!("no row {table} {pct}% at {paper_step}"));
+        r.psnr_test
+    };
+    let dense = rows
+        .iter()
+        .filter(|r| r.table == "dense")
+        .map(|r| r.psnr_test)
+        .fold(f64::NAN, f64::max);
+    assert!(
+        dense > 9.5 + 8.0,
+        "the smoke dense model is {dense:.2} dB, not well above white (9.5)"
+    );
+    let pcts = [50, 60, 70, 80, 90, 95];
+    for (table, end) in [("A2", 20_000), ("A4", 30_000)] {
+        for w in pcts.windows(2) {
+            let (a, b) = (at(table, w[0], end), at(table, w[1], end));
+            assert!(
+                a > b + 0.2,
+                "{table}: fine {}% {a:.2} dB not above {}% {b:.2} dB",
+                w[0],
+                w[1]
+            );
+        }
+    }
+    for p in pcts {
+        let (coarse, fine) = (at("A1", p, 0), at("A2", p, 0));
+        assert!(
+            coarse > fine + 0.2,
+            "{p}% at step 0: coarse {coarse:.2} dB, fine {fine:.2} dB"
+        );
+    }
+}
+
 #[test]
 fn smoke_replay_end_to_end() {
     let cfg = ReplayConfig::for_preset(Preset::Smoke);
@@ -55,17 +142,13 @@ fn smoke_replay_end_to_end() {
     assert_eq!(cells.len(), 28);
     run_cells(&cfg, &layout, &scenes, &cells, false, 2).unwrap();
     experiments::analysis::merge::merge(&cfg, &layout, &common::lego()).unwrap();
+    // The checks that name what broke come first, the snapshots (which catch any change) last.
+    let rows = rows_without_time(&layout, &cfg);
+    check_sparsity_on_every_row(&rows);
+    check_the_papers_orderings(&rows);
     let read = |f: &str| std::fs::read_to_string(dir.path().join(f)).unwrap();
     for t in ["table1", "tableA1", "tableA2", "tableA3", "tableA4"] {
         common::golden(&format!("smoke_{t}"), &rounded(&read(&format!("{t}.csv")), 0.5));
-    }
-    // The sparsity actually reached is exact, whatever the machine.
-    let rows = rows_without_time(&layout, &cfg);
-    for r in rows.iter().filter(|r| r.table == "A3" && r.paper_step == 30_000) {
-        assert!(
-            (r.sparsity_coarse - r.target_coarse).abs() < 1e-3 && r.sparsity_fine == 0.0,
-            "{r:?}"
-        );
     }
     let cfp = rows.iter().filter(|r| r.table == "CFP").max_by_key(|r| r.step).unwrap();
     assert!((cfp.sparsity_coarse - 0.9).abs() < 1e-3 && (cfp.sparsity_fine - 0.5).abs() < 1e-3);

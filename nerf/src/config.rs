@@ -18,7 +18,7 @@ pub struct TrainConfig {
     pub lr: f32,
     /// lr(step) = lr * 0.1^(step / lr_decay_steps); the paper's 250 * 1000, 1.25x its
     /// pretraining. `reduced` keeps that ratio; `smoke` (a CI check, not a replay) decays
-    /// over twice its 200 steps.
+    /// over twice its 800 steps.
     pub lr_decay_steps: usize,
     /// For the first `precrop_steps`, rays come only from the central `precrop_frac` of each
     /// image (nerf-pytorch's lego guard against the all-white collapse).
@@ -188,6 +188,9 @@ impl Preset {
                 },
                 ..paper
             },
+            // Tests and CI. 800 steps (not fewer) so the smoke lego learns to about 19 dB,
+            // 10 above white: at 200 it sat at 12 and the smoke replay's tables could not tell
+            // a pruning bug from noise; now the fine network's fall with sparsity shows.
             Self::Smoke => NerfConfig {
                 field: FieldConfig::sized(2, 32),
                 render: RenderConfig {
@@ -196,13 +199,13 @@ impl Preset {
                     chunk: 4096,
                 },
                 train: TrainConfig {
-                    steps: 200,
+                    steps: 800,
                     rays_per_step: 256,
                     lr: 2e-3,
-                    lr_decay_steps: 400,
-                    precrop_steps: 50,
+                    lr_decay_steps: 1600,
+                    precrop_steps: 200,
                     collapse_check_step: 0,
-                    checkpoint_every: 100,
+                    checkpoint_every: 400,
                     ..paper.train
                 },
                 // 50x50 images: the smoke replay renders hundreds of them.

@@ -86,7 +86,7 @@ fn tile(cell: &CellResult, r: &Render) -> Result<Tile> {
     let at = paper.map_or(format!("step {}", r.step), |p| format!("paper step {p}"));
     Ok(Tile {
         image,
-        caption: format!("{} dB, {at}", r.psnr),
+        caption: format!("{} dB at {at}", r.psnr),
     })
 }
 
@@ -112,7 +112,7 @@ pub fn write_figures(layout: &Layout, cells: &[CellResult], truth: Option<RgbIma
         caption: "test view 0".into(),
     });
     let mut fig7 = Mosaic {
-        title: "Fig. 7: one-shot pruning during retraining".into(),
+        title: "Fig. 7: one-shot pruning during retraining (test view 0)".into(),
         columns: vec![
             "first checkpoint".into(),
             "paper step 5,000".into(),
@@ -140,7 +140,7 @@ pub fn write_figures(layout: &Layout, cells: &[CellResult], truth: Option<RgbIma
         }
     }
     let mut fig8 = Mosaic {
-        title: "Fig. 8: the fine network, one-shot against iterative".into(),
+        title: "Fig. 8: the fine network, one-shot against iterative (test view 0)".into(),
         columns: vec!["one-shot".into(), "iterative".into()],
         reference: reference.clone(),
         ..Mosaic::default()
@@ -160,7 +160,7 @@ pub fn write_figures(layout: &Layout, cells: &[CellResult], truth: Option<RgbIma
         fig8.rows.push((format!("fine {pct}%"), row));
     }
     let mut fig9 = Mosaic {
-        title: "Fig. 9: the dense control beside CFP".into(),
+        title: "Fig. 9: the dense control beside CFP (test view 0)".into(),
         columns: Vec::new(),
         reference,
         ..Mosaic::default()
