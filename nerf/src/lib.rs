@@ -44,4 +44,4 @@ pub use model::{Model, RenderConfig};
 pub use params::{Param, ParamStore};
 pub use ray::{Camera, Pose};
 pub use renderer::{render_rays, train_grads, Rays, Rendered};
-pub use train::{NoHook, StepHook, StepProfile, StepStats, Trainer};
+pub use train::{NoHook, Run, StepHook, StepProfile, StepStats, Trainer};

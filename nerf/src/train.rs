@@ -30,6 +30,20 @@ pub trait StepHook {
 pub struct NoHook;
 impl StepHook for NoHook {}
 
+/// What [`Run::on_save`] calls after a checkpoint write.
+pub type OnSave<'r> = dyn FnMut(&Trainer) -> Result<()> + 'r;
+
+/// What [`Trainer::run`] does besides stepping.
+pub struct Run<'r> {
+    pub hook: &'r mut dyn StepHook,
+    /// Where to checkpoint: every `checkpoint_every` steps, on a stop, and at the end.
+    pub checkpoint: Option<&'r Path>,
+    /// Called right after each checkpoint is written, with the trainer as saved (the
+    /// capacity sweep records its training seconds beside the checkpoint).
+    pub on_save: Option<&'r mut OnSave<'r>>,
+    pub bar: indicatif::ProgressBar,
+}
+
 /// What one step measured.
 #[derive(Clone, Copy, Debug)]
 pub struct StepStats {
@@ -273,12 +287,49 @@ impl<'a> Trainer<'a> {
         ckpt: Option<&Path>,
         progress: bool,
     ) -> Result<()> {
-        let bar = crate::progress::bar(until as u64, progress, "train");
+        self.run(
+            until,
+            Run {
+                hook,
+                checkpoint: ckpt,
+                on_save: None,
+                bar: crate::progress::bar(until as u64, progress, "train"),
+            },
+        )
+    }
+
+    /// The one training loop: steps until `until` are complete, with what `run` adds (a
+    /// hook, checkpoints and what to do after each, a progress bar). Between steps it asks
+    /// [`Trainer::stop`]; when that answers true it checkpoints (when a path was given) and
+    /// returns [`NerfError::Stopped`]. A diverged or collapsed step returns its error with
+    /// the trainer as it stood.
+    pub fn run(&mut self, until: usize, run: Run<'_>) -> Result<()> {
+        let Run {
+            hook,
+            checkpoint,
+            mut on_save,
+            bar,
+        } = run;
+        let mut save = |t: &Trainer| -> Result<()> {
+            if let Some(p) = checkpoint {
+                t.checkpoint().save(p)?;
+                if let Some(f) = on_save.as_mut() {
+                    f(t)?;
+                }
+            }
+            Ok(())
+        };
         bar.set_position(self.step as u64);
         let every = self.config.train.checkpoint_every;
         let mut window = (0.0f64, 0.0f64, 0usize);
         while self.step < until {
-            let s = self.step(hook)?;
+            let s = match self.step(hook) {
+                Ok(s) => s,
+                Err(e) => {
+                    bar.finish_and_clear();
+                    return Err(e);
+                }
+            };
             bar.set_position(s.step as u64);
             if self.log_every > 0 {
                 window = (
@@ -304,22 +355,16 @@ impl<'a> Trainer<'a> {
             if s.step % 10 == 0 {
                 bar.set_message(format!("loss {:.4} psnr {:.2} lr {:.1e}", s.loss, s.psnr_fine, s.lr));
             }
-            if let Some(p) = ckpt {
-                if every > 0 && s.step % every == 0 && s.step < until {
-                    self.checkpoint().save(p)?;
-                }
+            if every > 0 && s.step % every == 0 && s.step < until {
+                save(self)?;
             }
             if s.step < until && self.stop.as_ref().is_some_and(|f| f()) {
-                if let Some(p) = ckpt {
-                    self.checkpoint().save(p)?;
-                }
+                save(self)?;
                 bar.finish_and_clear();
                 return Err(NerfError::Stopped { step: s.step });
             }
         }
-        if let Some(p) = ckpt {
-            self.checkpoint().save(p)?;
-        }
+        save(self)?;
         bar.finish_and_clear();
         Ok(())
     }

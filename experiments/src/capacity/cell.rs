@@ -141,44 +141,37 @@ impl Sweep {
             }
         };
         let t0 = Instant::now();
-        let bar = nerf::progress::bar_in(bars, cfg.train.steps as u64, id);
-        bar.set_position(trainer.step as u64);
-        let every = cfg.train.checkpoint_every;
-        let save = |trainer: &Trainer| -> Result<()> {
-            trainer.checkpoint().save(&ck_path)?;
+        let mut record_seconds = |t: &Trainer| -> nerf::Result<()> {
             let p = Partial {
-                step: trainer.step,
+                step: t.step,
                 train_s: before_s + t0.elapsed().as_secs_f64(),
                 threads: rayon::current_num_threads(),
             };
-            Ok(write_atomic(&secs_path, serde_json::to_string(&p)?.as_bytes())?)
+            write_atomic(
+                &secs_path,
+                serde_json::to_string(&p).expect("a Partial serialises").as_bytes(),
+            )
         };
-        let mut status = "ok".to_string();
-        while trainer.step < cfg.train.steps {
-            // Divergence and collapse are results about the size, saved; anything else is an
-            // error, which saves no cell (a rerun retries it from the partial checkpoint).
-            match trainer.step(&mut NoHook) {
-                Ok(_) => {}
-                Err(e @ (nerf::NerfError::Diverged { .. } | nerf::NerfError::Collapsed { .. })) => {
-                    status = e.to_string();
-                    break;
-                }
-                Err(e) => return Err(e.into()),
+        let stop = self.stop.clone();
+        trainer.stop = Some(Box::new(move || stop.requested()));
+        let run = nerf::Run {
+            hook: &mut NoHook,
+            checkpoint: Some(&ck_path),
+            on_save: Some(&mut record_seconds),
+            bar: nerf::progress::bar_in(bars, cfg.train.steps as u64, id),
+        };
+        // Divergence and collapse are results about the size, saved; anything else is an
+        // error, which saves no cell (a rerun retries it from the partial checkpoint).
+        let status = match trainer.run(cfg.train.steps, run) {
+            Ok(()) => "ok".to_string(),
+            Err(e @ (nerf::NerfError::Diverged { .. } | nerf::NerfError::Collapsed { .. })) => e.to_string(),
+            Err(nerf::NerfError::Stopped { step }) => {
+                bars.suspend(|| eprintln!("cell {id}: stopped at step {step}, partial checkpoint saved"));
+                return Err(crate::runtime::stop::Stopped.into());
             }
-            bar.inc(1);
-            if trainer.step < cfg.train.steps {
-                if self.stop.requested() {
-                    save(&trainer)?;
-                    bars.suspend(|| eprintln!("cell {id}: stopped at step {}, partial checkpoint saved", trainer.step));
-                    bar.finish_and_clear();
-                    return Err(crate::runtime::stop::Stopped.into());
-                }
-                if every > 0 && trainer.step % every == 0 {
-                    save(&trainer)?;
-                }
-            }
-        }
-        bar.finish_and_clear();
+            Err(e) => return Err(e.into()),
+        };
+        trainer.stop = None;
         Ok((trainer, status, before_s))
     }
 
