@@ -4,7 +4,7 @@
 mod common;
 
 use experiments::replay::preset::ReplayConfig;
-use experiments::replay::record::{Method, Network, Row};
+use experiments::replay::record::{Method, Network, Row, Table};
 use experiments::replay::runner::{load_cells, load_scenes, replay_cells, run_cells, Layout};
 use nerf::Preset;
 
@@ -55,10 +55,7 @@ fn check_sparsity_on_every_row(rows: &[Row]) {
         }
     };
     let mut last: std::collections::BTreeMap<&str, (usize, f64)> = Default::default();
-    for r in rows
-        .iter()
-        .filter(|r| ["A1", "A2", "A3", "A4"].contains(&r.table.as_str()))
-    {
+    for r in rows.iter().filter(|r| r.table.is_single()) {
         let (pruned, other, target) = one(r);
         assert_eq!(other, 0.0, "the other network was pruned: {r:?}");
         if r.method == Method::OneShot {
@@ -73,14 +70,14 @@ fn check_sparsity_on_every_row(rows: &[Row]) {
     }
     for r in rows
         .iter()
-        .filter(|r| r.method == Method::Iterative && r.paper_step == 30_000 && r.table.starts_with('A'))
+        .filter(|r| r.method == Method::Iterative && r.paper_step == 30_000 && r.table.is_single())
     {
         assert!(
             (one(r).0 - one(r).2).abs() < 1e-3,
             "iterative short of its target at the end: {r:?}"
         );
     }
-    assert!(rows.iter().filter(|r| r.table.starts_with('A')).count() >= 4 * 6 * 5);
+    assert!(rows.iter().filter(|r| r.table.is_single()).count() >= 4 * 6 * 5);
 }
 
 /// What the smoke scene learns well enough to show (dense about 10 dB above white): the
@@ -88,7 +85,7 @@ fn check_sparsity_on_every_row(rows: &[Row]) {
 /// network more than the coarse one at step 0 at every sparsity. Margins are wide (0.2 dB
 /// and more) so CPUs that round differently agree.
 fn check_the_papers_orderings(rows: &[Row]) {
-    let at = |table: &str, pct: u32, paper_step: usize| -> f64 {
+    let at = |table: Table, pct: u32, paper_step: usize| -> f64 {
         let r = rows
             .iter()
             .find(|r| {
@@ -101,7 +98,7 @@ fn check_the_papers_orderings(rows: &[Row]) {
     };
     let dense = rows
         .iter()
-        .filter(|r| r.table == "dense")
+        .filter(|r| r.table == Table::Dense)
         .map(|r| r.psnr_test)
         .fold(f64::NAN, f64::max);
     assert!(
@@ -109,7 +106,7 @@ fn check_the_papers_orderings(rows: &[Row]) {
         "the smoke dense model is {dense:.2} dB, not well above white (9.5)"
     );
     let pcts = [50, 60, 70, 80, 90, 95];
-    for (table, end) in [("A2", 20_000), ("A4", 30_000)] {
+    for (table, end) in [(Table::A2, 20_000), (Table::A4, 30_000)] {
         for w in pcts.windows(2) {
             let (a, b) = (at(table, w[0], end), at(table, w[1], end));
             assert!(
@@ -121,7 +118,7 @@ fn check_the_papers_orderings(rows: &[Row]) {
         }
     }
     for p in pcts {
-        let (coarse, fine) = (at("A1", p, 0), at("A2", p, 0));
+        let (coarse, fine) = (at(Table::A1, p, 0), at(Table::A2, p, 0));
         assert!(
             coarse > fine + 0.2,
             "{p}% at step 0: coarse {coarse:.2} dB, fine {fine:.2} dB"
@@ -150,11 +147,15 @@ fn smoke_replay_end_to_end() {
     for t in ["table1", "tableA1", "tableA2", "tableA3", "tableA4"] {
         common::golden(&format!("smoke_{t}"), &rounded(&read(&format!("{t}.csv")), 0.5));
     }
-    let cfp = rows.iter().filter(|r| r.table == "CFP").max_by_key(|r| r.step).unwrap();
+    let cfp = rows
+        .iter()
+        .filter(|r| r.table == Table::Cfp)
+        .max_by_key(|r| r.step)
+        .unwrap();
     assert!((cfp.sparsity_coarse - 0.9).abs() < 1e-3 && (cfp.sparsity_fine - 0.5).abs() < 1e-3);
     // Removing a fraction s of the neurons removes between s (layers reading the unpruned
     // encodings) and 1 - (1 - s)^2 (hidden-to-hidden layers) of the weights.
-    for r in rows.iter().filter(|r| r.table == "S") {
+    for r in rows.iter().filter(|r| r.table == Table::Structured) {
         let s = r.target_coarse;
         assert!(r.removed_frac > s && r.removed_frac < 1.0 - (1.0 - s).powi(2), "{r:?}");
     }
@@ -280,8 +281,8 @@ fn an_erring_cell_is_reported_not_saved_and_the_others_finish() {
     use experiments::replay::record::{Method, Network};
     use experiments::replay::runner::cell;
     // A sparsity of 1.5 makes pruning fail: a bug of the caller, not a property of the model.
-    let bad = cell("A2", Network::Fine, Method::OneShot, 0.0, 1.5, 0);
-    let good = cell("A2", Network::Fine, Method::OneShot, 0.0, 0.5, 0);
+    let bad = cell(Table::A2, Network::Fine, Method::OneShot, 0.0, 1.5, 0);
+    let good = cell(Table::A2, Network::Fine, Method::OneShot, 0.0, 0.5, 0);
     let err = run_cells(&cfg, &layout, &scenes, &[bad.clone(), good.clone()], false, 2).unwrap_err();
     let msg = format!("{err:#}");
     assert!(

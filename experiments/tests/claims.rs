@@ -7,7 +7,7 @@ use experiments::analysis::claims::{
 use experiments::replay::paper::{
     derived_table1, paper_as_rows, paper_rows, paper_table, paper_table1, PAPER_DENSE_PSNR,
 };
-use experiments::replay::record::{Method, Network, Row};
+use experiments::replay::record::{Method, Network, Row, Table};
 
 /// A row of a hand-made cell; fields the claims do not read are zero.
 #[allow(clippy::too_many_arguments)]
@@ -30,7 +30,7 @@ fn row(
             targets.0,
             targets.1
         ),
-        table: table.into(),
+        table: table.parse().unwrap(),
         network,
         method,
         target_coarse: targets.0,
@@ -397,12 +397,12 @@ fn slow_recovery_and_late_gains_fail_their_claims() {
     let mut rows = rows_of(&passing());
     for r in rows
         .iter_mut()
-        .filter(|r| r.table == "A2" && r.target_fine == 0.6 && r.step == 0)
+        .filter(|r| r.table == Table::A2 && r.target_fine == 0.6 && r.step == 0)
     {
         r.psnr_test = 20.0;
     }
     set_at(&mut rows, 5000, |r| {
-        (r.table == "A2" && r.target_fine == 0.6).then_some(22.0)
+        (r.table == Table::A2 && r.target_fine == 0.6).then_some(22.0)
     });
     assert_eq!(verdicts(&rows, Protocol::Final), expect_failing(&["recovery"]));
     // Every one-shot cell 1 dB lower at 10k than at its end: not converged by 10k.
@@ -442,7 +442,7 @@ fn margins_are_inclusive() {
 fn the_dense_control_is_the_reference_when_present() {
     let mut rows = rows_of(&passing());
     // A dense control at 39.6 after retraining: coarse 95% iterative 36.5 is now 3.1 below it.
-    for r in rows.iter_mut().filter(|r| r.table == "dense" && r.step > 0) {
+    for r in rows.iter_mut().filter(|r| r.table == Table::Dense && r.step > 0) {
         r.psnr_test = 39.6;
     }
     let s = Summary::from_rows(&rows, Protocol::Final);
@@ -456,7 +456,7 @@ fn the_dense_control_is_the_reference_when_present() {
         d.evidence
     );
     // Without the control, the pretrained model is the reference and d passes.
-    rows.retain(|r| r.table != "dense");
+    rows.retain(|r| r.table != Table::Dense);
     let d = all_claims(&Summary::from_rows(&rows, Protocol::Final))
         .into_iter()
         .find(|c| c.id == "d")
@@ -474,7 +474,7 @@ fn missing_cells_give_no_data_unless_another_comparison_fails() {
     // Drop the iterative fine 95% cell: a and b-fine lose a comparison, the rest still pass.
     let rows: Vec<Row> = full
         .iter()
-        .filter(|r| !(r.table == "A4" && r.target_fine == 0.95))
+        .filter(|r| !(r.table == Table::A4 && r.target_fine == 0.95))
         .cloned()
         .collect();
     let got = verdicts(&rows, Protocol::Final);
@@ -489,7 +489,7 @@ fn missing_cells_give_no_data_unless_another_comparison_fails() {
     w.one_shot_fine[2] = 36.2;
     let rows: Vec<Row> = rows_of(&w)
         .into_iter()
-        .filter(|r| !(r.table == "A4" && r.target_fine == 0.95))
+        .filter(|r| !(r.table == Table::A4 && r.target_fine == 0.95))
         .collect();
     assert_eq!(verdicts(&rows, Protocol::Final)[0], ("a", Verdict::Fail));
 }

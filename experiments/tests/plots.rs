@@ -5,6 +5,7 @@ use experiments::analysis::claims::Protocol;
 use experiments::analysis::figures::{fig6, fig6_vs_paper, psnr_vs_removed, retraining_curves};
 use experiments::plots::{pareto_front, to_png, to_svg, Axis, Chart, Frame, PlotError, Series};
 use experiments::replay::paper::{derived_table1, paper_as_rows};
+use experiments::replay::record::Table;
 
 fn two_series() -> Chart {
     let mut c = Chart::new("Test <chart>", "x", "y");
@@ -167,14 +168,14 @@ fn fig6_of_the_paper_rows_is_table1() {
 
 #[test]
 fn retraining_curves_have_one_series_per_sparsity() {
-    let c = retraining_curves(&paper_as_rows(), "A3");
+    let c = retraining_curves(&paper_as_rows(), Table::A3);
     let names: Vec<&str> = c.series.iter().map(|s| s.name.as_str()).collect();
     assert_eq!(names, ["50%", "60%", "70%", "80%", "90%", "95%"]);
     // Table A3 50%: 37.02 at step 0, 36.57 at 30k.
     assert_eq!(c.series[0].points.len(), 7);
     assert_eq!(c.series[0].points[0], (0.0, 37.02));
     assert_eq!(c.series[0].points[6], (30000.0, 36.57));
-    assert!(retraining_curves(&paper_as_rows(), "CFP").series.is_empty());
+    assert!(retraining_curves(&paper_as_rows(), Table::Cfp).series.is_empty());
 }
 
 #[test]

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use crate::analysis::claims::{curves, Protocol, Summary};
 use crate::plots::{pareto_front, Chart, Marker, Series, PALETTE};
 use crate::replay::paper::{paper_table1, TABLE1_COLUMNS};
-use crate::replay::record::Row;
+use crate::replay::record::{Row, Table};
 
 /// "one-shot coarse" etc., Table 1's column names.
 fn column_names() -> [String; 4] {
@@ -69,7 +69,7 @@ pub fn fig6_vs_paper(rows: &[Row], protocol: Protocol) -> Chart {
 
 /// Retraining curves of one table (`A1`..`A4`, `CFP`, `dense`): test PSNR against the paper
 /// step, one series per cell, by target sparsity (`90%`, or `90/50` for CFP).
-pub fn retraining_curves(rows: &[Row], table: &str) -> Chart {
+pub fn retraining_curves(rows: &[Row], table: Table) -> Chart {
     let mut chart = Chart::new(
         format!("Table {table}: PSNR during retraining"),
         "paper step",
@@ -77,7 +77,7 @@ pub fn retraining_curves(rows: &[Row], table: &str) -> Chart {
     );
     for c in curves(rows).into_iter().filter(|c| c.key.table == table) {
         let name = match table {
-            "CFP" => format!("{}/{}", c.key.coarse_pct, c.key.fine_pct),
+            Table::Cfp => format!("{}/{}", c.key.coarse_pct, c.key.fine_pct),
             _ => format!("{}%", c.key.pct()),
         };
         let points = c.points.iter().map(|p| (p.paper_step as f64, p.psnr_test)).collect();
@@ -90,11 +90,11 @@ pub fn retraining_curves(rows: &[Row], table: &str) -> Chart {
 /// `protocol` picks, one scatter series per table; the Pareto front (most removed, best
 /// PSNR) is marked.
 pub fn psnr_vs_removed(rows: &[Row], protocol: Protocol) -> Chart {
-    let mut by_table: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
+    let mut by_table: BTreeMap<Table, Vec<(f64, f64)>> = BTreeMap::new();
     for c in curves(rows) {
         if let Some(p) = c.selected(protocol) {
             by_table
-                .entry(c.key.table.clone())
+                .entry(c.key.table)
                 .or_default()
                 .push((p.removed_frac * 100.0, p.psnr_test));
         }
@@ -106,6 +106,9 @@ pub fn psnr_vs_removed(rows: &[Row], protocol: Protocol) -> Chart {
     let cost: Vec<(f64, f64)> = all.iter().map(|&(r, q)| (100.0 - r, q)).collect();
     chart.marked = pareto_front(&cost).into_iter().map(|i| all[i]).collect();
     chart.marked_name = "Pareto front".into();
-    chart.series = by_table.into_iter().map(|(t, pts)| Series::scatter(t, pts)).collect();
+    chart.series = by_table
+        .into_iter()
+        .map(|(t, pts)| Series::scatter(t.name(), pts))
+        .collect();
     chart
 }

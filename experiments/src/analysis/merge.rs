@@ -13,6 +13,7 @@ use crate::analysis::verdicts::Context;
 use crate::plots::{self, Chart};
 use crate::replay::controls::{self, Controls};
 use crate::replay::preset::ReplayConfig;
+use crate::replay::record::Table;
 use crate::replay::runner::{load_cells, Layout};
 
 /// The verdicts' context of a replay: the all-white PSNR on the test views the cells were
@@ -56,7 +57,7 @@ pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
     let rows: Vec<_> = cells.iter().flat_map(|c| c.rows.iter().cloned()).collect();
     let root = &layout.root;
     tables::write_tidy(&root.join("tidy.csv"), &rows)?;
-    for t in ["A1", "A2", "A3", "A4"] {
+    for t in Table::SINGLE {
         tables::write_step_table(&root.join(format!("table{t}.csv")), &tables::step_table(&rows, t))?;
     }
     tables::write_table1(
@@ -81,7 +82,7 @@ pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
             figures::psnr_vs_removed(&rows, Protocol::MaxOverCheckpoints),
         ),
     ];
-    for t in ["A1", "A2", "A3", "A4"] {
+    for t in Table::SINGLE {
         charts.push((format!("retraining_{t}"), figures::retraining_curves(&rows, t)));
     }
     for (name, chart) in &charts {

@@ -14,7 +14,7 @@ use image::RgbImage;
 use nerf::write_atomic;
 
 use crate::plots::mosaic::{self, Mosaic, Tile};
-use crate::replay::record::{CellResult, Method, Network};
+use crate::replay::record::{CellResult, Method, Network, Table};
 use crate::replay::runner::Layout;
 
 /// A render file of a cell: `test0_step{step}_psnr{psnr}.png`.
@@ -96,7 +96,7 @@ fn tile(cell: &CellResult, r: &Render) -> Result<Tile> {
 /// # Errors
 /// A render cannot be read, or a figure cannot be drawn or written.
 pub fn write_figures(layout: &Layout, cells: &[CellResult], truth: Option<RgbImage>) -> Result<()> {
-    let find = |table: &str, net: Network, method: Method, pct: u32| {
+    let find = |table: Table, net: Network, method: Method, pct: u32| {
         cells.iter().find(|c| {
             let s = &c.spec;
             let t = if net == Network::Fine { s.fine } else { s.coarse };
@@ -123,7 +123,7 @@ pub fn write_figures(layout: &Layout, cells: &[CellResult], truth: Option<RgbIma
     };
     let picks = [Pick::First, Pick::PaperStep(5_000), Pick::Last];
     let mut shown: Vec<(&CellResult, &str, Vec<Render>, Vec<usize>)> = Vec::new();
-    for (t, net) in [("A1", Network::Coarse), ("A2", Network::Fine)] {
+    for (t, net) in [(Table::A1, Network::Coarse), (Table::A2, Network::Fine)] {
         for pct in [60, 95] {
             if let Some(c) = find(t, net, Method::OneShot, pct) {
                 let rs = renders(layout, c);
@@ -147,7 +147,7 @@ pub fn write_figures(layout: &Layout, cells: &[CellResult], truth: Option<RgbIma
     };
     for pct in [70, 95] {
         let mut row = Vec::new();
-        for (t, m) in [("A2", Method::OneShot), ("A4", Method::Iterative)] {
+        for (t, m) in [(Table::A2, Method::OneShot), (Table::A4, Method::Iterative)] {
             let Some(c) = find(t, Network::Fine, m, pct) else {
                 row.push(None);
                 continue;
@@ -168,10 +168,10 @@ pub fn write_figures(layout: &Layout, cells: &[CellResult], truth: Option<RgbIma
     let mut row = Vec::new();
     for c in cells
         .iter()
-        .filter(|c| (c.spec.table == "dense" || c.spec.table == "CFP") && c.spec.seed == 0)
+        .filter(|c| matches!(c.spec.table, Table::Dense | Table::Cfp) && c.spec.seed == 0)
     {
         let rs = renders(layout, c);
-        fig9.columns.push(if c.spec.table == "CFP" {
+        fig9.columns.push(if c.spec.table == Table::Cfp {
             format!("CFP {:.0}/{:.0}", c.spec.coarse * 100.0, c.spec.fine * 100.0)
         } else {
             "dense".into()

@@ -9,7 +9,7 @@ use crate::analysis::tables::{step_table, table1};
 use crate::analysis::verdicts::{details, glance, Context};
 use crate::replay::paper::{paper_table, paper_table1, PAPER_DENSE_PSNR};
 use crate::replay::preset::ReplayConfig;
-use crate::replay::record::{CellResult, Network, Row, Status};
+use crate::replay::record::{CellResult, Network, Row, Status, Table};
 
 fn f(v: f64) -> String {
     if v.is_finite() {
@@ -108,13 +108,13 @@ pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row], ctx: &Cont
     o.push('\n');
 
     for (t, what) in [
-        ("A1", "one-shot, coarse"),
-        ("A2", "one-shot, fine"),
-        ("A3", "iterative, coarse"),
-        ("A4", "iterative, fine"),
+        (Table::A1, "one-shot, coarse"),
+        (Table::A2, "one-shot, fine"),
+        (Table::A3, "iterative, coarse"),
+        (Table::A4, "iterative, fine"),
     ] {
         let st = step_table(rows, t);
-        let paper = paper_table(t);
+        let paper = paper_table(t.name());
         let _ = writeln!(
             o,
             "## Table {t} ({what}): test PSNR at each retraining checkpoint, ours / paper\n"
@@ -141,7 +141,7 @@ pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row], ctx: &Cont
     }
 
     let _ = writeln!(o, "## Parameters actually removed\n");
-    let cfp: Vec<&Row> = rows.iter().filter(|r| r.table == "CFP").collect();
+    let cfp: Vec<&Row> = rows.iter().filter(|r| r.table == Table::Cfp).collect();
     if let Some(last) = cfp.iter().max_by_key(|r| r.step) {
         let _ = writeln!(
             o,
@@ -170,7 +170,7 @@ pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row], ctx: &Cont
 /// Table S: structured (neuron) pruning beside CFP and the dense control, seed 0, final
 /// checkpoint: what a smaller dense network keeps.
 fn structured_section(rows: &[Row]) -> String {
-    let last = |table: &str| -> Vec<&Row> {
+    let last = |table: Table| -> Vec<&Row> {
         let mut cells: Vec<&Row> = Vec::new();
         for r in rows.iter().filter(|r| r.table == table && r.seed == 0) {
             match cells.iter_mut().find(|c| c.cell == r.cell) {
@@ -181,7 +181,7 @@ fn structured_section(rows: &[Row]) -> String {
         }
         cells
     };
-    let s = last("S");
+    let s = last(Table::Structured);
     if s.is_empty() {
         return String::new();
     }
@@ -193,12 +193,12 @@ fn structured_section(rows: &[Row]) -> String {
          | cell | neurons removed | weights removed | nonzero MACs per ray | PSNR step 0 | PSNR final |\n\
          |---|---|---|---|---|---|\n",
     );
-    for r in s.iter().chain(last("CFP").iter()).chain(last("dense").iter()) {
+    for r in s.iter().chain(last(Table::Cfp).iter()).chain(last(Table::Dense).iter()) {
         let step0 = rows
             .iter()
             .find(|x| x.cell == r.cell && x.step == 0)
             .map_or(f64::NAN, |x| x.psnr_test);
-        let neurons = if r.table == "S" {
+        let neurons = if r.table == Table::Structured {
             format!("{:.0}%", r.target_coarse * 100.0)
         } else {
             "-".into()

@@ -7,7 +7,7 @@ use std::path::Path;
 use anyhow::Result;
 
 use crate::analysis::claims::{curves, CellKey, Protocol, Summary};
-use crate::replay::record::{Network, Row};
+use crate::replay::record::{Network, Row, Table};
 
 /// The distinct values of `items`, each once, in the order they first appear (a table's
 /// scenes, whether or not its rows are grouped by scene).
@@ -44,7 +44,7 @@ pub struct StepTable {
 }
 
 /// Table A1-A4 (`table`), from the rows of its cells.
-pub fn step_table(rows: &[Row], table: &str) -> StepTable {
+pub fn step_table(rows: &[Row], table: Table) -> StepTable {
     let mut by: BTreeMap<(i64, usize), Vec<f64>> = BTreeMap::new();
     let target = |r: &Row| {
         if r.network == Network::Fine {
@@ -76,7 +76,7 @@ pub fn step_table(rows: &[Row], table: &str) -> StepTable {
         })
         .collect();
     StepTable {
-        name: table.into(),
+        name: table.name().into(),
         steps,
         rows,
     }
@@ -160,7 +160,7 @@ pub fn write_summaries(path: &Path, rows: &[Row]) -> Result<()> {
         for (k, (v, removed)) in per_key {
             let (m, sd) = mean_std(&v);
             w.write_record([
-                k.table.clone(),
+                k.table.name().into(),
                 k.network.name().into(),
                 k.method.name().into(),
                 k.coarse_pct.to_string(),

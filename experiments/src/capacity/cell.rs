@@ -265,7 +265,7 @@ impl Sweep {
                 // no trajectory is kept, and no views are rendered twice.
                 rc.no_eval = true;
                 let spec = crate::replay::runner::cell(
-                    "capacity",
+                    crate::replay::record::Table::Capacity,
                     Network::Both,
                     p.method,
                     p.sparsity,

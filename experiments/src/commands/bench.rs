@@ -110,14 +110,14 @@ pub fn bench(
     let wanted = |table: &str| opts.only.is_empty() || opts.only.iter().any(|t| t == table);
     for c in load_cells(models, cfg)?
         .into_iter()
-        .filter(|c| c.spec.seed == 0 && wanted(&c.spec.table))
+        .filter(|c| c.spec.seed == 0 && wanted(c.spec.table.name()))
     {
         let p = models.renders(&c.spec.id).join("model.safetensors");
         if p.is_file() {
             let psnr = c.rows.last().map_or(f64::NAN, |r| r.psnr_test);
             list.push((
                 c.spec.id.clone(),
-                c.spec.table.clone(),
+                c.spec.table.name().to_string(),
                 c.spec.method.name().into(),
                 (c.spec.coarse, c.spec.fine),
                 p,

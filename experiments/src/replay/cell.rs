@@ -9,7 +9,7 @@ use nerf::{Checkpoint, Scene, Trainer};
 use crate::bridge::pruning::{cost, prune_field, MaskHook};
 use crate::engine::infer::{Engine, EVAL_SPARSE_BELOW};
 use crate::replay::preset::ReplayConfig;
-use crate::replay::record::{CellResult, CellSpec, Method, Network, Row, Status};
+use crate::replay::record::{CellResult, CellSpec, Method, Network, Row, Status, Table};
 
 /// The scenes a cell trains and evaluates on.
 pub struct Scenes {
@@ -90,7 +90,7 @@ pub fn run_cell(
                     _ => (&mut trainer.model.fine, &mut hook.fine),
                 };
                 if s > 0.0 {
-                    let pruned = if spec.table == "S" {
+                    let pruned = if spec.table == Table::Structured {
                         crate::bridge::structured::prune_neurons(field, s, masks)
                     } else {
                         prune_field(field, s, masks)
@@ -113,7 +113,7 @@ pub fn run_cell(
             let c = cost(&trainer.model, rc.n_coarse, rc.n_fine);
             rows.push(Row {
                 cell: spec.id.clone(),
-                table: spec.table.clone(),
+                table: spec.table,
                 network: spec.network,
                 method: spec.method,
                 target_coarse: spec.coarse,

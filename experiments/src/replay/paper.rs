@@ -23,7 +23,7 @@
 
 use serde::Deserialize;
 
-use crate::replay::record::{Method, Network, Row};
+use crate::replay::record::{Method, Network, Row, Table};
 
 /// The embedded CSV.
 pub const PAPER_TABLES_CSV: &str = include_str!("../../data/paper_tables.csv");
@@ -146,6 +146,7 @@ pub fn paper_as_rows() -> Vec<Row> {
         .filter(|r| r.table.starts_with('A'))
         .filter_map(|r| {
             let (method, step) = (r.method?, r.step?);
+            let table: Table = r.table.parse().ok()?;
             let done = match method {
                 Method::OneShot => 1.0,
                 Method::Iterative => (step.min(PAPER_ITERATIVE_PRUNING_END) / 1_000) as f64 / 10.0,
@@ -163,7 +164,7 @@ pub fn paper_as_rows() -> Vec<Row> {
                     method.name(),
                     percent(r.sparsity)
                 ),
-                table: r.table,
+                table,
                 network: r.network,
                 method,
                 target_coarse,

@@ -20,6 +20,88 @@ pub enum Method {
     Iterative,
 }
 
+/// The paper's table a cell belongs to, and the cells beyond the paper. Declared in the order
+/// of their names as strings (upper case first), which sorted outputs keep.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+pub enum Table {
+    /// One-shot pruning of the coarse network.
+    A1,
+    /// One-shot pruning of the fine network.
+    A2,
+    /// Iterative pruning of the coarse network.
+    A3,
+    /// Iterative pruning of the fine network.
+    A4,
+    /// Coarse-Fine-Pruning: both networks, iteratively (Table 1's last line).
+    #[serde(rename = "CFP")]
+    Cfp,
+    /// Structured pruning of both networks (beyond the paper).
+    #[serde(rename = "S")]
+    Structured,
+    /// A large model pruned inside the capacity sweep (its large-sparse comparison).
+    #[serde(rename = "capacity")]
+    Capacity,
+    /// The dense control: retrained as long as CFP, nothing pruned.
+    #[serde(rename = "dense")]
+    Dense,
+    /// A cell run by hand (`experiments prune`).
+    #[serde(rename = "manual")]
+    Manual,
+}
+
+impl Table {
+    /// The four single-network tables, in the paper's order.
+    pub const SINGLE: [Table; 4] = [Table::A1, Table::A2, Table::A3, Table::A4];
+
+    /// Name as in cell ids, CSV files and file names (`tableA1.csv`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::A1 => "A1",
+            Self::A2 => "A2",
+            Self::A3 => "A3",
+            Self::A4 => "A4",
+            Self::Cfp => "CFP",
+            Self::Structured => "S",
+            Self::Capacity => "capacity",
+            Self::Dense => "dense",
+            Self::Manual => "manual",
+        }
+    }
+
+    /// One of Tables A1-A4 (one network pruned, the paper's per-network study).
+    pub fn is_single(self) -> bool {
+        Self::SINGLE.contains(&self)
+    }
+}
+
+impl std::fmt::Display for Table {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Table {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> anyhow::Result<Self> {
+        [
+            Self::A1,
+            Self::A2,
+            Self::A3,
+            Self::A4,
+            Self::Cfp,
+            Self::Structured,
+            Self::Capacity,
+            Self::Dense,
+            Self::Manual,
+        ]
+        .into_iter()
+        .find(|t| t.name() == s)
+        .ok_or_else(|| {
+            anyhow::anyhow!("unknown table '{s}' (expected A1, A2, A3, A4, CFP, S, capacity, dense or manual)")
+        })
+    }
+}
+
 impl Network {
     /// Name as in CSV files.
     pub fn name(self) -> &'static str {
@@ -58,8 +140,8 @@ impl std::str::FromStr for Method {
 pub struct CellSpec {
     /// e.g. `A1-coarse-one-shot-90-s0`.
     pub id: String,
-    /// The paper table it belongs to: `A1`..`A4`, `CFP`, or `dense`.
-    pub table: String,
+    /// The paper table it belongs to.
+    pub table: Table,
     pub network: Network,
     pub method: Method,
     /// Target fraction of weights pruned per layer in each network.
@@ -72,7 +154,7 @@ pub struct CellSpec {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Row {
     pub cell: String,
-    pub table: String,
+    pub table: Table,
     pub network: Network,
     pub method: Method,
     pub target_coarse: f64,
@@ -124,4 +206,41 @@ pub struct CellResult {
     /// Worker threads the cell ran on: results are deterministic for a given count.
     #[serde(default)]
     pub threads: usize,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tables_keep_the_names_cell_files_were_written_with() {
+        // A cell file of the testable replay as it was written while `table` was a string.
+        let old = r#"{"id":"CFP-both-iterative-90-50-s0","table":"CFP","network":"both","method":"iterative","coarse":0.9,"fine":0.5,"seed":0}"#;
+        let spec: CellSpec = serde_json::from_str(old).unwrap();
+        assert_eq!(spec.table, Table::Cfp);
+        assert_eq!(serde_json::to_string(&spec).unwrap(), old);
+        for t in [
+            Table::A1,
+            Table::A2,
+            Table::A3,
+            Table::A4,
+            Table::Cfp,
+            Table::Structured,
+            Table::Capacity,
+            Table::Dense,
+            Table::Manual,
+        ] {
+            assert_eq!(serde_json::to_string(&t).unwrap(), format!("\"{}\"", t.name()));
+            assert_eq!(t.name().parse::<Table>().unwrap(), t);
+        }
+        // Sorted as their names were (upper case first).
+        let mut names: Vec<&str> = [Table::Dense, Table::Structured, Table::A2, Table::Cfp]
+            .map(Table::name)
+            .to_vec();
+        names.sort();
+        let mut tables = [Table::Dense, Table::Structured, Table::A2, Table::Cfp];
+        tables.sort();
+        assert_eq!(tables.map(Table::name).to_vec(), names);
+        assert!("table1".parse::<Table>().is_err());
+    }
 }

@@ -10,11 +10,19 @@ use nerf::{write_atomic, Checkpoint, NoHook, Scene, Trainer};
 
 use crate::replay::cell::{run_cell, CellOutput, Scenes};
 use crate::replay::preset::ReplayConfig;
-use crate::replay::record::{CellResult, CellSpec, Method, Network};
+use crate::replay::record::{CellResult, CellSpec, Method, Network, Table};
 use crate::runtime::hash::fnv;
 
 /// The tables a cell can belong to, in run order.
-pub const TABLES: [&str; 7] = ["dense", "A1", "A2", "A3", "A4", "CFP", "S"];
+pub const TABLES: [Table; 7] = [
+    Table::Dense,
+    Table::A1,
+    Table::A2,
+    Table::A3,
+    Table::A4,
+    Table::Cfp,
+    Table::Structured,
+];
 
 /// Table S (beyond the paper): structured one-shot pruning of both networks, removing these
 /// fractions of the neurons of every hidden layer (about 1 - (1 - s)^2 of the weights).
@@ -25,7 +33,7 @@ fn pct(s: f64) -> String {
 }
 
 /// A cell's spec; its id names the table, network, method, target(s) and seed.
-pub fn cell(table: &str, network: Network, method: Method, coarse: f64, fine: f64, seed: u64) -> CellSpec {
+pub fn cell(table: Table, network: Network, method: Method, coarse: f64, fine: f64, seed: u64) -> CellSpec {
     let target = match network {
         Network::Coarse => pct(coarse),
         Network::Fine => pct(fine),
@@ -34,7 +42,7 @@ pub fn cell(table: &str, network: Network, method: Method, coarse: f64, fine: f6
     let id = format!("{table}-{}-{}-{target}-s{seed}", network.name(), method.name());
     CellSpec {
         id,
-        table: table.into(),
+        table,
         network,
         method,
         coarse,
@@ -47,18 +55,18 @@ pub fn cell(table: &str, network: Network, method: Method, coarse: f64, fine: f6
 /// the iterative cells), Tables A1-A4 and CFP. `only` keeps the named tables (`table1`
 /// stands for A1-A4).
 pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) -> Result<Vec<CellSpec>> {
-    let wanted: Vec<String> = match only {
-        None => TABLES.iter().map(|s| s.to_string()).collect(),
+    let names = || TABLES.map(Table::name).join(", ");
+    let wanted: Vec<Table> = match only {
+        None => TABLES.to_vec(),
         Some(list) => {
             let mut w = Vec::new();
             for name in list {
                 match name.as_str() {
-                    "table1" => w.extend(["A1", "A2", "A3", "A4"].map(String::from)),
-                    t if TABLES.contains(&t) => w.push(t.to_string()),
-                    other => bail!(
-                        "unknown table '{other}' in --only (expected one of {}, table1)",
-                        TABLES.join(", ")
-                    ),
+                    "table1" => w.extend(Table::SINGLE),
+                    t => match t.parse::<Table>() {
+                        Ok(t) if TABLES.contains(&t) => w.push(t),
+                        _ => bail!("unknown table '{t}' in --only (expected one of {}, table1)", names()),
+                    },
                 }
             }
             w
@@ -66,23 +74,23 @@ pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) 
     };
     let mut cells = Vec::new();
     for &seed in seeds {
-        for t in TABLES.iter().filter(|t| wanted.iter().any(|w| w == *t)) {
-            let (net, method) = match *t {
-                "A1" => (Network::Coarse, Method::OneShot),
-                "A2" => (Network::Fine, Method::OneShot),
-                "A3" => (Network::Coarse, Method::Iterative),
-                "A4" => (Network::Fine, Method::Iterative),
-                "S" => {
+        for t in TABLES.into_iter().filter(|t| wanted.contains(t)) {
+            let (net, method) = match t {
+                Table::A1 => (Network::Coarse, Method::OneShot),
+                Table::A2 => (Network::Fine, Method::OneShot),
+                Table::A3 => (Network::Coarse, Method::Iterative),
+                Table::A4 => (Network::Fine, Method::Iterative),
+                Table::Structured => {
                     for &s in &STRUCTURED_LEVELS {
-                        cells.push(cell("S", Network::Both, Method::OneShot, s, s, seed));
+                        cells.push(cell(Table::Structured, Network::Both, Method::OneShot, s, s, seed));
                     }
                     continue;
                 }
-                "CFP" => {
+                Table::Cfp => {
                     cells.push(cfp_cell(cfg, seed));
                     continue;
                 }
-                _ => {
+                Table::Dense | Table::Capacity | Table::Manual => {
                     cells.push(dense_cell(seed));
                     continue;
                 }
@@ -101,7 +109,7 @@ pub fn stability_cells(cfg: &ReplayConfig, seeds: &[u64]) -> Vec<CellSpec> {
     let mut cells = Vec::new();
     for &seed in seeds {
         cells.push(dense_cell(seed));
-        for (t, method) in [("A2", Method::OneShot), ("A4", Method::Iterative)] {
+        for (t, method) in [(Table::A2, Method::OneShot), (Table::A4, Method::Iterative)] {
             for &s in cfg.sparsities.iter().filter(|s| **s >= 0.7 - 1e-9) {
                 cells.push(cell(t, Network::Fine, method, s, s, seed));
             }
@@ -113,12 +121,12 @@ pub fn stability_cells(cfg: &ReplayConfig, seeds: &[u64]) -> Vec<CellSpec> {
 
 /// CFP: both networks pruned iteratively, the coarse and fine sparsities of the preset.
 fn cfp_cell(cfg: &ReplayConfig, seed: u64) -> CellSpec {
-    cell("CFP", Network::Both, Method::Iterative, cfg.cfp.0, cfg.cfp.1, seed)
+    cell(Table::Cfp, Network::Both, Method::Iterative, cfg.cfp.0, cfg.cfp.1, seed)
 }
 
 /// The dense control: retrained as the pruned cells are, nothing pruned.
 fn dense_cell(seed: u64) -> CellSpec {
-    cell("dense", Network::Both, Method::Iterative, 0.0, 0.0, seed)
+    cell(Table::Dense, Network::Both, Method::Iterative, 0.0, 0.0, seed)
 }
 
 /// Where a replay keeps its files.

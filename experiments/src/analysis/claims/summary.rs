@@ -7,7 +7,7 @@
 
 use std::collections::BTreeMap;
 
-use crate::replay::record::{Method, Network, Row};
+use crate::replay::record::{Method, Network, Row, Table};
 
 /// How one PSNR is chosen among a cell's checkpoints.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -46,7 +46,7 @@ pub fn percent(fraction: f64) -> u32 {
 /// A cell's spec without its seed: what seeds are averaged over.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct CellKey {
-    pub table: String,
+    pub table: Table,
     pub network: Network,
     pub method: Method,
     /// Target sparsities in whole percent.
@@ -58,7 +58,7 @@ impl CellKey {
     /// The key of the cell `row` belongs to.
     pub fn of(row: &Row) -> Self {
         Self {
-            table: row.table.clone(),
+            table: row.table,
             network: row.network,
             method: row.method,
             coarse_pct: percent(row.target_coarse),
@@ -301,7 +301,7 @@ impl Summary {
                 unpruned_step0.push(p.psnr_test);
             }
             let single =
-                matches!(k.network, Network::Coarse | Network::Fine) && !matches!(k.table.as_str(), "dense" | "CFP");
+                matches!(k.network, Network::Coarse | Network::Fine) && !matches!(k.table, Table::Dense | Table::Cfp);
             if let Some(p) = c
                 .step0()
                 .filter(|p| single && k.method == Method::OneShot && p.psnr_test.is_finite())
@@ -319,12 +319,12 @@ impl Summary {
             let Some(psnr) = c.psnr(protocol) else {
                 continue;
             };
-            let side = match k.table.as_str() {
-                "dense" => {
+            let side = match k.table {
+                Table::Dense => {
                     s.dense_control = s.dense_control.or(Some(psnr));
                     Some(Side::Dense)
                 }
-                "CFP" => {
+                Table::Cfp => {
                     s.cfp.insert((k.coarse_pct, k.fine_pct), psnr);
                     Some(Side::Cfp(k.coarse_pct, k.fine_pct))
                 }
