@@ -3,7 +3,7 @@
 
 mod common;
 
-use experiments::capacity::{Job, Pruned, Size, Sweep, SweepScene};
+use experiments::capacity::{Job, Kind, Outcome, Pruned, Size, Sweep, SweepScene};
 use experiments::cli::ConfigArgs;
 use experiments::replay::record::Method;
 use experiments::runtime::stop::{Stop, Stopped};
@@ -118,7 +118,7 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
     let work = [dense(2, 16), dense(2, 32), dense(4, 32), pruned];
     let rows = sweep.run(&scenes, &work, 2, false).unwrap();
     assert_eq!(rows.len(), 8);
-    let (dense_rows, pruned_rows): (Vec<_>, Vec<_>) = rows.iter().cloned().partition(|r| r.kind == "dense");
+    let (dense_rows, pruned_rows): (Vec<_>, Vec<_>) = rows.iter().cloned().partition(|r| r.kind == Kind::Dense);
     for p in &pruned_rows {
         assert_eq!(p.from, format!("{}-4x32-16+32", p.scene));
         let from = dense_rows.iter().find(|d| d.cell == p.from).unwrap();
@@ -176,7 +176,7 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
     }
     // Every model learns something of every scene: above the all-white image.
     for (r, s) in rows.iter().zip(scenes.iter().flat_map(|s| std::iter::repeat_n(s, 3))) {
-        assert_eq!(r.status, "ok");
+        assert_eq!(r.status, Outcome::Ok);
         assert!(
             r.psnr_test > s.scenes.test.white_psnr() as f64,
             "{} {:.2} dB",
@@ -207,7 +207,7 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
         .run(&scenes, &work, 2, false)
         .unwrap()
         .into_iter()
-        .filter(|r| r.kind == "dense")
+        .filter(|r| r.kind == Kind::Dense)
         .collect();
     let after = std::fs::metadata(out.path().join("cells/sphere_32-2x16-16+32.json"))
         .unwrap()

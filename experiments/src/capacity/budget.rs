@@ -3,6 +3,7 @@
 //! wider field learns faster, so the capacity sweep's own curve need not saturate; at equal
 //! training work a narrower field can take more steps, and this says which wins.
 
+use crate::capacity::Kind;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
@@ -56,7 +57,7 @@ const SAME_WORK: f64 = 1.02;
 /// or the same cell at the same budget twice.
 pub fn points(rows: &[CapacityRow]) -> Result<Vec<BudgetPoint>> {
     let mut pts: Vec<BudgetPoint> = Vec::new();
-    for r in rows.iter().filter(|r| r.kind == "dense" && r.status == "ok") {
+    for r in rows.iter().filter(|r| r.kind == Kind::Dense && r.status.is_ok()) {
         if r.train_macs == 0 {
             bail!(
                 "cell {} ({} x {}) has no train_macs: its sweep was written before the field; run the same `experiments capacity` command with --retime on it",
@@ -287,7 +288,7 @@ mod tests {
             seed: 0,
             steps,
             rays_per_step: 512,
-            kind: "dense".into(),
+            kind: Kind::Dense,
             from: String::new(),
             target_sparsity: 0.0,
             params: width,
@@ -301,7 +302,7 @@ mod tests {
             render_ms: 1.0,
             threads: 1,
             render_threads: 1,
-            status: "ok".into(),
+            status: crate::capacity::Outcome::Ok,
             work_budget: None,
         }
     }
@@ -316,13 +317,13 @@ mod tests {
             row(256, 4000, 160.0, 21.0),
             // Collapsed models and pruned ones are left out.
             CapacityRow {
-                status: "collapsed".into(),
+                status: crate::capacity::Outcome::Stopped("collapsed".into()),
                 work_budget: None,
                 psnr_test: f64::NAN,
                 ..row(16, 1000, 1.0, 0.0)
             },
             CapacityRow {
-                kind: "one-shot".into(),
+                kind: Kind::OneShot,
                 train_macs: 0,
                 ..row(256, 1000, 0.0, 25.0)
             },

@@ -2,6 +2,7 @@
 //! large model pruned with the replay's own cell; then scored, counted, timed and written
 //! atomically. Also the later passes over finished cells: filling in training work, retiming.
 
+use crate::capacity::{Kind, Outcome};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -37,11 +38,11 @@ struct Pretrained {
     /// `ok`, or why training stopped (a collapse is a result about the size at this budget:
     /// its pruned cells are recorded with it, not run).
     #[serde(default = "ok")]
-    status: String,
+    status: Outcome,
 }
 
-fn ok() -> String {
-    "ok".into()
+fn ok() -> Outcome {
+    Outcome::Ok
 }
 
 impl Sweep {
@@ -58,7 +59,7 @@ impl Sweep {
         &self,
         scene: &SweepScene,
         size: &crate::capacity::Size,
-    ) -> Result<Option<(nerf::Checkpoint, f64, String)>> {
+    ) -> Result<Option<(nerf::Checkpoint, f64, Outcome)>> {
         let job = Job::Pretrain(*size);
         let id = Self::cell_id(&scene.name, &job);
         let Some(rec) = std::fs::read_to_string(self.pretrained_file(&id))
@@ -94,14 +95,14 @@ impl Sweep {
     /// exists, and writing one every `checkpoint_every` steps (so an interrupted long cell
     /// loses at most that many steps; the random stream of a step depends only on the seed
     /// and the step, so the result equals an uninterrupted run's). Returns the trainer, the
-    /// status ("ok" or why training stopped) and the training seconds spent before resuming.
+    /// outcome (ok, or why training stopped) and the training seconds spent before resuming.
     fn train_dense<'s>(
         &self,
         id: &str,
         cfg: NerfConfig,
         scene: &'s Scene,
         bars: &indicatif::MultiProgress,
-    ) -> Result<(Trainer<'s>, String, f64)> {
+    ) -> Result<(Trainer<'s>, Outcome, f64)> {
         let (ck_path, secs_path) = self.partial_files(id);
         let loaded = nerf::Checkpoint::load(&ck_path);
         if let (Err(e), true) = (&loaded, ck_path.is_file()) {
@@ -163,8 +164,10 @@ impl Sweep {
         // Divergence and collapse are results about the size, saved; anything else is an
         // error, which saves no cell (a rerun retries it from the partial checkpoint).
         let status = match trainer.run(cfg.train.steps, run) {
-            Ok(()) => "ok".to_string(),
-            Err(e @ (nerf::NerfError::Diverged { .. } | nerf::NerfError::Collapsed { .. })) => e.to_string(),
+            Ok(()) => Outcome::Ok,
+            Err(e @ (nerf::NerfError::Diverged { .. } | nerf::NerfError::Collapsed { .. })) => {
+                Outcome::Stopped(e.to_string())
+            }
             Err(nerf::NerfError::Stopped { step }) => {
                 bars.suspend(|| eprintln!("cell {id}: stopped at step {step}, partial checkpoint saved"));
                 return Err(crate::runtime::stop::Stopped.into());
@@ -220,7 +223,7 @@ impl Sweep {
                 self.remove_partial(&id);
                 spent_before = before_s;
                 trained_steps = trainer.step;
-                (trainer.model, cfg, status, "dense".to_string(), String::new(), 0.0)
+                (trainer.model, cfg, status, Kind::Dense, String::new(), 0.0)
             }
             Job::Pretrain(_) => unreachable!("handled above"),
             Job::Pruned(p) => {
@@ -229,8 +232,8 @@ impl Sweep {
                     let Some((pre, pre_s, pre_status)) = self.pretrained(scene, &p.from)? else {
                         bail!("pruned cell {id} needs the pretraining {from} (run the dense phase first)");
                     };
-                    if pre_status != "ok" {
-                        failed_pretraining = Some(pre_status);
+                    if !pre_status.is_ok() {
+                        failed_pretraining = Some(pre_status.to_string());
                     }
                     spent_before = pre_s;
                     trained_steps = pre.step;
@@ -276,31 +279,24 @@ impl Sweep {
                     // Nothing to prune: the row says why, the budget bought no model; only
                     // the pretraining's work was spent.
                     trained_steps = pre.step;
-                    let status = format!("pretraining: {why}");
-                    (
-                        pre.model,
-                        pre.config,
-                        status,
-                        p.method.name().to_string(),
-                        from,
-                        p.sparsity,
-                    )
+                    let status = Outcome::Stopped(format!("pretraining: {why}"));
+                    (pre.model, pre.config, status, Kind::pruned(p.method), from, p.sparsity)
                 } else {
                     let out = run_cell(&spec, &rc, &pre, &scene.scenes, bars)?;
                     let status = if out.result.message.is_empty() {
-                        "ok".into()
+                        Outcome::Ok
                     } else {
-                        out.result.message.clone()
+                        Outcome::Stopped(out.result.message.clone())
                     };
                     // Kept so that `--retime` can render it again.
                     out.checkpoint.save(&self.model_file(&id))?;
                     let model = out.checkpoint.model;
-                    (model, pre.config, status, p.method.name().to_string(), from, p.sparsity)
+                    (model, pre.config, status, Kind::pruned(p.method), from, p.sparsity)
                 }
             }
         };
         let train_s = spent_before + t0.elapsed().as_secs_f64();
-        let (psnr_test, ssim_test, render_ms) = if status == "ok" {
+        let (psnr_test, ssim_test, render_ms) = if status.is_ok() {
             self.score(&model, &cfg.render, &scene.scenes.test)
         } else {
             (f64::NAN, f64::NAN, f64::NAN)
@@ -363,7 +359,7 @@ impl Sweep {
             return Ok(None);
         };
         let path = self.model_file(&row.cell);
-        if row.kind == "dense" && row.train_macs == 0 && path.is_file() {
+        if row.kind == Kind::Dense && row.train_macs == 0 && path.is_file() {
             set_train_macs(&mut row, &nerf::Checkpoint::load(&path)?);
             self.write_cell(scene, job, &row)?;
         }
@@ -384,7 +380,7 @@ impl Sweep {
             return Ok(None);
         };
         let path = self.model_file(&row.cell);
-        if row.status != "ok" || !path.is_file() {
+        if !row.status.is_ok() || !path.is_file() {
             return Ok(None);
         }
         let ck = nerf::Checkpoint::load(&path)?;
@@ -398,7 +394,7 @@ impl Sweep {
         }
         row.render_ms = ms;
         row.render_threads = rayon::current_num_threads();
-        if row.kind == "dense" && row.train_macs == 0 {
+        if row.kind == Kind::Dense && row.train_macs == 0 {
             set_train_macs(&mut row, &ck);
         }
         self.write_cell(scene, job, &row)?;

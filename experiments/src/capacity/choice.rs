@@ -2,6 +2,7 @@
 //! a tolerance of the best, or the smallest at a fixed PSNR, flagged when the largest model was
 //! chosen (the curve did not saturate); and `size`'s recommendation.
 
+use crate::capacity::Kind;
 use anyhow::{bail, Result};
 use serde::Serialize;
 
@@ -90,7 +91,7 @@ fn cheapest_above(rows: &[CapacityRow], floor: impl Fn(f64) -> f64) -> Vec<(&Cap
         .filter_map(|scene| {
             let ok: Vec<&CapacityRow> = rows
                 .iter()
-                .filter(|r| r.scene == scene && r.kind == "dense" && r.status == "ok" && r.psnr_test.is_finite())
+                .filter(|r| r.scene == scene && r.kind == Kind::Dense && r.status.is_ok() && r.psnr_test.is_finite())
                 .collect();
             let best = *ok.iter().max_by(|a, b| a.psnr_test.total_cmp(&b.psnr_test))?;
             let min = floor(best.psnr_test);
@@ -172,7 +173,7 @@ pub fn check_target(target_db: f64) -> Result<f64> {
 pub fn unsaturated(rows: &[CapacityRow], c: &Choice) -> Option<String> {
     let trained = || {
         rows.iter()
-            .filter(|r| r.scene == c.scene && r.kind == "dense" && r.status == "ok" && r.psnr_test.is_finite())
+            .filter(|r| r.scene == c.scene && r.kind == Kind::Dense && r.status.is_ok() && r.psnr_test.is_finite())
     };
     let largest = trained().max_by_key(|r| r.macs_per_image)?;
     let smallest = trained().min_by_key(|r| r.macs_per_image)?;
@@ -264,7 +265,7 @@ pub(crate) mod tests {
             seed: 0,
             steps: 0,
             rays_per_step: 0,
-            kind: "dense".into(),
+            kind: Kind::Dense,
             from: String::new(),
             target_sparsity: 0.0,
             params: macs as usize,
@@ -278,13 +279,13 @@ pub(crate) mod tests {
             render_ms: 0.0,
             threads: 1,
             render_threads: 1,
-            status: "ok".into(),
+            status: crate::capacity::Outcome::Ok,
             work_budget: None,
         }
     }
 
     pub(crate) fn collapsed(mut r: CapacityRow) -> CapacityRow {
-        r.status = "training collapsed".into();
+        r.status = crate::capacity::Outcome::Stopped("training collapsed".into());
         r
     }
 

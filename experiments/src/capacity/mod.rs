@@ -11,5 +11,5 @@ mod row;
 mod sweep;
 
 pub use grid::{grid, pruned_grid, Grid, Job, Pruned, Size, BASE, DEPTHS, SAMPLES, WIDTHS};
-pub use row::{CapacityRow, Partial};
+pub use row::{CapacityRow, Kind, Outcome, Partial};
 pub use sweep::{Sweep, SweepScene};

@@ -2,6 +2,7 @@
 //! cost table, large-sparse against small-dense, per-scene charts, the CSV files; and the
 //! check that rows of sweeps run apart make one report.
 
+use crate::capacity::Kind;
 use std::path::Path;
 
 use anyhow::{bail, Result};
@@ -53,7 +54,7 @@ pub fn report(rows: &[CapacityRow], choices: &[Choice], reaches: &[Reach]) -> St
             r.width,
             r.n_coarse,
             r.n_fine,
-            if r.kind == "dense" {
+            if r.kind == Kind::Dense {
                 "dense".to_string()
             } else {
                 format!("{} {:.0}%", r.kind, 100.0 * r.target_sparsity)
@@ -121,17 +122,17 @@ impl Versus {
 
 /// Every successful pruned row set against the dense rows of its scene.
 pub fn large_vs_small(rows: &[CapacityRow]) -> Vec<Versus> {
-    let ok = |r: &&CapacityRow| r.status == "ok" && r.psnr_test.is_finite();
+    let ok = |r: &&CapacityRow| r.status.is_ok() && r.psnr_test.is_finite();
     let best = |scene: &str, fits: &dyn Fn(&CapacityRow) -> bool| {
         rows.iter()
             .filter(ok)
-            .filter(|r| r.scene == scene && r.kind == "dense" && fits(r))
+            .filter(|r| r.scene == scene && r.kind == Kind::Dense && fits(r))
             .max_by(|a, b| a.psnr_test.total_cmp(&b.psnr_test))
             .map(|r| (r.cell.clone(), r.psnr_test))
     };
     rows.iter()
         .filter(ok)
-        .filter(|r| r.kind != "dense")
+        .filter(|r| r.kind != Kind::Dense)
         .map(|p| Versus {
             scene: p.scene.clone(),
             pruned: p.cell.clone(),
@@ -159,9 +160,9 @@ pub fn versus_chart(rows: &[CapacityRow], scene: &str, by_ms: bool) -> Chart {
     );
     c.log_x = true;
     for (kind, name) in [
-        ("dense", "dense"),
-        ("one-shot", "pruned one-shot"),
-        ("iterative", "pruned iterative"),
+        (Kind::Dense, "dense"),
+        (Kind::OneShot, "pruned one-shot"),
+        (Kind::Iterative, "pruned iterative"),
     ] {
         let pts: Vec<(f64, f64)> = rows
             .iter()
@@ -182,7 +183,7 @@ pub fn versus_chart(rows: &[CapacityRow], scene: &str, by_ms: bool) -> Chart {
 pub fn cost_md(rows: &[CapacityRow]) -> String {
     let dense: Vec<&CapacityRow> = rows
         .iter()
-        .filter(|r| r.kind == "dense" && r.train_s.is_finite())
+        .filter(|r| r.kind == Kind::Dense && r.train_s.is_finite())
         .collect();
     if dense.is_empty() {
         return String::new();
@@ -331,7 +332,7 @@ mod tests {
             r.train_macs = m as u64;
         }
         let mut pruned = row("a", "p", 1, 20.0);
-        pruned.kind = "one-shot".into();
+        pruned.kind = Kind::OneShot;
         pruned.train_s = 1e6;
         rows.push(pruned);
         let md = cost_md(&rows);
@@ -350,9 +351,9 @@ mod tests {
         let mut mid = row("s", "mid", 20, 22.0);
         (mid.nonzero_params, mid.render_ms) = (300, 9.0);
         let mut pruned = row("s", "big-90", 50, 21.0);
-        (pruned.kind, pruned.nonzero_params, pruned.render_ms) = ("one-shot".into(), 320, 6.0);
+        (pruned.kind, pruned.nonzero_params, pruned.render_ms) = (Kind::OneShot, 320, 6.0);
         let mut tiny = row("s", "big-99", 50, 19.0);
-        (tiny.kind, tiny.nonzero_params, tiny.render_ms) = ("iterative".into(), 50, 4.0);
+        (tiny.kind, tiny.nonzero_params, tiny.render_ms) = (Kind::Iterative, 50, 4.0);
         let v = large_vs_small(&[small, mid, pruned, tiny]);
         assert_eq!(v.len(), 2);
         // At <= 320 nonzero parameters the best dense is `mid` (22 dB): the pruned one loses;

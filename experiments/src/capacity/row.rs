@@ -15,8 +15,8 @@ pub struct CapacityRow {
     pub seed: u64,
     pub steps: usize,
     pub rays_per_step: usize,
-    /// `dense`, or how a large model was pruned: `one-shot` or `iterative`.
-    pub kind: String,
+    /// A dense size, or how a large model was pruned.
+    pub kind: Kind,
     /// The dense cell a pruned model was pruned from (empty for dense models).
     pub from: String,
     /// Target fraction of weights pruned per layer (0 for dense models).
@@ -53,11 +53,86 @@ pub struct CapacityRow {
     #[serde(default)]
     pub render_threads: usize,
     /// `ok`, or why training stopped (collapse to white, divergence).
-    pub status: String,
+    pub status: Outcome,
     /// The sweep's `--work` (training multiply-adds per cell), when every size was given the
     /// same work rather than the same steps; empty otherwise.
     #[serde(default)]
     pub work_budget: Option<f64>,
+}
+
+/// What a capacity row holds: a dense size, or a large model pruned one way.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Kind {
+    Dense,
+    OneShot,
+    Iterative,
+}
+
+impl Kind {
+    /// Name as in `capacity.csv`: `dense`, `one-shot` or `iterative`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Dense => "dense",
+            Self::OneShot => "one-shot",
+            Self::Iterative => "iterative",
+        }
+    }
+
+    /// The kind of a model pruned by `method`.
+    pub fn pruned(method: crate::replay::record::Method) -> Self {
+        match method {
+            crate::replay::record::Method::OneShot => Self::OneShot,
+            crate::replay::record::Method::Iterative => Self::Iterative,
+        }
+    }
+}
+
+impl std::fmt::Display for Kind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// How a cell's training ended: `ok`, or why it stopped (a collapse to white, a divergence,
+/// a pretraining that did either): results about the size, saved and reported. Written as
+/// the one word `ok` or the reason, as the rows' files always held it.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(from = "String", into = "String")]
+pub enum Outcome {
+    Ok,
+    Stopped(String),
+}
+
+impl Outcome {
+    pub fn is_ok(&self) -> bool {
+        *self == Self::Ok
+    }
+}
+
+impl From<String> for Outcome {
+    fn from(s: String) -> Self {
+        if s == "ok" {
+            Self::Ok
+        } else {
+            Self::Stopped(s)
+        }
+    }
+}
+
+impl From<Outcome> for String {
+    fn from(o: Outcome) -> Self {
+        o.to_string()
+    }
+}
+
+impl std::fmt::Display for Outcome {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Ok => f.write_str("ok"),
+            Self::Stopped(why) => f.write_str(why),
+        }
+    }
 }
 
 /// JSON has no NaN: serde_json writes it as null (a model whose training failed has no
@@ -90,7 +165,17 @@ mod tests {
         let r: CapacityRow = serde_json::from_str(text).unwrap();
         assert!(r.psnr_test.is_nan() && r.ssim_test.is_nan() && r.render_ms.is_nan());
         assert_eq!((r.train_s, r.render_threads), (1.5, 0));
-        let again: CapacityRow = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+        assert_eq!(
+            (r.kind, &r.status),
+            (Kind::Dense, &Outcome::Stopped("collapsed".into()))
+        );
+        let written = serde_json::to_string(&r).unwrap();
+        // Kind and outcome are written as the words the files always held.
+        assert!(written.contains(r#""kind":"dense""#) && written.contains(r#""status":"collapsed""#));
+        let again: CapacityRow = serde_json::from_str(&written).unwrap();
         assert!(again.psnr_test.is_nan());
+        let ok: Outcome = serde_json::from_str(r#""ok""#).unwrap();
+        assert!(ok.is_ok() && serde_json::to_string(&ok).unwrap() == r#""ok""#);
+        assert_eq!(serde_json::to_string(&Kind::OneShot).unwrap(), r#""one-shot""#);
     }
 }

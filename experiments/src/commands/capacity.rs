@@ -199,7 +199,11 @@ pub fn size_cmd(args: &CapacityArgs, rule: Rule, progress: bool) -> Result<()> {
             r.macs_per_image as f64 / 1e9,
             r.psnr_test,
             r.render_ms,
-            if r.status == "ok" { "" } else { &r.status }
+            if r.status.is_ok() {
+                String::new()
+            } else {
+                r.status.to_string()
+            }
         );
     }
     println!("{}", recommendation(&rows, rule)?);
