@@ -217,7 +217,7 @@ fn sweep_args(
         config: s.config.clone(),
         scenes,
         out,
-        grid: s.grid,
+        grid: s.grid.clone(),
         eval_views: s.eval_views,
         jobs: s.jobs.unwrap_or_else(rayon::current_num_threads),
         plan,

@@ -19,12 +19,25 @@ pub const BASE: Size = Size {
 };
 
 /// Which sizes a sweep trains.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Grid {
     /// Every width x depth x samples (45 sizes).
     Full,
     /// [`BASE`] with one of width, depth or samples changed at a time (9 sizes).
     Axes,
+    /// These sizes: for example below the grid's edge, when the best size was its smallest.
+    Sizes(Vec<Size>),
+}
+
+impl Grid {
+    /// As typed on the command line: `full`, `axes`, or the sizes' ids joined by commas.
+    pub fn name(&self) -> String {
+        match self {
+            Self::Full => "full".into(),
+            Self::Axes => "axes".into(),
+            Self::Sizes(s) => s.iter().map(Size::id).collect::<Vec<_>>().join(","),
+        }
+    }
 }
 
 impl std::str::FromStr for Grid {
@@ -33,7 +46,19 @@ impl std::str::FromStr for Grid {
         match s {
             "full" => Ok(Self::Full),
             "axes" => Ok(Self::Axes),
-            other => bail!("unknown grid {other:?}; expected full or axes"),
+            list => {
+                let sizes = list
+                    .split(',')
+                    .map(|one| {
+                        one.trim().parse::<Size>().map_err(|e| {
+                            anyhow::anyhow!(
+                                "unknown grid {list:?}: {e}; expected full, axes or sizes like 4x16-32+64,2x16-32+64"
+                            )
+                        })
+                    })
+                    .collect::<Result<Vec<Size>>>()?;
+                Ok(Self::Sizes(sizes))
+            }
         }
     }
 }
@@ -54,8 +79,37 @@ impl Size {
     }
 }
 
+impl std::str::FromStr for Size {
+    type Err = anyhow::Error;
+    /// The form [`Size::id`] writes: `DEPTHxWIDTH-COARSE+FINE`, each a positive whole number,
+    /// the width even (the fused step's pairs).
+    fn from_str(s: &str) -> Result<Self> {
+        let bad = || anyhow::anyhow!("size {s:?} is not DEPTHxWIDTH-COARSE+FINE (e.g. 4x16-32+64)");
+        let (dw, samples) = s.split_once('-').ok_or_else(bad)?;
+        let (d, w) = dw.split_once('x').ok_or_else(bad)?;
+        let (c, f) = samples.split_once('+').ok_or_else(bad)?;
+        let n = |t: &str| t.parse::<usize>().ok().filter(|&v| v > 0).ok_or_else(bad);
+        let size = Size {
+            depth: n(d)?,
+            width: n(w)?,
+            n_coarse: n(c)?,
+            n_fine: n(f)?,
+        };
+        if !size.width.is_multiple_of(2) {
+            bail!("size {s:?}: the width must be even");
+        }
+        Ok(size)
+    }
+}
+
 /// The sizes of a grid, smallest first (by width, then depth, then samples).
-pub fn grid(g: Grid) -> Vec<Size> {
+pub fn grid(g: &Grid) -> Vec<Size> {
+    if let Grid::Sizes(list) = g {
+        let mut out = list.clone();
+        out.sort_by_key(|s| (s.width, s.depth, s.n_coarse, s.n_fine));
+        out.dedup();
+        return out;
+    }
     let mut out = Vec::new();
     for &width in &WIDTHS {
         for &depth in &DEPTHS {
@@ -67,7 +121,7 @@ pub fn grid(g: Grid) -> Vec<Size> {
                     n_fine,
                 };
                 let changed = [width != BASE.width, depth != BASE.depth, n_coarse != BASE.n_coarse];
-                if g == Grid::Full || changed.iter().filter(|c| **c).count() <= 1 {
+                if *g == Grid::Full || changed.iter().filter(|c| **c).count() <= 1 {
                     out.push(s);
                 }
             }
@@ -150,8 +204,8 @@ mod tests {
 
     #[test]
     fn grids_have_the_issue_sizes() {
-        assert_eq!(grid(Grid::Full).len(), 5 * 3 * 3);
-        let axes = grid(Grid::Axes);
+        assert_eq!(grid(&Grid::Full).len(), 5 * 3 * 3);
+        let axes = grid(&Grid::Axes);
         // The base, 4 other widths, 2 other depths, 2 other sample counts.
         assert_eq!(axes.len(), 1 + 4 + 2 + 2);
         assert!(axes.contains(&BASE));
@@ -161,5 +215,32 @@ mod tests {
         }));
         assert_eq!(BASE.id(), "4x64-32+64");
         assert!("diag".parse::<Grid>().is_err());
+    }
+
+    #[test]
+    fn a_grid_of_named_sizes_reads_back_as_it_prints() {
+        let g: Grid = "4x16-32+64,2x8-16+32,4x16-32+64".parse().unwrap();
+        let sizes = grid(&g);
+        // Sorted smallest first, the repeat dropped; printed as typed, so --plan's cells hash
+        // like the whole run's.
+        assert_eq!(
+            sizes.iter().map(Size::id).collect::<Vec<_>>(),
+            ["2x8-16+32", "4x16-32+64"]
+        );
+        assert_eq!(g.name().parse::<Grid>().unwrap(), g);
+        for bad in [
+            "4x16",
+            "4x16-32",
+            "0x16-32+64",
+            "4x15-32+64",
+            "4x16-32+64,",
+            "ax16-32+64",
+        ] {
+            let e = bad.parse::<Grid>().unwrap_err().to_string();
+            assert!(
+                e.contains("expected full, axes or sizes") || e.contains("even"),
+                "{bad}: {e}"
+            );
+        }
     }
 }

@@ -52,11 +52,7 @@ impl CapacityArgs {
         if let Some(m) = c.collapse_margin_db {
             f += &format!(" --collapse-margin-db {m}");
         }
-        let grid = match self.grid {
-            Grid::Full => "full",
-            Grid::Axes => "axes",
-        };
-        f += &format!(" --grid {grid} --eval-views {}", self.eval_views);
+        f += &format!(" --grid {} --eval-views {}", self.grid.name(), self.eval_views);
         if self.large_sparse {
             f += " --large-sparse";
         }
@@ -68,7 +64,7 @@ impl CapacityArgs {
 
     /// The jobs of the sweep: the grid's dense sizes, then (with `large_sparse`) the pruned.
     pub fn work(&self) -> Vec<Job> {
-        let sizes = grid(self.grid);
+        let sizes = grid(&self.grid);
         let mut work: Vec<Job> = sizes.iter().map(|s| Job::Dense(*s)).collect();
         if self.large_sparse {
             let pruned = pruned_grid(&sizes);

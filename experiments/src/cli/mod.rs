@@ -108,8 +108,9 @@ pub struct ReplayArgs {
 pub struct SweepArgs {
     #[command(flatten)]
     pub config: ConfigArgs,
-    /// full (45 sizes) or axes (9: the reduced preset's 4x64 32+64 with one of width,
-    /// depth or samples changed).
+    /// full (45 sizes), axes (9: the reduced preset's 4x64 32+64 with one of width,
+    /// depth or samples changed), or sizes by name, comma-separated (e.g.
+    /// 2x16-32+64,4x8-32+64: below the grid's edge).
     #[arg(long, default_value = "axes")]
     pub grid: crate::capacity::Grid,
     /// Test views scored per model.
