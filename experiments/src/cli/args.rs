@@ -1,0 +1,112 @@
+//! The argument groups several subcommands share: a preset with its overrides
+//! ([`ConfigArgs`]), a replay's ([`ReplayArgs`]) and a capacity sweep's ([`SweepArgs`]).
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+/// A preset and the fields a user may override on the command line.
+#[derive(Args, Debug, Clone)]
+pub struct ConfigArgs {
+    /// smoke, reduced, testable or paper.
+    #[arg(long, default_value = "reduced")]
+    pub preset: nerf::Preset,
+    /// Training steps (the learning-rate decay is scaled with them).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Field width (any even width; 32, 64, 128 and 256 are tested).
+    #[arg(long)]
+    pub width: Option<usize>,
+    /// Field depth (the skip layer moves to depth / 2).
+    #[arg(long)]
+    pub depth: Option<usize>,
+    /// Coarse samples per ray.
+    #[arg(long)]
+    pub nc: Option<usize>,
+    /// Extra fine samples per ray.
+    #[arg(long)]
+    pub nf: Option<usize>,
+    /// Rays per training step.
+    #[arg(long)]
+    pub rays: Option<usize>,
+    /// Random seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Start both fields' density bias at this value instead of PyTorch's random init
+    /// (0.1 keeps a depth-8 field's density from starting dead; see `TrainConfig`).
+    #[arg(long)]
+    pub sigma_bias_init: Option<f32>,
+    /// Report a run collapsed when its train PSNR at the collapse check is within this many
+    /// dB of the all-white image's (the presets: 1.5; 0.5 lets slow small models through).
+    #[arg(long)]
+    pub collapse_margin_db: Option<f32>,
+    /// What computes a step's gradients: fused (the whole step block by block) or dfdx (the
+    /// reference, one layer at a time on dfdx's tape).
+    #[arg(long, default_value = "fused")]
+    pub engine: nerf::fast::Engine,
+    /// Operands of the fused step's products: fp32, or bf16 (fp32 sums, master weights and
+    /// optimizer state).
+    #[arg(long, default_value = "fp32")]
+    pub precision: nerf::fast::Precision,
+}
+
+/// Where a replay runs and what it covers.
+#[derive(Args, Debug, Clone)]
+pub struct ReplayArgs {
+    /// smoke, reduced, testable or paper.
+    #[arg(long, default_value = "reduced")]
+    pub preset: nerf::Preset,
+    /// The scene.
+    #[arg(long, default_value = "data/lego_100")]
+    pub data: PathBuf,
+    /// Output folder (default: results/<preset>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Repeat every cell with seeds 0..N.
+    #[arg(long, default_value_t = 1)]
+    pub seeds: u64,
+    /// Only these tables, comma-separated: dense, A1, A2, A3, A4, CFP, S (structured, beyond
+    /// the paper), table1 (= A1-A4).
+    #[arg(long, value_delimiter = ',')]
+    pub only: Option<Vec<String>>,
+    /// Cells run at once, each on threads / jobs worker threads (default: one cell per
+    /// thread). A cell's numbers depend on its thread count, so keep it fixed across a study.
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// What computes the training steps' gradients (as `train --engine`).
+    #[arg(long, default_value = "fused")]
+    pub engine: nerf::fast::Engine,
+    /// Operands of the fused step's products (as `train --precision`).
+    #[arg(long, default_value = "fp32")]
+    pub precision: nerf::fast::Precision,
+    /// Steps of one-shot retraining, the paper's 20,000 (iterative cells take 1.5x, their
+    /// first third pruning; checkpoints every quarter). Default: scaled with pretraining.
+    #[arg(long)]
+    pub retrain_steps: Option<usize>,
+}
+
+/// What a capacity sweep trains and where it writes.
+#[derive(Args, Debug, Clone)]
+pub struct SweepArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// full (45 sizes), axes (9: the reduced preset's 4x64 32+64 with one of width,
+    /// depth or samples changed), or sizes by name, comma-separated (e.g.
+    /// 2x16-32+64,4x8-32+64: below the grid's edge).
+    #[arg(long, default_value = "axes")]
+    pub grid: crate::capacity::Grid,
+    /// Test views scored per model.
+    #[arg(long, default_value_t = 5)]
+    pub eval_views: usize,
+    /// Output folder (default: results/capacity-<preset>, or results/size-<scene> for `size`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Models trained at once, each on threads / jobs threads (default: one per thread).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Training multiply-adds per model (e.g. 2e12; the capacity rows' `train_macs`): every
+    /// size trains for the steps this buys it, instead of --steps, and a large-sparse model
+    /// spends it on pretraining and retraining together.
+    #[arg(long)]
+    pub work: Option<f64>,
+}
