@@ -1,0 +1,243 @@
+//! The paper's claims in its words, each a list of comparisons with thresholds derived from
+//! the paper's own numbers (see the constants in the parent module).
+
+use super::*;
+
+/// (a) The coarse network is more tolerant than the fine: at every sparsity from 70% up, for
+/// both methods, PSNR(coarse) > PSNR(fine).
+fn coarse_more_tolerant() -> Spec {
+    let mut tests = Vec::new();
+    for m in [Method::OneShot, Method::Iterative] {
+        for &p in &TOLERANCE_LEVELS {
+            tests.push(Test::new(
+                format!("{} {p}%", m.name()),
+                vec![Side::Cell(m, Network::Coarse, p), Side::Cell(m, Network::Fine, p)],
+                |v| v[0] - v[1],
+            ));
+        }
+    }
+    Spec {
+        id: "a",
+        section: "§4.3",
+        quote: "NeRF's coarse network is much more tolerant to pruning than its fine counterpart",
+        statement: "PSNR(coarse) > PSNR(fine) at 70, 80, 90 and 95%, for one-shot and for iterative".into(),
+        tests,
+    }
+}
+
+/// (b) Iterative beats one-shot on `network` at 90% and 95%.
+fn iterative_beats_one_shot(network: Network) -> Spec {
+    let tests = HIGH_LEVELS
+        .iter()
+        .map(|&p| {
+            Test::new(
+                format!("{p}%"),
+                vec![
+                    Side::Cell(Method::Iterative, network, p),
+                    Side::Cell(Method::OneShot, network, p),
+                ],
+                |v| v[0] - v[1],
+            )
+        })
+        .collect();
+    let (id, n) = match network {
+        Network::Coarse => ("b-coarse", "coarse"),
+        _ => ("b-fine", "fine"),
+    };
+    Spec {
+        id,
+        section: "§4.4",
+        quote: "iterative pruning is typically better than one-shot pruning, particularly when a significant portion of the parameters are pruned, such as 90% or 95%",
+        statement: format!("on the {n} network, PSNR(iterative) > PSNR(one-shot) at 90% and at 95%"),
+        tests,
+    }
+}
+
+/// (b-low) At 50% iterative is no better than one-shot, on both networks.
+fn iterative_marginal_at_low() -> Spec {
+    let tests = [Network::Coarse, Network::Fine]
+        .into_iter()
+        .map(|n| {
+            Test::new(
+                format!("{} 50%", n.name()),
+                vec![Side::Cell(Method::Iterative, n, 50), Side::Cell(Method::OneShot, n, 50)],
+                |v| LOW_GAIN_DB - (v[0] - v[1]),
+            )
+            .inclusive()
+        })
+        .collect();
+    Spec {
+        id: "b-low",
+        section: "§4.4",
+        quote: "when the sparsity level is low, the difference is marginal, if at all",
+        statement: format!("at 50%, PSNR(iterative) - PSNR(one-shot) <= {LOW_GAIN_DB} dB on each network"),
+        tests,
+    }
+}
+
+/// (c) Right after one-shot pruning the fine network loses far more than the coarse.
+fn fine_drops_more_at_step0() -> Spec {
+    let tests = ALL_LEVELS
+        .iter()
+        .map(|&p| {
+            let fine = Side::Step0(Network::Fine, p);
+            Test::new(
+                format!("{p}%"),
+                vec![Side::Pretrained, fine, Side::Step0(Network::Coarse, p)],
+                |v| (v[0] - v[1]) - DROP_RATIO * (v[0] - v[2]),
+            )
+            .collapse_ok(&[fine])
+        })
+        .collect();
+    Spec {
+        id: "c",
+        section: "§4.3, Fig. 7",
+        quote: "comparing the four images before any retraining clearly demonstrates that the fine network is less tolerant to pruning than its coarse counterpart",
+        statement: format!(
+            "drop = pretrained PSNR - step-0 PSNR (one-shot, before retraining); drop(fine) > {DROP_RATIO} x drop(coarse) at 50, 60, 70, 80, 90 and 95% (a collapsed fine network at step 0 is the effect, not excluded)"
+        ),
+        tests,
+    }
+}
+
+/// (d) Coarse at 95% iterative stays within 3 dB of dense.
+fn coarse95_near_dense() -> Spec {
+    Spec {
+        id: "d",
+        section: "§4.3",
+        quote: "Even when 95% of the parameters are pruned, the iterative pruning method still yields a maximum PSNR value of above 34",
+        statement: format!("dense - PSNR(coarse, 95%, iterative) <= {COARSE95_MARGIN_DB} dB (the paper: 37.02 - 34.29 = 2.73)"),
+        tests: vec![Test::new(
+            "iterative coarse 95%",
+            vec![Side::Dense, Side::Cell(Method::Iterative, Network::Coarse, 95)],
+            |v| COARSE95_MARGIN_DB - (v[0] - v[1]),
+        )
+        .inclusive()],
+    }
+}
+
+/// (knee) The fine network holds up to 60% and falls far from 80%.
+fn fine_knee() -> Spec {
+    let tests = [Method::OneShot, Method::Iterative]
+        .into_iter()
+        .map(|m| {
+            Test::new(
+                m.name(),
+                vec![
+                    Side::Dense,
+                    Side::Cell(m, Network::Fine, 60),
+                    Side::Cell(m, Network::Fine, 80),
+                ],
+                |v| (v[0] - v[2]) - KNEE_RATIO * (v[0] - v[1]),
+            )
+        })
+        .collect();
+    Spec {
+        id: "knee",
+        section: "§4.3",
+        quote: "for the fine network, the generation quality is good only when 60% or less of the parameters are pruned [...] When more parameters are pruned, the maximum PSNR value quickly decreases",
+        statement: format!(
+            "loss = dense - PSNR(fine); loss at 80% > {KNEE_RATIO} x loss at 60%, for each method"
+        ),
+        tests,
+    }
+}
+
+/// (recovery) Most of what retraining recovers comes in its first 5k steps.
+fn early_recovery() -> Spec {
+    let mut tests = Vec::new();
+    for n in [Network::Coarse, Network::Fine] {
+        for p in [50, 60] {
+            let (s0, at5) = (Side::Step0(n, p), Side::At(Method::OneShot, n, p, 5_000));
+            tests.push(
+                Test::new(
+                    format!("{} {p}%", n.name()),
+                    vec![s0, at5, Side::Cell(Method::OneShot, n, p)],
+                    |v| (v[1] - v[0]) - RECOVERY_FRACTION * (v[2] - v[0]),
+                )
+                .inclusive()
+                .collapse_ok(&[s0, at5])
+                .only_if(|v| v[2] - v[0] >= RECOVERY_MIN_DB, "less than 1 dB to recover"),
+            );
+        }
+    }
+    Spec {
+        id: "recovery",
+        section: "§4.3",
+        quote: "it increases significantly to 33.79 after only 5,000 steps of retraining",
+        statement: format!(
+            "one-shot at 50% and 60%, each network, where pruning cost at least {RECOVERY_MIN_DB} dB: PSNR(5k) - PSNR(0) >= {RECOVERY_FRACTION} x (PSNR - PSNR(0))"
+        ),
+        tests,
+    }
+}
+
+/// (converge) One-shot cells have converged 10k steps before the end of retraining.
+fn converged_by_10k() -> Spec {
+    let mut sides = Vec::new();
+    for n in [Network::Coarse, Network::Fine] {
+        for &p in &ALL_LEVELS {
+            sides.push(Side::At(Method::OneShot, n, p, 10_000));
+            sides.push(Side::Last(Method::OneShot, n, p));
+        }
+    }
+    let all = sides.clone();
+    let test = Test::new("median one-shot cell", sides, |v| {
+        let mut gains: Vec<f64> = v.chunks(2).map(|c| c[1] - c[0]).collect();
+        gains.sort_by(f64::total_cmp);
+        let k = gains.len();
+        let median = if k % 2 == 1 {
+            gains[k / 2]
+        } else {
+            (gains[k / 2 - 1] + gains[k / 2]) / 2.0
+        };
+        CONVERGE_GAIN_DB - median
+    })
+    .inclusive()
+    .collapse_ok(&all)
+    .converge_ok(&all);
+    Spec {
+        id: "converge",
+        section: "Appendix",
+        quote: "the network typically converges 10,000 steps before the end of retraining",
+        statement: format!(
+            "over the 12 one-shot cells, the median PSNR(last) - PSNR(10k) <= {CONVERGE_GAIN_DB} dB (the paper: 0.24)"
+        ),
+        tests: vec![test],
+    }
+}
+
+/// (e) CFP: coarse 90% on top of fine 50% costs (almost) nothing.
+fn cfp_near_fine50() -> Spec {
+    let (c, f) = CFP_PCT;
+    Spec {
+        id: "e",
+        section: "§4.5",
+        quote: "the images before and after pruning are nearly identical",
+        statement: format!(
+            "PSNR(CFP {c}/{f}, iterative) >= PSNR(fine {f}%, iterative) - {CFP_MARGIN_DB} dB: pruning the coarse network {c}% on top costs at most {CFP_MARGIN_DB} dB (the paper prints no CFP PSNR)"
+        ),
+        tests: vec![Test::new(
+            "CFP against fine alone",
+            vec![Side::Cfp(c, f), Side::Cell(Method::Iterative, Network::Fine, f), Side::Dense],
+            |v| v[0] - v[1] + CFP_MARGIN_DB,
+        )
+        .inclusive()],
+    }
+}
+
+/// The paper's claims, in the order the report lists them.
+pub(super) fn specs() -> Vec<Spec> {
+    vec![
+        coarse_more_tolerant(),
+        iterative_beats_one_shot(Network::Coarse),
+        iterative_beats_one_shot(Network::Fine),
+        iterative_marginal_at_low(),
+        fine_drops_more_at_step0(),
+        coarse95_near_dense(),
+        fine_knee(),
+        early_recovery(),
+        converged_by_10k(),
+        cfp_near_fine50(),
+    ]
+}
