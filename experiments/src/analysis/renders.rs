@@ -58,19 +58,22 @@ enum Pick {
     Last,
 }
 
+/// The paper step of a cell's render (`None` if no row was taken at its step).
+fn paper_step(cell: &CellResult, r: &Render) -> Option<usize> {
+    cell.rows
+        .iter()
+        .find(|row| row.step == r.step)
+        .map(|row| row.paper_step)
+}
+
 fn pick<'a>(cell: &CellResult, rs: &'a [Render], p: Pick) -> Option<&'a Render> {
     match p {
         Pick::First => rs.first(),
         Pick::Last => rs.last(),
-        Pick::PaperStep(at) => {
-            let paper = |r: &Render| {
-                cell.rows
-                    .iter()
-                    .find(|row| row.step == r.step)
-                    .map(|row| row.paper_step)
-            };
-            rs.iter().find(|r| paper(r).is_some_and(|s| s >= at)).or(rs.last())
-        }
+        Pick::PaperStep(at) => rs
+            .iter()
+            .find(|r| paper_step(cell, r).is_some_and(|s| s >= at))
+            .or(rs.last()),
     }
 }
 
@@ -78,11 +81,7 @@ fn tile(cell: &CellResult, r: &Render) -> Result<Tile> {
     let image = image::open(&r.path)
         .with_context(|| format!("reading render {}", r.path.display()))?
         .to_rgb8();
-    let paper = cell
-        .rows
-        .iter()
-        .find(|row| row.step == r.step)
-        .map(|row| row.paper_step);
+    let paper = paper_step(cell, r);
     let at = paper.map_or(format!("step {}", r.step), |p| format!("paper step {p}"));
     Ok(Tile {
         image,

@@ -37,12 +37,8 @@ struct Pretrained {
     train_s: f64,
     /// `ok`, or why training stopped (a collapse is a result about the size at this budget:
     /// its pruned cells are recorded with it, not run).
-    #[serde(default = "ok")]
+    #[serde(default)]
     status: Outcome,
-}
-
-fn ok() -> Outcome {
-    Outcome::Ok
 }
 
 impl Sweep {
@@ -174,7 +170,6 @@ impl Sweep {
             }
             Err(e) => return Err(e.into()),
         };
-        trainer.stop = None;
         Ok((trainer, status, before_s))
     }
 

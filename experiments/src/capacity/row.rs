@@ -97,9 +97,10 @@ impl std::fmt::Display for Kind {
 /// How a cell's training ended: `ok`, or why it stopped (a collapse to white, a divergence,
 /// a pretraining that did either): results about the size, saved and reported. Written as
 /// the one word `ok` or the reason, as the rows' files always held it.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(from = "String", into = "String")]
 pub enum Outcome {
+    #[default]
     Ok,
     Stopped(String),
 }

@@ -7,7 +7,7 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::FontTransform;
 
-use super::font::FAMILY;
+use super::font::text;
 use super::{Chart, Frame, Marker, PlotError, Rgb};
 
 /// Canvas size of [`super::to_svg`], px.
@@ -21,10 +21,6 @@ fn rgb(c: Rgb) -> RGBColor {
 
 fn px((x, y): (f64, f64)) -> (i32, i32) {
     (x.round() as i32, y.round() as i32)
-}
-
-fn text_style(size: f64, pos: Pos) -> TextStyle<'static> {
-    TextStyle::from((FAMILY, size).into_font()).color(&BLACK).pos(pos)
 }
 
 /// Draws `chart` laid out by `f` onto `root` (the whole canvas).
@@ -42,7 +38,7 @@ fn body<DB: DrawingBackend>(chart: &Chart, f: &Frame, root: &DrawingArea<DB, Shi
     root.draw(&Text::new(
         chart.title.clone(),
         px((f.width / 2.0, 20.0)),
-        text_style(19.0, Pos::new(HPos::Center, VPos::Center)),
+        text(19.0, Pos::new(HPos::Center, VPos::Center)),
     ))?;
     axes(root, f, chart)?;
     for (i, series) in chart.series.iter().enumerate() {
@@ -108,7 +104,7 @@ fn marker<DB: DrawingBackend>(
 }
 
 fn axes<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Frame, chart: &Chart) -> Drawn<DB> {
-    let tick = text_style(15.0, Pos::new(HPos::Center, VPos::Top));
+    let tick = text(15.0, Pos::new(HPos::Center, VPos::Top));
     for &t in &f.x.ticks {
         let Some((x, _)) = f.to_px(t, f.y.lo) else {
             continue;
@@ -119,7 +115,7 @@ fn axes<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Frame, chart: &Ch
         root.draw(&PathElement::new(vec![(x, bottom), (x, bottom + 5)], BLACK))?;
         root.draw(&Text::new(f.x.label(t), (x, bottom + 8), tick.clone()))?;
     }
-    let tick = text_style(15.0, Pos::new(HPos::Right, VPos::Center));
+    let tick = text(15.0, Pos::new(HPos::Right, VPos::Center));
     for &t in &f.y.ticks {
         let Some((_, y)) = f.to_px(f.x.lo, t) else {
             continue;
@@ -137,9 +133,9 @@ fn axes<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Frame, chart: &Ch
     root.draw(&Text::new(
         chart.x_label.clone(),
         px(((f.left + f.right) / 2.0, f.height - 12.0)),
-        text_style(16.0, Pos::new(HPos::Center, VPos::Center)),
+        text(16.0, Pos::new(HPos::Center, VPos::Center)),
     ))?;
-    let rotated = text_style(16.0, Pos::new(HPos::Center, VPos::Center)).transform(FontTransform::Rotate270);
+    let rotated = text(16.0, Pos::new(HPos::Center, VPos::Center)).transform(FontTransform::Rotate270);
     root.draw(&Text::new(
         chart.y_label.clone(),
         px((14.0, (f.top + f.bottom) / 2.0)),
@@ -149,7 +145,7 @@ fn axes<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Frame, chart: &Ch
 
 fn legend<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Frame, chart: &Chart) -> Drawn<DB> {
     let x = f.legend_x().round() as i32;
-    let label = text_style(15.0, Pos::new(HPos::Left, VPos::Center));
+    let label = text(15.0, Pos::new(HPos::Left, VPos::Center));
     for (i, series) in chart.series.iter().enumerate() {
         let (y, col) = ((f.legend_y(i) - 4.0).round() as i32, rgb(chart.color(i)));
         if series.style.line {

@@ -3,6 +3,8 @@
 
 use std::sync::Once;
 
+use plotters::prelude::{IntoFont, TextStyle, BLACK};
+use plotters::style::text_anchor::Pos;
 use plotters::style::FontStyle;
 
 /// The family name charts ask for: the bundled DejaVu Sans in PNGs, and in SVGs whatever
@@ -10,6 +12,11 @@ use plotters::style::FontStyle;
 pub const FAMILY: &str = "sans-serif";
 
 static DEJAVU_SANS: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+
+/// Black text in the charts' family at `size`, anchored at `pos`.
+pub fn text(size: f64, pos: Pos) -> TextStyle<'static> {
+    TextStyle::from((FAMILY, size).into_font()).color(&BLACK).pos(pos)
+}
 
 /// Registers the bundled font with plotters (once per process). The font is a fixed,
 /// valid file, so registration cannot fail at run time; a test draws text with it.

@@ -7,7 +7,7 @@ use image::{Rgb, RgbImage};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use super::font::{self, FAMILY};
+use super::font;
 use super::PlotError;
 
 /// One image of the grid with the line under it.
@@ -46,10 +46,6 @@ impl Mosaic {
             .flat_map(|(_, r)| r.iter().flatten())
             .chain(self.reference.iter())
     }
-}
-
-fn label_style(size: f64, pos: Pos) -> TextStyle<'static> {
-    TextStyle::from((FAMILY, size).into_font()).color(&BLACK).pos(pos)
 }
 
 /// The mosaic as PNG bytes: white background, every image scaled to one tile size.
@@ -101,7 +97,7 @@ pub fn to_png(m: &Mosaic) -> Result<Vec<u8>, PlotError> {
         texts.push((
             m.title.clone(),
             ((width / 2) as i32, (TITLE_H / 2) as i32),
-            label_style(19.0, center),
+            font::text(19.0, center),
         ));
         let mut heads: Vec<&str> = m.columns.iter().map(String::as_str).collect();
         if m.reference.is_some() {
@@ -112,17 +108,17 @@ pub fn to_png(m: &Mosaic) -> Result<Vec<u8>, PlotError> {
             texts.push((
                 h.to_string(),
                 (x as i32, (TITLE_H + HEAD_H / 2) as i32),
-                label_style(16.0, center),
+                font::text(16.0, center),
             ));
         }
         let left = Pos::new(HPos::Left, VPos::Center);
         for (r, (label, tiles)) in m.rows.iter().enumerate() {
             let y = row_y(r as u32);
-            texts.push((label.clone(), (6, (y + th / 2) as i32), label_style(16.0, left)));
+            texts.push((label.clone(), (6, (y + th / 2) as i32), font::text(16.0, left)));
             for (c, t) in tiles.iter().enumerate() {
                 if let Some(t) = t {
                     let pos = ((col_x(c as u32) + tw / 2) as i32, (y + th + CAPTION_H / 2) as i32);
-                    texts.push((t.caption.clone(), pos, label_style(15.0, center)));
+                    texts.push((t.caption.clone(), pos, font::text(15.0, center)));
                 }
             }
         }
@@ -131,7 +127,7 @@ pub fn to_png(m: &Mosaic) -> Result<Vec<u8>, PlotError> {
                 (col_x(m.columns.len() as u32) + tw / 2) as i32,
                 (row_y(0) + th + CAPTION_H / 2) as i32,
             );
-            texts.push((t.caption.clone(), pos, label_style(15.0, center)));
+            texts.push((t.caption.clone(), pos, font::text(15.0, center)));
         }
         for f in frames {
             root.draw(&Rectangle::new(f, RGBColor(190, 190, 190).stroke_width(1)))

@@ -50,6 +50,19 @@ pub enum Table {
 }
 
 impl Table {
+    /// Every table, in the order of their names.
+    pub const ALL: [Table; 9] = [
+        Table::A1,
+        Table::A2,
+        Table::A3,
+        Table::A4,
+        Table::Cfp,
+        Table::Structured,
+        Table::Capacity,
+        Table::Dense,
+        Table::Manual,
+    ];
+
     /// The four single-network tables, in the paper's order.
     pub const SINGLE: [Table; 4] = [Table::A1, Table::A2, Table::A3, Table::A4];
 
@@ -83,20 +96,7 @@ impl std::fmt::Display for Table {
 impl std::str::FromStr for Table {
     type Err = anyhow::Error;
     fn from_str(s: &str) -> anyhow::Result<Self> {
-        [
-            Self::A1,
-            Self::A2,
-            Self::A3,
-            Self::A4,
-            Self::Cfp,
-            Self::Structured,
-            Self::Capacity,
-            Self::Dense,
-            Self::Manual,
-        ]
-        .into_iter()
-        .find(|t| t.name() == s)
-        .ok_or_else(|| {
+        Self::ALL.into_iter().find(|t| t.name() == s).ok_or_else(|| {
             anyhow::anyhow!("unknown table '{s}' (expected A1, A2, A3, A4, CFP, S, capacity, dense or manual)")
         })
     }
@@ -219,17 +219,7 @@ mod tests {
         let spec: CellSpec = serde_json::from_str(old).unwrap();
         assert_eq!(spec.table, Table::Cfp);
         assert_eq!(serde_json::to_string(&spec).unwrap(), old);
-        for t in [
-            Table::A1,
-            Table::A2,
-            Table::A3,
-            Table::A4,
-            Table::Cfp,
-            Table::Structured,
-            Table::Capacity,
-            Table::Dense,
-            Table::Manual,
-        ] {
+        for t in Table::ALL {
             assert_eq!(serde_json::to_string(&t).unwrap(), format!("\"{}\"", t.name()));
             assert_eq!(t.name().parse::<Table>().unwrap(), t);
         }
