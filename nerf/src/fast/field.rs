@@ -9,92 +9,14 @@
 //! result: the view layer's term on gamma(d) (the direction is the same along a ray), and its
 //! weight gradient (the sum over a ray's samples of their gradients, times gamma(d)).
 
+use super::precision::round_bf16;
+use super::slots::Slots;
 use super::step::{Clock, Stage};
+use super::workspace::{FieldGrads, Workspace};
 use super::Precision;
 use crate::encoding::{encode_columns, encode_into, encoded_dim};
 use crate::field::{Field, FieldConfig};
 use crate::kernels::{Epilogue, Kernel};
-use crate::layers::{Input, Layer};
-
-/// Rounds every value to the nearest bfloat16 (ties to even), kept as f32: the operand a
-/// bf16 kernel would read. NaN stays NaN.
-pub fn round_bf16(v: &mut [f32]) {
-    for x in v {
-        let b = x.to_bits();
-        if x.is_nan() {
-            continue;
-        }
-        let rounded = b.wrapping_add(0x7FFF + ((b >> 16) & 1)) & 0xFFFF_0000;
-        *x = f32::from_bits(rounded);
-    }
-}
-
-/// Where each of a field's tensors sits in its [`crate::ParamStore`] (layout order).
-#[derive(Clone, Debug)]
-struct Slots {
-    /// Per trunk layer: weight on its main input (gamma(x) for layer 0, else h), weight on
-    /// gamma(x) at the skip layer, bias.
-    trunk: Vec<(usize, Option<usize>, usize)>,
-    sigma: (usize, usize),
-    feature: (usize, usize),
-    view_h: usize,
-    view_d: usize,
-    view_b: usize,
-    rgb: (usize, usize),
-}
-
-impl Slots {
-    /// The slots of `field`'s layers ([`crate::FieldLayers`]), checked to be the chain this
-    /// pass computes: a trunk whose first layer reads gamma(x) and each later one the layer
-    /// before (and gamma(x) at most once more); density and feature on the trunk's last;
-    /// view on [feature, gamma(d)]; rgb on view.
-    fn of(field: &Field) -> Self {
-        let at = |name: &str| -> usize {
-            field
-                .params
-                .params
-                .iter()
-                .position(|p| p.name == name)
-                .unwrap_or_else(|| panic!("field has no tensor {name}"))
-        };
-        let f = field.config.layers();
-        let depth = field.config.depth;
-        let layer = |name: &str, inputs: &[Input]| -> &Layer {
-            let l = &f.layers[f.index(name).unwrap_or_else(|| panic!("field has no layer {name}"))];
-            let got: Vec<Input> = l.blocks.iter().map(|b| b.input).collect();
-            assert_eq!(got, inputs, "the fused pass computes another {name} layer");
-            l
-        };
-        let trunk = f.layers[..depth]
-            .iter()
-            .enumerate()
-            .map(|(i, l)| {
-                let main = if i == 0 { Input::Position } else { Input::Layer(i - 1) };
-                assert_eq!(l.blocks[0].input, main, "trunk layer {i} reads another input");
-                let x = l.blocks.get(1).map(|b| {
-                    assert_eq!(b.input, Input::Position, "trunk layer {i}'s second input");
-                    at(&b.weight)
-                });
-                (at(&l.blocks[0].weight), x, at(&l.bias))
-            })
-            .collect();
-        let trunk_out = Input::Layer(depth - 1);
-        let pair = |l: &Layer| (at(&l.blocks[0].weight), at(&l.bias));
-        let sigma = layer("sigma", &[trunk_out]);
-        let feature = layer("feature", &[trunk_out]);
-        let view = layer("view", &[Input::Layer(depth + 1), Input::Direction]);
-        let rgb = layer("rgb", &[Input::Layer(depth + 2)]);
-        Self {
-            trunk,
-            sigma: pair(sigma),
-            feature: pair(feature),
-            view_h: at(&view.blocks[0].weight),
-            view_d: at(&view.blocks[1].weight),
-            view_b: at(&view.bias),
-            rgb: pair(rgb),
-        }
-    }
-}
 
 /// A field's weights prepared for one step: each weight (out x in) as itself, for the input
 /// gradients, and transposed (in x out), for the forward pass; both rounded to bf16 under
@@ -416,41 +338,6 @@ impl Packed {
     }
 }
 
-/// One worker's gradient sums of a field: every tensor in layout order, the weights on
-/// gamma(x) transposed until [`FieldGrads::finish`].
-pub struct FieldGrads {
-    tensors: Vec<Vec<f32>>,
-    /// (tensor index, its gradient transposed: dx x width).
-    on_x: Vec<(usize, Vec<f32>)>,
-    width: usize,
-}
-
-impl FieldGrads {
-    fn on_x_mut(&mut self, tensor: usize) -> &mut [f32] {
-        let slot = self
-            .on_x
-            .iter_mut()
-            .find(|(t, _)| *t == tensor)
-            .expect("a weight on gamma(x)");
-        &mut slot.1
-    }
-
-    /// The gradients, one per tensor in layout order.
-    pub fn finish(mut self) -> Vec<Vec<f32>> {
-        let w = self.width;
-        for (t, g) in self.on_x {
-            let dx = g.len() / w;
-            let out = &mut self.tensors[t];
-            for c in 0..dx {
-                for r in 0..w {
-                    out[r * dx + c] += g[c * w + r];
-                }
-            }
-        }
-        self.tensors
-    }
-}
-
 /// g = 0 where the layer's output `y` (after ReLU) is 0, and `sums[j] +=` column j of the
 /// result (the bias gradient), in one pass over rows of `sums.len()` values.
 fn relu_mask_sum(g: &mut [f32], y: &[f32], sums: &mut [f32]) {
@@ -468,60 +355,5 @@ fn relu_mask_sum(g: &mut [f32], y: &[f32], sums: &mut [f32]) {
 fn col_sums(m: &[f32], cols: usize, out: &mut [f32]) {
     for row in m.chunks_exact(cols) {
         out.iter_mut().zip(row).for_each(|(o, v)| *o += v);
-    }
-}
-
-/// One worker's buffers for a block of at most `cap` samples on at most `ray_cap` rays:
-/// the activations of the forward pass and the gradients of the backward pass.
-pub struct Workspace {
-    cap: usize,
-    ray_cap: usize,
-    n: usize,
-    rays: usize,
-    per_ray: usize,
-    /// gamma(x), feature-major (dx x n): what `encode_columns` writes in vector registers.
-    xt: Vec<f32>,
-    denc: Vec<f32>,
-    h: Vec<Vec<f32>>,
-    feat: Vec<f32>,
-    dterm: Vec<f32>,
-    v: Vec<f32>,
-    /// Density (n) and colour (n x 3) of the last forward pass.
-    pub sigma: Vec<f32>,
-    pub rgb: Vec<f32>,
-    g3: Vec<f32>,
-    gv: Vec<f32>,
-    gsum: Vec<f32>,
-    gsig: Vec<f32>,
-    ga: Vec<f32>,
-    gb: Vec<f32>,
-}
-
-impl Workspace {
-    /// Buffers for `cfg` and blocks of up to `cap` samples on up to `ray_cap` rays.
-    pub fn new(cfg: &FieldConfig, cap: usize, ray_cap: usize) -> Self {
-        let (w, dx, dd) = (cfg.width, encoded_dim(cfg.pos_freqs), encoded_dim(cfg.dir_freqs));
-        let w2 = w / 2;
-        Self {
-            cap,
-            ray_cap,
-            n: 0,
-            rays: 0,
-            per_ray: 0,
-            xt: vec![0.0; cap * dx],
-            denc: vec![0.0; ray_cap * dd],
-            h: (0..cfg.depth).map(|_| vec![0.0; cap * w]).collect(),
-            feat: vec![0.0; cap * w],
-            dterm: vec![0.0; ray_cap * w2],
-            v: vec![0.0; cap * w2],
-            sigma: vec![0.0; cap],
-            rgb: vec![0.0; cap * 3],
-            g3: vec![0.0; cap * 3],
-            gv: vec![0.0; cap * w2],
-            gsum: vec![0.0; ray_cap * w2],
-            gsig: vec![0.0; cap],
-            ga: vec![0.0; cap * w],
-            gb: vec![0.0; cap * w],
-        }
     }
 }

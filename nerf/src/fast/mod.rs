@@ -20,51 +20,17 @@
 //! work), which is what a bf16 dot-product or AMX kernel computes.
 
 mod field;
+mod precision;
+mod slots;
 mod step;
+mod workspace;
 
-pub use field::{round_bf16, FieldGrads, Packed, Workspace};
+pub use field::Packed;
+pub use precision::{round_bf16, Precision};
 pub use step::{train_grads_fused, FusedOptions, StepSplit};
+pub use workspace::{FieldGrads, Workspace};
 
 use serde::{Deserialize, Serialize};
-
-/// The precision of the products' operands.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Precision {
-    /// fp32 operands and sums.
-    #[default]
-    Fp32,
-    /// bfloat16 operands, fp32 sums.
-    Bf16,
-}
-
-impl Precision {
-    /// The name used on the command line and in result files.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Fp32 => "fp32",
-            Self::Bf16 => "bf16",
-        }
-    }
-
-    /// True for fp32 (the default, not written into configs).
-    pub fn is_fp32(&self) -> bool {
-        *self == Self::Fp32
-    }
-}
-
-impl std::str::FromStr for Precision {
-    type Err = crate::NerfError;
-    fn from_str(s: &str) -> crate::Result<Self> {
-        match s {
-            "fp32" => Ok(Self::Fp32),
-            "bf16" => Ok(Self::Bf16),
-            other => Err(crate::NerfError::Config(format!(
-                "unknown precision '{other}' (expected fp32 or bf16)"
-            ))),
-        }
-    }
-}
 
 /// Which implementation computes a training step's gradients.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]

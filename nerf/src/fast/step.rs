@@ -5,7 +5,8 @@ use rand::Rng;
 use rayon::prelude::*;
 use std::time::Instant;
 
-use super::field::{Packed, Workspace};
+use super::field::Packed;
+use super::workspace::Workspace;
 use super::Precision;
 use crate::composite::{composite, composite_backward};
 use crate::kernels::Kernel;
