@@ -6,8 +6,15 @@ use experiments::cli::ReplayArgs;
 use experiments::cli::{Cli, Command};
 use experiments::commands::{model as commands, replay as sweep};
 
+#[cfg(feature = "mimalloc")]
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn run(cli: Cli) -> anyhow::Result<()> {
-    experiments::runtime::alloc::keep_freed_memory();
+    #[cfg(not(feature = "mimalloc"))]
+    for name in experiments::runtime::alloc::keep_freed_memory() {
+        eprintln!("warning: glibc refused mallopt({name}); training may run slower");
+    }
     rayon::ThreadPoolBuilder::new()
         .num_threads(cli.threads.max(1))
         .build_global()?;

@@ -57,7 +57,9 @@ fn sibling_temp(dir: &Path) -> std::io::Result<tempfile::NamedTempFile> {
     b.tempfile_in(dir)
 }
 
-/// Writes `bytes` to `path` atomically: a sibling temp file, fsync, rename.
+/// Writes `bytes` to `path` atomically: a sibling temp file, fsync, rename. (atomic-write-file
+/// was tried here and refused: it leaves its temporary file when the rename fails; see
+/// `docs/crates-tried-2026-12-18.md`.)
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     use std::io::Write;
     let dir = match path.parent() {

@@ -10,12 +10,27 @@
 /// the threshold. A 4x256 step at 1,024 rays took 4.1-4.4 s on a spawned thread with two
 /// arenas and 2.3-2.4 s with one (2 threads each; 2.0 s on the main thread), and 43% of the
 /// sweep's worker time was in the kernel.
-pub fn keep_freed_memory() {
+///
+/// Returns the settings glibc refused (empty when all took, and off glibc, where there is
+/// nothing to set); `main` names them on stderr, as training then runs slower, not wrongly.
+///
+/// mimalloc as the global allocator (`--features mimalloc`) was measured against this,
+/// alternating binaries: no difference above the machine's noise (`docs/crates-tried-2026-12-18.md`),
+/// so the default keeps glibc and builds no C.
+pub fn keep_freed_memory() -> Vec<&'static str> {
+    #[allow(unused_mut)]
+    let mut refused = Vec::new();
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: mallopt only changes allocator parameters; called before any threads start.
-    unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
-        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
-        libc::mallopt(libc::M_ARENA_MAX, 1);
+    for (name, param, value) in [
+        ("M_MMAP_THRESHOLD", libc::M_MMAP_THRESHOLD, 1 << 30),
+        ("M_TRIM_THRESHOLD", libc::M_TRIM_THRESHOLD, i32::MAX),
+        ("M_ARENA_MAX", libc::M_ARENA_MAX, 1),
+    ] {
+        // SAFETY: mallopt only changes allocator parameters (it returns 0 for a value it
+        // refuses and changes nothing then); called before any threads start.
+        if unsafe { libc::mallopt(param, value) } != 1 {
+            refused.push(name);
+        }
     }
+    refused
 }
