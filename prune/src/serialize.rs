@@ -35,12 +35,6 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> PruneError + '_ {
     }
 }
 
-/// Writes `bytes` to `path` atomically: temporary file, `fsync`, rename. Creates the
-/// parent folder when missing.
-///
-/// # Errors
-/// [`PruneError::Io`] naming the folder or file that could not be created, written or
-/// renamed.
 /// `safetensors::serialize` with the header's keys sorted: safetensors writes its metadata
 /// map in hash order, so two saves of the same tensors differed in their header bytes. The
 /// sorted header is the same compact JSON in another order, so it has the same length.
@@ -79,7 +73,11 @@ fn sibling_temp(dir: &Path) -> std::io::Result<tempfile::NamedTempFile> {
 
 /// Writes `bytes` to `path` atomically: a sibling temp file, fsync, rename. (atomic-write-file
 /// was tried here and refused: it leaves its temporary file when the rename fails; see
-/// `docs/crates-tried-2026-12-18.md`.)
+/// `docs/crates-tried-2026-12-18.md`.) Creates the parent folder when missing.
+///
+/// # Errors
+/// [`PruneError::Io`] naming the folder or file that could not be created, written or
+/// renamed.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PruneError> {
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
