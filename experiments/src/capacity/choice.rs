@@ -6,7 +6,7 @@ use crate::capacity::Kind;
 use anyhow::{bail, Result};
 use serde::Serialize;
 
-use crate::capacity::CapacityRow;
+use crate::capacity::{CapacityRow, Size};
 
 /// The smallest model of a scene within `tolerance_db` of its best.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -184,8 +184,26 @@ pub fn unsaturated(rows: &[CapacityRow], c: &Choice) -> Option<String> {
         ));
     }
     (smallest.cell == c.best && largest.cell != smallest.cell).then(|| {
+        let size = Size {
+            width: smallest.width,
+            depth: smallest.depth,
+            n_coarse: smallest.n_coarse,
+            n_fine: smallest.n_fine,
+        };
+        // The next sizes down that the sweep has not trained.
+        let next: Vec<String> = size
+            .below()
+            .iter()
+            .filter(|s| !trained().any(|r| (r.width, r.depth, r.n_coarse, r.n_fine) == (s.width, s.depth, s.n_coarse, s.n_fine)))
+            .map(Size::id)
+            .collect();
+        let hint = if next.is_empty() {
+            String::new()
+        } else {
+            format!("; to look below it: --grid {}", next.join(","))
+        };
         format!(
-            "at the grid's edge: the best model, {}, is the smallest that trained; a smaller one may do as well or better at this budget (the grid stops there)",
+            "at the grid's edge: the best model, {}, is the smallest that trained; a smaller one may do as well or better at this budget (the grid stops there){hint}",
             c.best
         )
     })
@@ -326,9 +344,15 @@ pub(crate) mod tests {
         assert!(unsaturated(&flat, c).is_none());
         // The best is the smallest (a work budget favours small fields): the grid's lower
         // edge is flagged, and with one size alone nothing is.
-        let edge = vec![row("a", "big", 1000, 20.0), row("a", "small", 10, 25.0)];
+        let mut edge = vec![row("a", "big", 1000, 20.0), row("a", "small", 10, 25.0)];
         let c = &choose(&edge, 0.5)[0];
         assert!(unsaturated(&edge, c).unwrap().contains("grid's edge"));
+        // With the sizes known, it names the next ones down from the best that were not
+        // trained (here "big" has one of their shapes, so it is left out).
+        (edge[1].width, edge[1].depth, edge[1].n_coarse, edge[1].n_fine) = (8, 4, 16, 32);
+        (edge[0].width, edge[0].depth, edge[0].n_coarse, edge[0].n_fine) = (4, 4, 16, 32);
+        let flag = unsaturated(&edge, c).unwrap();
+        assert!(flag.ends_with("to look below it: --grid 2x8-16+32,4x8-8+16"), "{flag}");
         let one = vec![row("a", "only", 10, 25.0)];
         assert!(unsaturated(&one, &choose(&one, 0.5)[0]).is_none());
     }

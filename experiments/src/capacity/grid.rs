@@ -79,6 +79,33 @@ impl Size {
     }
 }
 
+impl Size {
+    /// The sizes one step smaller than this one along each axis: half the width (kept even),
+    /// half the depth, half the samples; what to sweep next when this size was the best and
+    /// the grid's smallest.
+    pub fn below(&self) -> Vec<Size> {
+        let mut out = Vec::new();
+        if self.width >= 4 {
+            let width = (self.width / 2) & !1;
+            out.push(Size { width, ..*self });
+        }
+        if self.depth >= 2 {
+            out.push(Size {
+                depth: self.depth / 2,
+                ..*self
+            });
+        }
+        if self.n_coarse >= 2 && self.n_fine >= 2 {
+            out.push(Size {
+                n_coarse: self.n_coarse / 2,
+                n_fine: self.n_fine / 2,
+                ..*self
+            });
+        }
+        out
+    }
+}
+
 impl std::str::FromStr for Size {
     type Err = anyhow::Error;
     /// The form [`Size::id`] writes: `DEPTHxWIDTH-COARSE+FINE`, each a positive whole number,
@@ -205,6 +232,11 @@ mod tests {
     #[test]
     fn grids_have_the_issue_sizes() {
         assert_eq!(grid(&Grid::Full).len(), 5 * 3 * 3);
+        let s: Size = "4x8-16+32".parse().unwrap();
+        let below: Vec<String> = s.below().iter().map(Size::id).collect();
+        assert_eq!(below, ["4x4-16+32", "2x8-16+32", "4x8-8+16"]);
+        let tiny: Size = "1x2-1+1".parse().unwrap();
+        assert!(tiny.below().is_empty());
         let axes = grid(&Grid::Axes);
         // The base, 4 other widths, 2 other depths, 2 other sample counts.
         assert_eq!(axes.len(), 1 + 4 + 2 + 2);
