@@ -184,17 +184,12 @@ pub fn unsaturated(rows: &[CapacityRow], c: &Choice) -> Option<String> {
         ));
     }
     (smallest.cell == c.best && largest.cell != smallest.cell).then(|| {
-        let size = Size {
-            width: smallest.width,
-            depth: smallest.depth,
-            n_coarse: smallest.n_coarse,
-            n_fine: smallest.n_fine,
-        };
         // The next sizes down that the sweep has not trained.
-        let next: Vec<String> = size
+        let next: Vec<String> = smallest
+            .size()
             .below()
             .iter()
-            .filter(|s| !trained().any(|r| (r.width, r.depth, r.n_coarse, r.n_fine) == (s.width, s.depth, s.n_coarse, s.n_fine)))
+            .filter(|s| !trained().any(|r| r.size() == **s))
             .map(Size::id)
             .collect();
         let hint = if next.is_empty() {

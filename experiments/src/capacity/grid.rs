@@ -77,9 +77,7 @@ impl Size {
     pub fn id(&self) -> String {
         format!("{}x{}-{}+{}", self.depth, self.width, self.n_coarse, self.n_fine)
     }
-}
 
-impl Size {
     /// The sizes one step smaller than this one along each axis: half the width (kept even),
     /// half the depth, half the samples; what to sweep next when this size was the best and
     /// the grid's smallest.

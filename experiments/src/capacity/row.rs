@@ -60,6 +60,18 @@ pub struct CapacityRow {
     pub work_budget: Option<f64>,
 }
 
+impl CapacityRow {
+    /// The size this row trained.
+    pub fn size(&self) -> super::Size {
+        super::Size {
+            width: self.width,
+            depth: self.depth,
+            n_coarse: self.n_coarse,
+            n_fine: self.n_fine,
+        }
+    }
+}
+
 /// What a capacity row holds: a dense size, or a large model pruned one way.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]

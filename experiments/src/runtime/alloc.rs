@@ -18,19 +18,20 @@
 /// alternating binaries: no difference above the machine's noise (`docs/crates-tried-2026-12-18.md`),
 /// so the default keeps glibc and builds no C.
 pub fn keep_freed_memory() -> Vec<&'static str> {
-    #[allow(unused_mut)]
-    let mut refused = Vec::new();
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    for (name, param, value) in [
-        ("M_MMAP_THRESHOLD", libc::M_MMAP_THRESHOLD, 1 << 30),
-        ("M_TRIM_THRESHOLD", libc::M_TRIM_THRESHOLD, i32::MAX),
-        ("M_ARENA_MAX", libc::M_ARENA_MAX, 1),
-    ] {
-        // SAFETY: mallopt only changes allocator parameters (it returns 0 for a value it
-        // refuses and changes nothing then); called before any threads start.
-        if unsafe { libc::mallopt(param, value) } != 1 {
-            refused.push(name);
-        }
+    {
+        [
+            ("M_MMAP_THRESHOLD", libc::M_MMAP_THRESHOLD, 1 << 30),
+            ("M_TRIM_THRESHOLD", libc::M_TRIM_THRESHOLD, i32::MAX),
+            ("M_ARENA_MAX", libc::M_ARENA_MAX, 1),
+        ]
+        .into_iter()
+        // SAFETY: mallopt only changes allocator parameters under glibc's own locks (it
+        // returns 0 for a value it refuses and changes nothing then).
+        .filter(|&(_, param, value)| unsafe { libc::mallopt(param, value) } != 1)
+        .map(|(name, _, _)| name)
+        .collect()
     }
-    refused
+    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+    Vec::new()
 }
