@@ -456,3 +456,52 @@ fn under_a_work_budget_every_size_and_every_large_sparse_model_trains_the_same_w
     };
     assert!(work.iter().all(|j| !other.is_done(&scenes[0], j).unwrap()));
 }
+
+#[test]
+fn descending_trains_the_missing_halvings_of_the_best_and_a_report_finds_them_again() {
+    use experiments::capacity::descend::{descend, next_below};
+    let data = tempfile::tempdir().unwrap();
+    let scenes = sphere(data.path(), 16);
+    let out = tempfile::tempdir().unwrap();
+    let sweep = Sweep {
+        base: smoke(40),
+        eval_views: 1,
+        root: out.path().to_path_buf(),
+        stop: Stop::default(),
+        work_macs: None,
+    };
+    let grid = [Job::Dense(Size {
+        width: 8,
+        depth: 2,
+        n_coarse: 8,
+        n_fine: 16,
+    })];
+    let mut rows = sweep.run(&scenes, &grid, 2, false).unwrap();
+    assert_eq!(rows.len(), 1);
+    let mut trained = Vec::new();
+    descend(&sweep, &scenes, &mut rows, 1, |pairs| {
+        trained.extend(pairs.iter().map(|(_, j)| *j));
+        sweep.run_pairs(&scenes, pairs, 2, false)
+    })
+    .unwrap();
+    // One round: the grid's only size is the best, so its three halvings are trained.
+    let ids: Vec<&str> = rows.iter().map(|r| r.cell.as_str()).collect();
+    assert_eq!(
+        ids,
+        [
+            "sphere_16-2x8-8+16",
+            "sphere_16-2x4-8+16",
+            "sphere_16-1x8-8+16",
+            "sphere_16-2x8-4+8"
+        ]
+    );
+    assert_eq!(trained.len(), 3);
+    assert!(rows.iter().all(|r| r.kind == Kind::Dense));
+    // A report of the same sweep (nothing trained) finds the same rows from the cells alone,
+    // and stops where the training run stopped: the next round's sizes have no cells.
+    let mut again = sweep.rows(scenes.iter(), &grid).unwrap();
+    descend(&sweep, &scenes, &mut again, 5, |_| Ok(())).unwrap();
+    assert_eq!(again, rows);
+    let next = next_below(&rows, "sphere_16");
+    assert!(next.iter().all(|s| !rows.iter().any(|r| r.size() == *s)), "{next:?}");
+}

@@ -234,6 +234,7 @@ fn sweep_args(
         report: false,
         targets_db: Vec::new(),
         work_macs: s.work,
+        descend: s.descend,
     })
 }
 

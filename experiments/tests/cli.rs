@@ -243,6 +243,8 @@ fn capacity_plan_carries_the_sweeps_flags() {
         "0.1",
         "--collapse-margin-db",
         "0.5",
+        "--descend",
+        "2",
     ];
     let lego = lego();
     let mut args = vec!["capacity", "--plan", "--scenes", &lego, "--out", &out];
@@ -251,6 +253,8 @@ fn capacity_plan_carries_the_sweeps_flags() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = String::from_utf8_lossy(&o.stdout);
     let lines: Vec<&str> = text.lines().collect();
+    // The rounds below the edge cannot be planned: the closing run trains them, and says so.
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--descend 2"));
     // 9 dense sizes, 2 wide ones x 2 methods x 4 sparsities, the closing merge and retime.
     assert_eq!(lines.len(), 9 + 16 + 2, "{text}");
     assert!(lines[lines.len() - 1].ends_with("--retime"));
@@ -268,6 +272,7 @@ fn capacity_plan_carries_the_sweeps_flags() {
             "--large-sparse",
             "--sigma-bias-init 0.1",
             "--collapse-margin-db 0.5",
+            "--descend 2",
         ] {
             assert!(l.contains(want), "{l:?} lacks {want:?}");
         }

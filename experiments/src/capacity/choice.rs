@@ -195,7 +195,7 @@ pub fn unsaturated(rows: &[CapacityRow], c: &Choice) -> Option<String> {
         let hint = if next.is_empty() {
             String::new()
         } else {
-            format!("; to look below it: --grid {}", next.join(","))
+            format!("; to look below it: --descend 1, or --grid {}", next.join(","))
         };
         format!(
             "at the grid's edge: the best model, {}, is the smallest that trained; a smaller one may do as well or better at this budget (the grid stops there){hint}",
@@ -347,7 +347,10 @@ pub(crate) mod tests {
         (edge[1].width, edge[1].depth, edge[1].n_coarse, edge[1].n_fine) = (8, 4, 16, 32);
         (edge[0].width, edge[0].depth, edge[0].n_coarse, edge[0].n_fine) = (4, 4, 16, 32);
         let flag = unsaturated(&edge, c).unwrap();
-        assert!(flag.ends_with("to look below it: --grid 2x8-16+32,4x8-8+16"), "{flag}");
+        assert!(
+            flag.ends_with("to look below it: --descend 1, or --grid 2x8-16+32,4x8-8+16"),
+            "{flag}"
+        );
         let one = vec![row("a", "only", 10, 25.0)];
         assert!(unsaturated(&one, &choose(&one, 0.5)[0]).is_none());
     }

@@ -5,6 +5,7 @@
 pub mod budget;
 mod cell;
 pub mod choice;
+pub mod descend;
 mod grid;
 pub mod report;
 mod row;

@@ -233,17 +233,25 @@ impl Sweep {
     /// Runs every unfinished job on every scene, `jobs` at a time (dense sizes first: the
     /// pruned jobs start from them), then returns all rows in the given order.
     pub fn run(&self, scenes: &[SweepScene], work: &[Job], jobs: usize, progress: bool) -> Result<Vec<CapacityRow>> {
+        let pairs: Vec<(usize, Job)> = (0..scenes.len())
+            .flat_map(|i| work.iter().map(move |j| (i, *j)))
+            .collect();
+        self.run_pairs(scenes, &pairs, jobs, progress)?;
+        self.rows(scenes.iter(), work)
+    }
+
+    /// Runs every unfinished (scene index, job) pair, `jobs` at a time, dense and pretraining
+    /// jobs before pruned ones (which start from them), the most costly first.
+    pub fn run_pairs(&self, scenes: &[SweepScene], pairs: &[(usize, Job)], jobs: usize, progress: bool) -> Result<()> {
         let bars = nerf::progress::multi(progress);
         let mut done = 0;
         for pruned in [false, true] {
             let mut todo = Vec::new();
-            for (i, s) in scenes.iter().enumerate() {
-                for job in work.iter().filter(|j| matches!(j, Job::Pruned(_)) == pruned) {
-                    if !self.is_done(s, job)? {
-                        todo.push((i, *job));
-                    } else {
-                        done += 1;
-                    }
+            for (i, job) in pairs.iter().filter(|(_, j)| matches!(j, Job::Pruned(_)) == pruned) {
+                if !self.is_done(&scenes[*i], job)? {
+                    todo.push((*i, *job));
+                } else {
+                    done += 1;
                 }
             }
             todo.sort_by_key(|(_, j)| std::cmp::Reverse(j.cost()));
@@ -285,12 +293,9 @@ impl Sweep {
             overall.finish_and_clear();
         }
         if done > 0 {
-            eprintln!(
-                "{done} of {} capacity cells already finished, skipped",
-                scenes.len() * work.len()
-            );
+            eprintln!("{done} of {} capacity cells already finished, skipped", pairs.len());
         }
-        self.rows(scenes.iter(), work)
+        Ok(())
     }
 
     /// The finished rows of the given scenes and jobs, in that order.

@@ -109,4 +109,10 @@ pub struct SweepArgs {
     /// spends it on pretraining and retraining together.
     #[arg(long)]
     pub work: Option<f64>,
+    /// Rounds below the grid's edge: after the grid, train the missing halvings (half the
+    /// width, half the depth, half the samples) of each scene's best model, then of the new
+    /// best, this many times at most. At equal work the grid's smallest size often wins, and
+    /// only a smaller one says whether it is small enough.
+    #[arg(long, default_value_t = 0)]
+    pub descend: usize,
 }

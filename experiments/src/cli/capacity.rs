@@ -29,6 +29,9 @@ pub struct CapacityArgs {
     /// Training multiply-adds per cell (`--work`): each size trains for as many steps as the
     /// budget buys it, instead of the preset's steps.
     pub work_macs: Option<f64>,
+    /// Rounds below the grid's edge ([`crate::capacity::descend`]): after the grid, train the
+    /// missing halvings of each scene's best model, this many times at most.
+    pub descend: usize,
 }
 
 impl CapacityArgs {
@@ -58,6 +61,9 @@ impl CapacityArgs {
         }
         if let Some(w) = self.work_macs {
             f += &format!(" --work {w:e}");
+        }
+        if self.descend > 0 {
+            f += &format!(" --descend {}", self.descend);
         }
         f + &format!(" --out {}", self.out.display())
     }

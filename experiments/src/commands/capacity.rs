@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 
 use crate::capacity::choice::{check_target, recommendation, Rule};
+use crate::capacity::descend::descend;
 use crate::capacity::report::{merge_rows, write_outputs};
 use crate::capacity::{CapacityRow, Job, Sweep, SweepScene};
 use crate::cli::capacity::CapacityArgs;
@@ -54,6 +55,12 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
             "experiments capacity --scenes {}{flags} --retime",
             scenes.join(",")
         ));
+        if args.descend > 0 {
+            eprintln!(
+                "capacity --plan: the rounds below the grid's edge (--descend {}) depend on the grid's results; the closing whole run trains them",
+                args.descend
+            );
+        }
         crate::runtime::print::print_lines(lines)?;
         return Ok(());
     }
@@ -71,7 +78,16 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
                 .into_iter()
                 .collect()
         }
-        None if args.retime => retime_all(&sweep, &scenes, &work, progress)?,
+        None if args.retime => {
+            let mut rows = retime_all(&sweep, &scenes, &work, progress)?;
+            descend(&sweep, &scenes, &mut rows, args.descend, |pairs| {
+                for (i, job) in pairs {
+                    sweep.retime(&scenes[*i], job)?;
+                }
+                Ok(())
+            })?;
+            rows
+        }
         None if args.report => {
             let mut rows = Vec::new();
             for s in &scenes {
@@ -81,14 +97,22 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
             }
             // A large model's pretraining makes a model, not a row: count the rows' cells.
             let with_rows = work.iter().filter(|j| !matches!(j, Job::Pretrain(_))).count();
+            let in_grid = rows.len();
+            descend(&sweep, &scenes, &mut rows, args.descend, |_| Ok(()))?;
             eprintln!(
-                "capacity: {} of {} cells finished (the report covers those)",
-                rows.len(),
-                scenes.len() * with_rows
+                "capacity: {in_grid} of {} cells of the grid finished, {} below it (the report covers those)",
+                scenes.len() * with_rows,
+                rows.len() - in_grid
             );
             rows
         }
-        None => sweep.run(&scenes, &work, args.jobs, progress)?,
+        None => {
+            let mut rows = sweep.run(&scenes, &work, args.jobs, progress)?;
+            descend(&sweep, &scenes, &mut rows, args.descend, |pairs| {
+                sweep.run_pairs(&scenes, pairs, args.jobs, progress)
+            })?;
+            rows
+        }
     };
     eprintln!(
         "capacity: {} cells in {:.0} s this run",
@@ -181,7 +205,11 @@ pub fn size_cmd(args: &CapacityArgs, rule: Rule, progress: bool) -> Result<()> {
         work_macs: args.work_macs,
         stop: crate::runtime::stop::Stop::on_signals(),
     };
-    let rows = sweep.run(std::slice::from_ref(&scene), &args.work(), args.jobs, progress)?;
+    let scenes = std::slice::from_ref(&scene);
+    let mut rows = sweep.run(scenes, &args.work(), args.jobs, progress)?;
+    descend(&sweep, scenes, &mut rows, args.descend, |pairs| {
+        sweep.run_pairs(scenes, pairs, args.jobs, progress)
+    })?;
     let targets: Vec<f64> = match rule {
         Rule::AtLeast(t) => vec![t],
         Rule::Within(_) => Vec::new(),
