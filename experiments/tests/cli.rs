@@ -297,7 +297,7 @@ fn capacity_report_trains_nothing() {
     ]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
-    assert!(err.contains("0 of 9 cells finished"), "{err}");
+    assert!(err.contains("0 of 9 cells of the grid finished, 0 below it"), "{err}");
     assert!(out.join("capacity.md").is_file());
     assert!(!out.join("cells").exists() && !out.join("models").exists());
     fails_with(
