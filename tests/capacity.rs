@@ -38,6 +38,17 @@ fn dense(depth: usize, width: usize) -> Job {
     Job::Dense(size(depth, width))
 }
 
+/// A sweep at the smoke preset for `steps` steps into `root`, scoring one view, no work budget.
+fn smoke_sweep(steps: usize, root: &std::path::Path) -> Sweep {
+    Sweep {
+        base: smoke(steps),
+        eval_views: 1,
+        root: root.to_path_buf(),
+        stop: Stop::default(),
+        work_macs: None,
+    }
+}
+
 /// A generated sphere scene of `px` pixels (loaded at the smoke preset's downscale) in `dir`.
 fn sphere(dir: &std::path::Path, px: usize) -> [SweepScene; 1] {
     let dir = dir.join(format!("sphere_{px}"));
@@ -287,13 +298,7 @@ fn a_partial_checkpoint_resumes_only_on_its_thread_count() {
     let data = tempfile::tempdir().unwrap();
     let scenes = sphere(data.path(), 16);
     let out = tempfile::tempdir().unwrap();
-    let sweep = Sweep {
-        base: smoke(20),
-        eval_views: 1,
-        root: out.path().to_path_buf(),
-        stop: Stop::default(),
-        work_macs: None,
-    };
+    let sweep = smoke_sweep(20, out.path());
     let all = rayon::current_num_threads();
     let (ck, _) = leave_partial(&sweep, &scenes[0], (2, 16), 10, all + 1);
     // Its weights moved off the path of training, so that a resume from it would end
@@ -463,13 +468,7 @@ fn descending_trains_the_missing_halvings_of_the_best_and_a_report_finds_them_ag
     let data = tempfile::tempdir().unwrap();
     let scenes = sphere(data.path(), 16);
     let out = tempfile::tempdir().unwrap();
-    let sweep = Sweep {
-        base: smoke(40),
-        eval_views: 1,
-        root: out.path().to_path_buf(),
-        stop: Stop::default(),
-        work_macs: None,
-    };
+    let sweep = smoke_sweep(40, out.path());
     let grid = [Job::Dense(Size {
         width: 8,
         depth: 2,
