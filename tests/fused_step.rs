@@ -1,6 +1,6 @@
 //! The fused training step against the dfdx reference: the same loss and gradients for every
 //! shape a preset or the capacity sweep trains (depth with and without the skip, both heads,
-//! widths 32 to 256), on every kernel this CPU has; bf16 within its stated bound; the same
+//! widths 4 to 256), on every kernel this CPU has; bf16 within its stated bound; the same
 //! result on every run.
 
 use std::path::{Path, PathBuf};
@@ -88,6 +88,18 @@ fn cases() -> Vec<Case> {
             field: FieldConfig::sized(8, 256),
             render: rc(16, 32),
             rays: 12,
+        },
+        // (Appended, so the cases above keep their seeds.) Sizes the capacity sweep's descent reaches, on the AVX2 kernel's narrow tiles:
+        // 4x8 and 2x4.
+        Case {
+            field: FieldConfig::sized(4, 8),
+            render: rc(16, 32),
+            rays: 40,
+        },
+        Case {
+            field: FieldConfig::sized(2, 4),
+            render: rc(8, 16),
+            rays: 40,
         },
     ]
 }

@@ -38,9 +38,11 @@ fn close(got: f32, want: f64, k: usize) -> bool {
     (got as f64 - want).abs() <= 1e-5 * (k as f64 + 1.0)
 }
 
-/// Shapes crossing every edge: partial row tiles (6 and 8 rows), partial column panels
-/// (16 and 32 columns), one column, an empty reduction, and the field's own shapes.
-const SHAPES: [(usize, usize, usize); 9] = [
+/// Shapes crossing every edge: partial row tiles (6, 8 and 12 rows), partial column panels
+/// (16 and 32 columns), narrow products (8 columns and fewer, rows left over after 12-row
+/// tiles in every combination of 8, 4, 2 and 1), one column, an empty reduction, and the
+/// field's own shapes.
+const SHAPES: [(usize, usize, usize); 15] = [
     (1, 1, 1),
     (13, 40, 7),
     (7, 33, 64),
@@ -50,6 +52,12 @@ const SHAPES: [(usize, usize, usize); 9] = [
     (5, 17, 0),
     (64, 128, 384),
     (9, 256, 10),
+    (23, 8, 9),
+    (512, 8, 8),
+    (8, 8, 512),
+    (31, 4, 63),
+    (15, 5, 3),
+    (4, 2, 20),
 ];
 
 #[test]
@@ -132,6 +140,58 @@ fn every_kernel_agrees_with_the_portable_one_to_rounding() {
         Kernel::Portable.gemm_nn(m, n, k, &a, k, &b, n, &mut p, n, Epilogue::STORE);
         let worst = c.iter().zip(&p).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
         assert!(worst < 1e-4, "{kernel:?}: {worst}");
+    }
+}
+
+/// The AVX2 kernel's narrow tiles (C at most 8 columns wide) sum in the wide tiles' order:
+/// which one runs never changes a bit of the result.
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn the_narrow_avx2_tiles_equal_the_wide_ones_bit_for_bit() {
+    if !Kernel::Avx2.supported() {
+        return;
+    }
+    for &(m, n, k) in &[
+        (23, 8, 9),
+        (512, 8, 8),
+        (8, 8, 512),
+        (31, 4, 63),
+        (29, 3, 64),
+        (40, 1, 16),
+    ] {
+        let (a, b, bias) = (values(m * k, 10), values(k * n, 11), values(n, 12));
+        let start = values(m * n, 13);
+        for (accumulate, with_bias, relu) in [(false, false, false), (true, true, true)] {
+            let (mut narrow, mut wide) = (start.clone(), start.clone());
+            for (c, wide_tiles) in [(&mut narrow, false), (&mut wide, true)] {
+                let args = Args {
+                    m,
+                    n,
+                    k,
+                    a: a.as_ptr(),
+                    a_rs: k,
+                    a_cs: 1,
+                    b: b.as_ptr(),
+                    ldb: n,
+                    c: c.as_mut_ptr(),
+                    ldc: n,
+                    accumulate,
+                    bias: if with_bias { bias.as_ptr() } else { std::ptr::null() },
+                    relu,
+                };
+                // SAFETY: A is m x k (row stride k), B k x n, C m x n (stride n) and the bias n
+                // values, exactly the slices above; the CPU has AVX2 and FMA (checked above);
+                // n <= 8 for the narrow tiles.
+                unsafe {
+                    if wide_tiles {
+                        avx2::gemm_wide(&args)
+                    } else {
+                        avx2::gemm_narrow(&args)
+                    }
+                }
+            }
+            assert_eq!(narrow, wide, "{m}x{n}x{k}");
+        }
     }
 }
 
