@@ -235,6 +235,7 @@ fn sweep_args(
         targets_db: Vec::new(),
         work_macs: s.work,
         descend: s.descend,
+        min_steps: s.min_steps,
     })
 }
 

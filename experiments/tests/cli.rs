@@ -283,6 +283,46 @@ fn capacity_plan_carries_the_sweeps_flags() {
     }
 }
 
+/// `--min-steps` under `--work` leaves out the grid's sizes the budget buys too few steps,
+/// names them with their steps, keeps the large sizes' pretraining for `--large-sparse`, and
+/// is refused without `--work`.
+#[test]
+fn capacity_min_steps_leaves_out_what_the_work_cannot_train() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_string_lossy().into_owned();
+    let lego = lego();
+    let base = ["capacity", "--plan", "--scenes", &lego, "--out", &out, "--rays", "256"];
+    let mut args = base.to_vec();
+    args.extend(["--work", "1e12", "--min-steps", "500", "--large-sparse"]);
+    let o = exp(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    let err = String::from_utf8_lossy(&o.stderr);
+    // At 256 rays, 1e12 buys 4x64 32+64 370 steps, 4x64 64+128 185, 8x64 232, 4x128 111,
+    // 4x256 31: five of the nine sizes; 4x64 16+32 (739) and the narrower ones stay.
+    assert!(
+        err.contains("--min-steps 500 leaves out 5 of the grid's sizes"),
+        "{err}"
+    );
+    assert!(err.contains("4x128-32+64 (111 steps)"), "{err}");
+    let cell = |id: &str| text.lines().any(|l| l.contains(&format!("--cell lego_100-{id} ")));
+    for kept in [
+        "4x16-32+64",
+        "4x64-16+32",
+        "4x128-32+64-pretrain",
+        "4x256-32+64-one-shot-95",
+    ] {
+        assert!(cell(kept), "{kept} missing:\n{text}");
+    }
+    for gone in ["4x64-32+64", "8x64-32+64", "4x128-32+64", "4x256-32+64"] {
+        assert!(!cell(gone), "{gone} planned:\n{text}");
+    }
+    assert!(text.lines().all(|l| l.contains("--min-steps 500")), "{text}");
+    let mut args = base.to_vec();
+    args.extend(["--min-steps", "500"]);
+    fails_with(&exp(&args), "--min-steps needs --work");
+}
+
 /// `capacity --report` trains nothing: it writes the outputs from the cells finished so far.
 #[test]
 fn capacity_report_trains_nothing() {

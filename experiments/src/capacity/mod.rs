@@ -13,4 +13,4 @@ mod sweep;
 
 pub use grid::{grid, pruned_grid, Grid, Job, Pruned, Size, BASE, DEPTHS, SAMPLES, WIDTHS};
 pub use row::{CapacityRow, Kind, Outcome, Partial};
-pub use sweep::{Sweep, SweepScene};
+pub use sweep::{steps_under, Sweep, SweepScene};

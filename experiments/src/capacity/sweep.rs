@@ -65,6 +65,26 @@ pub fn steps_for(macs: f64, cfg: &NerfConfig) -> usize {
     ((macs / train_macs_per_step(cfg)).round() as usize).max(1)
 }
 
+/// `base` with a size's width, depth and samples.
+fn size_args(base: &ConfigArgs, size: &Size) -> ConfigArgs {
+    ConfigArgs {
+        width: Some(size.width),
+        depth: Some(size.depth),
+        nc: Some(size.n_coarse),
+        nf: Some(size.n_fine),
+        ..base.clone()
+    }
+}
+
+/// The steps `macs` training multiply-adds buy `size` on `base`'s preset and rays.
+pub fn steps_under(base: &ConfigArgs, size: &Size, macs: f64) -> Result<usize> {
+    anyhow::ensure!(
+        macs.is_finite() && macs > 0.0,
+        "--work must be a positive number of multiply-adds, not {macs}"
+    );
+    Ok(steps_for(macs, &crate::cli::config_from(&size_args(base, size))?))
+}
+
 /// A scene of the sweep, loaded once for all its cells.
 pub struct SweepScene {
     pub name: String,
@@ -116,23 +136,12 @@ impl Sweep {
     }
 
     fn config_for(&self, size: &Size, macs: Option<f64>) -> Result<NerfConfig> {
-        let args = ConfigArgs {
-            width: Some(size.width),
-            depth: Some(size.depth),
-            nc: Some(size.n_coarse),
-            nf: Some(size.n_fine),
-            ..self.base.clone()
-        };
-        let cfg = crate::cli::config_from(&args)?;
+        let args = size_args(&self.base, size);
         match macs {
-            None => Ok(cfg),
+            None => crate::cli::config_from(&args),
             Some(m) => {
-                anyhow::ensure!(
-                    m.is_finite() && m > 0.0,
-                    "--work must be a positive number of multiply-adds, not {m}"
-                );
                 let mut cfg = crate::cli::config_from(&ConfigArgs {
-                    steps: Some(steps_for(m, &cfg)),
+                    steps: Some(steps_under(&self.base, size, m)?),
                     ..args
                 })?;
                 // No collapse check: at equal work a size that has not left the all-white

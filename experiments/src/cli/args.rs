@@ -115,4 +115,9 @@ pub struct SweepArgs {
     /// only a smaller one says whether it is small enough.
     #[arg(long, default_value_t = 0)]
     pub descend: usize,
+    /// With --work: leave out the grid's sizes the budget buys fewer steps than this (a wide
+    /// size given a few dozen steps ends at about the all-white image and costs as much
+    /// training as any other cell). The sizes left out are named on stderr.
+    #[arg(long)]
+    pub min_steps: Option<usize>,
 }

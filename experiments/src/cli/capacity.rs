@@ -2,7 +2,9 @@
 
 use std::path::PathBuf;
 
-use crate::capacity::{grid, pruned_grid, Grid, Job};
+use anyhow::{bail, Result};
+
+use crate::capacity::{grid, pruned_grid, steps_under, Grid, Job, Size};
 use crate::cli::ConfigArgs;
 
 /// Arguments of `capacity` and `size`.
@@ -32,6 +34,9 @@ pub struct CapacityArgs {
     /// Rounds below the grid's edge ([`crate::capacity::descend`]): after the grid, train the
     /// missing halvings of each scene's best model, this many times at most.
     pub descend: usize,
+    /// Under `--work`, leave out the grid's dense sizes the budget buys fewer steps than this
+    /// (`--min-steps`).
+    pub min_steps: Option<usize>,
 }
 
 impl CapacityArgs {
@@ -65,13 +70,23 @@ impl CapacityArgs {
         if self.descend > 0 {
             f += &format!(" --descend {}", self.descend);
         }
+        if let Some(n) = self.min_steps {
+            f += &format!(" --min-steps {n}");
+        }
         f + &format!(" --out {}", self.out.display())
     }
 
-    /// The jobs of the sweep: the grid's dense sizes, then (with `large_sparse`) the pruned.
-    pub fn work(&self) -> Vec<Job> {
+    /// The jobs of the sweep: the grid's dense sizes (under `min_steps`, those the budget buys
+    /// enough steps), then (with `large_sparse`) the pruned, whose pretraining the grid's
+    /// large sizes name whether or not their dense cells are left out.
+    pub fn work(&self) -> Result<Vec<Job>> {
         let sizes = grid(&self.grid);
-        let mut work: Vec<Job> = sizes.iter().map(|s| Job::Dense(*s)).collect();
+        let short: Vec<Size> = self.left_out()?.into_iter().map(|(s, _)| s).collect();
+        let mut work: Vec<Job> = sizes
+            .iter()
+            .filter(|s| !short.contains(s))
+            .map(|s| Job::Dense(*s))
+            .collect();
         if self.large_sparse {
             let pruned = pruned_grid(&sizes);
             if self.work_macs.is_some() {
@@ -81,6 +96,45 @@ impl CapacityArgs {
             }
             work.extend(pruned.into_iter().map(Job::Pruned));
         }
-        work
+        Ok(work)
+    }
+
+    /// The grid's sizes `--min-steps` leaves out, each with the steps the budget buys it: at
+    /// equal work a wide size gets a few dozen steps and ends at about the all-white image,
+    /// which says nothing about what the scene needs and costs as much training as any cell.
+    pub fn left_out(&self) -> Result<Vec<(Size, usize)>> {
+        let Some(min) = self.min_steps else {
+            return Ok(Vec::new());
+        };
+        let Some(w) = self.work_macs else {
+            bail!("--min-steps needs --work: at equal steps every size trains for the same steps");
+        };
+        let mut out = Vec::new();
+        for s in grid(&self.grid) {
+            let steps = steps_under(&self.config, &s, w)?;
+            if steps < min {
+                out.push((s, steps));
+            }
+        }
+        Ok(out)
+    }
+
+    /// One line naming what [`CapacityArgs::left_out`] leaves out, if anything.
+    pub fn left_out_line(&self) -> Result<Option<String>> {
+        let short = self.left_out()?;
+        if short.is_empty() {
+            return Ok(None);
+        }
+        let names: Vec<String> = short
+            .iter()
+            .map(|(s, steps)| format!("{} ({steps} steps)", s.id()))
+            .collect();
+        Ok(Some(format!(
+            "capacity: --min-steps {} leaves out {} of the grid's sizes, which --work {:e} buys fewer steps: {}",
+            self.min_steps.unwrap_or(0),
+            short.len(),
+            self.work_macs.unwrap_or(0.0),
+            names.join(", ")
+        )))
     }
 }

@@ -18,7 +18,10 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
     if args.report && (args.retime || args.plan || args.cell.is_some()) {
         bail!("--report trains and renders nothing: it cannot go with --retime, --plan or --cell");
     }
-    let work = args.work();
+    let work = args.work()?;
+    if let Some(line) = args.left_out_line()? {
+        eprintln!("{line}");
+    }
     let downscale = crate::cli::config_from(&args.config)?.downscale;
     // Only a run that trains hears Ctrl-C: --retime, --report and --plan stop at once.
     let trains = !(args.plan || args.report || args.retime);
@@ -206,7 +209,10 @@ pub fn size_cmd(args: &CapacityArgs, rule: Rule, progress: bool) -> Result<()> {
         stop: crate::runtime::stop::Stop::on_signals(),
     };
     let scenes = std::slice::from_ref(&scene);
-    let mut rows = sweep.run(scenes, &args.work(), args.jobs, progress)?;
+    if let Some(line) = args.left_out_line()? {
+        eprintln!("{line}");
+    }
+    let mut rows = sweep.run(scenes, &args.work()?, args.jobs, progress)?;
     descend(&sweep, scenes, &mut rows, args.descend, |pairs| {
         sweep.run_pairs(scenes, pairs, args.jobs, progress)
     })?;
