@@ -3,6 +3,12 @@
 //! (one per thread, reused), so the tiles read it sequentially however long B's rows are (a
 //! 256-wide layer's rows are 1 KiB apart, which the strided reads of an unpacked B pay for in
 //! cache and TLB misses). Columns past C's edge are masked off in C's loads and stores.
+//!
+//! Narrow products would waste most of a 32-column tile: at most 16 columns (a field of width
+//! 16, or a wide product's last panel) run on tiles of 24 rows x 16 columns, one zmm per
+//! row, reading B in place; at most 8 (widths 4 and 8, the density and colour heads) on the
+//! AVX2 kernel's 12 x 8 tiles. Every tile sums along k in the same order, so which one runs
+//! never changes a bit of the result.
 
 use super::Args;
 use std::arch::x86_64::*;
@@ -11,6 +17,12 @@ use std::arch::x86_64::*;
 const MR: usize = 12;
 /// Columns of C per tile.
 const NR: usize = 32;
+/// Rows of C per half-width tile (at most [`NR_HALF`] columns).
+const MR_HALF: usize = 24;
+/// Columns of C per half-width tile: one zmm register.
+const NR_HALF: usize = 16;
+/// The widest product the AVX2 kernel's narrow tiles take.
+const NR_NARROW: usize = 8;
 
 thread_local! {
     /// Each thread's panel of B, reused from call to call.
@@ -20,14 +32,143 @@ thread_local! {
 /// Runs `args`' product.
 ///
 /// # Safety
-/// The CPU must have AVX-512F, and `args` must have been checked by an entry point of
-/// [`super::Kernel`] (every element it addresses lies in its slice).
+/// The CPU must have AVX-512F, AVX2 and FMA, and `args` must have been checked by an entry
+/// point of [`super::Kernel`] (every element it addresses lies in its slice).
 pub(super) unsafe fn gemm(args: &Args) {
+    // Whole 32-column panels on the wide tiles; a last panel of at most 16 columns on the
+    // narrower ones.
+    let rest = match args.n % NR {
+        r @ 1..=NR_HALF => r,
+        _ => 0,
+    };
+    let wide = args.n - rest;
+    if wide > 0 {
+        // SAFETY: the caller's contract; columns 0..wide are a part of C's.
+        unsafe { gemm_wide(&Args { n: wide, ..*args }) };
+    }
+    if rest == 0 {
+        return;
+    }
+    // C's, B's and the bias's columns wide..n, as a product of their own: every element the
+    // sub-product addresses is one `args` addresses (the offsets stay inside each row).
+    let tail = Args {
+        n: rest,
+        b: args.b.wrapping_add(wide),
+        c: args.c.wrapping_add(wide),
+        bias: if args.bias.is_null() {
+            args.bias
+        } else {
+            args.bias.wrapping_add(wide)
+        },
+        ..*args
+    };
+    // SAFETY: as above, with the CPU's AVX2 and FMA (the caller's contract) for the narrow
+    // tiles, which get at most 8 columns, and at most 16 for the half-width ones.
+    unsafe {
+        if rest <= NR_NARROW {
+            super::avx2::gemm_narrow(&tail)
+        } else {
+            gemm_half(&tail)
+        }
+    }
+}
+
+/// [`gemm`] on the 12 x 32 tiles, for C of any width.
+///
+/// # Safety
+/// As [`gemm`].
+pub(super) unsafe fn gemm_wide(args: &Args) {
     let mut panel = PANEL.take();
     panel.resize(args.k * NR, 0.0);
     // SAFETY: the caller's contract, and `panel` holds k x NR values.
     unsafe { gemm_panels(args, &mut panel) };
     PANEL.set(panel);
+}
+
+/// [`gemm`] for C at most [`NR_HALF`] columns wide: 24-row tiles down C, the rows left over
+/// in tiles of 16, 8, 4, 2 and 1.
+///
+/// # Safety
+/// As [`gemm`], and `args.n <= NR_HALF`.
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn gemm_half(args: &Args) {
+    let full = args.n == NR_HALF;
+    let m0 = mask(args.n);
+    let mut i0 = 0;
+    while i0 < args.m {
+        let left = args.m - i0;
+        // SAFETY: rows i0..i0+R of C exist (R <= left), its n <= 16 columns from 0 are covered
+        // by m0, and FULL is passed only when n == 16, so the plain loads of B's columns 0..16
+        // are in bounds.
+        let rows = unsafe {
+            match (left, full) {
+                (MR_HALF.., true) => half::<MR_HALF, true>(args, i0, m0),
+                (MR_HALF.., false) => half::<MR_HALF, false>(args, i0, m0),
+                (16.., true) => half::<16, true>(args, i0, m0),
+                (16.., false) => half::<16, false>(args, i0, m0),
+                (8.., _) => half::<8, false>(args, i0, m0),
+                (4.., _) => half::<4, false>(args, i0, m0),
+                (2.., _) => half::<2, false>(args, i0, m0),
+                _ => half::<1, false>(args, i0, m0),
+            }
+        };
+        i0 += rows;
+    }
+}
+
+/// C[i0..i0+R, 0..n] over all of k in one zmm register per row, lanes outside `m0` masked;
+/// with `FULL` all 16 columns exist and B is read with plain loads. Returns R.
+///
+/// # Safety
+/// As [`gemm_half`]; rows i0..i0+R exist in C, and `m0` covers only columns below n; with
+/// `FULL`, n == 16.
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn half<const R: usize, const FULL: bool>(args: &Args, i0: usize, m0: __mmask16) -> usize {
+    let ldc = args.ldc;
+    // SAFETY: (i0, 0) is inside C and A's rows i0..i0+R exist; every masked access touches
+    // only columns below n, and with FULL a row's 16 columns lie inside B (B has n == 16
+    // columns in each of its k rows).
+    unsafe {
+        let c = args.c.add(i0 * ldc);
+        let mut acc = [_mm512_setzero_ps(); R];
+        if args.accumulate {
+            for (r, row) in acc.iter_mut().enumerate() {
+                *row = _mm512_maskz_loadu_ps(m0, c.add(r * ldc));
+            }
+        }
+        let a = args.a.wrapping_add(i0 * args.a_rs);
+        let mut bp = args.b;
+        for p in 0..args.k {
+            let b0 = if FULL {
+                _mm512_loadu_ps(bp)
+            } else {
+                _mm512_maskz_loadu_ps(m0, bp)
+            };
+            let ap = a.wrapping_add(p * args.a_cs);
+            for (r, row) in acc.iter_mut().enumerate() {
+                let av = _mm512_set1_ps(*ap.add(r * args.a_rs));
+                *row = _mm512_fmadd_ps(av, b0, *row);
+            }
+            bp = bp.wrapping_add(args.ldb);
+        }
+        if !args.bias.is_null() {
+            let v0 = _mm512_maskz_loadu_ps(m0, args.bias);
+            for row in acc.iter_mut() {
+                *row = _mm512_add_ps(*row, v0);
+            }
+        }
+        if args.relu {
+            let zero = _mm512_setzero_ps();
+            for row in acc.iter_mut() {
+                *row = _mm512_max_ps(*row, zero);
+            }
+        }
+        for (r, row) in acc.iter().enumerate() {
+            _mm512_mask_storeu_ps(c.add(r * ldc), m0, *row);
+        }
+    }
+    R
 }
 
 /// [`gemm`] with its panel buffer (at least k x NR values).

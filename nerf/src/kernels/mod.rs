@@ -32,7 +32,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Kernel {
-    /// AVX-512F: 12 x 32 tiles of C in 24 zmm registers.
+    /// AVX-512F: 12 x 32 tiles of C in 24 zmm registers (24 x 16 tiles for products at most
+    /// 16 columns wide, and the AVX2 kernel's 12 x 8 tiles, hence AVX2 and FMA, at most 8).
     Avx512,
     /// AVX2 + FMA: 6 x 16 tiles of C in 12 ymm registers.
     Avx2,
@@ -89,7 +90,11 @@ impl Kernel {
         match self {
             Self::Portable => true,
             #[cfg(target_arch = "x86_64")]
-            Self::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
+            Self::Avx512 => {
+                std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
             #[cfg(target_arch = "x86_64")]
             Self::Avx2 => std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"),
             #[cfg(not(target_arch = "x86_64"))]

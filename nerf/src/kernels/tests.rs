@@ -38,11 +38,12 @@ fn close(got: f32, want: f64, k: usize) -> bool {
     (got as f64 - want).abs() <= 1e-5 * (k as f64 + 1.0)
 }
 
-/// Shapes crossing every edge: partial row tiles (6, 8 and 12 rows), partial column panels
-/// (16 and 32 columns), narrow products (8 columns and fewer, rows left over after 12-row
-/// tiles in every combination of 8, 4, 2 and 1), one column, an empty reduction, and the
-/// field's own shapes.
-const SHAPES: [(usize, usize, usize); 15] = [
+/// Shapes crossing every edge: partial row tiles (6, 8, 12 and 24 rows), partial column
+/// panels (16 and 32 columns), narrow products (8 columns and fewer, rows left over after
+/// 12-row tiles in every combination of 8, 4, 2 and 1), half-width ones (16 columns and
+/// fewer, rows left over after 24-row tiles), a wide product's last panel of 16 columns or
+/// fewer, one column, an empty reduction, and the field's own shapes.
+const SHAPES: [(usize, usize, usize); 20] = [
     (1, 1, 1),
     (13, 40, 7),
     (7, 33, 64),
@@ -58,6 +59,11 @@ const SHAPES: [(usize, usize, usize); 15] = [
     (31, 4, 63),
     (15, 5, 3),
     (4, 2, 20),
+    (25, 16, 33),
+    (55, 12, 5),
+    (30, 48, 17),
+    (50, 79, 20),
+    (3, 16, 1),
 ];
 
 #[test]
@@ -143,6 +149,58 @@ fn every_kernel_agrees_with_the_portable_one_to_rounding() {
     }
 }
 
+/// `product(args)` over C = `start` (m x n, stride n) with A (m x k, stride k), B (k x n),
+/// the epilogue's flags and a bias of n values.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+fn run_args(
+    (m, n, k): (usize, usize, usize),
+    a: &[f32],
+    b: &[f32],
+    bias: &[f32],
+    start: &[f32],
+    (accumulate, with_bias, relu): (bool, bool, bool),
+    product: unsafe fn(&Args),
+) -> Vec<f32> {
+    assert!(a.len() >= m * k && b.len() >= k * n && bias.len() >= n && start.len() >= m * n);
+    let mut c = start[..m * n].to_vec();
+    let args = Args {
+        m,
+        n,
+        k,
+        a: a.as_ptr(),
+        a_rs: k,
+        a_cs: 1,
+        b: b.as_ptr(),
+        ldb: n,
+        c: c.as_mut_ptr(),
+        ldc: n,
+        accumulate,
+        bias: if with_bias { bias.as_ptr() } else { std::ptr::null() },
+        relu,
+    };
+    // SAFETY: A is m x k (row stride k), B k x n, C m x n (stride n) and the bias n values,
+    // all inside the slices (asserted above); each caller checks that the CPU has the
+    // features of `product` and that the shape is one `product` takes.
+    unsafe { product(&args) };
+    c
+}
+
+/// Runs `narrow` and `wide` on each shape, with and without the epilogue, and asserts they
+/// give the same bits.
+#[cfg(target_arch = "x86_64")]
+fn same_bits(shapes: &[(usize, usize, usize)], narrow: unsafe fn(&Args), wide: unsafe fn(&Args)) {
+    for &(m, n, k) in shapes {
+        let (a, b, bias) = (values(m * k, 10), values(k * n, 11), values(n, 12));
+        let start = values(m * n, 13);
+        for flags in [(false, false, false), (true, true, true)] {
+            let got = run_args((m, n, k), &a, &b, &bias, &start, flags, narrow);
+            let want = run_args((m, n, k), &a, &b, &bias, &start, flags, wide);
+            assert_eq!(got, want, "{m}x{n}x{k}");
+        }
+    }
+}
+
 /// The AVX2 kernel's narrow tiles (C at most 8 columns wide) sum in the wide tiles' order:
 /// which one runs never changes a bit of the result.
 #[cfg(target_arch = "x86_64")]
@@ -151,48 +209,39 @@ fn the_narrow_avx2_tiles_equal_the_wide_ones_bit_for_bit() {
     if !Kernel::Avx2.supported() {
         return;
     }
-    for &(m, n, k) in &[
+    let shapes = [
         (23, 8, 9),
         (512, 8, 8),
         (8, 8, 512),
         (31, 4, 63),
         (29, 3, 64),
         (40, 1, 16),
-    ] {
-        let (a, b, bias) = (values(m * k, 10), values(k * n, 11), values(n, 12));
-        let start = values(m * n, 13);
-        for (accumulate, with_bias, relu) in [(false, false, false), (true, true, true)] {
-            let (mut narrow, mut wide) = (start.clone(), start.clone());
-            for (c, wide_tiles) in [(&mut narrow, false), (&mut wide, true)] {
-                let args = Args {
-                    m,
-                    n,
-                    k,
-                    a: a.as_ptr(),
-                    a_rs: k,
-                    a_cs: 1,
-                    b: b.as_ptr(),
-                    ldb: n,
-                    c: c.as_mut_ptr(),
-                    ldc: n,
-                    accumulate,
-                    bias: if with_bias { bias.as_ptr() } else { std::ptr::null() },
-                    relu,
-                };
-                // SAFETY: A is m x k (row stride k), B k x n, C m x n (stride n) and the bias n
-                // values, exactly the slices above; the CPU has AVX2 and FMA (checked above);
-                // n <= 8 for the narrow tiles.
-                unsafe {
-                    if wide_tiles {
-                        avx2::gemm_wide(&args)
-                    } else {
-                        avx2::gemm_narrow(&args)
-                    }
-                }
-            }
-            assert_eq!(narrow, wide, "{m}x{n}x{k}");
-        }
+    ];
+    same_bits(&shapes, avx2::gemm_narrow, avx2::gemm_wide);
+}
+
+/// The AVX-512 kernel's choice of tiles (24 x 16 for at most 16 columns or a last panel that
+/// narrow, AVX2's 12 x 8 for at most 8) gives the bits of its 12 x 32 tiles alone, and of
+/// the AVX2 kernel.
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn the_avx512_tile_choice_never_changes_a_bit() {
+    if !Kernel::Avx512.supported() {
+        return;
     }
+    let shapes = [
+        (23, 8, 9),
+        (31, 4, 63),
+        (25, 16, 33),
+        (55, 12, 5),
+        (512, 16, 16),
+        (30, 48, 17),
+        (50, 79, 20),
+        (40, 71, 9),
+        (64, 64, 64),
+    ];
+    same_bits(&shapes, avx512::gemm, avx512::gemm_wide);
+    same_bits(&shapes, avx512::gemm, avx2::gemm);
 }
 
 #[test]
