@@ -224,8 +224,8 @@ fn bf16_gradients_stay_within_their_bound_of_fp32() {
         case.render.n_fine = 0;
         let m = model(case.field, i as u64);
         let (rays, target) = batch(&scene, &case, i as u64);
-        let run = |p| {
-            let o = small_blocks(Kernel::detect(), p);
+        let run = |k, p| {
+            let o = small_blocks(k, p);
             train_grads_fused(
                 &m,
                 &case.render,
@@ -238,35 +238,80 @@ fn bf16_gradients_stay_within_their_bound_of_fp32() {
             )
             .0
         };
-        let (f, b) = (run(Precision::Fp32), run(Precision::Bf16));
-        // bf16 keeps 8 significant bits: rounding an operand moves it by at most u = 2^-9
-        // relative, so each product of two rounded operands moves by at most 2u (to first
-        // order). A gradient passes through the forward chain (depth trunk layers, the
-        // feature, view and rgb layers) and back through it: at most 2 (depth + 3) products,
-        // so at most 2u * 2 (depth + 3) relative. (Measured: 2e-3 to 2.5e-2, against bounds
-        // of 5.5e-2 at depth 4 and 8.6e-2 at depth 8.)
-        let u = 2f64.powi(-9);
-        let bound = 2.0 * u * 2.0 * (case.field.depth + 3) as f64;
-        assert!(
-            ((b.loss - f.loss) / f.loss).abs() < 2.0 * u as f32,
-            "{}: loss {} vs {}",
-            case.field.describe(),
-            b.loss,
-            f.loss
-        );
-        for (field, g, w) in [("coarse", &b.coarse, &f.coarse), ("fine", &b.fine, &f.fine)] {
-            let e = rel(&g.concat(), &w.concat());
+        let f = run(Kernel::detect(), Precision::Fp32);
+        // bf16 by rounding passes before an fp32 kernel, and on the CPU's bf16 kernel.
+        for kernel in std::iter::once(Kernel::detect()).chain(Kernel::available_bf16()) {
+            let b = run(kernel, Precision::Bf16);
+            // bf16 keeps 8 significant bits: rounding an operand moves it by at most u = 2^-9
+            // relative, so each product of two rounded operands moves by at most 2u (to first
+            // order). A gradient passes through the forward chain (depth trunk layers, the
+            // feature, view and rgb layers) and back through it: at most 2 (depth + 3) products,
+            // so at most 2u * 2 (depth + 3) relative. (Measured: 2e-3 to 2.5e-2, against bounds
+            // of 5.5e-2 at depth 4 and 8.6e-2 at depth 8.)
+            let u = 2f64.powi(-9);
+            let bound = 2.0 * u * 2.0 * (case.field.depth + 3) as f64;
             assert!(
-                e < bound,
-                "{} {field}: bf16 off fp32 by {e:.2e}, bound {bound:.2e}",
-                case.field.describe()
+                ((b.loss - f.loss) / f.loss).abs() < 2.0 * u as f32,
+                "{}: loss {} vs {}",
+                case.field.describe(),
+                b.loss,
+                f.loss
             );
-            // And bf16 does round: it is not fp32 under another name.
+            for (field, g, w) in [("coarse", &b.coarse, &f.coarse), ("fine", &b.fine, &f.fine)] {
+                let e = rel(&g.concat(), &w.concat());
+                assert!(
+                    e < bound,
+                    "{} {field}: bf16 off fp32 by {e:.2e}, bound {bound:.2e}",
+                    case.field.describe()
+                );
+                // And bf16 does round: it is not fp32 under another name.
+                assert!(
+                    e > 1e-4,
+                    "{} {field}: bf16 equals fp32 ({e:.2e})",
+                    case.field.describe()
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_bf16_kernel_computes_the_step_of_the_rounding_passes() {
+    // Both round every product operand to bf16 and sum in fp32; they differ in the order of
+    // the sums (the bf16 kernel adds two products before its lane), so an activation may
+    // differ in its last fp32 bit, and where that straddles a bf16 rounding boundary its
+    // rounded operand moves by one bf16 step (2^-8 relative). (Measured on an AMD EPYC with
+    // AVX512-BF16: whole fields 1e-8 to 9.7e-5, the worst at 4x64's coarse field; single
+    // tensors up to 1.7e-4. Bound 1e-3.)
+    let scene = Scene::load(&lego(), "train", 1).unwrap();
+    for kernel in Kernel::available_bf16() {
+        for (i, mut case) in cases().into_iter().enumerate() {
+            case.render.n_fine = 0;
+            let (got, want, m) = (
+                both(&scene, &case, i as u64, &small_blocks(kernel, Precision::Bf16)).0,
+                both(
+                    &scene,
+                    &case,
+                    i as u64,
+                    &small_blocks(Kernel::detect(), Precision::Bf16),
+                )
+                .0,
+                model(case.field, i as u64),
+            );
+            let what = format!("{} {}", case.field.describe(), kernel.name());
+            let (err, at) = worst(&got, &want, &m);
+            let whole = [("coarse", &got.coarse, &want.coarse), ("fine", &got.fine, &want.fine)]
+                .map(|(f, g, w)| (f, rel(&g.concat(), &w.concat())));
+            eprintln!("{what}: {whole:?}, worst tensor {at} {err:.2e}");
             assert!(
-                e > 1e-4,
-                "{} {field}: bf16 equals fp32 ({e:.2e})",
-                case.field.describe()
+                ((got.loss - want.loss) / want.loss).abs() < 1e-5,
+                "{what}: loss {} vs {}",
+                got.loss,
+                want.loss
             );
+            for (field, e) in whole {
+                assert!(e < 1e-3, "{what}: {field} gradient off by {e:.2e}");
+            }
         }
     }
 }
@@ -276,8 +321,8 @@ fn a_step_is_the_same_on_every_run() {
     let scene = Scene::load(&lego(), "train", 1).unwrap();
     let case = cases().remove(1);
     for p in [Precision::Fp32, Precision::Bf16] {
-        let a = both(&scene, &case, 3, &small_blocks(Kernel::detect(), p)).0;
-        let b = both(&scene, &case, 3, &small_blocks(Kernel::detect(), p)).0;
+        let a = both(&scene, &case, 3, &small_blocks(p.kernel(), p)).0;
+        let b = both(&scene, &case, 3, &small_blocks(p.kernel(), p)).0;
         assert_eq!(a.loss.to_bits(), b.loss.to_bits());
         assert_eq!(a.coarse, b.coarse);
         assert_eq!(a.fine, b.fine);

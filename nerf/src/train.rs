@@ -217,10 +217,10 @@ impl<'a> Trainer<'a> {
             }
             (Engine::Fused, precision) => {
                 let opts = FusedOptions {
+                    kernel: precision.kernel(),
                     precision,
                     profile: self.profile,
                     block_samples: self.block_samples,
-                    ..FusedOptions::default()
                 };
                 let (g, s) = train_grads_fused(&self.model, rc, &rays, &target, near, far, &mut rng, &opts);
                 (g, Some(s))

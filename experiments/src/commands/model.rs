@@ -10,7 +10,7 @@ use nerf::{save_png, Checkpoint, EvalResult, NerfConfig, NoHook, Scene, Trainer}
 /// The products' kernel a config's training runs on here.
 fn kernel_of(cfg: &NerfConfig) -> &'static str {
     match cfg.train.engine {
-        nerf::fast::Engine::Fused => nerf::kernels::Kernel::detect().name(),
+        nerf::fast::Engine::Fused => cfg.train.precision.kernel().name(),
         nerf::fast::Engine::Dfdx => "dfdx-matmul",
     }
 }
@@ -131,9 +131,9 @@ pub fn bench_train(data: &Path, cfg: NerfConfig, steps: usize, block_samples: Op
     let rays = cfg.train.rays_per_step as f64;
     let flop = crate::engine::train_cost::train_flop_per_step(&cfg);
     let kernel = kernel_of(&cfg);
-    // The machine's product rate at this width, measured after the timed steps (fp32: bf16
-    // here only rounds operands, it runs the same fp32 kernel).
-    let rate = crate::engine::train_cost::product_rate(nerf::kernels::Kernel::detect(), cfg.field.width, 1.0);
+    // The machine's product rate at this width on the kernel the step ran (for bf16 without
+    // a bf16 kernel, the fp32 kernel that runs on the rounded operands), after the timed steps.
+    let rate = crate::engine::train_cost::product_rate(cfg.train.precision.kernel(), cfg.field.width, 1.0);
     let products_share = split.share_of_products();
     let products_gflops = products_share.map(|s| flop / (s * med) / 1e9);
     println!(

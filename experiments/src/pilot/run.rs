@@ -108,7 +108,7 @@ pub fn run(
         candidate: c.clone(),
         seed,
         threads,
-        kernel: nerf::kernels::Kernel::detect().name().to_string(),
+        kernel: cfg.train.precision.kernel().name().to_string(),
         ending: Ending::Finished,
         points: Vec::new(),
         white_db: white_psnr(&val, val.len()),

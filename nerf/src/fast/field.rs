@@ -20,7 +20,8 @@ use crate::kernels::{Epilogue, Kernel};
 
 /// A field's weights prepared for one step: each weight (out x in) as itself, for the input
 /// gradients, and transposed (in x out), for the forward pass; both rounded to bf16 under
-/// [`Precision::Bf16`]. Biases stay fp32.
+/// [`Precision::Bf16`]. Biases stay fp32. Under bf16 every other product operand is rounded
+/// too: by the step on an fp32 kernel, by the kernel itself on a bf16 one.
 pub struct Packed {
     cfg: FieldConfig,
     slots: Slots,
@@ -36,7 +37,15 @@ pub struct Packed {
 
 impl Packed {
     /// Prepares `field`'s weights.
+    ///
+    /// # Panics
+    /// If `kernel` rounds to bf16 and `precision` is fp32.
     pub fn new(field: &Field, precision: Precision, kernel: Kernel) -> Self {
+        assert!(
+            precision == Precision::Bf16 || !kernel.rounds_to_bf16(),
+            "kernel {} computes bf16 products: it needs precision bf16",
+            kernel.name()
+        );
         let mut w = Vec::with_capacity(field.params.params.len());
         let mut wt = Vec::with_capacity(field.params.params.len());
         for p in &field.params.params {
@@ -100,8 +109,9 @@ impl Packed {
         }
     }
 
+    /// Rounds product operands to bf16 under bf16 precision, unless the kernel does.
     fn round(&self, v: &mut [f32]) {
-        if self.precision == Precision::Bf16 {
+        if self.precision == Precision::Bf16 && !self.kernel.rounds_to_bf16() {
             round_bf16(v);
         }
     }

@@ -17,7 +17,9 @@
 //!
 //! The products run on [`crate::kernels`]; [`Precision::Bf16`] rounds every operand of a
 //! product to bfloat16 (accumulating in fp32, with fp32 master weights and fp32 elementwise
-//! work), which is what a bf16 dot-product or AMX kernel computes.
+//! work): on the CPU's bf16 kernel where it has one (AVX512-BF16's pair dot products, which
+//! round as they pack), otherwise by rounding passes before the fp32 kernels
+//! ([`Precision::kernel`]).
 
 mod field;
 mod precision;

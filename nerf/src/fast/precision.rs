@@ -1,5 +1,6 @@
 //! The precision of the fused step's products, and the rounding that gives bf16 operands.
 
+use crate::kernels::Kernel;
 use serde::{Deserialize, Serialize};
 
 /// The precision of the products' operands.
@@ -19,6 +20,16 @@ impl Precision {
         match self {
             Self::Fp32 => "fp32",
             Self::Bf16 => "bf16",
+        }
+    }
+
+    /// The kernel for this precision's products on this CPU: [`Kernel::detect`] for fp32;
+    /// for bf16 [`Kernel::detect_bf16`], the CPU's bf16 kernel where it has one, otherwise an
+    /// fp32 kernel on operands the step rounds.
+    pub fn kernel(self) -> Kernel {
+        match self {
+            Self::Fp32 => Kernel::detect(),
+            Self::Bf16 => Kernel::detect_bf16(),
         }
     }
 

@@ -14,7 +14,9 @@
 //! sums along `k` in the same order; the SIMD ones fuse each multiply-add (one rounding) where
 //! the portable one rounds twice, so results agree to rounding, not bit for bit; `tests`
 //! checks each kernel this CPU has against [`Kernel::Portable`]. For one kernel, the result
-//! depends only on the operands: the products are deterministic.
+//! depends only on the operands: the products are deterministic. The one bf16 kernel
+//! ([`Kernel::Avx512Bf16`]) rounds both operands to bf16 and sums pairs of products; it is
+//! checked against the fp32 kernels on rounded operands.
 //!
 //! The safe entry points check every length before an `unsafe` kernel runs, and a kernel is
 //! only ever called where [`Kernel::supported`] holds for exactly the features it is compiled
@@ -24,6 +26,8 @@
 mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
+#[cfg(target_arch = "x86_64")]
+mod avx512bf16;
 mod portable;
 
 use serde::{Deserialize, Serialize};
@@ -32,6 +36,10 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Kernel {
+    /// AVX512-BF16: bf16 operands (rounded in the kernel) and fp32 sums, 12 x 32 tiles of
+    /// `vdpbf16ps`; the products of [`crate::fast::Precision::Bf16`] where the CPU has it,
+    /// never an fp32 kernel.
+    Avx512Bf16,
     /// AVX-512F: 12 x 32 tiles of C in 24 zmm registers (24 x 16 tiles for products at most
     /// 16 columns wide, and the AVX2 kernel's 12 x 8 tiles, hence AVX2 and FMA, at most 8).
     Avx512,
@@ -68,12 +76,13 @@ impl Epilogue<'_> {
 }
 
 impl Kernel {
-    /// Every kernel, fastest first.
-    pub const ALL: [Kernel; 3] = [Kernel::Avx512, Kernel::Avx2, Kernel::Portable];
+    /// Every kernel: the bf16 one, then the fp32 ones fastest first.
+    pub const ALL: [Kernel; 4] = [Kernel::Avx512Bf16, Kernel::Avx512, Kernel::Avx2, Kernel::Portable];
 
     /// The name used on the command line and in result files.
     pub fn name(self) -> &'static str {
         match self {
+            Self::Avx512Bf16 => "avx512bf16",
             Self::Avx512 => "avx512",
             Self::Avx2 => "avx2",
             Self::Portable => "portable",
@@ -90,6 +99,10 @@ impl Kernel {
         match self {
             Self::Portable => true,
             #[cfg(target_arch = "x86_64")]
+            Self::Avx512Bf16 => {
+                std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512bf16")
+            }
+            #[cfg(target_arch = "x86_64")]
             Self::Avx512 => {
                 std::arch::is_x86_feature_detected!("avx512f")
                     && std::arch::is_x86_feature_detected!("avx2")
@@ -102,21 +115,55 @@ impl Kernel {
         }
     }
 
-    /// The kernels this CPU can run, fastest first.
-    pub fn available() -> Vec<Kernel> {
-        Self::ALL.into_iter().filter(|k| k.supported()).collect()
+    /// True for a kernel that rounds its operands to bf16 (and sums in fp32).
+    pub fn rounds_to_bf16(self) -> bool {
+        self == Self::Avx512Bf16
     }
 
-    /// The fastest kernel this CPU has, unless `CFP_KERNEL` names another one it has.
-    pub fn detect() -> Kernel {
-        static PICK: std::sync::OnceLock<Kernel> = std::sync::OnceLock::new();
-        *PICK.get_or_init(|| {
-            let asked = std::env::var("CFP_KERNEL").ok().and_then(|v| Kernel::parse(&v));
-            match asked {
-                Some(k) if k.supported() => k,
-                _ => Self::available()[0],
-            }
+    /// The fp32 kernels this CPU can run, fastest first.
+    pub fn available() -> Vec<Kernel> {
+        Self::ALL
+            .into_iter()
+            .filter(|k| !k.rounds_to_bf16() && k.supported())
+            .collect()
+    }
+
+    /// The bf16 kernels this CPU can run (none, or [`Kernel::Avx512Bf16`]).
+    pub fn available_bf16() -> Vec<Kernel> {
+        Self::ALL
+            .into_iter()
+            .filter(|k| k.rounds_to_bf16() && k.supported())
+            .collect()
+    }
+
+    /// The kernel `CFP_KERNEL` names, if this CPU has it.
+    fn asked() -> Option<Kernel> {
+        static ASKED: std::sync::OnceLock<Option<Kernel>> = std::sync::OnceLock::new();
+        *ASKED.get_or_init(|| {
+            std::env::var("CFP_KERNEL")
+                .ok()
+                .and_then(|v| Kernel::parse(&v))
+                .filter(|k| k.supported())
         })
+    }
+
+    /// The fastest fp32 kernel this CPU has, unless `CFP_KERNEL` names another fp32 one it has.
+    pub fn detect() -> Kernel {
+        match Self::asked() {
+            Some(k) if !k.rounds_to_bf16() => k,
+            _ => Self::available()[0],
+        }
+    }
+
+    /// The kernel for products with bf16 operands: the CPU's bf16 kernel, unless `CFP_KERNEL`
+    /// names an fp32 one it has, or the CPU has none; then an fp32 kernel ([`Kernel::detect`]),
+    /// on operands the caller rounds.
+    pub fn detect_bf16() -> Kernel {
+        match (Self::asked(), Self::available_bf16().first()) {
+            (Some(k), _) if !k.rounds_to_bf16() => k,
+            (_, Some(&k)) => k,
+            _ => Self::detect(),
+        }
     }
 
     /// C (m x n, row stride `ldc`) = [C +] A (m x k, `lda`) B (k x n, `ldb`), then the
@@ -225,6 +272,9 @@ impl Kernel {
             // SAFETY: `args` was checked by the calling entry point (every element it
             // addresses lies in its slice), and the CPU has the kernel's features (asserted
             // above, the same set its `target_feature` enables).
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx512Bf16 => unsafe { avx512bf16::gemm(args) },
+            // SAFETY: as above.
             #[cfg(target_arch = "x86_64")]
             Self::Avx512 => unsafe { avx512::gemm(args) },
             // SAFETY: as above.

@@ -244,9 +244,69 @@ fn the_avx512_tile_choice_never_changes_a_bit() {
     same_bits(&shapes, avx512::gemm, avx2::gemm);
 }
 
+/// `v` with every value rounded to bf16.
+fn rounded(v: &[f32]) -> Vec<f32> {
+    let mut r = v.to_vec();
+    crate::fast::round_bf16(&mut r);
+    r
+}
+
+/// The bf16 kernel, given fp32 operands, computes the product of their bf16 roundings: every
+/// product exact, only the sums rounded, so to the fp32 kernels' bound.
+#[test]
+fn the_bf16_kernel_computes_the_product_of_the_rounded_operands() {
+    for kernel in Kernel::available_bf16() {
+        for &(m, n, k) in &SHAPES {
+            let (lda, ldb, ldc) = (k + 3, n + 5, n + 2);
+            let a = values(m * lda + 1, 1);
+            let b = values(k.max(1) * ldb, 2);
+            let bias = values(n, 3);
+            let start = values(m * ldc, 4);
+            let want = naive(m, n, k, &rounded(&a), lda, 1, &rounded(&b), ldb);
+            let at_ld = m + 1;
+            let at = values(k.max(1) * at_ld, 5);
+            let want_t = naive(m, n, k, &rounded(&at), 1, at_ld, &rounded(&b), ldb);
+            for flags in [(false, false, false), (true, true, true)] {
+                let epi = Epilogue {
+                    accumulate: flags.0,
+                    bias: flags.1.then_some(&bias[..]),
+                    relu: flags.2,
+                };
+                let (mut c, mut ct) = (start.clone(), start.clone());
+                kernel.gemm_nn(m, n, k, &a, lda, &b, ldb, &mut c, ldc, epi);
+                kernel.gemm_tn(m, n, k, &at, at_ld, &b, ldb, &mut ct, ldc, epi);
+                for i in 0..m {
+                    for j in 0..n {
+                        let start = start[i * ldc + j];
+                        for (what, got, sum) in [("nn", &c, &want), ("tn", &ct, &want_t)] {
+                            let w = expected(sum[i * n + j], start, bias[j], flags);
+                            let got = got[i * ldc + j];
+                            assert!(
+                                close(got, w, k),
+                                "{kernel:?} {what} {m}x{n}x{k} ({i},{j}): {got} vs {w}"
+                            );
+                        }
+                    }
+                    for j in n..ldc {
+                        assert_eq!(c[i * ldc + j], start[i * ldc + j], "{kernel:?} wrote padding");
+                    }
+                }
+            }
+        }
+        // It does round: on unrounded operands it is not the fp32 product.
+        let (m, n, k) = (64, 64, 64);
+        let (a, b) = (values(m * k, 6), values(k * n, 7));
+        let (mut c, mut f) = (vec![0.0; m * n], vec![0.0; m * n]);
+        kernel.gemm_nn(m, n, k, &a, k, &b, n, &mut c, n, Epilogue::STORE);
+        Kernel::Portable.gemm_nn(m, n, k, &a, k, &b, n, &mut f, n, Epilogue::STORE);
+        let worst = c.iter().zip(&f).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(worst > 1e-3, "{kernel:?} equals fp32 ({worst:.2e})");
+    }
+}
+
 #[test]
 fn the_products_are_deterministic() {
-    for kernel in Kernel::available() {
+    for kernel in Kernel::available().into_iter().chain(Kernel::available_bf16()) {
         let (a, b) = (values(300 * 64, 8), values(300 * 64, 9));
         let run = || {
             let mut c = vec![0.0; 64 * 64];
@@ -282,5 +342,8 @@ fn names_round_trip() {
         assert_eq!(Kernel::parse(k.name()), Some(k));
     }
     assert!(Kernel::available().contains(&Kernel::Portable));
-    assert!(Kernel::detect().supported());
+    assert!(Kernel::detect().supported() && !Kernel::detect().rounds_to_bf16());
+    assert!(Kernel::detect_bf16().supported());
+    assert!(Kernel::available().iter().all(|k| !k.rounds_to_bf16()));
+    assert!(Kernel::available_bf16().iter().all(|k| k.rounds_to_bf16()));
 }
