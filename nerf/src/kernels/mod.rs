@@ -138,32 +138,31 @@ impl Kernel {
 
     /// The kernel `CFP_KERNEL` names, if this CPU has it.
     fn asked() -> Option<Kernel> {
-        static ASKED: std::sync::OnceLock<Option<Kernel>> = std::sync::OnceLock::new();
-        *ASKED.get_or_init(|| {
-            std::env::var("CFP_KERNEL")
-                .ok()
-                .and_then(|v| Kernel::parse(&v))
-                .filter(|k| k.supported())
-        })
+        std::env::var("CFP_KERNEL")
+            .ok()
+            .and_then(|v| Kernel::parse(&v))
+            .filter(|k| k.supported())
     }
 
     /// The fastest fp32 kernel this CPU has, unless `CFP_KERNEL` names another fp32 one it has.
     pub fn detect() -> Kernel {
-        match Self::asked() {
+        static PICK: std::sync::OnceLock<Kernel> = std::sync::OnceLock::new();
+        *PICK.get_or_init(|| match Self::asked() {
             Some(k) if !k.rounds_to_bf16() => k,
             _ => Self::available()[0],
-        }
+        })
     }
 
     /// The kernel for products with bf16 operands: the CPU's bf16 kernel, unless `CFP_KERNEL`
     /// names an fp32 one it has, or the CPU has none; then an fp32 kernel ([`Kernel::detect`]),
     /// on operands the caller rounds.
     pub fn detect_bf16() -> Kernel {
-        match (Self::asked(), Self::available_bf16().first()) {
+        static PICK: std::sync::OnceLock<Kernel> = std::sync::OnceLock::new();
+        *PICK.get_or_init(|| match (Self::asked(), Self::available_bf16().first()) {
             (Some(k), _) if !k.rounds_to_bf16() => k,
             (_, Some(&k)) => k,
             _ => Self::detect(),
-        }
+        })
     }
 
     /// C (m x n, row stride `ldc`) = [C +] A (m x k, `lda`) B (k x n, `ldb`), then the
