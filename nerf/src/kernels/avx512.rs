@@ -240,21 +240,11 @@ fn mask(cols: usize) -> __mmask16 {
 #[target_feature(enable = "avx512f")]
 #[inline]
 unsafe fn tile<const R: usize>(args: &Args, i0: usize, j0: usize, m0: __mmask16, m1: __mmask16) {
-    let ldc = args.ldc;
-    // SAFETY: of this block's pointer arithmetic and accesses: (i0, j0) is inside C, A's rows
-    // i0..i0+R exist, the panel has k rows of NR values; the second half of a row of C or of
-    // the bias (`+ 16`) is computed with wrapping_add because it may lie past the slice when
-    // its mask is empty, in which case the masked load or store touches no memory.
+    // SAFETY: rows i0..i0+R of C and of A exist, (m0, m1) cover only columns below n (the
+    // caller's guarantee, which `start` and `finish` need), and the panel has k rows of NR
+    // values, read in full.
     unsafe {
-        let c = args.c.add(i0 * ldc + j0);
-        let mut acc = [[_mm512_setzero_ps(); 2]; R];
-        if args.accumulate {
-            for (r, row) in acc.iter_mut().enumerate() {
-                let cp = c.add(r * ldc);
-                row[0] = _mm512_maskz_loadu_ps(m0, cp);
-                row[1] = _mm512_maskz_loadu_ps(m1, cp.wrapping_add(16));
-            }
-        }
+        let mut acc = start::<R>(args, i0, j0, m0, m1);
         let a = args.a.wrapping_add(i0 * args.a_rs);
         let mut bp = args.b;
         for p in 0..args.k {
@@ -268,6 +258,59 @@ unsafe fn tile<const R: usize>(args: &Args, i0: usize, j0: usize, m0: __mmask16,
             }
             bp = bp.wrapping_add(args.ldb);
         }
+        finish(args, acc, i0, j0, m0, m1);
+    }
+}
+
+/// A tile's starting sums: C[i0..i0+R, j0..j0+32]'s values (lanes outside (m0, m1) zero)
+/// when the product accumulates onto C, zeros otherwise.
+///
+/// # Safety
+/// As [`gemm`]; rows i0..i0+R exist in C, and (m0, m1) cover only columns below n.
+#[target_feature(enable = "avx512f")]
+#[inline]
+pub(super) unsafe fn start<const R: usize>(
+    args: &Args,
+    i0: usize,
+    j0: usize,
+    m0: __mmask16,
+    m1: __mmask16,
+) -> [[__m512; 2]; R] {
+    let mut acc = [[_mm512_setzero_ps(); 2]; R];
+    if args.accumulate {
+        // SAFETY: (i0, j0) is inside C and its rows i0..i0+R exist (the caller's guarantee);
+        // the second half (`+ 16`) is computed with wrapping_add because it may lie past C
+        // when its mask is empty, and then the masked load touches nothing.
+        unsafe {
+            let c = args.c.add(i0 * args.ldc + j0);
+            for (r, row) in acc.iter_mut().enumerate() {
+                let cp = c.add(r * args.ldc);
+                row[0] = _mm512_maskz_loadu_ps(m0, cp);
+                row[1] = _mm512_maskz_loadu_ps(m1, cp.wrapping_add(16));
+            }
+        }
+    }
+    acc
+}
+
+/// A tile's epilogue: adds the bias, applies ReLU and stores the sums `acc` into
+/// C[i0..i0+R, j0..j0+32], lanes outside (m0, m1) untouched.
+///
+/// # Safety
+/// As [`start`].
+#[target_feature(enable = "avx512f")]
+#[inline]
+pub(super) unsafe fn finish<const R: usize>(
+    args: &Args,
+    mut acc: [[__m512; 2]; R],
+    i0: usize,
+    j0: usize,
+    m0: __mmask16,
+    m1: __mmask16,
+) {
+    // SAFETY: as `start`'s, for C and for the bias's columns j0.. (n values when not null).
+    unsafe {
+        let (c, ldc) = (args.c.add(i0 * args.ldc + j0), args.ldc);
         if !args.bias.is_null() {
             let bias = args.bias.add(j0);
             let (v0, v1) = (

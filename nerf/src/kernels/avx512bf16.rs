@@ -11,7 +11,7 @@
 //! products before its lane). The instruction treats subnormal operands as zero and flushes
 //! subnormal results. The sums run along k in a fixed order: the products are deterministic.
 
-use super::Args;
+use super::{avx512, Args};
 use std::arch::x86_64::*;
 
 /// Rows of C per tile.
@@ -227,25 +227,14 @@ unsafe fn tile<const R: usize>(
     m0: __mmask16,
     m1: __mmask16,
 ) {
-    let ldc = args.ldc;
     let kp = args.k.div_ceil(2);
-    // SAFETY: of this block's pointer arithmetic and accesses: (i0, j0) is inside C; the
-    // packed A holds pair p of rows i0..i0+R at (i0 + r) * rs + p * cs, and the panel pair p's
-    // NR values at p * NR (both within their slices: the caller's guarantee); the second half
-    // of a row of C or of the bias (`+ 16`) is computed with wrapping_add because it may lie
-    // past the slice when its mask is empty, in which case the masked access touches nothing.
-    // The transmutes reinterpret 64 bytes of integer lanes as 32 bf16 values, a type of the
-    // same size with no invalid bit patterns.
+    // SAFETY: the packed A holds pair p of rows i0..i0+R at (i0 + r) rs + p cs, and the panel
+    // pair p's NR values at p NR (both within their slices: the caller's guarantee); rows
+    // i0..i0+R of C exist and (m0, m1) cover only columns below n, as `start` and `finish`
+    // need. The transmutes reinterpret 64 bytes of integer lanes as 32 bf16 values, a type of
+    // the same size with no invalid bit patterns.
     unsafe {
-        let c = args.c.add(i0 * ldc + j0);
-        let mut acc = [[_mm512_setzero_ps(); 2]; R];
-        if args.accumulate {
-            for (r, row) in acc.iter_mut().enumerate() {
-                let cp = c.add(r * ldc);
-                row[0] = _mm512_maskz_loadu_ps(m0, cp);
-                row[1] = _mm512_maskz_loadu_ps(m1, cp.wrapping_add(16));
-            }
-        }
+        let mut acc = avx512::start::<R>(args, i0, j0, m0, m1);
         // (Wrapping: with k == 0 the packed A is empty and nothing is read through it.)
         let ap = a.pairs.as_ptr().wrapping_add(i0 * a.rs);
         let mut bp = panel.as_ptr();
@@ -260,28 +249,6 @@ unsafe fn tile<const R: usize>(
             }
             bp = bp.add(NR);
         }
-        if !args.bias.is_null() {
-            let bias = args.bias.add(j0);
-            let (v0, v1) = (
-                _mm512_maskz_loadu_ps(m0, bias),
-                _mm512_maskz_loadu_ps(m1, bias.wrapping_add(16)),
-            );
-            for row in acc.iter_mut() {
-                row[0] = _mm512_add_ps(row[0], v0);
-                row[1] = _mm512_add_ps(row[1], v1);
-            }
-        }
-        if args.relu {
-            let zero = _mm512_setzero_ps();
-            for row in acc.iter_mut() {
-                row[0] = _mm512_max_ps(row[0], zero);
-                row[1] = _mm512_max_ps(row[1], zero);
-            }
-        }
-        for (r, row) in acc.iter().enumerate() {
-            let cp = c.add(r * ldc);
-            _mm512_mask_storeu_ps(cp, m0, row[0]);
-            _mm512_mask_storeu_ps(cp.wrapping_add(16), m1, row[1]);
-        }
+        avx512::finish(args, acc, i0, j0, m0, m1);
     }
 }
