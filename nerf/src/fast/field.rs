@@ -19,9 +19,9 @@ use crate::field::{Field, FieldConfig};
 use crate::kernels::{Epilogue, Kernel};
 
 /// A field's weights prepared for one step: each weight (out x in) as itself, for the input
-/// gradients, and transposed (in x out), for the forward pass; both rounded to bf16 under
-/// [`Precision::Bf16`]. Biases stay fp32. Under bf16 every other product operand is rounded
-/// too: by the step on an fp32 kernel, by the kernel itself on a bf16 one.
+/// gradients, and transposed (in x out), for the forward pass. Under [`Precision::Bf16`]
+/// every product operand, these weights included, is rounded to bf16: by the step on an fp32
+/// kernel, by the kernel itself on a bf16 one. Biases stay fp32.
 pub struct Packed {
     cfg: FieldConfig,
     slots: Slots,
@@ -31,7 +31,9 @@ pub struct Packed {
     wt: Vec<Vec<f32>>,
     /// The tensors' shapes (layout order), for the gradient accumulators.
     shapes: Vec<usize>,
-    precision: Precision,
+    /// Whether the step rounds product operands to bf16 itself: bf16 precision on an fp32
+    /// kernel (a bf16 kernel rounds as it packs).
+    rounds: bool,
     kernel: Kernel,
 }
 
@@ -46,12 +48,13 @@ impl Packed {
             "kernel {} computes bf16 products: it needs precision bf16",
             kernel.name()
         );
+        let rounds = precision == Precision::Bf16 && !kernel.rounds_to_bf16();
         let mut w = Vec::with_capacity(field.params.params.len());
         let mut wt = Vec::with_capacity(field.params.params.len());
         for p in &field.params.params {
             let mut v = p.data.clone();
             if p.shape.len() == 2 {
-                if precision == Precision::Bf16 {
+                if rounds {
                     round_bf16(&mut v);
                 }
                 let (rows, cols) = (p.shape[0], p.shape[1]);
@@ -73,7 +76,7 @@ impl Packed {
             w,
             wt,
             shapes: field.params.params.iter().map(|p| p.data.len()).collect(),
-            precision,
+            rounds,
             kernel,
         }
     }
@@ -111,7 +114,7 @@ impl Packed {
 
     /// Rounds product operands to bf16 under bf16 precision, unless the kernel does.
     fn round(&self, v: &mut [f32]) {
-        if self.precision == Precision::Bf16 && !self.kernel.rounds_to_bf16() {
+        if self.rounds {
             round_bf16(v);
         }
     }

@@ -224,7 +224,7 @@ unsafe fn gemm_panels(args: &Args, panel: &mut [f32]) {
 }
 
 /// The first `cols` (at most 16) lanes.
-fn mask(cols: usize) -> __mmask16 {
+pub(super) fn mask(cols: usize) -> __mmask16 {
     if cols >= 16 {
         0xFFFF
     } else {

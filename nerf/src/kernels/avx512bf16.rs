@@ -11,7 +11,8 @@
 //! products before its lane). The instruction treats subnormal operands as zero and flushes
 //! subnormal results. The sums run along k in a fixed order: the products are deterministic.
 
-use super::{avx512, Args};
+use super::avx512::{self, mask};
+use super::Args;
 use std::arch::x86_64::*;
 
 /// Rows of C per tile.
@@ -89,15 +90,6 @@ unsafe fn gemm_buffers(args: &Args, apack: &mut Vec<u32>, panel: &mut Vec<u32>) 
     }
 }
 
-/// The first `cols` (at most 16) lanes.
-fn mask(cols: usize) -> __mmask16 {
-    if cols >= 16 {
-        0xFFFF
-    } else {
-        ((1u32 << cols) - 1) as __mmask16
-    }
-}
-
 /// Each lane's fp32 value rounded to bf16 (`vcvtneps2bf16`: nearest, ties to even, a NaN
 /// quiet, a subnormal zero), in the lane's low 16 bits, the high 16 zero.
 #[target_feature(enable = "avx512f,avx512bf16")]
@@ -108,12 +100,25 @@ fn bf16_low(x: __m512) -> __m512i {
     _mm512_cvtepu16_epi32(halves)
 }
 
-/// Sixteen pairs: lane j holds `even`'s lane j (as bf16) in its low half, `odd`'s in its
-/// high half.
+/// Sixteen pairs from two rows along k: lane j holds `even[j]` (as bf16) in its low half and
+/// `odd[j]` in its high half, for the lanes in `lanes`; zero elsewhere, and zero high halves
+/// where there is no odd row (k odd).
+///
+/// # Safety
+/// The lanes in `lanes` of `even`, and of `odd` when given, lie in their slices (a lane
+/// outside `lanes` is never touched, so the pointers may be past their slices when it is
+/// empty).
 #[target_feature(enable = "avx512f,avx512bf16")]
 #[inline]
-fn pairs(even: __m512, odd: __m512) -> __m512i {
-    _mm512_or_si512(bf16_low(even), _mm512_slli_epi32::<16>(bf16_low(odd)))
+unsafe fn load_pairs(lanes: __mmask16, even: *const f32, odd: Option<*const f32>) -> __m512i {
+    // SAFETY: the caller's contract; masked loads touch only the lanes in `lanes`.
+    let (x0, x1) = unsafe {
+        (
+            _mm512_maskz_loadu_ps(lanes, even),
+            odd.map_or(_mm512_setzero_ps(), |o| _mm512_maskz_loadu_ps(lanes, o)),
+        )
+    };
+    _mm512_or_si512(bf16_low(x0), _mm512_slli_epi32::<16>(bf16_low(x1)))
 }
 
 /// Packs A into bf16 pairs along k in `buf`: row-major rows of pairs when A's rows are
@@ -164,13 +169,9 @@ unsafe fn pack_a<'a>(args: &Args, kp: usize, buf: &'a mut Vec<u32>) -> PackedA<'
                 // 2p and (if it exists) 2p + 1; the 16 pairs stored lie inside pair p's cs
                 // slots (i0 + 16 <= cs).
                 unsafe {
-                    let x0 = _mm512_maskz_loadu_ps(lanes, even.wrapping_add(i0));
-                    let x1 = if has_odd {
-                        _mm512_maskz_loadu_ps(lanes, odd.wrapping_add(i0))
-                    } else {
-                        _mm512_setzero_ps()
-                    };
-                    _mm512_storeu_si512(buf.as_mut_ptr().add(p * cs + i0).cast(), pairs(x0, x1));
+                    let odd = has_odd.then(|| odd.wrapping_add(i0));
+                    let v = load_pairs(lanes, even.wrapping_add(i0), odd);
+                    _mm512_storeu_si512(buf.as_mut_ptr().add(p * cs + i0).cast(), v);
                 }
             }
         }
@@ -198,13 +199,9 @@ unsafe fn pack_b(args: &Args, j0: usize, m0: __mmask16, m1: __mmask16, panel: &m
         // empty, and then the load touches nothing); the stores fill pair p's NR slots.
         unsafe {
             for (h, lanes) in [(0, m0), (16, m1)] {
-                let x0 = _mm512_maskz_loadu_ps(lanes, even.wrapping_add(h));
-                let x1 = if has_odd {
-                    _mm512_maskz_loadu_ps(lanes, odd.wrapping_add(h))
-                } else {
-                    _mm512_setzero_ps()
-                };
-                _mm512_storeu_si512(panel.as_mut_ptr().add(p * NR + h).cast(), pairs(x0, x1));
+                let odd = has_odd.then(|| odd.wrapping_add(h));
+                let v = load_pairs(lanes, even.wrapping_add(h), odd);
+                _mm512_storeu_si512(panel.as_mut_ptr().add(p * NR + h).cast(), v);
             }
         }
     }
