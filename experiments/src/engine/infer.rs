@@ -6,6 +6,7 @@
 //! pins its images to the training-time (dfdx) forward pass.
 
 use nerf::fused::Act;
+use nerf::kernels::{Epilogue as KernelEpilogue, Kernel};
 use nerf::layers::Input;
 use nerf::renderer::FieldEval;
 use nerf::{EvalResult, Field, FieldConfig, Model, RenderConfig, Scene};
@@ -57,13 +58,28 @@ impl Weight {
             Self::Sparse(c) => c.cols(),
         }
     }
-    /// y (out, n) [+]= W x (cols, n).
-    fn apply(&self, x: &[f32], n: usize, y: &mut [f32], accumulate: bool) {
+    /// y (out, n) [+]= W x (cols, n), both feature-major; with `tail` = (bias, relu), then
+    /// `bias[row]` added and, if `relu`, max(0, .), in registers. Dense weights run on this
+    /// CPU's fastest fp32 kernel of the training step ([`Kernel::detect`]), one thread
+    /// (the engine runs blocks of samples in parallel); sparse ones on the CSR kernel.
+    pub fn apply(&self, x: &[f32], n: usize, y: &mut [f32], accumulate: bool, tail: Option<(&[f32], bool)>) {
         match self {
             Self::Dense { out, cols, w } => {
-                nerf::matmul::matmul(*out, n, *cols, y, n, accumulate, w, (*cols, 1), x, (n, 1))
+                let epi = KernelEpilogue {
+                    accumulate,
+                    bias: None,
+                    row_bias: tail.map(|t| t.0),
+                    relu: tail.is_some_and(|t| t.1),
+                };
+                Kernel::detect().gemm_nn(*out, n, *cols, w, *cols, x, n, y, n, epi)
             }
-            Self::Sparse(c) => spmm(c, x, n, y, accumulate),
+            Self::Sparse(c) => match tail {
+                Some((bias, relu)) => {
+                    let ep = Epilogue { bias: Some(bias), relu };
+                    spmm_bias_act(c, x, n, y, accumulate, ep)
+                }
+                None => spmm(c, x, n, y, accumulate),
+            },
         }
     }
 }
@@ -225,24 +241,12 @@ impl Engine {
                     Source::Op(j) => &done[*j][..w.cols() * n],
                 };
                 debug_assert_eq!(input.len(), w.cols() * n);
-                match (w, op.act) {
-                    // The last product adds the bias and applies ReLU in registers.
-                    (Weight::Dense { out, cols, w }, Act::Relu | Act::Identity) if k == last => {
-                        let relu = op.act == Act::Relu;
-                        let (a, b) = ((*cols, 1), (n, 1));
-                        nerf::matmul::matmul_bias_act(*out, n, *cols, y, n, k > 0, w, a, input, b, &op.bias, relu);
-                        fused = true;
-                    }
-                    (Weight::Sparse(c), Act::Relu | Act::Identity) if k == last => {
-                        let ep = Epilogue {
-                            bias: Some(&op.bias),
-                            relu: op.act == Act::Relu,
-                        };
-                        spmm_bias_act(c, input, n, y, k > 0, ep);
-                        fused = true;
-                    }
-                    _ => w.apply(input, n, y, k > 0),
-                }
+                // The last product adds the bias and applies ReLU in registers (a sigmoid
+                // gets a pass of its own).
+                let tail = (k == last && matches!(op.act, Act::Relu | Act::Identity))
+                    .then(|| (&op.bias[..], op.act == Act::Relu));
+                w.apply(input, n, y, k > 0, tail);
+                fused |= tail.is_some();
             }
             if !fused {
                 bias_act(y, n, &op.bias, op.act);

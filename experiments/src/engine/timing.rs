@@ -7,12 +7,12 @@ use std::time::{Duration, Instant};
 
 use nerf::renderer::{render_rays_with, DfField, FieldEval};
 use nerf::{Checkpoint, FieldConfig, Rays, Scene};
-use prune::{spmm_bias_act, Csr, Epilogue};
+use prune::Csr;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::engine::infer::Engine;
+use crate::engine::infer::{Engine, Weight};
 
 /// Median, minimum and maximum of repeated timings, in milliseconds.
 #[derive(Clone, Copy, Debug, Serialize, PartialEq)]
@@ -49,10 +49,10 @@ pub struct KernelRow {
 }
 
 /// Times the dense and the sparse kernel on one random layer (weights pruned by magnitude,
-/// exactly round(s * n) of them) as the engine runs it: the samples in blocks of
-/// [`crate::engine::infer::BLOCK`], blocks in parallel, each product on one thread, with its bias and
-/// ReLU (fused into the dense product, a pass after the sparse one). One warm-up of each,
-/// then `reps` interleaved timings of each; the medians are kept.
+/// exactly round(s * n) of them) as the engine runs it ([`Weight::apply`]): the samples in
+/// blocks of [`crate::engine::infer::BLOCK`], blocks in parallel, each product on one thread,
+/// with its bias and ReLU. One warm-up of each, then `reps` interleaved timings of each; the
+/// medians are kept.
 pub fn kernel_row(width: usize, sparsity: f64, samples: usize, reps: usize) -> KernelRow {
     use rayon::prelude::*;
     let block = crate::engine::infer::BLOCK;
@@ -68,36 +68,20 @@ pub fn kernel_row(width: usize, sparsity: f64, samples: usize, reps: usize) -> K
     let x: Vec<Vec<f32>> = (0..blocks)
         .map(|_| (0..width * block).map(|_| rng.gen_range(-1.0..1.0)).collect())
         .collect();
-    let csr = Csr::from_dense(width, width, &w);
+    let sparse_w = Weight::Sparse(Csr::from_dense(width, width, &w));
+    let dense_w = Weight::Dense {
+        out: width,
+        cols: width,
+        w,
+    };
     let mut y: Vec<Vec<f32>> = vec![vec![0.0f32; width * block]; blocks];
-    let dense = |y: &mut Vec<Vec<f32>>| {
-        y.par_iter_mut().zip(&x).for_each(|(yb, xb)| {
-            let s = (width, 1);
-            nerf::matmul::matmul_bias_act(
-                width,
-                block,
-                width,
-                yb,
-                block,
-                false,
-                &w,
-                s,
-                xb,
-                (block, 1),
-                &bias,
-                true,
-            )
-        })
+    let run = |weight: &Weight, y: &mut Vec<Vec<f32>>| {
+        y.par_iter_mut()
+            .zip(&x)
+            .for_each(|(yb, xb)| weight.apply(xb, block, yb, false, Some((&bias, true))))
     };
-    let sparse = |y: &mut Vec<Vec<f32>>| {
-        y.par_iter_mut().zip(&x).for_each(|(yb, xb)| {
-            let ep = Epilogue {
-                bias: Some(&bias),
-                relu: true,
-            };
-            spmm_bias_act(&csr, xb, block, yb, false, ep);
-        })
-    };
+    let dense = |y: &mut Vec<Vec<f32>>| run(&dense_w, y);
+    let sparse = |y: &mut Vec<Vec<f32>>| run(&sparse_w, y);
     dense(&mut y);
     sparse(&mut y);
     let (mut d, mut s) = (Vec::new(), Vec::new());

@@ -146,6 +146,7 @@ impl Packed {
             let relu = Epilogue {
                 accumulate: false,
                 bias: Some(&self.w[b]),
+                row_bias: None,
                 relu: true,
             };
             let (before, rest) = ws.h.split_at_mut(i);
@@ -161,6 +162,7 @@ impl Packed {
                     let then = Epilogue {
                         accumulate: true,
                         bias: None,
+                        row_bias: None,
                         relu: true,
                     };
                     k.gemm_nn(n, w, w, input, w, &self.wt[wm], w, out, w, then);
@@ -177,6 +179,7 @@ impl Packed {
         let sig = Epilogue {
             accumulate: false,
             bias: Some(&self.w[sb]),
+            row_bias: None,
             relu: true,
         };
         k.gemm_nn(n, 1, w, last, w, &self.wt[sw], 1, &mut ws.sigma[..n], 1, sig);
@@ -184,6 +187,7 @@ impl Packed {
         let feat = Epilogue {
             accumulate: false,
             bias: Some(&self.w[fb]),
+            row_bias: None,
             relu: false,
         };
         k.gemm_nn(n, w, w, last, w, &self.wt[fw], w, &mut ws.feat[..n * w], w, feat);
@@ -192,6 +196,7 @@ impl Packed {
         let per_ray_bias = Epilogue {
             accumulate: false,
             bias: Some(&self.w[self.slots.view_b]),
+            row_bias: None,
             relu: false,
         };
         k.gemm_nn(
@@ -214,6 +219,7 @@ impl Packed {
             let epi = Epilogue {
                 accumulate: false,
                 bias: Some(&ws.dterm[r * w2..(r + 1) * w2]),
+                row_bias: None,
                 relu: true,
             };
             let out = &mut ws.v[rows.start * w2..rows.end * w2];
@@ -234,6 +240,7 @@ impl Packed {
         let rgb = Epilogue {
             accumulate: false,
             bias: Some(&self.w[rb]),
+            row_bias: None,
             relu: false,
         };
         self.round(&mut ws.v[..n * w2]);

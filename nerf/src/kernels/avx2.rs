@@ -112,7 +112,7 @@ unsafe fn narrow<const R: usize, const FULL: bool>(args: &Args, i0: usize, m0: _
     let ldc = args.ldc;
     // SAFETY: (i0, 0) is inside C and A's rows i0..i0+R exist; every masked access touches
     // only columns below n, and with FULL a row's 8 columns lie inside B (B has n == 8
-    // columns in each of its k rows).
+    // columns in each of its k rows); a row bias, when not null, holds m > i0 + R - 1 values.
     unsafe {
         let c = args.c.add(i0 * ldc);
         let mut acc = [_mm256_setzero_ps(); R];
@@ -140,6 +140,11 @@ unsafe fn narrow<const R: usize, const FULL: bool>(args: &Args, i0: usize, m0: _
             let v0 = _mm256_maskload_ps(args.bias, m0);
             for row in acc.iter_mut() {
                 *row = _mm256_add_ps(*row, v0);
+            }
+        }
+        if !args.row_bias.is_null() {
+            for (r, row) in acc.iter_mut().enumerate() {
+                *row = _mm256_add_ps(*row, _mm256_set1_ps(*args.row_bias.add(i0 + r)));
             }
         }
         if args.relu {
@@ -177,7 +182,8 @@ unsafe fn tile<const R: usize, const FULL: bool>(args: &Args, i0: usize, j0: usi
     // i0..i0+R and B's columns j0.. exist; the second half of a row (`+ 8`) is computed with
     // wrapping_add because it may lie past the slice when its mask is empty, in which case the
     // masked load or store touches no memory; with FULL both halves of B's row lie inside it
-    // (the caller's guarantee), so the plain loads read only B's elements.
+    // (the caller's guarantee), so the plain loads read only B's elements; a row bias, when
+    // not null, holds m > i0 + R - 1 values.
     unsafe {
         let c = args.c.add(i0 * ldc + j0);
         let mut acc = [[_mm256_setzero_ps(); 2]; R];
@@ -213,6 +219,13 @@ unsafe fn tile<const R: usize, const FULL: bool>(args: &Args, i0: usize, j0: usi
             for row in acc.iter_mut() {
                 row[0] = _mm256_add_ps(row[0], v0);
                 row[1] = _mm256_add_ps(row[1], v1);
+            }
+        }
+        if !args.row_bias.is_null() {
+            for (r, row) in acc.iter_mut().enumerate() {
+                let v = _mm256_set1_ps(*args.row_bias.add(i0 + r));
+                row[0] = _mm256_add_ps(row[0], v);
+                row[1] = _mm256_add_ps(row[1], v);
             }
         }
         if args.relu {

@@ -128,7 +128,7 @@ unsafe fn half<const R: usize, const FULL: bool>(args: &Args, i0: usize, m0: __m
     let ldc = args.ldc;
     // SAFETY: (i0, 0) is inside C and A's rows i0..i0+R exist; every masked access touches
     // only columns below n, and with FULL a row's 16 columns lie inside B (B has n == 16
-    // columns in each of its k rows).
+    // columns in each of its k rows); a row bias, when not null, holds m > i0 + R - 1 values.
     unsafe {
         let c = args.c.add(i0 * ldc);
         let mut acc = [_mm512_setzero_ps(); R];
@@ -156,6 +156,11 @@ unsafe fn half<const R: usize, const FULL: bool>(args: &Args, i0: usize, m0: __m
             let v0 = _mm512_maskz_loadu_ps(m0, args.bias);
             for row in acc.iter_mut() {
                 *row = _mm512_add_ps(*row, v0);
+            }
+        }
+        if !args.row_bias.is_null() {
+            for (r, row) in acc.iter_mut().enumerate() {
+                *row = _mm512_add_ps(*row, _mm512_set1_ps(*args.row_bias.add(i0 + r)));
             }
         }
         if args.relu {
@@ -293,7 +298,7 @@ pub(super) unsafe fn start<const R: usize>(
     acc
 }
 
-/// A tile's epilogue: adds the bias, applies ReLU and stores the sums `acc` into
+/// A tile's epilogue: adds the bias and the row bias, applies ReLU and stores the sums `acc` into
 /// C[i0..i0+R, j0..j0+32], lanes outside (m0, m1) untouched.
 ///
 /// # Safety
@@ -308,7 +313,8 @@ pub(super) unsafe fn finish<const R: usize>(
     m0: __mmask16,
     m1: __mmask16,
 ) {
-    // SAFETY: as `start`'s, for C and for the bias's columns j0.. (n values when not null).
+    // SAFETY: as `start`'s, for C and for the bias's columns j0.. (n values when not null);
+    // a row bias, when not null, holds m values, and rows i0..i0+R are below m.
     unsafe {
         let (c, ldc) = (args.c.add(i0 * args.ldc + j0), args.ldc);
         if !args.bias.is_null() {
@@ -320,6 +326,13 @@ pub(super) unsafe fn finish<const R: usize>(
             for row in acc.iter_mut() {
                 row[0] = _mm512_add_ps(row[0], v0);
                 row[1] = _mm512_add_ps(row[1], v1);
+            }
+        }
+        if !args.row_bias.is_null() {
+            for (r, row) in acc.iter_mut().enumerate() {
+                let v = _mm512_set1_ps(*args.row_bias.add(i0 + r));
+                row[0] = _mm512_add_ps(row[0], v);
+                row[1] = _mm512_add_ps(row[1], v);
             }
         }
         if args.relu {

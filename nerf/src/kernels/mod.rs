@@ -4,7 +4,8 @@
 //! Two shapes cover every product of a field's forward and backward pass on a block of
 //! samples held row-major (samples x features):
 //! - [`Kernel::gemm_nn`]: `C = [C +] A B [+ bias] [relu]`, A (m x k) and B (k x n) row-major:
-//!   a layer's forward pass (B = W^T) and its input gradient (B = W).
+//!   a layer's forward pass (B = W^T) and its input gradient (B = W); and, with a bias per
+//!   row, a layer of the inference engine on feature-major samples (A = W, B = the input).
 //! - [`Kernel::gemm_tn`]: `C = [C +] A^T B [+ bias] [relu]`, A stored (k x m) and B (k x n)
 //!   row-major: a weight gradient `dW += dY^T X`, reduced over the block's samples, and a
 //!   layer on a feature-major input (the encoding).
@@ -54,9 +55,12 @@ pub enum Kernel {
 pub struct Epilogue<'a> {
     /// Add the sums to C's values instead of overwriting them.
     pub accumulate: bool,
-    /// Added to every row of C (one value per column).
+    /// Added to every row of C (one value per column): a layer on samples held row-major.
     pub bias: Option<&'a [f32]>,
-    /// max(0, .) after the bias.
+    /// Added to every column of C (one value per row), after `bias`: a layer on samples held
+    /// feature-major (rows of C are output features, as in the inference engine).
+    pub row_bias: Option<&'a [f32]>,
+    /// max(0, .) after the biases.
     pub relu: bool,
 }
 
@@ -65,12 +69,14 @@ impl Epilogue<'_> {
     pub const STORE: Epilogue<'static> = Epilogue {
         accumulate: false,
         bias: None,
+        row_bias: None,
         relu: false,
     };
     /// Add the sums to C.
     pub const ACCUMULATE: Epilogue<'static> = Epilogue {
         accumulate: true,
         bias: None,
+        row_bias: None,
         relu: false,
     };
 }
@@ -166,11 +172,12 @@ impl Kernel {
     }
 
     /// C (m x n, row stride `ldc`) = [C +] A (m x k, `lda`) B (k x n, `ldb`), then the
-    /// epilogue's bias and ReLU.
+    /// epilogue's biases and ReLU.
     ///
     /// # Panics
     /// If a slice is too short for its shape and stride, a stride is below its row's length,
-    /// the bias does not have `n` values, or the kernel is not [`Kernel::supported`].
+    /// the bias does not have `n` values or the row bias `m`, or the kernel is not
+    /// [`Kernel::supported`].
     #[allow(clippy::too_many_arguments)]
     pub fn gemm_nn(
         self,
@@ -246,6 +253,9 @@ impl Kernel {
         if let Some(bias) = epi.bias {
             assert_eq!(bias.len(), n, "kernel: one bias per column of C");
         }
+        if let Some(bias) = epi.row_bias {
+            assert_eq!(bias.len(), m, "kernel: one row bias per row of C");
+        }
         let args = Args {
             m,
             n,
@@ -259,6 +269,7 @@ impl Kernel {
             ldc,
             accumulate: epi.accumulate,
             bias: epi.bias.map_or(std::ptr::null(), |b| b.as_ptr()),
+            row_bias: epi.row_bias.map_or(std::ptr::null(), |b| b.as_ptr()),
             relu: epi.relu,
         };
         self.run(&args);
@@ -331,6 +342,8 @@ struct Args {
     accumulate: bool,
     /// n values, or null.
     bias: *const f32,
+    /// m values, or null.
+    row_bias: *const f32,
     relu: bool,
 }
 

@@ -18,6 +18,7 @@ pub(super) fn gemm(args: &Args) {
         ldc,
         accumulate,
         bias,
+        row_bias,
         relu,
     } = *args;
     for i in 0..m {
@@ -40,6 +41,11 @@ pub(super) fn gemm(args: &Args) {
             // SAFETY: a non-null bias holds n values (checked).
             let bias = unsafe { std::slice::from_raw_parts(bias, n) };
             row.iter_mut().zip(bias).for_each(|(cv, bv)| *cv += bv);
+        }
+        if !row_bias.is_null() {
+            // SAFETY: a non-null row bias holds m values (checked), and i < m.
+            let bv = unsafe { *row_bias.add(i) };
+            row.iter_mut().for_each(|cv| *cv += bv);
         }
         if relu {
             row.iter_mut().for_each(|cv| *cv = cv.max(0.0));

@@ -21,14 +21,61 @@ fn naive(m: usize, n: usize, k: usize, a: &[f32], a_rs: usize, a_cs: usize, b: &
     c
 }
 
+/// Which parts of the epilogue a test case uses.
+#[derive(Clone, Copy, Debug)]
+struct Flags {
+    accumulate: bool,
+    bias: bool,
+    row_bias: bool,
+    relu: bool,
+}
+
+impl Flags {
+    const NONE: Flags = Flags {
+        accumulate: false,
+        bias: false,
+        row_bias: false,
+        relu: false,
+    };
+    const ALL: Flags = Flags {
+        accumulate: true,
+        bias: true,
+        row_bias: true,
+        relu: true,
+    };
+
+    /// The epilogue of these flags with these biases.
+    fn epilogue<'a>(self, bias: &'a [f32], row_bias: &'a [f32]) -> Epilogue<'a> {
+        Epilogue {
+            accumulate: self.accumulate,
+            bias: self.bias.then_some(bias),
+            row_bias: self.row_bias.then_some(row_bias),
+            relu: self.relu,
+        }
+    }
+}
+
+/// Every combination of the epilogue's parts.
+fn all_flags() -> impl Iterator<Item = Flags> {
+    (0..16).map(|b| Flags {
+        accumulate: b & 1 != 0,
+        bias: b & 2 != 0,
+        row_bias: b & 4 != 0,
+        relu: b & 8 != 0,
+    })
+}
+
 /// What C's element should hold: the product `sum`, after the epilogue (accumulate onto
-/// C's `start`, add the `bias`, ReLU), as flags.
-fn expected(sum: f64, start: f32, bias: f32, (accumulate, with_bias, relu): (bool, bool, bool)) -> f64 {
-    let mut w = sum + if accumulate { start as f64 } else { 0.0 };
-    if with_bias {
+/// C's `start`, add the column's `bias` and the row's `row_bias`, ReLU) of `flags`.
+fn expected(sum: f64, start: f32, (bias, row_bias): (f32, f32), flags: Flags) -> f64 {
+    let mut w = sum + if flags.accumulate { start as f64 } else { 0.0 };
+    if flags.bias {
         w += bias as f64;
     }
-    if relu {
+    if flags.row_bias {
+        w += row_bias as f64;
+    }
+    if flags.relu {
         w = w.max(0.0);
     }
     w
@@ -74,30 +121,16 @@ fn every_kernel_matches_the_product_in_f64() {
             let (lda, ldb, ldc) = (k + 3, n + 5, n + 2);
             let a = values(m * lda + 1, 1);
             let b = values(k.max(1) * ldb, 2);
-            let bias = values(n, 3);
+            let (bias, row_bias) = (values(n, 3), values(m, 14));
             let start = values(m * ldc, 4);
             let want = naive(m, n, k, &a, lda, 1, &b, ldb);
-            for (accumulate, with_bias, relu) in [
-                (false, false, false),
-                (true, false, false),
-                (false, true, true),
-                (true, true, true),
-            ] {
+            for flags in all_flags() {
                 let mut c = start.clone();
-                let epi = Epilogue {
-                    accumulate,
-                    bias: with_bias.then_some(&bias[..]),
-                    relu,
-                };
+                let epi = flags.epilogue(&bias, &row_bias);
                 kernel.gemm_nn(m, n, k, &a, lda, &b, ldb, &mut c, ldc, epi);
                 for i in 0..m {
                     for j in 0..n {
-                        let w = expected(
-                            want[i * n + j],
-                            start[i * ldc + j],
-                            bias[j],
-                            (accumulate, with_bias, relu),
-                        );
+                        let w = expected(want[i * n + j], start[i * ldc + j], (bias[j], row_bias[i]), flags);
                         let got = c[i * ldc + j];
                         assert!(close(got, w, k), "{kernel:?} nn {m}x{n}x{k} ({i},{j}): {got} vs {w}");
                     }
@@ -111,22 +144,13 @@ fn every_kernel_matches_the_product_in_f64() {
             let at_ld = m + 1;
             let at = values(k.max(1) * at_ld, 5);
             let want = naive(m, n, k, &at, 1, at_ld, &b, ldb);
-            for (accumulate, with_bias, relu) in [(true, false, false), (false, true, true)] {
+            for flags in all_flags() {
                 let mut c = start.clone();
-                let epi = Epilogue {
-                    accumulate,
-                    bias: with_bias.then_some(&bias[..]),
-                    relu,
-                };
+                let epi = flags.epilogue(&bias, &row_bias);
                 kernel.gemm_tn(m, n, k, &at, at_ld, &b, ldb, &mut c, ldc, epi);
                 for i in 0..m {
                     for j in 0..n {
-                        let w = expected(
-                            want[i * n + j],
-                            start[i * ldc + j],
-                            bias[j],
-                            (accumulate, with_bias, relu),
-                        );
+                        let w = expected(want[i * n + j], start[i * ldc + j], (bias[j], row_bias[i]), flags);
                         let got = c[i * ldc + j];
                         assert!(close(got, w, k), "{kernel:?} tn {m}x{n}x{k} ({i},{j}): {got} vs {w}");
                     }
@@ -150,19 +174,20 @@ fn every_kernel_agrees_with_the_portable_one_to_rounding() {
 }
 
 /// `product(args)` over C = `start` (m x n, stride n) with A (m x k, stride k), B (k x n),
-/// the epilogue's flags and a bias of n values.
+/// the epilogue's flags, a bias of n values and a row bias of m.
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
 fn run_args(
     (m, n, k): (usize, usize, usize),
     a: &[f32],
     b: &[f32],
-    bias: &[f32],
+    (bias, row_bias): (&[f32], &[f32]),
     start: &[f32],
-    (accumulate, with_bias, relu): (bool, bool, bool),
+    flags: Flags,
     product: unsafe fn(&Args),
 ) -> Vec<f32> {
-    assert!(a.len() >= m * k && b.len() >= k * n && bias.len() >= n && start.len() >= m * n);
+    assert!(a.len() >= m * k && b.len() >= k * n && start.len() >= m * n);
+    assert!(bias.len() >= n && row_bias.len() >= m);
     let mut c = start[..m * n].to_vec();
     let args = Args {
         m,
@@ -175,12 +200,17 @@ fn run_args(
         ldb: n,
         c: c.as_mut_ptr(),
         ldc: n,
-        accumulate,
-        bias: if with_bias { bias.as_ptr() } else { std::ptr::null() },
-        relu,
+        accumulate: flags.accumulate,
+        bias: if flags.bias { bias.as_ptr() } else { std::ptr::null() },
+        row_bias: if flags.row_bias {
+            row_bias.as_ptr()
+        } else {
+            std::ptr::null()
+        },
+        relu: flags.relu,
     };
-    // SAFETY: A is m x k (row stride k), B k x n, C m x n (stride n) and the bias n values,
-    // all inside the slices (asserted above); each caller checks that the CPU has the
+    // SAFETY: A is m x k (row stride k), B k x n, C m x n (stride n), the bias n values and
+    // the row bias m, all inside the slices (asserted above); each caller checks that the CPU has the
     // features of `product` and that the shape is one `product` takes.
     unsafe { product(&args) };
     c
@@ -192,10 +222,11 @@ fn run_args(
 fn same_bits(shapes: &[(usize, usize, usize)], narrow: unsafe fn(&Args), wide: unsafe fn(&Args)) {
     for &(m, n, k) in shapes {
         let (a, b, bias) = (values(m * k, 10), values(k * n, 11), values(n, 12));
-        let start = values(m * n, 13);
-        for flags in [(false, false, false), (true, true, true)] {
-            let got = run_args((m, n, k), &a, &b, &bias, &start, flags, narrow);
-            let want = run_args((m, n, k), &a, &b, &bias, &start, flags, wide);
+        let (start, row_bias) = (values(m * n, 13), values(m, 15));
+        for flags in [Flags::NONE, Flags::ALL] {
+            let biases = (&bias[..], &row_bias[..]);
+            let got = run_args((m, n, k), &a, &b, biases, &start, flags, narrow);
+            let want = run_args((m, n, k), &a, &b, biases, &start, flags, wide);
             assert_eq!(got, want, "{m}x{n}x{k}");
         }
     }
@@ -260,18 +291,14 @@ fn the_bf16_kernel_computes_the_product_of_the_rounded_operands() {
             let (lda, ldb, ldc) = (k + 3, n + 5, n + 2);
             let a = values(m * lda + 1, 1);
             let b = values(k.max(1) * ldb, 2);
-            let bias = values(n, 3);
+            let (bias, row_bias) = (values(n, 3), values(m, 14));
             let start = values(m * ldc, 4);
             let want = naive(m, n, k, &rounded(&a), lda, 1, &rounded(&b), ldb);
             let at_ld = m + 1;
             let at = values(k.max(1) * at_ld, 5);
             let want_t = naive(m, n, k, &rounded(&at), 1, at_ld, &rounded(&b), ldb);
-            for flags in [(false, false, false), (true, true, true)] {
-                let epi = Epilogue {
-                    accumulate: flags.0,
-                    bias: flags.1.then_some(&bias[..]),
-                    relu: flags.2,
-                };
+            for flags in [Flags::NONE, Flags::ALL] {
+                let epi = flags.epilogue(&bias, &row_bias);
                 let (mut c, mut ct) = (start.clone(), start.clone());
                 kernel.gemm_nn(m, n, k, &a, lda, &b, ldb, &mut c, ldc, epi);
                 kernel.gemm_tn(m, n, k, &at, at_ld, &b, ldb, &mut ct, ldc, epi);
@@ -279,7 +306,7 @@ fn the_bf16_kernel_computes_the_product_of_the_rounded_operands() {
                     for j in 0..n {
                         let start = start[i * ldc + j];
                         for (what, got, sum) in [("nn", &c, &want), ("tn", &ct, &want_t)] {
-                            let w = expected(sum[i * n + j], start, bias[j], flags);
+                            let w = expected(sum[i * n + j], start, (bias[j], row_bias[i]), flags);
                             let got = got[i * ldc + j];
                             assert!(
                                 close(got, w, k),
@@ -334,6 +361,18 @@ fn a_bias_of_the_wrong_length_is_refused() {
         ..Epilogue::STORE
     };
     Kernel::Portable.gemm_nn(4, 4, 4, &a, 4, &b, 4, &mut c, 4, epi);
+}
+
+#[test]
+#[should_panic(expected = "one row bias per row")]
+fn a_row_bias_of_the_wrong_length_is_refused() {
+    let (a, b, mut c) = (vec![0.0; 12], vec![0.0; 16], vec![0.0; 12]);
+    let epi = Epilogue {
+        row_bias: Some(&[1.0; 4]),
+        ..Epilogue::STORE
+    };
+    // C is 3 x 4: three rows, so three row biases.
+    Kernel::Portable.gemm_nn(3, 4, 4, &a, 4, &b, 4, &mut c, 4, epi);
 }
 
 #[test]

@@ -37,7 +37,7 @@ fn pack_b(b: &[f32], b_s: (usize, usize), k0: usize, kc: usize, n: usize, out: &
 /// # Safety
 /// The CPU has AVX-512F; C's R rows of `cols` values from `c` (row stride `c_rs`), A's
 /// R x kc elements from `a` (strides `a_s`), the panel's kc rows of NR values from `panel`
-/// (row stride `pst`) lie in their buffers, a bias has at least R values, and no one else
+/// (row stride `pst`) lie in their buffers, and no one else
 /// touches that part of C during the call.
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
@@ -51,7 +51,6 @@ unsafe fn tile<const R: usize>(
     a_s: (usize, usize),
     panel: *const f32,
     pst: usize,
-    epi: Epi,
 ) {
     let m0: __mmask16 = if cols >= 16 {
         0xFFFF
@@ -88,47 +87,10 @@ unsafe fn tile<const R: usize>(
                 row[1] = _mm512_fmadd_ps(av, b1, row[1]);
             }
         }
-        if let Some(bias) = epi.bias {
-            for (r, row) in acc.iter_mut().enumerate() {
-                let b = _mm512_set1_ps(*bias.as_ptr().add(r));
-                row[0] = _mm512_add_ps(row[0], b);
-                row[1] = _mm512_add_ps(row[1], b);
-            }
-        }
-        if epi.relu {
-            let zero = _mm512_setzero_ps();
-            for row in acc.iter_mut() {
-                row[0] = _mm512_max_ps(row[0], zero);
-                row[1] = _mm512_max_ps(row[1], zero);
-            }
-        }
         for (r, row) in acc.iter().enumerate() {
             let cp = c.add(r * c_rs);
             _mm512_mask_storeu_ps(cp, m0, row[0]);
             _mm512_mask_storeu_ps(cp.wrapping_add(16), m1, row[1]);
-        }
-    }
-}
-
-/// What a tile does to its sums before storing them: add `bias[row]` (when given), then
-/// ReLU. Only the last chunk of the reduction carries one.
-#[derive(Clone, Copy)]
-pub(super) struct Epi<'a> {
-    /// One value per row of C, from the tile's first row on.
-    pub bias: Option<&'a [f32]>,
-    pub relu: bool,
-}
-
-impl Epi<'_> {
-    pub const NONE: Epi<'static> = Epi {
-        bias: None,
-        relu: false,
-    };
-    /// The epilogue of C's rows from `i` on.
-    fn rows_from(self, i: usize) -> Self {
-        Epi {
-            bias: self.bias.map(|b| &b[i..]),
-            relu: self.relu,
         }
     }
 }
@@ -148,7 +110,6 @@ fn serial(
     b: &[f32],
     b_s: (usize, usize),
     packed: &mut Vec<f32>,
-    epi: Epi,
 ) {
     // Rows of B already hold whole panels when they are contiguous and n is a multiple
     // of NR: read B in place (saves copying a whole activation per weight gradient).
@@ -157,14 +118,13 @@ fn serial(
     while kk < k1 {
         let kc = KC.min(k1 - kk);
         let load_c = accumulate || kk > k0;
-        let e = if kk + kc == k1 { epi } else { Epi::NONE };
         let (panels, ps): (&[f32], _) = if in_place {
             (&b[kk * b_s.0..], (b_s.0, NR))
         } else {
             pack_b(b, b_s, kk, kc, n, packed);
             (packed.as_slice(), (NR, kc * NR))
         };
-        block(m, n, kc, c, c_rs, load_c, &a[kk * a_s.1..], a_s, panels, ps, e);
+        block(m, n, kc, c, c_rs, load_c, &a[kk * a_s.1..], a_s, panels, ps);
         kk += kc;
     }
 }
@@ -183,7 +143,6 @@ fn block(
     a_s: (usize, usize),
     panels_data: &[f32],
     ps: (usize, usize),
-    epi: Epi,
 ) {
     let panels = n.div_ceil(NR);
     // What the tiles below read and write through raw pointers (checked here, where the
@@ -196,14 +155,13 @@ fn block(
         fits(panels_data.len().saturating_sub(NR - 1), kc, panels, ps),
         "matmul: panels too short"
     );
-    assert!(epi.bias.is_none_or(|b| b.len() >= m), "matmul: one bias per row of C");
     assert!(std::arch::is_x86_feature_detected!("avx512f"), "matmul: no AVX-512F");
     for i in (0..m).step_by(MR) {
         let rows = MR.min(m - i);
         for jp in 0..panels {
             let cols = NR.min(n - jp * NR);
             // SAFETY: tile reads rows x kc of A from a[i * a_s.0 ..], the panel's kc rows
-            // of NR values from jp * ps.1, rows bias values from i, and writes rows x cols
+            // of NR values from jp * ps.1, and writes rows x cols
             // of C from c[i * c_rs + jp * NR ..]: all inside their buffers (asserted above,
             // i + rows <= m, jp * NR + cols <= n), C through its `&mut`; and the CPU has
             // AVX-512F, the one feature `tile` is compiled for (asserted above).
@@ -212,38 +170,19 @@ fn block(
                 let ap = a.as_ptr().add(i * a_s.0);
                 let pp = panels_data.as_ptr().add(jp * ps.1);
                 let pst = ps.0;
-                let e = epi.rows_from(i);
                 match rows {
-                    8 => tile::<8>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst, e),
-                    7 => tile::<7>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst, e),
-                    6 => tile::<6>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst, e),
-                    5 => tile::<5>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst, e),
-                    4 => tile::<4>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst, e),
-                    3 => tile::<3>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst, e),
-                    2 => tile::<2>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst, e),
-                    _ => tile::<1>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst, e),
+                    8 => tile::<8>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
+                    7 => tile::<7>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
+                    6 => tile::<6>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
+                    5 => tile::<5>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
+                    4 => tile::<4>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
+                    3 => tile::<3>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
+                    2 => tile::<2>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
+                    _ => tile::<1>(kc, cp, c_rs, cols, load_c, ap, a_s, pp, pst),
                 }
             }
         }
     }
-}
-
-/// One thread's product with an epilogue on its last reduction chunk.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn serial_with(
-    m: usize,
-    n: usize,
-    k: usize,
-    c: &mut [f32],
-    c_rs: usize,
-    accumulate: bool,
-    a: &[f32],
-    a_s: (usize, usize),
-    b: &[f32],
-    b_s: (usize, usize),
-    epi: Epi,
-) {
-    serial(m, n, 0, k, c, c_rs, accumulate, a, a_s, b, b_s, &mut Vec::new(), epi);
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -262,21 +201,7 @@ pub fn matmul(
     let threads = threads_here();
     let work = m * n * k;
     if threads == 1 || work < 1 << 18 {
-        serial(
-            m,
-            n,
-            0,
-            k,
-            c,
-            c_rs,
-            accumulate,
-            a,
-            a_s,
-            b,
-            b_s,
-            &mut Vec::new(),
-            Epi::NONE,
-        );
+        serial(m, n, 0, k, c, c_rs, accumulate, a, a_s, b, b_s, &mut Vec::new());
     } else if m >= 4 * MR * threads {
         // Tall C: split rows across threads, B packed per thread.
         let rows_per = m.div_ceil(threads).div_ceil(MR) * MR;
@@ -301,7 +226,6 @@ pub fn matmul(
                     b,
                     b_s,
                     &mut Vec::new(),
-                    Epi::NONE,
                 );
             });
     } else {
@@ -313,21 +237,7 @@ pub fn matmul(
                 let (k0, k1) = (t * k_per, ((t + 1) * k_per).min(k));
                 let mut part = vec![0.0f32; m * n];
                 if k0 < k1 {
-                    serial(
-                        m,
-                        n,
-                        k0,
-                        k1,
-                        &mut part,
-                        n,
-                        false,
-                        a,
-                        a_s,
-                        b,
-                        b_s,
-                        &mut Vec::new(),
-                        Epi::NONE,
-                    );
+                    serial(m, n, k0, k1, &mut part, n, false, a, a_s, b, b_s, &mut Vec::new());
                 }
                 part
             })

@@ -1,5 +1,7 @@
-//! Single-precision matrix products for the fused layer: an AVX-512 kernel chosen at run
-//! time where the CPU has it, the `gemm` crate (AVX2/FMA or scalar) elsewhere.
+//! Single-precision matrix products for the reference engine's layer ([`crate::fused`], on
+//! dfdx's tape): an AVX-512 kernel chosen at run time where the CPU has it, the `gemm` crate
+//! (AVX2/FMA or scalar) elsewhere. The fused training step and the inference engine use
+//! [`crate::kernels`] instead.
 //!
 //! Why a kernel of our own: `gemm` 0.15 (dfdx's) and 0.18 enable AVX-512 only with their
 //! `nightly` feature, which needs a nightly compiler; AVX-512 intrinsics are stable Rust
@@ -164,54 +166,6 @@ fn portable(
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 
-/// C (m x n) = [C +] A B, then `bias[i]` added to row i and, with `relu`, max(0, .): a
-/// layer of an engine that keeps activations feature-major (rows of C are output features),
-/// with bias and activation applied to the sums in registers (AVX-512, when the product runs
-/// on one thread) instead of in a pass of their own. The same arithmetic either way: each
-/// element is rounded as sum, + bias, max.
-///
-/// # Panics
-/// As [`matmul`], and if `bias` does not have m values.
-#[allow(clippy::too_many_arguments)]
-pub fn matmul_bias_act(
-    m: usize,
-    n: usize,
-    k: usize,
-    c: &mut [f32],
-    c_rs: usize,
-    accumulate: bool,
-    a: &[f32],
-    a_s: (usize, usize),
-    b: &[f32],
-    b_s: (usize, usize),
-    bias: &[f32],
-    relu: bool,
-) {
-    assert_eq!(bias.len(), m, "matmul_bias_act: one bias per row of C");
-    #[cfg(target_arch = "x86_64")]
-    if m > 0
-        && n > 0
-        && k > 0
-        && threads_here() == 1
-        && std::arch::is_x86_feature_detected!("avx512f")
-        && !force_portable()
-    {
-        check_operands(m, n, k, c.len(), c_rs, a.len(), a_s, b.len(), b_s);
-        let epi = avx512::Epi { bias: Some(bias), relu };
-        avx512::serial_with(m, n, k, c, c_rs, accumulate, a, a_s, b, b_s, epi);
-        return;
-    }
-    matmul(m, n, k, c, c_rs, accumulate, a, a_s, b, b_s);
-    for (row, bv) in c.chunks_mut(c_rs).take(m).zip(bias) {
-        for v in &mut row[..n] {
-            *v += bv;
-            if relu {
-                *v = v.max(0.0);
-            }
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -226,37 +180,6 @@ mod tests {
             }
         }
         c
-    }
-
-    #[test]
-    fn bias_and_relu_in_registers_equal_a_separate_pass() {
-        // Inside a pool thread the fused AVX-512 path runs (where the CPU has it); k = 300
-        // spans two reduction chunks, n = 40 a partial panel, m = 13 a partial row tile.
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-        for &(m, n, k) in &[(13, 40, 300), (64, 256, 63), (3, 5, 2)] {
-            let a: Vec<f32> = (0..m * k).map(|i| ((i * 7919 % 101) as f32 - 50.0) / 50.0).collect();
-            let b: Vec<f32> = (0..k * n).map(|i| ((i * 104_729 % 97) as f32 - 48.0) / 48.0).collect();
-            let bias: Vec<f32> = (0..m).map(|i| i as f32 * 0.37 - 2.0).collect();
-            for (accumulate, relu) in [(false, true), (true, true), (false, false)] {
-                let start: Vec<f32> = (0..m * n).map(|i| (i % 7) as f32 * 0.1).collect();
-                let mut want = start.clone();
-                pool.install(|| matmul(m, n, k, &mut want, n, accumulate, &a, (k, 1), &b, (n, 1)));
-                for (row, bv) in want.chunks_mut(n).zip(&bias) {
-                    for v in row {
-                        *v += bv;
-                        if relu {
-                            *v = v.max(0.0);
-                        }
-                    }
-                }
-                let mut got = start.clone();
-                pool.install(|| matmul_bias_act(m, n, k, &mut got, n, accumulate, &a, (k, 1), &b, (n, 1), &bias, relu));
-                assert!(
-                    got.iter().zip(&want).all(|(x, y)| x.to_bits() == y.to_bits()),
-                    "{m}x{n}x{k} accumulate {accumulate} relu {relu}"
-                );
-            }
-        }
     }
 
     /// A C longer than its m rows: the rows past m are left alone, on every path (checked
