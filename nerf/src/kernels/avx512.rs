@@ -186,27 +186,37 @@ unsafe fn gemm_panels(args: &Args, panel: &mut [f32]) {
         let cols = (args.n - j0).min(NR);
         let m0 = mask(cols);
         let m1 = mask(cols.saturating_sub(16));
-        // SAFETY: B's rows 0..k hold columns j0..j0 + cols (checked by the entry point); the
-        // masked loads read only those, the second half's address is wrapping (it may be past
-        // B when its mask is empty), and the stores fill the panel's k x NR values.
-        unsafe {
-            for p in 0..args.k {
-                let src = args.b.wrapping_add(p * args.ldb + j0);
-                let dst = panel.as_mut_ptr().add(p * NR);
-                _mm512_storeu_ps(dst, _mm512_maskz_loadu_ps(m0, src));
-                _mm512_storeu_ps(dst.add(16), _mm512_maskz_loadu_ps(m1, src.wrapping_add(16)));
+        // A panel that only one tile reads (C has at most MR rows) is read in place when
+        // all its 32 columns exist: packing it would copy every value for one use.
+        let packed = if args.m <= MR && cols == NR {
+            Args {
+                b: args.b.wrapping_add(j0),
+                ..*args
             }
-        }
-        let packed = Args {
-            b: panel.as_ptr(),
-            ldb: NR,
-            ..*args
+        } else {
+            // SAFETY: B's rows 0..k hold columns j0..j0 + cols (checked by the entry point);
+            // the masked loads read only those, the second half's address is wrapping (it may
+            // be past B when its mask is empty), and the stores fill the panel's k x NR values.
+            unsafe {
+                for p in 0..args.k {
+                    let src = args.b.wrapping_add(p * args.ldb + j0);
+                    let dst = panel.as_mut_ptr().add(p * NR);
+                    _mm512_storeu_ps(dst, _mm512_maskz_loadu_ps(m0, src));
+                    _mm512_storeu_ps(dst.add(16), _mm512_maskz_loadu_ps(m1, src.wrapping_add(16)));
+                }
+            }
+            Args {
+                b: panel.as_ptr(),
+                ldb: NR,
+                ..*args
+            }
         };
         let mut i0 = 0;
         while i0 < args.m {
             let rows = (args.m - i0).min(MR);
             // SAFETY: rows x cols of C from (i0, j0) lie inside C's m x n (the caller's
-            // contract), and the panel holds k full rows of NR values.
+            // contract), and the panel holds k full rows of NR values: packed, or B's own
+            // columns j0..j0 + 32 of each of its k rows (all exist when cols == NR).
             unsafe {
                 match rows {
                     12 => tile::<12>(&packed, i0, j0, m0, m1),
@@ -238,7 +248,8 @@ pub(super) fn mask(cols: usize) -> __mmask16 {
 }
 
 /// C[i0..i0+R, j0..j0+32] over all of k, lanes outside (m0, m1) masked in C and the bias;
-/// `args.b` is the packed panel of columns j0.. (k rows of NR values, `ldb` = NR).
+/// `args.b` is the panel of columns j0.. (k rows of NR values, `ldb` apart: packed, or B's
+/// own rows).
 ///
 /// # Safety
 /// As [`gemm`]; rows i0..i0+R exist in C, and (m0, m1) cover only columns below n.

@@ -252,8 +252,8 @@ fn the_narrow_avx2_tiles_equal_the_wide_ones_bit_for_bit() {
 }
 
 /// The AVX-512 kernel's choice of tiles (24 x 16 for at most 16 columns or a last panel that
-/// narrow, AVX2's 12 x 8 for at most 8) gives the bits of its 12 x 32 tiles alone, and of
-/// the AVX2 kernel.
+/// narrow, AVX2's 12 x 8 for at most 8) and of reading B in place (at most 12 rows) gives the
+/// bits of its 12 x 32 tiles alone, and of the AVX2 kernel.
 #[cfg(target_arch = "x86_64")]
 #[test]
 fn the_avx512_tile_choice_never_changes_a_bit() {
@@ -270,6 +270,9 @@ fn the_avx512_tile_choice_never_changes_a_bit() {
         (50, 79, 20),
         (40, 71, 9),
         (64, 64, 64),
+        (12, 64, 33),
+        (1, 96, 7),
+        (3, 80, 64),
     ];
     same_bits(&shapes, avx512::gemm, avx512::gemm_wide);
     same_bits(&shapes, avx512::gemm, avx2::gemm);
