@@ -186,3 +186,81 @@ fn interleaved_paths_time_the_images_they_render() {
         assert!(t.coarse_ms + t.fine_ms <= t.total.median_ms * (1.0 + 1e-9), "{t:?}");
     }
 }
+
+/// A benchmark row times the bf16 path exactly where the CPU has a bf16 kernel, and its image
+/// then scores near the fp32 one's.
+#[test]
+fn a_benchmark_row_has_a_bf16_time_where_the_cpu_has_the_kernel() {
+    use experiments::engine::timing::{bf16_kernel, model_row};
+    let (cfg, scene, _) = setup(0);
+    let model = Model::new(cfg.field, 2).unwrap();
+    let ck = nerf::Checkpoint {
+        config: cfg,
+        adam: [
+            nerf::AdamState::new(&model.coarse.params),
+            nerf::AdamState::new(&model.fine.params),
+        ],
+        model,
+        step: 0,
+    };
+    let r = model_row("m", "dense", "-", (0.0, 0.0), &ck, "lego", &scene, 0.3, 1, 0.0, false);
+    assert!(r.dfdx_ms.is_nan() && r.dense_path_ms > 0.0 && r.auto_ms > 0.0);
+    if bf16_kernel().is_some() {
+        assert!(r.dense_bf16_ms > 0.0, "{r:?}");
+        assert!((r.psnr_view0_bf16 - r.psnr_view0).abs() < 0.1, "{r:?}");
+    } else {
+        assert!(r.dense_bf16_ms.is_nan() && r.psnr_view0_bf16.is_nan(), "{r:?}");
+    }
+}
+
+/// The engine on every fp32 kernel this CPU has renders the training-time forward pass's
+/// image to fp32 rounding.
+#[test]
+fn the_engine_renders_the_forward_image_on_every_fp32_kernel() {
+    use nerf::kernels::Kernel;
+    let (cfg, scene, rays) = setup(1);
+    let model = Model::new(cfg.field, 5).unwrap();
+    let want = render_rays(&device(), &model, &cfg.render, &rays, scene.near, scene.far);
+    for kernel in Kernel::available() {
+        let (c, f) = (
+            Engine::from_field(&model.coarse, 0.0).with_kernel(kernel),
+            Engine::from_field(&model.fine, 0.0).with_kernel(kernel),
+        );
+        let got = render_rays_with(&c, &f, &cfg.render, &rays, scene.near, scene.far);
+        let diff = max_abs_diff(&got.fine, &want.fine).max(max_abs_diff(&got.coarse, &want.coarse));
+        assert!(diff < 1e-4, "{kernel:?}: max |diff| {diff}");
+    }
+}
+
+/// On the bf16 kernel (AVX512-BF16, where the CPU has it) the engine's field outputs stay
+/// within a few percent of fp32's, and do differ (it rounds its operands).
+///
+/// Images are not compared: a ray whose samples are all but empty takes the colour of its
+/// last sample (whose interval is unbounded) at any density above zero and the background's
+/// at zero, so a rounding that moves a density of 3e-5 to 0 flips a pixel (seen on this
+/// random field: 0.51 against 1.0). The replay's trained models measure the image in `bench`.
+#[test]
+fn the_bf16_engine_stays_near_the_fp32_one() {
+    use nerf::kernels::Kernel;
+    use nerf::renderer::FieldEval;
+    let Some(&bf16) = Kernel::available_bf16().first() else {
+        return;
+    };
+    let (cfg, _, _) = setup(0);
+    let model = Model::new(cfg.field, 5).unwrap();
+    let (per_ray, n_rays) = (7, 100);
+    let (pts, view) = common::sample_points(per_ray, n_rays);
+    for field in [&model.coarse, &model.fine] {
+        let (s0, c0) = Engine::from_field(field, 0.0).eval_points(&pts, &view, per_ray);
+        let (s1, c1) = Engine::from_field(field, 0.0)
+            .with_kernel(bf16)
+            .eval_points(&pts, &view, per_ray);
+        let scale = s0.iter().fold(0.0f32, |a, b| a.max(b.abs()));
+        let (ds, dc) = (max_abs_diff(&s0, &s1), max_abs_diff(&c0, &c1));
+        // bf16 keeps 8 significant bits (relative rounding at most 2^-9 per operand); over
+        // five products that is about 1% of a density's scale (measured: 1.3%), and through
+        // the sigmoid (slope at most 1/4) a few 1e-4 of a colour (measured: 3e-4).
+        assert!(ds > 0.0 && ds < 0.05 * scale, "sigma: max |diff| {ds} at scale {scale}");
+        assert!(dc > 0.0 && dc < 0.01, "rgb: max |diff| {dc}");
+    }
+}

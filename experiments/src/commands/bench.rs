@@ -274,6 +274,24 @@ pub fn speed_md(k: &[KernelRow], m: &[ModelRow], sparse_below: f64, width: usize
             r.model, r.scene, r.psnr_test, r.nonzero_macs_per_image as f64, r.bound_speedup, r.dfdx_ms, r.dense_path_ms, r.auto_ms, r.auto_min_ms, r.auto_max_ms, r.coarse_ms, r.fine_ms, r.rest_ms, r.speedup_vs_dense, 100.0 * r.speedup_vs_dense / r.bound_speedup, r.sparse_layers
         );
     }
+    if m.iter().any(|r| r.dense_bf16_ms.is_finite()) {
+        let _ = writeln!(o, "\n### The dense model in bf16\n\nThe all-dense engine again, its dense products on the CPU's bf16 kernel (weights and activations rounded to bf16 in the products, fp32 sums), timed in the same interleaved rounds: what a change of precision buys at render time beside what pruning buys above.\n\n| model | scene | dense-path ms | bf16 ms | bf16 speedup | auto speedup | PSNR view 0 | bf16 PSNR view 0 | bf16 - fp32 dB |\n|---|---|---|---|---|---|---|---|---|");
+        for r in m.iter().filter(|r| r.dense_bf16_ms.is_finite()) {
+            let _ = writeln!(
+                o,
+                "| {} | {} | {:.1} | {:.1} | {:.2}x | {:.2}x | {:.3} | {:.3} | {:+.3} |",
+                r.model,
+                r.scene,
+                r.dense_path_ms,
+                r.dense_bf16_ms,
+                r.dense_path_ms / r.dense_bf16_ms,
+                r.speedup_vs_dense,
+                r.psnr_view0,
+                r.psnr_view0_bf16,
+                r.psnr_view0_bf16 - r.psnr_view0
+            );
+        }
+    }
     let _ = writeln!(o, "\n### Bytes on disk\n\nThe training checkpoint holds weights and Adam moments; the dense model alone stores zeros like any weight; the sparse export (`experiments export`) stores each matrix as CSR (u16 indices) where that is smaller. The timed paths above read their model back from the sparse export.\n\n| model | nonzero params | checkpoint bytes | dense model bytes | sparse export bytes | sparse / dense |\n|---|---|---|---|---|---|");
     let mut seen = Vec::new();
     for r in m.iter().filter(|r| {

@@ -59,10 +59,18 @@ impl Weight {
         }
     }
     /// y (out, n) [+]= W x (cols, n), both feature-major; with `tail` = (bias, relu), then
-    /// `bias[row]` added and, if `relu`, max(0, .), in registers. Dense weights run on this
-    /// CPU's fastest fp32 kernel of the training step ([`Kernel::detect`]), one thread
-    /// (the engine runs blocks of samples in parallel); sparse ones on the CSR kernel.
-    pub fn apply(&self, x: &[f32], n: usize, y: &mut [f32], accumulate: bool, tail: Option<(&[f32], bool)>) {
+    /// `bias[row]` added and, if `relu`, max(0, .), in registers. Dense weights run on
+    /// `kernel` (one of the training step's, on one thread: the engine runs blocks of samples
+    /// in parallel); sparse ones on the CSR kernel, in fp32 whatever `kernel` is.
+    pub fn apply(
+        &self,
+        kernel: Kernel,
+        x: &[f32],
+        n: usize,
+        y: &mut [f32],
+        accumulate: bool,
+        tail: Option<(&[f32], bool)>,
+    ) {
         match self {
             Self::Dense { out, cols, w } => {
                 let epi = KernelEpilogue {
@@ -71,7 +79,7 @@ impl Weight {
                     row_bias: tail.map(|t| t.0),
                     relu: tail.is_some_and(|t| t.1),
                 };
-                Kernel::detect().gemm_nn(*out, n, *cols, w, *cols, x, n, y, n, epi)
+                kernel.gemm_nn(*out, n, *cols, w, *cols, x, n, y, n, epi)
             }
             Self::Sparse(c) => match tail {
                 Some((bias, relu)) => {
@@ -101,6 +109,9 @@ pub struct Engine {
     /// Ops whose outputs are sigma (1, n) and rgb (3, n).
     pub sigma: usize,
     pub rgb: usize,
+    /// What the dense layers run on: this CPU's fastest fp32 kernel ([`Kernel::detect`])
+    /// unless [`Engine::with_kernel`] picks another.
+    pub kernel: Kernel,
 }
 
 /// Layers at most this dense are evaluated with the sparse kernel. The register-tiled
@@ -200,7 +211,23 @@ impl Engine {
             sigma: layers.sigma,
             rgb: layers.rgb,
             ops,
+            kernel: Kernel::detect(),
         }
+    }
+
+    /// The same engine with its dense layers on `kernel`: an fp32 one, or the bf16 kernel
+    /// ([`Kernel::available_bf16`]), which rounds weights and activations to bf16 in its
+    /// products (fp32 sums, biases and activations).
+    ///
+    /// # Panics
+    /// If this CPU does not have `kernel`.
+    pub fn with_kernel(self, kernel: Kernel) -> Self {
+        assert!(
+            kernel.supported(),
+            "kernel {} is not supported by this CPU",
+            kernel.name()
+        );
+        Self { kernel, ..self }
     }
 
     /// Multiply-adds per sample actually performed.
@@ -245,7 +272,7 @@ impl Engine {
                 // gets a pass of its own).
                 let tail = (k == last && matches!(op.act, Act::Relu | Act::Identity))
                     .then(|| (&op.bias[..], op.act == Act::Relu));
-                w.apply(input, n, y, k > 0, tail);
+                w.apply(self.kernel, input, n, y, k > 0, tail);
                 fused |= tail.is_some();
             }
             if !fused {

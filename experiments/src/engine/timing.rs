@@ -5,6 +5,7 @@
 use std::cell::Cell;
 use std::time::{Duration, Instant};
 
+use nerf::kernels::Kernel;
 use nerf::renderer::{render_rays_with, DfField, FieldEval};
 use nerf::{Checkpoint, FieldConfig, Rays, Scene};
 use prune::Csr;
@@ -78,7 +79,7 @@ pub fn kernel_row(width: usize, sparsity: f64, samples: usize, reps: usize) -> K
     let run = |weight: &Weight, y: &mut Vec<Vec<f32>>| {
         y.par_iter_mut()
             .zip(&x)
-            .for_each(|(yb, xb)| weight.apply(xb, block, yb, false, Some((&bias, true))))
+            .for_each(|(yb, xb)| weight.apply(Kernel::detect(), xb, block, yb, false, Some((&bias, true))))
     };
     let dense = |y: &mut Vec<Vec<f32>>| run(&dense_w, y);
     let sparse = |y: &mut Vec<Vec<f32>>| run(&sparse_w, y);
@@ -241,6 +242,8 @@ pub enum Path {
     /// [`Engine`] on the field with its dead neurons removed, each layer dense or sparse by
     /// the measured break-even.
     Auto,
+    /// [`Engine`] with every layer dense, on the CPU's bf16 kernel (where it has one).
+    DenseBf16,
 }
 
 /// Builds the two evaluators of a path.
@@ -260,7 +263,21 @@ pub fn evaluators(path: Path, ck: &Checkpoint, sparse_below: f64) -> (Box<dyn Fi
             Box::new(Engine::compacted(&ck.model.coarse, sparse_below)),
             Box::new(Engine::compacted(&ck.model.fine, sparse_below)),
         ),
+        Path::DenseBf16 => {
+            let k = bf16_kernel().expect("a bf16 path only where the CPU has a bf16 kernel");
+            (
+                Box::new(Engine::from_field(&ck.model.coarse, 0.0).with_kernel(k)),
+                Box::new(Engine::from_field(&ck.model.fine, 0.0).with_kernel(k)),
+            )
+        }
     }
+}
+
+/// The kernel of the benchmark's bf16 path: the CPU's bf16 kernel, if it has one. Without
+/// one, bf16 would only be rounding before fp32 products (slower than fp32), so it is not
+/// timed.
+pub fn bf16_kernel() -> Option<Kernel> {
+    Kernel::available_bf16().first().copied()
 }
 
 /// One row of `bench.csv`: a model rendering test view 0 of a scene.
@@ -291,6 +308,11 @@ pub struct ModelRow {
     /// This model through the all-dense engine (the dense model's cost: the same shapes) /
     /// through the auto path, their renders interleaved rep by rep.
     pub speedup_vs_dense: f64,
+    /// The all-dense engine on the bf16 kernel, ms (NaN where the CPU has none), timed with
+    /// the other paths.
+    pub dense_bf16_ms: f64,
+    /// PSNR of the bf16 path's image against view 0 (NaN where not timed).
+    pub psnr_view0_bf16: f64,
     /// Test PSNR from the replay (mean over its evaluated views).
     pub psnr_test: f64,
     /// PSNR of the benchmarked image against the scene's view 0.
@@ -327,9 +349,17 @@ pub fn model_row(
     if with_dfdx {
         paths.insert(0, Path::Dfdx);
     }
+    let with_bf16 = bf16_kernel().is_some();
+    if with_bf16 {
+        paths.push(Path::DenseBf16);
+    }
     let evals: Vec<_> = paths.iter().map(|p| evaluators(*p, ck, sparse_below)).collect();
     let pairs: Vec<(&dyn FieldEval, &dyn FieldEval)> = evals.iter().map(|(c, f)| (c.as_ref(), f.as_ref())).collect();
     let mut timed = time_paths(&pairs, ck, scene, reps, true);
+    let bf16 = if with_bf16 { timed.pop() } else { None };
+    let (dense_bf16_ms, psnr_view0_bf16) = bf16.map_or((f64::NAN, f64::NAN), |(t, img)| {
+        (t.total.median_ms, nerf::metrics::psnr(&img, &scene.images[0]) as f64)
+    });
     let auto = timed.pop();
     let dense_ms = timed.pop().map_or(f64::NAN, |t| t.0.total.median_ms);
     let dfdx_ms = timed.pop().map_or(f64::NAN, |t| t.0.total.median_ms);
@@ -365,6 +395,8 @@ pub fn model_row(
         fine_ms: t.fine_ms,
         rest_ms: t.rest_ms,
         speedup_vs_dense: dense_ms / t.total.median_ms,
+        dense_bf16_ms,
+        psnr_view0_bf16,
         psnr_test,
         psnr_view0: nerf::metrics::psnr(&img, &scene.images[0]) as f64,
         checkpoint_bytes: 0,

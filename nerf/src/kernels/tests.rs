@@ -90,7 +90,10 @@ fn close(got: f32, want: f64, k: usize) -> bool {
 /// 12-row tiles in every combination of 8, 4, 2 and 1), half-width ones (16 columns and
 /// fewer, rows left over after 24-row tiles), a wide product's last panel of 16 columns or
 /// fewer, one column, an empty reduction, and the field's own shapes.
-const SHAPES: [(usize, usize, usize); 20] = [
+const SHAPES: [(usize, usize, usize); 23] = [
+    (1, 256, 64),
+    (3, 188, 32),
+    (64, 188, 63),
     (1, 1, 1),
     (13, 40, 7),
     (7, 33, 64),
