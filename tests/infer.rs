@@ -19,6 +19,19 @@ fn setup(view: usize) -> (nerf::NerfConfig, Scene, Rays) {
     (cfg, scene, Rays { origins: o, dirs: d })
 }
 
+/// A checkpoint of `model` at step 0 (fresh optimizer state), as the benchmark loads one.
+fn checkpoint(config: nerf::NerfConfig, model: Model) -> nerf::Checkpoint {
+    nerf::Checkpoint {
+        config,
+        adam: [
+            nerf::AdamState::new(&model.coarse.params),
+            nerf::AdamState::new(&model.fine.params),
+        ],
+        model,
+        step: 0,
+    }
+}
+
 fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max)
 }
@@ -155,15 +168,7 @@ fn interleaved_paths_time_the_images_they_render() {
     let (cfg, scene, _) = setup(0);
     let mut model = Model::new(cfg.field, 2).unwrap();
     prune_field(model.field_mut("coarse").unwrap(), 0.9, &mut MaskSet::new()).unwrap();
-    let ck = nerf::Checkpoint {
-        config: cfg,
-        adam: [
-            nerf::AdamState::new(&model.coarse.params),
-            nerf::AdamState::new(&model.fine.params),
-        ],
-        model,
-        step: 0,
-    };
+    let ck = checkpoint(cfg, model);
     let evals: Vec<_> = [Path::Dense, Path::Auto, Path::Dfdx]
         .iter()
         .map(|p| evaluators(*p, &ck, 0.5))
@@ -194,15 +199,7 @@ fn a_benchmark_row_has_a_bf16_time_where_the_cpu_has_the_kernel() {
     use experiments::engine::timing::{bf16_kernel, model_row};
     let (cfg, scene, _) = setup(0);
     let model = Model::new(cfg.field, 2).unwrap();
-    let ck = nerf::Checkpoint {
-        config: cfg,
-        adam: [
-            nerf::AdamState::new(&model.coarse.params),
-            nerf::AdamState::new(&model.fine.params),
-        ],
-        model,
-        step: 0,
-    };
+    let ck = checkpoint(cfg, model);
     let r = model_row("m", "dense", "-", (0.0, 0.0), &ck, "lego", &scene, 0.3, 1, 0.0, false);
     assert!(r.dfdx_ms.is_nan() && r.dense_path_ms > 0.0 && r.auto_ms > 0.0);
     if bf16_kernel().is_some() {
