@@ -192,8 +192,8 @@ fn interleaved_paths_time_the_images_they_render() {
     }
 }
 
-/// A benchmark row times the bf16 path exactly where the CPU has a bf16 kernel, and its image
-/// then scores near the fp32 one's.
+/// A benchmark row times the bf16 paths (dense, and auto) exactly where the CPU has a bf16
+/// kernel, and their images then score near the fp32 one's.
 #[test]
 fn a_benchmark_row_has_a_bf16_time_where_the_cpu_has_the_kernel() {
     use experiments::engine::timing::{bf16_kernel, model_row};
@@ -203,10 +203,12 @@ fn a_benchmark_row_has_a_bf16_time_where_the_cpu_has_the_kernel() {
     let r = model_row("m", "dense", "-", (0.0, 0.0), &ck, "lego", &scene, 0.3, 1, 0.0, false);
     assert!(r.dfdx_ms.is_nan() && r.dense_path_ms > 0.0 && r.auto_ms > 0.0);
     if bf16_kernel().is_some() {
-        assert!(r.dense_bf16_ms > 0.0, "{r:?}");
+        assert!(r.dense_bf16_ms > 0.0 && r.auto_bf16_ms > 0.0, "{r:?}");
         assert!((r.psnr_view0_bf16 - r.psnr_view0).abs() < 0.1, "{r:?}");
+        assert!((r.psnr_view0_auto_bf16 - r.psnr_view0).abs() < 0.1, "{r:?}");
     } else {
         assert!(r.dense_bf16_ms.is_nan() && r.psnr_view0_bf16.is_nan(), "{r:?}");
+        assert!(r.auto_bf16_ms.is_nan() && r.psnr_view0_auto_bf16.is_nan(), "{r:?}");
     }
 }
 

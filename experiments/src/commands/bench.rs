@@ -275,20 +275,21 @@ pub fn speed_md(k: &[KernelRow], m: &[ModelRow], sparse_below: f64, width: usize
         );
     }
     if m.iter().any(|r| r.dense_bf16_ms.is_finite()) {
-        let _ = writeln!(o, "\n### The dense model in bf16\n\nThe all-dense engine again, its dense products on the CPU's bf16 kernel (weights and activations rounded to bf16 in the products, fp32 sums), timed in the same interleaved rounds: what a change of precision buys at render time beside what pruning buys above.\n\n| model | scene | dense-path ms | bf16 ms | bf16 speedup | auto speedup | PSNR view 0 | bf16 PSNR view 0 | bf16 - fp32 dB |\n|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(o, "\n### bf16 beside pruning\n\nThe all-dense engine and the auto path again, their dense products on the CPU's bf16 kernel (weights and activations rounded to bf16 in the products, fp32 sums; sparse layers stay on the fp32 CSR kernel), timed in the same interleaved rounds: what a change of precision buys at render time beside what pruning buys, and both together. Speedups are over the fp32 dense path.\n\n| model | scene | dense-path ms | bf16 ms | bf16 speedup | auto speedup | auto + bf16 speedup | PSNR view 0 | bf16 | auto + bf16 |\n|---|---|---|---|---|---|---|---|---|---|");
         for r in m.iter().filter(|r| r.dense_bf16_ms.is_finite()) {
             let _ = writeln!(
                 o,
-                "| {} | {} | {:.1} | {:.1} | {:.2}x | {:.2}x | {:.3} | {:.3} | {:+.3} |",
+                "| {} | {} | {:.1} | {:.1} | {:.2}x | {:.2}x | {:.2}x | {:.3} | {:.3} | {:.3} |",
                 r.model,
                 r.scene,
                 r.dense_path_ms,
                 r.dense_bf16_ms,
                 r.dense_path_ms / r.dense_bf16_ms,
                 r.speedup_vs_dense,
+                r.dense_path_ms / r.auto_bf16_ms,
                 r.psnr_view0,
                 r.psnr_view0_bf16,
-                r.psnr_view0_bf16 - r.psnr_view0
+                r.psnr_view0_auto_bf16
             );
         }
     }

@@ -244,6 +244,9 @@ pub enum Path {
     Auto,
     /// [`Engine`] with every layer dense, on the CPU's bf16 kernel (where it has one).
     DenseBf16,
+    /// [`Path::Auto`]'s engine with its dense layers on the CPU's bf16 kernel (the sparse
+    /// ones stay on the fp32 CSR kernel): pruning and bf16 together.
+    AutoBf16,
 }
 
 /// Builds the two evaluators of a path.
@@ -268,6 +271,13 @@ pub fn evaluators(path: Path, ck: &Checkpoint, sparse_below: f64) -> (Box<dyn Fi
             (
                 Box::new(Engine::from_field(&ck.model.coarse, 0.0).with_kernel(k)),
                 Box::new(Engine::from_field(&ck.model.fine, 0.0).with_kernel(k)),
+            )
+        }
+        Path::AutoBf16 => {
+            let k = bf16_kernel().expect("a bf16 path only where the CPU has a bf16 kernel");
+            (
+                Box::new(Engine::compacted(&ck.model.coarse, sparse_below).with_kernel(k)),
+                Box::new(Engine::compacted(&ck.model.fine, sparse_below).with_kernel(k)),
             )
         }
     }
@@ -313,6 +323,10 @@ pub struct ModelRow {
     pub dense_bf16_ms: f64,
     /// PSNR of the bf16 path's image against view 0 (NaN where not timed).
     pub psnr_view0_bf16: f64,
+    /// The auto path with its dense layers on the bf16 kernel, ms (NaN where not timed).
+    pub auto_bf16_ms: f64,
+    /// PSNR of that path's image against view 0 (NaN where not timed).
+    pub psnr_view0_auto_bf16: f64,
     /// Test PSNR from the replay (mean over its evaluated views).
     pub psnr_test: f64,
     /// PSNR of the benchmarked image against the scene's view 0.
@@ -351,15 +365,20 @@ pub fn model_row(
     }
     let with_bf16 = bf16_kernel().is_some();
     if with_bf16 {
-        paths.push(Path::DenseBf16);
+        paths.extend([Path::DenseBf16, Path::AutoBf16]);
     }
     let evals: Vec<_> = paths.iter().map(|p| evaluators(*p, ck, sparse_below)).collect();
     let pairs: Vec<(&dyn FieldEval, &dyn FieldEval)> = evals.iter().map(|(c, f)| (c.as_ref(), f.as_ref())).collect();
     let mut timed = time_paths(&pairs, ck, scene, reps, true);
-    let bf16 = if with_bf16 { timed.pop() } else { None };
-    let (dense_bf16_ms, psnr_view0_bf16) = bf16.map_or((f64::NAN, f64::NAN), |(t, img)| {
-        (t.total.median_ms, nerf::metrics::psnr(&img, &scene.images[0]) as f64)
-    });
+    // (ms, PSNR of view 0) of a bf16 path, NaN where the CPU has no bf16 kernel.
+    let mut bf16 = || {
+        let t = if with_bf16 { timed.pop() } else { None };
+        t.map_or((f64::NAN, f64::NAN), |(t, img)| {
+            (t.total.median_ms, nerf::metrics::psnr(&img, &scene.images[0]) as f64)
+        })
+    };
+    let (auto_bf16_ms, psnr_view0_auto_bf16) = bf16();
+    let (dense_bf16_ms, psnr_view0_bf16) = bf16();
     let auto = timed.pop();
     let dense_ms = timed.pop().map_or(f64::NAN, |t| t.0.total.median_ms);
     let dfdx_ms = timed.pop().map_or(f64::NAN, |t| t.0.total.median_ms);
@@ -397,6 +416,8 @@ pub fn model_row(
         speedup_vs_dense: dense_ms / t.total.median_ms,
         dense_bf16_ms,
         psnr_view0_bf16,
+        auto_bf16_ms,
+        psnr_view0_auto_bf16,
         psnr_test,
         psnr_view0: nerf::metrics::psnr(&img, &scene.images[0]) as f64,
         checkpoint_bytes: 0,
