@@ -339,9 +339,10 @@ pub struct ModelRow {
     pub sparse_bytes: u64,
 }
 
-/// Benchmarks one model on one scene through the engine's dense and auto paths, and
-/// through dfdx's forward when `with_dfdx` (NaN otherwise: it only needs measuring once),
-/// after a warm-up render of each, their timed renders interleaved.
+/// Benchmarks one model on one scene through the engine's dense and auto paths, through
+/// dfdx's forward when `with_dfdx` (NaN otherwise: it only needs measuring once), and through
+/// both engine paths on the bf16 kernel where the CPU has one (NaN otherwise), after a
+/// warm-up render of each, their timed renders interleaved.
 #[allow(clippy::too_many_arguments)]
 pub fn model_row(
     name: &str,
