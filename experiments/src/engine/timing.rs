@@ -251,43 +251,31 @@ pub enum Path {
 
 /// Builds the two evaluators of a path.
 pub fn evaluators(path: Path, ck: &Checkpoint, sparse_below: f64) -> (Box<dyn FieldEval>, Box<dyn FieldEval>) {
-    let dev = nerf::field::device();
-    match path {
-        Path::Dfdx => (
+    if path == Path::Dfdx {
+        let dev = nerf::field::device();
+        return (
             Box::new(DfField::new(&dev, &ck.model.coarse)),
             Box::new(DfField::new(&dev, &ck.model.fine)),
-        ),
-        Path::Dense => (
-            Box::new(Engine::from_field(&ck.model.coarse, 0.0)),
-            Box::new(Engine::from_field(&ck.model.fine, 0.0)),
-        ),
-        // Dead neurons (structured pruning) removed, then each layer dense or sparse.
-        Path::Auto => (
-            Box::new(Engine::compacted(&ck.model.coarse, sparse_below)),
-            Box::new(Engine::compacted(&ck.model.fine, sparse_below)),
-        ),
-        Path::DenseBf16 => {
-            let k = bf16_kernel().expect("a bf16 path only where the CPU has a bf16 kernel");
-            (
-                Box::new(Engine::from_field(&ck.model.coarse, 0.0).with_kernel(k)),
-                Box::new(Engine::from_field(&ck.model.fine, 0.0).with_kernel(k)),
-            )
-        }
-        Path::AutoBf16 => {
-            let k = bf16_kernel().expect("a bf16 path only where the CPU has a bf16 kernel");
-            (
-                Box::new(Engine::compacted(&ck.model.coarse, sparse_below).with_kernel(k)),
-                Box::new(Engine::compacted(&ck.model.fine, sparse_below).with_kernel(k)),
-            )
-        }
+        );
     }
+    let engine = |field| match path {
+        Path::Dense | Path::DenseBf16 => Engine::from_field(field, 0.0),
+        // Dead neurons (structured pruning) removed, then each layer dense or sparse.
+        _ => Engine::compacted(field, sparse_below),
+    };
+    let (mut coarse, mut fine) = (engine(&ck.model.coarse), engine(&ck.model.fine));
+    if matches!(path, Path::DenseBf16 | Path::AutoBf16) {
+        let k = bf16_kernel().expect("a bf16 path only where the CPU has a bf16 kernel");
+        (coarse, fine) = (coarse.with_kernel(k), fine.with_kernel(k));
+    }
+    (Box::new(coarse), Box::new(fine))
 }
 
-/// The kernel of the benchmark's bf16 path: the CPU's bf16 kernel, if it has one. Without
-/// one, bf16 would only be rounding before fp32 products (slower than fp32), so it is not
-/// timed.
+/// The kernel of the benchmark's bf16 paths: the one [`Kernel::detect_bf16`] picks, where
+/// that is a bf16 kernel (the CPU has one and `CFP_KERNEL` names no fp32 kernel). Elsewhere
+/// bf16 would only be rounding before fp32 products (slower than fp32), so it is not timed.
 pub fn bf16_kernel() -> Option<Kernel> {
-    Kernel::available_bf16().first().copied()
+    Some(Kernel::detect_bf16()).filter(|k| k.rounds_to_bf16())
 }
 
 /// One row of `bench.csv`: a model rendering test view 0 of a scene.
