@@ -2,6 +2,8 @@
 //! trained this way?
 
 use nerf::FieldConfig;
+
+use super::guidance::Guidance;
 use serde::Serialize;
 
 /// Plateau: at most this many dB gained over the last quarter of training.
@@ -10,6 +12,13 @@ pub const PLATEAU_DB: f64 = 0.2;
 pub const ABOVE_WHITE_DB: f64 = 15.0;
 /// The coarse network matters: removing its guidance costs at least this (dB).
 pub const CONTROL_DB: f64 = 1.0;
+/// The coarse network matters by the guidance-removed control alone (the fine network on
+/// evenly spaced samples): at least this (dB). The untrained-coarse control can cost more
+/// without the guidance being worth anything (a bad guide is worse than none).
+pub const GUIDANCE_DB: f64 = 1.0;
+/// Coarse one-shot 95% loses at least this before retraining (dB); the paper's Table A1
+/// loses 10.3 dB there.
+pub const COARSE95_DB: f64 = 3.0;
 /// Pruning at [`HIGH_SPARSITY`] per layer leaves at least this many weights per output row
 /// on average over the layers.
 pub const ROW_WEIGHTS: f64 = 6.0;
@@ -50,12 +59,20 @@ pub struct Judgement {
     pub control: Criterion,
     /// Mean over the layers of the weights per output row left at 95%.
     pub row_weights: Criterion,
+    /// What removing the guidance costs (evenly spaced samples), at the last point.
+    pub guidance: Criterion,
+    /// Coarse one-shot 95%'s drop before retraining, at the last point.
+    pub coarse95: Criterion,
 }
 
 impl Judgement {
-    /// Whether every criterion passes.
-    pub fn testable(&self) -> bool {
+    /// Whether the first four criteria pass (the pilot's criteria before the guidance ones).
+    pub fn testable_old(&self) -> bool {
         self.plateau.pass && self.above_white.pass && self.control.pass && self.row_weights.pass
+    }
+    /// Whether every criterion passes, the guidance ones included.
+    pub fn testable(&self) -> bool {
+        self.testable_old() && self.guidance.pass && self.coarse95.pass
     }
 }
 
@@ -70,12 +87,14 @@ pub fn plateau_gain(points: &[(usize, f64)], steps: usize) -> Option<f64> {
 pub use crate::bridge::pruning::row_weights;
 
 /// Judges a run: its curve of validation PSNRs (ending at `steps`), the all-white PSNR of the
-/// same views, the controls' cost (`None` when it did not finish) and its field.
+/// same views, the controls' cost (`None` when it did not finish), the guidance at the last
+/// point (`None` when not measured) and its field.
 pub fn judge(
     points: &[(usize, f64)],
     steps: usize,
     white_db: f64,
     control_cost: Option<f64>,
+    guidance: Option<Guidance>,
     field: &FieldConfig,
 ) -> Judgement {
     let last = points.iter().find(|p| p.0 == steps).map(|p| p.1);
@@ -84,6 +103,8 @@ pub fn judge(
         above_white: Criterion::at_least(last.map(|v| v - white_db), ABOVE_WHITE_DB),
         control: Criterion::at_least(control_cost, CONTROL_DB),
         row_weights: Criterion::at_least(Some(row_weights(field, HIGH_SPARSITY).0), ROW_WEIGHTS),
+        guidance: Criterion::at_least(guidance.map(|g| g.even_cost()), GUIDANCE_DB),
+        coarse95: Criterion::at_least(guidance.map(|g| g.coarse95_drop()), COARSE95_DB),
     }
 }
 
@@ -109,18 +130,33 @@ mod tests {
     fn each_criterion_can_fail_on_its_own() {
         let field = FieldConfig::sized(4, 128);
         let curve = [(0, 10.0), (750, 25.0), (1000, 25.1)];
-        let ok = judge(&curve, 1000, 9.6, Some(1.5), &field);
+        let g = |even: f64, c95: f64| {
+            Some(Guidance {
+                model_db: 25.1,
+                even_db: 25.1 - even,
+                untrained_db: 23.0,
+                coarse95_db: 25.1 - c95,
+            })
+        };
+        let ok = judge(&curve, 1000, 9.6, Some(1.5), g(1.2, 4.0), &field);
         assert!(ok.testable(), "{ok:?}");
         assert!((ok.plateau.value.unwrap() - 0.1).abs() < 1e-9);
-        let rising = judge(&[(750, 24.0), (1000, 25.1)], 1000, 9.6, Some(1.5), &field);
+        let rising = judge(&[(750, 24.0), (1000, 25.1)], 1000, 9.6, Some(1.5), g(1.2, 4.0), &field);
         assert!(!rising.plateau.pass && rising.above_white.pass);
-        let low = judge(&curve, 1000, 10.2, Some(1.5), &field);
+        let low = judge(&curve, 1000, 10.2, Some(1.5), g(1.2, 4.0), &field);
         assert!(!low.above_white.pass && low.plateau.pass);
-        let blind = judge(&curve, 1000, 9.6, Some(0.4), &field);
+        let blind = judge(&curve, 1000, 9.6, Some(0.4), g(1.2, 4.0), &field);
         assert!(!blind.control.pass && !blind.testable());
-        let thin = judge(&curve, 1000, 9.6, Some(1.5), &FieldConfig::sized(4, 64));
+        let thin = judge(&curve, 1000, 9.6, Some(1.5), g(1.2, 4.0), &FieldConfig::sized(4, 64));
         assert!(!thin.row_weights.pass && thin.plateau.pass);
-        let unfinished = judge(&curve[..2], 1000, 9.6, None, &field);
+        // The old criteria met, the guidance ones not: the untrained coarse network costs
+        // 2.1 dB, but evenly spaced samples only 0.5, or coarse 95% only 2 dB.
+        let unguided = judge(&curve, 1000, 9.6, Some(2.1), g(0.5, 4.0), &field);
+        assert!(unguided.testable_old() && !unguided.guidance.pass && unguided.coarse95.pass && !unguided.testable());
+        let tolerant = judge(&curve, 1000, 9.6, Some(2.1), g(1.2, 2.0), &field);
+        assert!(tolerant.testable_old() && tolerant.guidance.pass && !tolerant.coarse95.pass && !tolerant.testable());
+        let unfinished = judge(&curve[..2], 1000, 9.6, None, None, &field);
         assert!(!unfinished.plateau.pass && unfinished.plateau.value.is_none() && !unfinished.control.pass);
+        assert!(unfinished.guidance.value.is_none() && !unfinished.coarse95.pass);
     }
 }

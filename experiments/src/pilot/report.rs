@@ -8,6 +8,7 @@ use serde::Serialize;
 
 use super::criteria::{self, judge, Judgement};
 use super::run::PilotRun;
+use super::Candidate;
 use crate::plots::{self, Chart, Series};
 
 /// One row of `pilot.csv`: a run, its cost and its criteria.
@@ -36,24 +37,65 @@ pub struct Row {
     pub untrained_coarse_db: Option<f64>,
     pub control_cost_db: Option<f64>,
     pub row_weights_95: f64,
+    /// What removing the guidance costs at the last point (model minus evenly spaced samples).
+    pub guidance_cost_db: Option<f64>,
+    /// Coarse one-shot 95% before retraining at the last point, and its drop.
+    pub coarse95_db: Option<f64>,
+    pub coarse95_drop_db: Option<f64>,
+    /// Training seconds per step (one lane of `threads` threads, evaluation not included).
+    pub s_per_step: f64,
+    /// Training steps of one seed's replay at this candidate (pretraining and every cell's
+    /// retraining at the paper's lengths, scaled), and their hours at `s_per_step`.
+    pub replay_steps: usize,
+    pub replay_h: f64,
     pub plateau_ok: bool,
     pub above_white_ok: bool,
     pub control_ok: bool,
     pub row_weights_ok: bool,
+    pub guidance_ok: bool,
+    pub coarse95_ok: bool,
+    /// The first four criteria (the pilot's before the guidance ones).
+    pub testable_old: bool,
     pub testable: bool,
+}
+
+/// Training steps of one seed's replay of candidate `c`: its pretraining plus every cell of
+/// the paper's study retrained for the paper's length scaled as the replay scales it.
+pub fn replay_steps(c: &Candidate) -> usize {
+    let mut cfg = crate::replay::preset::ReplayConfig::for_preset(nerf::Preset::Testable);
+    cfg.nerf = c.config(0);
+    cfg.time_scale = c.steps as f64 / crate::replay::preset::PAPER_PRETRAIN_STEPS as f64;
+    let cells = crate::replay::runner::replay_cells(&cfg, &[0], None).unwrap_or_default();
+    let retrain: usize = cells
+        .iter()
+        .map(|cell| {
+            let last = crate::replay::cell::paper_checkpoints(cell.method).last().copied();
+            cfg.scaled(last.unwrap_or(0))
+        })
+        .sum();
+    c.steps + retrain
 }
 
 /// The row of a run.
 pub fn row(r: &PilotRun) -> Row {
     let c = &r.candidate;
     let cfg = c.config(r.seed);
+    let g = r.final_guidance();
     let j: Judgement = judge(
         &r.curve(),
         c.steps,
         r.white_db,
         r.controls.map(|k| k.cost_db()),
+        g,
         &cfg.field,
     );
+    let last_step = r.points.last().map_or(0, |p| p.step);
+    let s_per_step = if last_step > 0 {
+        r.train_s() / last_step as f64
+    } else {
+        f64::NAN
+    };
+    let replay = replay_steps(c);
     Row {
         candidate: c.id(),
         scene: c.scene.clone(),
@@ -77,10 +119,19 @@ pub fn row(r: &PilotRun) -> Row {
         untrained_coarse_db: r.controls.map(|k| k.untrained_coarse_db),
         control_cost_db: j.control.value,
         row_weights_95: criteria::row_weights(&cfg.field, criteria::HIGH_SPARSITY).0,
+        guidance_cost_db: j.guidance.value,
+        coarse95_db: g.map(|g| g.coarse95_db),
+        coarse95_drop_db: j.coarse95.value,
+        s_per_step,
+        replay_steps: replay,
+        replay_h: replay as f64 * s_per_step / 3600.0,
         plateau_ok: j.plateau.pass,
         above_white_ok: j.above_white.pass,
         control_ok: j.control.pass,
         row_weights_ok: j.row_weights.pass,
+        guidance_ok: j.guidance.pass,
+        coarse95_ok: j.coarse95.pass,
+        testable_old: j.testable_old(),
         testable: j.testable(),
     }
 }
@@ -101,22 +152,30 @@ fn mark(ok: bool) -> &'static str {
 pub fn markdown(rows: &[Row]) -> String {
     let mut s = String::from("# Pilot: which configuration makes the paper's claims testable?\n\n");
     s.push_str(&format!(
-        "Criteria (judged on `val`): **plateau** — at most {} dB gained over the last quarter of training; \
+        "Criteria (judged on `val`, every view): **plateau** — at most {} dB gained over the last quarter of training; \
          **white** — at least {} dB above the all-white image; **coarse** — removing the coarse network's \
          guidance (evenly spaced fine samples, or an untrained coarse network) costs at least {} dB; \
-         **rows** — pruning {:.0}% per layer leaves at least {} weights per output row on average. \
-         That retrained cells converge is judged by the replay itself.\n\n",
+         **rows** — pruning {:.0}% per layer leaves at least {} weights per output row on average; \
+         **guided** — evenly spaced fine samples alone cost at least {} dB; **c95** — coarse one-shot {:.0}% \
+         loses at least {} dB before retraining (the paper: 10.3 dB). *old* is the first four, *all* every one. \
+         That retrained cells converge is judged by the replay itself. *s/step* is one lane's training \
+         seconds per step; *replay h* one seed's replay training at that rate (pretraining and every cell \
+         at the paper's lengths, scaled; renders not included).\n\n",
         criteria::PLATEAU_DB,
         criteria::ABOVE_WHITE_DB,
         criteria::CONTROL_DB,
         criteria::HIGH_SPARSITY * 100.0,
-        criteria::ROW_WEIGHTS
+        criteria::ROW_WEIGHTS,
+        criteria::GUIDANCE_DB,
+        criteria::HIGH_SPARSITY * 100.0,
+        criteria::COARSE95_DB,
     ));
-    s.push_str("| candidate | seed | TFLOP | train s | val dB | above white | last-quarter gain | even / untrained coarse dB | control cost | rows @95% | plateau | white | coarse | rows | testable |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str("| candidate | seed | TFLOP | train s | s/step | replay h | val dB | above white | last-quarter gain | even / untrained / c95 dB | guidance removed | untrained | c95 drop | rows @95% | plateau | white | coarse | rows | guided | c95 | old | all |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
+        let untrained_cost = r.val_db.zip(r.untrained_coarse_db).map(|(v, u)| v - u);
         s.push_str(&format!(
-            "| {}{} | {} | {:.1} | {:.0} | {} | {} | {} | {} / {} | {} | {:.1} | {} | {} | {} | {} | {} |\n",
+            "| {}{} | {} | {:.1} | {:.0} | {:.4} | {:.2} | {} | {} | {} | {} / {} / {} | {} | {} | {} | {:.1} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r.candidate,
             if r.ending == "finished" {
                 String::new()
@@ -126,22 +185,34 @@ pub fn markdown(rows: &[Row]) -> String {
             r.seed,
             r.train_tflop,
             r.train_s,
+            r.s_per_step,
+            r.replay_h,
             num(r.val_db, 2),
             num(r.above_white_db, 2),
             num(r.plateau_gain_db, 2),
             num(r.even_db, 2),
             num(r.untrained_coarse_db, 2),
-            num(r.control_cost_db, 2),
+            num(r.coarse95_db, 2),
+            num(r.guidance_cost_db, 2),
+            num(untrained_cost, 2),
+            num(r.coarse95_drop_db, 2),
             r.row_weights_95,
             mark(r.plateau_ok),
             mark(r.above_white_ok),
             mark(r.control_ok),
             mark(r.row_weights_ok),
+            mark(r.guidance_ok),
+            mark(r.coarse95_ok),
+            if r.testable_old { "yes" } else { "no" },
             if r.testable { "**yes**" } else { "no" },
         ));
     }
     let testable = rows.iter().filter(|r| r.testable).count();
-    s.push_str(&format!("\n{testable} of {} runs meet every criterion.\n", rows.len()));
+    let old = rows.iter().filter(|r| r.testable_old).count();
+    s.push_str(&format!(
+        "\n{testable} of {} runs meet every criterion; {old} the first four.\n",
+        rows.len()
+    ));
     let ext = extrapolations(rows);
     if !ext.is_empty() {
         s.push_str(&format!(
@@ -232,6 +303,11 @@ struct CurveRow<'a> {
     step: usize,
     val_db: f64,
     train_s: f64,
+    even_db: Option<f64>,
+    untrained_db: Option<f64>,
+    coarse95_db: Option<f64>,
+    guidance_cost_db: Option<f64>,
+    coarse95_drop_db: Option<f64>,
 }
 
 /// Writes `pilot.csv`, `pilot.md`, `curves.csv` and `plots/pilot_curves.{svg,png}` into `out`.
@@ -252,6 +328,11 @@ pub fn write(out: &Path, runs: &[PilotRun]) -> Result<String> {
                 step: p.step,
                 val_db: p.val_db,
                 train_s: p.train_s,
+                even_db: p.guidance.map(|g| g.even_db),
+                untrained_db: p.guidance.map(|g| g.untrained_db),
+                coarse95_db: p.guidance.map(|g| g.coarse95_db),
+                guidance_cost_db: p.guidance.map(|g| g.even_cost()),
+                coarse95_drop_db: p.guidance.map(|g| g.coarse95_drop()),
             })
         })
         .collect();
@@ -273,6 +354,31 @@ pub fn write(out: &Path, runs: &[PilotRun]) -> Result<String> {
     std::fs::create_dir_all(&plots_dir).with_context(|| format!("cannot create {}", plots_dir.display()))?;
     if !chart.series.is_empty() {
         plots::save(&chart, &plots_dir, "pilot_curves")?;
+    }
+    let mut guided = Chart::new(
+        "Pilot: what the coarse network's guidance is worth as training goes on",
+        "training step",
+        "PSNR lost (dB, val)",
+    );
+    for (r, id) in runs.iter().zip(&ids) {
+        let at = |f: fn(&super::guidance::Guidance) -> f64| -> Vec<(f64, f64)> {
+            r.points
+                .iter()
+                .filter_map(|p| p.guidance.as_ref().map(|g| (p.step as f64, f(g))))
+                .collect()
+        };
+        let (even, c95) = (at(|g| g.even_cost()), at(|g| g.coarse95_drop()));
+        if !even.is_empty() {
+            guided
+                .series
+                .push(Series::line(format!("{id} s{}: guidance removed", r.seed), even));
+            guided
+                .series
+                .push(Series::line(format!("{id} s{}: coarse 95%", r.seed), c95).dashed());
+        }
+    }
+    if !guided.series.is_empty() {
+        plots::save(&guided, &plots_dir, "pilot_guidance")?;
     }
     Ok(md)
 }
@@ -305,12 +411,35 @@ mod tests {
             untrained_coarse_db: None,
             control_cost_db: None,
             row_weights_95: 3.6,
+            guidance_cost_db: None,
+            coarse95_db: None,
+            coarse95_drop_db: None,
+            s_per_step: 0.1,
+            replay_steps: 0,
+            replay_h: 0.0,
             plateau_ok: false,
             above_white_ok: false,
             control_ok: false,
             row_weights_ok: false,
+            guidance_ok: false,
+            coarse95_ok: false,
+            testable_old: false,
             testable: false,
         }
+    }
+
+    #[test]
+    fn a_replay_costs_its_pretraining_plus_retraining_that_scales_with_it() {
+        let at = |steps: usize| {
+            let c = Candidate::parse(&format!("lego_100:4x128:16+32:256:{steps}")).unwrap();
+            replay_steps(&c) - steps
+        };
+        let (short, long) = (at(8000), at(16_000));
+        // Every cell retrains; at 8k pretraining steps (1/25 of the paper's 200k) the paper's
+        // 20k-step one-shot retraining alone is 800 steps per cell, over more than 20 cells.
+        assert!(short > 20 * 800, "{short}");
+        // Twice the pretraining, twice the retraining (up to each cell's rounding).
+        assert!(long.abs_diff(2 * short) <= 100, "{short} {long}");
     }
 
     #[test]

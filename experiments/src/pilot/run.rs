@@ -1,5 +1,6 @@
 //! One pilot run: a candidate trained densely on one seed, its validation PSNR recorded every
-//! `steps / SEGMENTS` steps, then the coarse-network controls on its final model. Resumable:
+//! `steps / SEGMENTS` steps, the coarse network's guidance
+//! measured at every fourth point and the last (`guidance.rs`). Resumable:
 //! the curve is saved before the checkpoint at every point, so a run killed anywhere resumes
 //! from its last checkpoint with the curve (and its training seconds) up to that step.
 
@@ -11,6 +12,7 @@ use nerf::{Checkpoint, NerfError, NoHook, Scene, Trainer};
 use serde::{Deserialize, Serialize};
 
 use super::candidate::{Candidate, SEGMENTS};
+use super::guidance::{self, Guidance};
 use crate::replay::controls::{controls, white_psnr, Controls};
 use crate::runtime::stop::Stop;
 
@@ -22,7 +24,15 @@ pub struct Point {
     pub val_db: f64,
     /// Training seconds up to this step (evaluation not included).
     pub train_s: f64,
+    /// What the coarse network's guidance is worth here, on every `val` view: measured at
+    /// every [`GUIDANCE_EVERY`]-th point and the last (absent in runs from before it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub guidance: Option<Guidance>,
 }
+
+/// The guidance controls are measured at every this many curve points (and at the last):
+/// each costs three more renders of the `val` split, about three times the point's own.
+pub const GUIDANCE_EVERY: usize = SEGMENTS / 4;
 
 /// How a run ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -57,6 +67,10 @@ impl PilotRun {
     /// Training seconds of the whole run (to its last point).
     pub fn train_s(&self) -> f64 {
         self.points.last().map_or(0.0, |p| p.train_s)
+    }
+    /// The guidance measured at the last point, if it was.
+    pub fn final_guidance(&self) -> Option<Guidance> {
+        self.points.last().and_then(|p| p.guidance)
     }
     /// The last point's validation PSNR.
     pub fn final_db(&self) -> Option<f64> {
@@ -143,16 +157,29 @@ pub fn run(
             break;
         }
         let (res, _) = crate::engine::infer::evaluate(&trainer.model, &cfg.render, &val, None, false);
+        let point = trainer.step / seg;
+        let guidance = (point.is_multiple_of(GUIDANCE_EVERY) || trainer.step >= c.steps)
+            .then(|| guidance::measure(&trainer.model, &cfg.render, &val))
+            .transpose()?;
         rec.points.push(Point {
             step: trainer.step,
             val_db: f64::from(res.mean_psnr),
             train_s: before + secs,
+            guidance,
         });
         // The curve first: a checkpoint never runs ahead of the curve that resumes it.
         save(&curve_path, &rec)?;
         trainer.checkpoint().save(&ck_path)?;
+        let g = guidance.map_or(String::new(), |g| {
+            format!(
+                "; guidance removed -{:.2}, untrained coarse -{:.2}, coarse 95% -{:.2} dB",
+                g.even_cost(),
+                g.untrained_cost(),
+                g.coarse95_drop()
+            )
+        });
         log(&format!(
-            "{} seed {seed}: step {} val {:.2} dB ({:.0} s)",
+            "{} seed {seed}: step {} val {:.2} dB ({:.0} s){g}",
             c.id(),
             trainer.step,
             res.mean_psnr,
@@ -160,7 +187,17 @@ pub fn run(
         ));
     }
     if rec.ending == Ending::Finished {
-        rec.controls = Some(controls(&trainer.model, &cfg.render, &val, val.len())?);
+        // The last point's guidance holds the two controls, measured on the same views.
+        rec.controls = match rec.final_guidance() {
+            Some(g) => Some(Controls {
+                views: val.len(),
+                model_db: g.model_db,
+                even_db: g.even_db,
+                untrained_coarse_db: g.untrained_db,
+                white_db: rec.white_db,
+            }),
+            None => Some(controls(&trainer.model, &cfg.render, &val, val.len())?),
+        };
     }
     save(&dir.join("result.json"), &rec)?;
     Ok(rec)
