@@ -31,10 +31,11 @@ fn a_replay_folder_is_read_back_and_judged_beside_the_paper() {
     assert!(md.contains("| coarse guidance is worth (dB) | — | 0.20 |"), "{md}");
     assert!(md.contains("| dense test PSNR (dB) | 37.02 | 30.50 |"), "{md}");
     // The coarse network is worth < 1 dB there: claim a is NO DATA for the replay, PASS for
-    // the paper's tables.
+    // the paper's tables, as read and with the convergence rule held to them (3 of its 8
+    // comparisons lose a still-rising cell, and 5 of 8 is still a majority).
     let a = md.lines().find(|l| l.starts_with("| **a** |")).unwrap();
     assert!(
-        a.contains("| PASS | NO DATA (no: the coarse network does not matter here"),
+        a.contains("| PASS | PASS (5 of 8; 3 unconverged seed-comparisons) | NO DATA (no: the coarse network does not matter here"),
         "{a}"
     );
 

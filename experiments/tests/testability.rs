@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 
 use experiments::analysis::claims::{
-    judge, judge_claims, stability, Criteria, Outcome, Protocol, Side, Summary, Test, Verdict,
+    judge, judge_claims, stability, Criteria, Outcome, Protocol, Side, Summary, Test, Trend, Verdict,
 };
 use experiments::replay::record::{Method, Network};
 
@@ -20,15 +20,15 @@ fn empty() -> Summary {
         pretrained: Some(20.0),
         at: BTreeMap::new(),
         last: BTreeMap::new(),
-        gains: BTreeMap::new(),
+        trends: BTreeMap::new(),
     }
 }
 
 const IT: Side = Side::Cell(Method::Iterative, Network::Fine, 95);
 const OS: Side = Side::Cell(Method::OneShot, Network::Fine, 95);
 
-/// Seeds whose fine 95% cells have these (iterative, one-shot) PSNRs, each converged (last
-/// interval gain 0.05) unless `gain` says otherwise.
+/// Seeds whose fine 95% cells have these (iterative, one-shot) PSNRs, each converged (a
+/// noiseless last-half trend of 0.05 dB) unless `gain` says otherwise.
 fn seeds(pairs: &[(f64, f64)], gain: f64) -> BTreeMap<u64, Summary> {
     pairs
         .iter()
@@ -37,8 +37,8 @@ fn seeds(pairs: &[(f64, f64)], gain: f64) -> BTreeMap<u64, Summary> {
             let mut s = empty();
             s.cells.insert((Method::Iterative, Network::Fine, 95), it);
             s.cells.insert((Method::OneShot, Network::Fine, 95), os);
-            s.gains.insert(IT, gain);
-            s.gains.insert(OS, 0.05);
+            s.trends.insert(IT, Trend::gaining(gain));
+            s.trends.insert(OS, Trend::gaining(0.05));
             (i as u64, s)
         })
         .collect()
@@ -89,16 +89,17 @@ fn an_unconverged_side_takes_no_part() {
     let s = seeds(&[(12.5, 12.0)], 0.3);
     let j = judge(&it_beats_os(), &s, &Criteria::strict(Some(WHITE)));
     assert_eq!((j.outcome, j.excluded.unconverged), (Outcome::Untestable, 1));
-    // A gain of exactly the threshold is converged; one above is not.
+    // Noiseless trends: the material bar decides. A gain of exactly the bar is converged;
+    // 0.3 above it is not.
     let at = judge(
         &it_beats_os(),
-        &seeds(&[(12.5, 12.0)], 0.1),
+        &seeds(&[(12.5, 12.0)], experiments::analysis::claims::MATERIAL_DB),
         &Criteria::strict(Some(WHITE)),
     );
     assert_eq!(at.outcome, Outcome::Holds);
     // A trained cell without two checkpoints cannot show it converged.
     let mut s = seeds(&[(12.5, 12.0)], 0.05);
-    s.get_mut(&0).unwrap().gains.remove(&IT);
+    s.get_mut(&0).unwrap().trends.remove(&IT);
     assert_eq!(
         judge(&it_beats_os(), &s, &Criteria::strict(Some(WHITE))).outcome,
         Outcome::Untestable
@@ -176,12 +177,21 @@ fn a_claim_passes_on_its_testable_comparisons_and_says_how_many() {
     s.cells.insert((Method::Iterative, Network::Fine, 95), 8.0);
     s.cells.insert((Method::OneShot, Network::Fine, 95), 8.1);
     for k in s.cells.keys().copied().collect::<Vec<_>>() {
-        s.gains.insert(Side::Cell(k.0, k.1, k.2), 0.0);
+        s.trends.insert(Side::Cell(k.0, k.1, k.2), Trend::gaining(0.0));
     }
     let claims = judge_claims(&BTreeMap::from([(0, s.clone())]), &Criteria::strict(Some(WHITE)));
     let b = claims.iter().find(|c| c.id == "b-fine").unwrap();
-    assert_eq!((b.verdict, b.tested, b.total), (Verdict::Pass, 1, 2));
+    // One of two is no majority: the comparison that holds is shown, the claim is not passed.
+    assert_eq!((b.verdict, b.tested, b.total), (Verdict::NoData, 1, 2));
     assert!(b.why.contains("1 collapsed"), "{}", b.why);
+    assert!(b.why.contains("1 of 2 testable: more than 50% needed"), "{}", b.why);
+    // 95% live and ahead too: both testable, both hold, PASS.
+    let mut live = s.clone();
+    live.cells.insert((Method::Iterative, Network::Fine, 95), 12.9);
+    live.cells.insert((Method::OneShot, Network::Fine, 95), 12.0);
+    let claims = judge_claims(&BTreeMap::from([(0, live)]), &Criteria::strict(Some(WHITE)));
+    let b = claims.iter().find(|c| c.id == "b-fine").unwrap();
+    assert_eq!((b.verdict, b.tested, b.total), (Verdict::Pass, 2, 2), "{}", b.why);
     // With 90% collapsed too, nothing is testable: NO DATA, not PASS.
     s.cells.insert((Method::Iterative, Network::Fine, 90), 9.0);
     let claims = judge_claims(&BTreeMap::from([(0, s)]), &Criteria::strict(Some(WHITE)));
@@ -198,7 +208,7 @@ fn recovery_says_nothing_where_pruning_cost_nothing() {
     s.step0.insert((n, 50), 20.20);
     s.at.insert((m, n, 50, 5000), 20.20);
     s.cells.insert((m, n, 50), 20.24);
-    s.gains.insert(Side::Cell(m, n, 50), 0.01);
+    s.trends.insert(Side::Cell(m, n, 50), Trend::gaining(0.01));
     let claims = judge_claims(&BTreeMap::from([(0, s)]), &Criteria::strict(Some(WHITE)));
     let r = claims.iter().find(|c| c.id == "recovery").unwrap();
     assert!(

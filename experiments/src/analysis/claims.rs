@@ -4,16 +4,19 @@
 //! comparison is testable only on seeds where no compared value has collapsed or is still
 //! rising, and then holds or fails by a paired rule. A claim fails as soon as one testable
 //! comparison fails; it has no data when a comparison's cells are missing or when no
-//! comparison is testable; otherwise it passes on the comparisons that were testable, and
-//! says how many of them there were. Every threshold is derived from the paper's own
+//! comparison is testable, or when no more than half of its comparisons are
+//! ([`TESTABLE_SHARE`]); otherwise it passes on the comparisons that were testable, and says
+//! how many of them there were and how many rest on one seed. Every threshold is derived from the paper's own
 //! numbers, and the paper's own tables pass every rule (`experiments/tests/claims.rs`).
 
+mod convergence;
 mod paired;
 mod specs;
 mod stability;
 mod summary;
 
-pub use paired::{judge, Criteria, Excluded, Judged, Outcome, Test};
+pub use convergence::{Noise, Rule, Trend, MATERIAL_DB, SIGNIFICANCE};
+pub use paired::{judge, Converge, Criteria, Excluded, Judged, Outcome, Test};
 pub use stability::{per_seed_values, spread, stability, Spread, Stability};
 pub use summary::{
     curves, percent, select, CellKey, Curve, CurvePoint, DenseSource, Protocol, Side, Summary, SPARSITY_TOL,
@@ -117,11 +120,40 @@ struct Spec {
     tests: Vec<Test>,
 }
 
+/// A claim passes only when more than this share of the comparisons that apply were testable
+/// (and all of those hold): one testable comparison of eight is not the claim.
+pub const TESTABLE_SHARE: f64 = 0.5;
+
+fn tested_of(judged: &[Judged]) -> usize {
+    judged
+        .iter()
+        .filter(|j| matches!(j.outcome, Outcome::Holds | Outcome::Fails))
+        .count()
+}
+
+/// A comparison the claim's own statement leaves out on every seed (recovery where pruning
+/// cost under 1 dB): untestable only because its rule says nothing there, so it is not
+/// counted against the claim's share of testable comparisons.
+fn out_of_scope(j: &Judged) -> bool {
+    j.outcome == Outcome::Untestable
+        && j.excluded.vacuous > 0
+        && j.excluded.collapsed + j.excluded.unconverged == 0
+        && !j.disagree
+}
+
+/// The comparisons a claim's share of testable ones is counted over.
+fn in_scope(judged: &[Judged]) -> usize {
+    judged.iter().filter(|j| !out_of_scope(j)).count()
+}
+
 fn verdict_of(judged: &[Judged]) -> Verdict {
     let any = |o: Outcome| judged.iter().any(|j| j.outcome == o);
     if any(Outcome::Fails) {
         Verdict::Fail
-    } else if any(Outcome::Missing) || !any(Outcome::Holds) {
+    } else if any(Outcome::Missing)
+        || !any(Outcome::Holds)
+        || (tested_of(judged) as f64) <= TESTABLE_SHARE * in_scope(judged) as f64
+    {
         Verdict::NoData
     } else {
         Verdict::Pass
@@ -162,10 +194,29 @@ fn why_of(judged: &[Judged]) -> String {
 
 fn evaluate(spec: Spec, head: String, seeds: &BTreeMap<u64, Summary>, criteria: &Criteria) -> Claim {
     let judged: Vec<Judged> = spec.tests.iter().map(|t| judge(t, seeds, criteria)).collect();
-    let tested = judged
+    let tested = tested_of(&judged);
+    let verdict = verdict_of(&judged);
+    let mut why = why_of(&judged);
+    let mut add = |w: String| {
+        if !why.is_empty() {
+            why.push_str(", ");
+        }
+        why.push_str(&w);
+    };
+    if verdict == Verdict::NoData && tested > 0 && !judged.iter().any(|j| j.outcome == Outcome::Missing) {
+        add(format!(
+            "{tested} of {} testable: more than {:.0}% needed",
+            in_scope(&judged),
+            TESTABLE_SHARE * 100.0
+        ));
+    }
+    let on_one = judged
         .iter()
-        .filter(|j| matches!(j.outcome, Outcome::Holds | Outcome::Fails))
+        .filter(|j| matches!(j.outcome, Outcome::Holds | Outcome::Fails) && j.seeds == 1)
         .count();
+    if seeds.len() > 1 && on_one > 0 {
+        add(format!("{on_one} judged on one seed of {}", seeds.len()));
+    }
     let body: Vec<&str> = judged.iter().map(|j| j.text.as_str()).collect();
     let mean = |j: &Judged| j.margins.iter().sum::<f64>() / j.margins.len().max(1) as f64;
     let deciding = judged
@@ -184,10 +235,10 @@ fn evaluate(spec: Spec, head: String, seeds: &BTreeMap<u64, Summary>, criteria: 
         section: spec.section,
         quote: spec.quote,
         statement: spec.statement,
-        verdict: verdict_of(&judged),
+        verdict,
         tested,
         total: judged.len(),
-        why: why_of(&judged),
+        why,
         deciding,
         evidence: format!("{head}; {}", body.join("; ")),
         checks: body.iter().map(|s| s.to_string()).collect(),
@@ -219,13 +270,50 @@ pub fn judge_claims(seeds: &BTreeMap<u64, Summary>, criteria: &Criteria) -> Vec<
             criteria.collapse_margin_db
         );
     }
-    if let Some(c) = criteria.converge_db {
-        head += &format!("; unconverged above {c} dB in the last interval");
+    if let Some(r) = criteria.rule(seeds) {
+        head += &format!(
+            "; unconverged where the last half's trend gains more than {} dB and {SIGNIFICANCE} standard errors at the checkpoint noise {:.3} dB",
+            r.material_db, r.noise_sd_db
+        );
     }
     specs::specs()
         .into_iter()
         .map(|s| evaluate(s, head.clone(), seeds, criteria))
         .collect()
+}
+
+/// Convergence over a set of per-seed summaries: the checkpoint noise measured on them, the
+/// rule it gives, and the retrained values still rising by it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Census {
+    pub noise: Option<Noise>,
+    pub rule: Rule,
+    /// Retrained values with a trend (cells, CFP, the dense control), over all seeds.
+    pub judged: usize,
+    /// Those still rising: (seed, value, its trend).
+    pub rising: Vec<(u64, Side, Trend)>,
+}
+
+/// The convergence census of `seeds` under the measured rule.
+pub fn census(seeds: &BTreeMap<u64, Summary>) -> Census {
+    let noise = Summary::noise(seeds.values());
+    let rule = Rule::at(noise.map_or(0.0, |n| n.sd_db));
+    let mut rising = Vec::new();
+    let mut judged = 0;
+    for (&seed, s) in seeds {
+        for (&side, t) in &s.trends {
+            judged += 1;
+            if rule.rising(t) {
+                rising.push((seed, side, *t));
+            }
+        }
+    }
+    Census {
+        noise,
+        rule,
+        judged,
+        rising,
+    }
 }
 
 /// Every claim on the rows of all seeds, under `protocol`, judged with `criteria`.

@@ -9,7 +9,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context as _, Result};
 use serde::Deserialize;
 
-use crate::analysis::claims::{all_claims, claims_of_rows, Claim, Protocol, Summary};
+use crate::analysis::claims::{
+    all_claims, census, claims_of_rows, judge_claims, Census, Claim, Criteria, Protocol, Summary, MATERIAL_DB,
+    SIGNIFICANCE,
+};
 use crate::analysis::verdicts::{self, Context};
 use crate::replay::controls::Controls;
 use crate::replay::preset::ReplayConfig;
@@ -124,7 +127,7 @@ pub fn markdown(scales: &[Scale]) -> String {
     let mut o = String::from("# The paper's claims at each scale\n\n");
     let _ = writeln!(
         o,
-        "Each column is one replay, judged by this build's rules (protocol: max over checkpoints; per-seed testability, paired seeds, coarse-network controls; see a replay's own `report.md` for the evidence). The paper's column judges its tables as printed (one run each, no val split): seeds, collapse and convergence cannot be checked there.\n"
+        "Each column is one replay, judged by this build's rules (protocol: max over checkpoints; per-seed testability, paired seeds, coarse-network controls; see a replay's own `report.md` for the evidence). The paper's column judges its tables as printed (one run each, no val split): seeds and collapse cannot be checked there; *paper, converged* judges them again with the convergence rule at the checkpoint noise their own curves show (see Convergence below).\n"
     );
     let names: Vec<String> = scales
         .iter()
@@ -186,9 +189,18 @@ pub fn markdown(scales: &[Scale]) -> String {
         &crate::replay::paper::paper_as_rows(),
         Protocol::MaxOverCheckpoints,
     ));
+    let paper_seeds = std::collections::BTreeMap::from([(
+        0,
+        Summary::from_rows(&crate::replay::paper::paper_as_rows(), Protocol::MaxOverCheckpoints),
+    )]);
+    let paper_converged = judge_claims(&paper_seeds, &Criteria::converge_only());
     let per_scale: Vec<Vec<Claim>> = scales.iter().map(Scale::claims).collect();
-    let _ = writeln!(o, "| claim | the paper's words | paper | {} |", names.join(" | "));
-    let _ = writeln!(o, "|---|---|---|{}", "---|".repeat(scales.len()));
+    let _ = writeln!(
+        o,
+        "| claim | the paper's words | paper | paper, converged | {} |",
+        names.join(" | ")
+    );
+    let _ = writeln!(o, "|---|---|---|---|{}", "---|".repeat(scales.len()));
     for (i, pc) in paper_claims.iter().enumerate() {
         let cols: Vec<String> = scales
             .iter()
@@ -202,14 +214,76 @@ pub fn markdown(scales: &[Scale]) -> String {
                 )
             })
             .collect();
+        let pcc = &paper_converged[i];
         let _ = writeln!(
             o,
-            "| **{}** | {} ({}) | {} | {} |",
+            "| **{}** | {} ({}) | {} | {} ({} of {}{}) | {} |",
             pc.id,
             pc.quote,
             pc.section,
             pc.verdict.label(),
+            pcc.verdict.label(),
+            pcc.tested,
+            pcc.total,
+            if pcc.why.is_empty() {
+                String::new()
+            } else {
+                format!("; {}", pcc.why)
+            },
             cols.join(" | ")
+        );
+    }
+    o.push('\n');
+    o.push_str(&convergence_section(&paper_seeds, scales));
+    o
+}
+
+/// The convergence rule at each scale and on the paper's tables: the checkpoint noise, the
+/// bar it sets, how many retrained values it calls still rising, and the paper's by name.
+fn convergence_section(paper: &std::collections::BTreeMap<u64, Summary>, scales: &[Scale]) -> String {
+    let mut o = String::from(
+        "## Convergence
+
+",
+    );
+    let _ = writeln!(
+        o,
+        "A retrained value is still rising when the least-squares line through its checkpoints in the last half of retraining gains more than {MATERIAL_DB} dB across the half and more than {SIGNIFICANCE} standard errors at the checkpoint noise, the pooled residual of those lines (per seed; the bar below is for three evenly spaced checkpoints).\n"
+    );
+    let _ = writeln!(
+        o,
+        "| | checkpoint noise (dB) | curves pooled | bar at three checkpoints (dB) | retrained values | still rising |\n|---|---|---|---|---|---|"
+    );
+    let mut line = |name: String, c: &Census| {
+        let bar = c.rule.bar(&crate::analysis::claims::Trend::gaining(0.0));
+        let _ = writeln!(
+            o,
+            "| {name} | {} | {} | {bar:.2} | {} | {} |",
+            c.noise.map_or("—".into(), |n| format!("{:.3}", n.sd_db)),
+            c.noise.map_or(0, |n| n.curves),
+            c.judged,
+            c.rising.len()
+        );
+    };
+    let pc = census(paper);
+    line("paper (Tables A1-A4)".into(), &pc);
+    for s in scales {
+        let seeds = Summary::per_seed(&s.rows, Protocol::MaxOverCheckpoints);
+        line(
+            format!("`{}` ({})", s.cfg.preset.name(), s.dir.display()),
+            &census(&seeds),
+        );
+    }
+    if !pc.rising.is_empty() {
+        let names: Vec<String> = pc
+            .rising
+            .iter()
+            .map(|(_, side, t)| format!("{} (+{:.2} dB)", side.name(), t.gain_db))
+            .collect();
+        let _ = writeln!(
+            o,
+            "\nThe paper's values still rising by the rule: {}.",
+            names.join(", ")
         );
     }
     o

@@ -6,6 +6,7 @@ use std::fmt::Write;
 
 use crate::analysis::claims::{
     all_claims, claims_of_rows, Claim, Criteria, Protocol, Summary, Verdict, COARSE_CLAIMS, COARSE_MATTERS_DB,
+    MATERIAL_DB, SIGNIFICANCE,
 };
 use crate::replay::controls::Controls;
 use crate::replay::record::Row;
@@ -114,6 +115,22 @@ pub fn controls_section(ctx: &Context) -> String {
     o
 }
 
+/// How convergence is judged on `rows`, with the checkpoint noise measured on them.
+pub fn convergence_line(rows: &[Row]) -> String {
+    let seeds = Summary::per_seed(rows, Protocol::Final);
+    let noise = Summary::noise(seeds.values());
+    let measured = match noise {
+        Some(n) => format!(
+            "the checkpoint noise, the pooled residual of those lines over {} retrained curves ({} degrees of freedom), is **{:.3} dB**",
+            n.curves, n.dof, n.sd_db
+        ),
+        None => "the checkpoint noise could not be measured (no curve has three checkpoints in its last half), so the material bar alone applies".into(),
+    };
+    format!(
+        "a retrained value has not converged when the least-squares line through its checkpoints in the last half of retraining gains more than {MATERIAL_DB} dB across that half and more than {SIGNIFICANCE} standard errors of that gain at the checkpoint noise; {measured}."
+    )
+}
+
 /// The one-screen table of every claim under every protocol.
 pub fn glance(rows: &[Row], ctx: &Context) -> String {
     let criteria = ctx.criteria();
@@ -133,8 +150,8 @@ pub fn glance(rows: &[Row], ctx: &Context) -> String {
     };
     let _ = writeln!(
         o,
-        "A comparison is judged per seed, only where no compared value has collapsed or is still rising: {floor}; a retrained value whose last checkpoint interval gained more than {} dB has not converged. Seeds are paired (same pretrained model): a comparison holds when its margin has the rule's sign on every seed, or its mean exceeds twice its standard error. A claim passes on the comparisons that were testable, and fails if one fails. The last column is the verdict on the tables as they are (seeds averaged, nothing excluded) under the paper's protocol.\n",
-        criteria.converge_db.unwrap_or(f64::NAN)
+        "A comparison is judged per seed, only where no compared value has collapsed or is still rising: {floor}; {} Seeds are paired (same pretrained model): a comparison holds when its margin has the rule's sign on every seed, or its mean exceeds twice its standard error. A claim fails if one testable comparison fails, and passes when more than half of its comparisons were testable and all of those hold (otherwise NO DATA, with the count); a comparison judged on one seed of several says so. The last column is the verdict on the tables as they are (seeds averaged, nothing excluded) under the paper's protocol.\n",
+        convergence_line(rows)
     );
     o.push_str(&controls_section(ctx));
     let _ = writeln!(

@@ -4,14 +4,15 @@
 //! a margin (positive, or non-negative for an inclusive rule, when it holds). A seed takes no
 //! part when a value is missing, when a compared value has collapsed (within
 //! `collapse_margin_db` of the all-white image's PSNR on the same views), or when a retrained
-//! value has not converged (its last checkpoint interval still gained more than
-//! `converge_db`). The seeds that remain are paired (every value from the same pretrained
+//! value has not converged (its trend over the last half of retraining is still rising by
+//! the noise-aware [`Rule`], at the checkpoint noise measured on the seeds judged). The seeds that remain are paired (every value from the same pretrained
 //! model): the comparison holds when the margin has the rule's sign on every seed, or its
 //! mean exceeds twice its standard error; it fails on the mirror rule; otherwise the seeds
 //! disagree and the comparison is not testable.
 
 use std::collections::BTreeMap;
 
+use super::convergence::Rule;
 use super::summary::{Side, Summary};
 
 /// When a value can be judged at all.
@@ -21,28 +22,58 @@ pub struct Criteria {
     pub white_db: Option<f64>,
     /// A value below `white_db + collapse_margin_db` has collapsed.
     pub collapse_margin_db: f64,
-    /// A retrained value whose last interval gained more than this has not converged; `None`:
-    /// convergence is not judged.
-    pub converge_db: Option<f64>,
+    /// Whether and how a retrained value must have converged to be judged.
+    pub converge: Converge,
+}
+
+/// How convergence is judged.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Converge {
+    /// Not judged.
+    Off,
+    /// The [`Rule`] at the checkpoint noise pooled over the summaries being judged.
+    Measured,
+    /// A given rule.
+    At(Rule),
 }
 
 impl Criteria {
-    /// The criteria: collapsed within 2 dB of white, unconverged above 0.1 dB per interval.
+    /// The report's criteria: collapsed within 2 dB of white, unconverged by the noise-aware
+    /// rule at the noise measured on the data judged.
     pub fn strict(white_db: Option<f64>) -> Self {
         Self {
             white_db,
             collapse_margin_db: 2.0,
-            converge_db: Some(0.1),
+            converge: Converge::Measured,
         }
     }
 
     /// Nothing excluded: every value with data is judged (the replay's verdicts before
-    /// testability, and the paper's own tables, whose all-white PSNR is not known).
+    /// testability, and the paper's own tables as printed).
     pub fn none() -> Self {
         Self {
             white_db: None,
             collapse_margin_db: 2.0,
-            converge_db: None,
+            converge: Converge::Off,
+        }
+    }
+
+    /// Convergence judged by the measured rule, collapse not (the paper's own tables, whose
+    /// all-white PSNR is not known).
+    pub fn converge_only() -> Self {
+        Self {
+            converge: Converge::Measured,
+            ..Self::none()
+        }
+    }
+
+    /// The rule `seeds` are judged by, if convergence is judged. Measured noise that cannot be
+    /// pooled (no curve with three points in its last half) leaves the material bar alone.
+    pub fn rule(&self, seeds: &BTreeMap<u64, Summary>) -> Option<Rule> {
+        match self.converge {
+            Converge::Off => None,
+            Converge::At(r) => Some(r),
+            Converge::Measured => Some(Rule::at(Summary::noise(seeds.values()).map_or(0.0, |n| n.sd_db))),
         }
     }
 }
@@ -165,6 +196,7 @@ pub fn judge(test: &Test, seeds: &BTreeMap<u64, Summary>, criteria: &Criteria) -
     let mut ex = Excluded::default();
     let (mut used, mut seen): (Vec<Vec<f64>>, Vec<Vec<f64>>) = (Vec::new(), Vec::new());
     let mut margins = Vec::new();
+    let rule = criteria.rule(seeds);
     for s in seeds.values() {
         let Some(vals) = test
             .sides
@@ -186,9 +218,9 @@ pub fn judge(test: &Test, seeds: &BTreeMap<u64, Summary>, criteria: &Criteria) -
             ex.collapsed += 1;
             continue;
         }
-        let unconverged = criteria.converge_db.is_some_and(|c| {
+        let unconverged = rule.is_some_and(|r| {
             test.sides.iter().any(|side| {
-                !test.converge_ok.contains(side) && s.trained(*side) && s.gains.get(side).is_none_or(|&g| g > c)
+                !test.converge_ok.contains(side) && s.trained(*side) && s.trends.get(side).is_none_or(|t| r.rising(t))
             })
         });
         if unconverged {

@@ -7,6 +7,7 @@
 
 use std::collections::BTreeMap;
 
+use super::convergence::Trend;
 use crate::replay::record::{Method, Network, Row, Table};
 
 /// How one PSNR is chosen among a cell's checkpoints.
@@ -192,16 +193,10 @@ impl Curve {
         self.selected(protocol).map(|p| p.psnr_test)
     }
 
-    /// What the last interval between eligible checkpoints gained (dB); `None` with fewer
-    /// than two eligible checkpoints with a finite test PSNR.
-    pub fn last_gain(&self) -> Option<f64> {
-        let e: Vec<f64> = self
-            .eligible()
-            .iter()
-            .map(|p| p.psnr_test)
-            .filter(|v| v.is_finite())
-            .collect();
-        (e.len() >= 2).then(|| e[e.len() - 1] - e[e.len() - 2])
+    /// The least-squares trend of the last half of the eligible checkpoints' test PSNRs.
+    pub fn trend(&self) -> Option<Trend> {
+        let pts: Vec<(f64, f64)> = self.eligible().iter().map(|p| (p.step as f64, p.psnr_test)).collect();
+        Trend::of(&pts)
     }
 
     /// The checkpoint at step 0, if recorded.
@@ -271,10 +266,10 @@ pub struct Summary {
     pub at: BTreeMap<(Method, Network, u32, usize), f64>,
     /// Single-network cells' test PSNR at their last checkpoint.
     pub last: BTreeMap<(Method, Network, u32), f64>,
-    /// What each trained value's last checkpoint interval (among the checkpoints where
-    /// pruning is complete) gained in dB: how far from converged it still was. Keyed by
-    /// [`Side::Cell`], [`Side::Cfp`] and [`Side::Dense`] (the dense control only).
-    pub gains: BTreeMap<Side, f64>,
+    /// Each trained value's trend over the last half of its checkpoints where pruning is
+    /// complete ([`Trend`]): how far from converged it still was. Keyed by [`Side::Cell`],
+    /// [`Side::Cfp`] and [`Side::Dense`] (the dense control only).
+    pub trends: BTreeMap<Side, Trend>,
 }
 
 impl Summary {
@@ -289,7 +284,7 @@ impl Summary {
             pretrained: None,
             at: BTreeMap::new(),
             last: BTreeMap::new(),
-            gains: BTreeMap::new(),
+            trends: BTreeMap::new(),
         };
         let mut unpruned_step0 = Vec::new();
         for c in curves(rows) {
@@ -334,13 +329,18 @@ impl Summary {
                 }
                 _ => None,
             };
-            if let (Some(side), Some(g)) = (side, c.last_gain()) {
-                s.gains.entry(side).or_insert(g);
+            if let (Some(side), Some(t)) = (side, c.trend()) {
+                s.trends.entry(side).or_insert(t);
             }
         }
         let pre = finite_mean(unpruned_step0.into_iter());
         s.pretrained = pre.is_finite().then_some(pre);
         s
+    }
+
+    /// The checkpoint noise pooled over the trends of every summary in `seeds`.
+    pub fn noise<'a>(seeds: impl IntoIterator<Item = &'a Summary>) -> Option<super::convergence::Noise> {
+        super::convergence::Noise::pooled(seeds.into_iter().flat_map(|s| s.trends.values()))
     }
 
     /// One summary per seed, for the stability study.
