@@ -296,3 +296,73 @@ fn an_erring_cell_is_reported_not_saved_and_the_others_finish() {
     assert!(format!("{err:#}").contains(&bad.id));
     assert!(!layout.cell_file(&bad.id).exists());
 }
+
+#[test]
+fn cells_retrained_until_converged_keep_the_papers_checkpoints_and_stop_by_the_rule() {
+    use experiments::replay::cell::{still_rising, within_paper, CHECKPOINT_EVERY};
+    use experiments::replay::preset::UntilConverged;
+    let plain = ReplayConfig::for_preset(Preset::Smoke);
+    let mut cfg = plain.clone();
+    let until = UntilConverged::new(2.0, 0.0).unwrap();
+    cfg.until_converged = Some(until);
+    let scenes = load_scenes(&common::lego(), &cfg).unwrap();
+    let only = vec!["A1".to_string(), "A3".to_string()];
+    let cells: Vec<_> = replay_cells(&cfg, &[0], Some(&only)).unwrap();
+    // The sparsest one-shot and iterative coarse cells: the likeliest to go on rising.
+    let cells = vec![cells[5].clone(), cells[11].clone()];
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let (la, lb) = (
+        Layout {
+            root: a.path().to_path_buf(),
+        },
+        Layout {
+            root: b.path().to_path_buf(),
+        },
+    );
+    run_cells(&plain, &la, &scenes, &cells, false, 2).unwrap();
+    run_cells(&cfg, &lb, &scenes, &cells, false, 2).unwrap();
+    let (short, long) = (rows_without_time(&la, &plain), rows_without_time(&lb, &cfg));
+    // Up to the paper's length the two runs are the same cells.
+    let within: Vec<Row> = long.iter().filter(|r| within_paper(r)).cloned().collect();
+    assert_eq!(within, short);
+    let mut extended = 0;
+    for c in &cells {
+        let rows: Vec<Row> = long.iter().filter(|r| r.cell == c.id).cloned().collect();
+        let end = rows.iter().filter(|r| within_paper(r)).count();
+        // Every checkpoint past the paper's came after one at which the cell was still rising.
+        for k in end..rows.len() {
+            assert!(
+                still_rising(&rows[..k], until.rule()),
+                "{} went on at {}",
+                c.id,
+                rows[k].paper_step
+            );
+            assert_eq!(rows[k].paper_step, rows[k - 1].paper_step + CHECKPOINT_EVERY);
+            extended += 1;
+        }
+        // It stopped converged or at its cap (twice the paper's length).
+        let last = rows.last().unwrap();
+        let cap = 2 * rows[end - 1].paper_step;
+        assert!(last.paper_step <= cap);
+        assert!(
+            !still_rising(&rows, until.rule()) || last.paper_step + CHECKPOINT_EVERY > cap,
+            "{}",
+            c.id
+        );
+    }
+    eprintln!("{extended} checkpoints past the paper's length");
+    experiments::analysis::merge::merge(&cfg, &lb, &common::lego()).unwrap();
+    let conv = std::fs::read_to_string(lb.root.join("converged.csv")).unwrap();
+    assert_eq!(conv.lines().count(), 1 + cells.len(), "{conv}");
+    let report = std::fs::read_to_string(lb.root.join("report.md")).unwrap();
+    assert!(report.contains("## Retrained until converged"), "{report}");
+    // The paper's tables keep the paper's checkpoints only.
+    experiments::analysis::merge::merge(&plain, &la, &common::lego()).unwrap();
+    for t in ["tableA1.csv", "tableA3.csv"] {
+        let (x, y) = (
+            std::fs::read_to_string(la.root.join(t)).unwrap(),
+            std::fs::read_to_string(lb.root.join(t)).unwrap(),
+        );
+        assert_eq!(x, y, "{t}");
+    }
+}

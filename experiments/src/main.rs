@@ -31,6 +31,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 engine: nerf::fast::Engine::Fused,
                 precision: nerf::fast::Precision::Fp32,
                 retrain_steps: None,
+                until_converged: None,
+                noise_db: experiments::replay::preset::UntilConverged::DEFAULT_NOISE_DB,
+                eval_views: None,
             };
             sweep::replay(&args, progress)
         }

@@ -199,6 +199,53 @@ fn new_commands_refuse_bad_input_in_one_line() {
     );
     fails_with(&exp(&["bench", "--reps", "0", "--out", &out]), "--reps");
     fails_with(
+        &exp(&["replay", "--preset", "smoke", "--until-converged", "0.5", "--out", &out]),
+        "--until-converged",
+    );
+    fails_with(
+        &exp(&[
+            "replay",
+            "--preset",
+            "smoke",
+            "--until-converged",
+            "2",
+            "--noise-db",
+            "NaN",
+            "--out",
+            &out,
+        ]),
+        "--noise-db",
+    );
+    // A plan repeats every flag that changes the replay's config on each command it writes.
+    let plan = exp(&[
+        "plan",
+        "--preset",
+        "smoke",
+        "--precision",
+        "bf16",
+        "--retrain-steps",
+        "40",
+        "--until-converged",
+        "2",
+        "--eval-views",
+        "0",
+        "--out",
+        &out,
+    ]);
+    assert!(plan.status.success(), "{}", String::from_utf8_lossy(&plan.stderr));
+    let text = String::from_utf8_lossy(&plan.stdout);
+    assert!(text.lines().count() > 3, "{text}");
+    for line in text.lines() {
+        for flag in [
+            "--precision bf16",
+            "--retrain-steps 40",
+            "--until-converged 2 --noise-db 0.1",
+            "--eval-views 0",
+        ] {
+            assert!(line.contains(flag), "{line} lacks {flag}");
+        }
+    }
+    fails_with(
         &exp(&["budget", "--sweeps", "/no/such/sweep", "--out", &out]),
         "no sweep at /no/such/sweep",
     );

@@ -9,13 +9,12 @@
 //! how many of them there were and how many rest on one seed. Every threshold is derived from the paper's own
 //! numbers, and the paper's own tables pass every rule (`experiments/tests/claims.rs`).
 
-mod convergence;
 mod paired;
 mod specs;
 mod stability;
 mod summary;
 
-pub use convergence::{Noise, Rule, Trend, MATERIAL_DB, SIGNIFICANCE};
+pub use crate::replay::convergence::{Noise, Rule, Trend, MATERIAL_DB, SIGNIFICANCE};
 pub use paired::{judge, Converge, Criteria, Excluded, Judged, Outcome, Test};
 pub use stability::{per_seed_values, spread, stability, Spread, Stability};
 pub use summary::{

@@ -70,6 +70,9 @@ pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
         &tables::table1(&rows, Protocol::ValSelected),
     )?;
     tables::write_summaries(&root.join("summary.csv"), &rows)?;
+    if let Some(u) = cfg.until_converged {
+        tables::write_converged(&root.join("converged.csv"), &tables::converged(&rows, u.rule()))?;
+    }
     let mut charts: Vec<(String, Chart)> = vec![
         ("fig6".into(), figures::fig6(&rows, Protocol::MaxOverCheckpoints)),
         (

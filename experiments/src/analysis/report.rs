@@ -41,8 +41,8 @@ pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row], ctx: &Cont
         cfg.retrain_scale(),
         cfg.scaled(20_000),
         cfg.scaled(5_000),
-        cfg.eval_views,
-        cfg.eval_views,
+        views(cfg.eval_views),
+        views(cfg.eval_views),
     );
     let _ = writeln!(
         o,
@@ -158,6 +158,7 @@ pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row], ctx: &Cont
     }
 
     o.push_str(&structured_section(rows));
+    o.push_str(&converged_section(cfg, rows));
 
     o.push_str(&details(rows, ctx));
 
@@ -169,6 +170,60 @@ pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row], ctx: &Cont
 
 /// Table S: structured (neuron) pruning beside CFP and the dense control, seed 0, final
 /// checkpoint: what a smaller dense network keeps.
+/// A count of views, "all" for the setting that scores every view.
+fn views(n: usize) -> String {
+    if n == usize::MAX {
+        "all".into()
+    } else {
+        n.to_string()
+    }
+}
+
+/// Where cells retrained until converged stopped (nothing for a replay at the paper's length).
+fn converged_section(cfg: &ReplayConfig, rows: &[Row]) -> String {
+    let Some(u) = cfg.until_converged else {
+        return String::new();
+    };
+    let all = crate::analysis::tables::converged(rows, u.rule());
+    let mut o = String::new();
+    let at_cap = all.iter().filter(|c| c.rising).count();
+    let past = all.iter().filter(|c| c.last_paper_step > c.paper_end).count();
+    let _ = writeln!(
+        o,
+        "\n## Retrained until converged\n\nEach cell went on past the paper's length a checkpoint interval at a time while its test or val trend over the last half was still rising (more than {:.2} dB and twice its standard error at {:.2} dB of checkpoint noise), up to {}x the paper's length. Of {} cell-seeds, {} went past the paper's length and {} stopped at the cap still rising (`converged.csv`). The tables above keep the paper's checkpoints; Table 1 and the claims use every checkpoint.\n",
+        u.rule().material_db,
+        u.noise_sd_db,
+        u.cap,
+        all.len(),
+        past,
+        at_cap
+    );
+    let _ = writeln!(
+        o,
+        "| cell | seed | paper end | PSNR there | last paper step | PSNR | trend, last half (dB) | |"
+    );
+    let _ = writeln!(o, "|---|---|---|---|---|---|---|---|");
+    for c in all.iter().filter(|c| c.last_paper_step > c.paper_end || c.rising) {
+        let _ = writeln!(
+            o,
+            "| {} | {} | {} | {} | {} | {} | {} | {} |",
+            c.cell,
+            c.seed,
+            c.paper_end,
+            f(c.paper_end_db),
+            c.last_paper_step,
+            f(c.last_db),
+            c.trend_db.map_or("—".into(), |t| format!("{t:+.2}")),
+            if c.rising {
+                "at the cap, still rising"
+            } else {
+                "converged"
+            }
+        );
+    }
+    o
+}
+
 fn structured_section(rows: &[Row]) -> String {
     let last = |table: Table| -> Vec<&Row> {
         let mut cells: Vec<&Row> = Vec::new();

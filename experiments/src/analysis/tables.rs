@@ -7,6 +7,7 @@ use std::path::Path;
 use anyhow::Result;
 
 use crate::analysis::claims::{curves, CellKey, Protocol, Summary};
+use crate::replay::cell::{paper_checkpoints, within_paper};
 use crate::replay::record::{Network, Row, Table};
 
 /// The distinct values of `items`, each once, in the order they first appear (a table's
@@ -43,7 +44,8 @@ pub struct StepTable {
     pub rows: Vec<(f64, Vec<f64>)>,
 }
 
-/// Table A1-A4 (`table`), from the rows of its cells.
+/// Table A1-A4 (`table`), from the rows of its cells: the paper's checkpoints only (a cell
+/// retrained until converged has its later ones in [`converged`]).
 pub fn step_table(rows: &[Row], table: Table) -> StepTable {
     let mut by: BTreeMap<(i64, usize), Vec<f64>> = BTreeMap::new();
     let target = |r: &Row| {
@@ -53,7 +55,7 @@ pub fn step_table(rows: &[Row], table: Table) -> StepTable {
             r.target_coarse
         }
     };
-    for r in rows.iter().filter(|r| r.table == table) {
+    for r in rows.iter().filter(|r| r.table == table && within_paper(r)) {
         by.entry(((target(r) * 1000.0).round() as i64, r.paper_step))
             .or_default()
             .push(r.psnr_test);
@@ -80,6 +82,91 @@ pub fn step_table(rows: &[Row], table: Table) -> StepTable {
         steps,
         rows,
     }
+}
+
+/// One cell and seed retrained past the paper's length, or not: where it stopped and why.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Converged {
+    pub cell: String,
+    pub seed: u64,
+    /// The paper's last checkpoint (paper step) and its test PSNR.
+    pub paper_end: usize,
+    pub paper_end_db: f64,
+    /// The cell's last checkpoint: paper step, preset step, test PSNR.
+    pub last_paper_step: usize,
+    pub last_step: usize,
+    pub last_db: f64,
+    /// The trend of the last half at its final sparsity (test PSNR, dB across the half).
+    pub trend_db: Option<f64>,
+    /// Still rising at its last checkpoint by the rule it was retrained under.
+    pub rising: bool,
+}
+
+/// Per cell and seed, where a replay retrained until converged stopped (empty for a replay
+/// that retrained for the paper's length only: no row past it).
+pub fn converged(rows: &[Row], rule: crate::replay::convergence::Rule) -> Vec<Converged> {
+    if rows.iter().all(within_paper) {
+        return Vec::new();
+    }
+    let mut by: BTreeMap<(String, u64), Vec<Row>> = BTreeMap::new();
+    for r in rows {
+        by.entry((r.cell.clone(), r.seed)).or_default().push(r.clone());
+    }
+    by.into_iter()
+        .filter_map(|((cell, seed), mut rs)| {
+            rs.sort_by_key(|r| r.step);
+            let end = *paper_checkpoints(rs[0].method).last()?;
+            let at_end = rs.iter().rfind(|r| r.paper_step <= end)?;
+            let last = rs.last()?;
+            let from = crate::replay::cell::last_pruning_step(last.method);
+            let pts: Vec<(f64, f64)> = rs
+                .iter()
+                .filter(|r| r.paper_step >= from)
+                .map(|r| (r.step as f64, r.psnr_test))
+                .collect();
+            Some(Converged {
+                cell,
+                seed,
+                paper_end: at_end.paper_step,
+                paper_end_db: at_end.psnr_test,
+                last_paper_step: last.paper_step,
+                last_step: last.step,
+                last_db: last.psnr_test,
+                trend_db: crate::replay::convergence::Trend::of(&pts).map(|t| t.gain_db),
+                rising: crate::replay::cell::still_rising(&rs, rule),
+            })
+        })
+        .collect()
+}
+
+/// Writes [`converged`] as CSV.
+pub fn write_converged(path: &Path, rows: &[Converged]) -> Result<()> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record([
+        "cell",
+        "seed",
+        "paper_end",
+        "psnr_paper_end",
+        "last_paper_step",
+        "last_step",
+        "psnr_last",
+        "trend_last_half_db",
+        "still_rising",
+    ])?;
+    for c in rows {
+        w.write_record([
+            c.cell.clone(),
+            c.seed.to_string(),
+            c.paper_end.to_string(),
+            fmt(c.paper_end_db),
+            c.last_paper_step.to_string(),
+            c.last_step.to_string(),
+            fmt(c.last_db),
+            c.trend_db.map_or(String::new(), fmt),
+            c.rising.to_string(),
+        ])?;
+    }
+    write_csv(path, w)
 }
 
 /// Writes a [`StepTable`] as `weights_pruned_pct,<step>,<step>...`.

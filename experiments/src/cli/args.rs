@@ -83,6 +83,18 @@ pub struct ReplayArgs {
     /// first third pruning; checkpoints every quarter). Default: scaled with pretraining.
     #[arg(long)]
     pub retrain_steps: Option<usize>,
+    /// Retrain every cell past the paper's length, a checkpoint interval at a time, until the
+    /// convergence rule says its test and val scores have stopped rising, or until this many
+    /// times the paper's length (e.g. 3). Default: the paper's length only.
+    #[arg(long)]
+    pub until_converged: Option<f64>,
+    /// The checkpoint noise (dB, sd of one checkpoint's score) that --until-converged's rule
+    /// draws its significance bar from; the report measures the replay's own afterwards.
+    #[arg(long, default_value_t = crate::replay::preset::UntilConverged::DEFAULT_NOISE_DB)]
+    pub noise_db: f64,
+    /// Views of test and of val scored at every checkpoint (default: the preset's; 0 for all).
+    #[arg(long)]
+    pub eval_views: Option<usize>,
 }
 
 /// What a capacity sweep trains and where it writes.

@@ -23,6 +23,12 @@ pub fn setup(args: &ReplayArgs) -> Result<(ReplayConfig, Layout)> {
         }
         cfg.retrain_scale = Some(n as f64 / 20_000.0);
     }
+    if let Some(cap) = args.until_converged {
+        cfg.until_converged = Some(crate::replay::preset::UntilConverged::new(cap, args.noise_db)?);
+    }
+    if let Some(v) = args.eval_views {
+        cfg.eval_views = if v == 0 { usize::MAX } else { v };
+    }
     if cfg.nerf.train.engine == nerf::fast::Engine::Dfdx && cfg.nerf.train.precision != nerf::fast::Precision::Fp32 {
         bail!("--precision bf16 needs --engine fused (dfdx computes in fp32)");
     }
@@ -82,10 +88,11 @@ pub fn plan(args: &ReplayArgs, stability: bool) -> Result<()> {
         replay_cells(&cfg, &s, args.only.as_deref())?
     };
     let common = format!(
-        "--preset {} --data {} --out {}",
+        "--preset {} --data {} --out {}{}",
         args.preset.name(),
         args.data.display(),
-        layout.root.display()
+        layout.root.display(),
+        config_flags(args)
     );
     let pretrain = s
         .iter()
@@ -94,6 +101,28 @@ pub fn plan(args: &ReplayArgs, stability: bool) -> Result<()> {
     let merge = std::iter::once(format!("experiments merge {common}"));
     crate::runtime::print::print_lines(pretrain.chain(run).chain(merge))?;
     Ok(())
+}
+
+/// The flags that change a replay's config beyond its preset, as `plan` must repeat them on
+/// every command it writes (a cell run without them hashes differently and is another cell).
+fn config_flags(args: &ReplayArgs) -> String {
+    let mut f = String::new();
+    if args.engine != nerf::fast::Engine::Fused {
+        f.push_str(" --engine dfdx");
+    }
+    if args.precision != nerf::fast::Precision::Fp32 {
+        f.push_str(" --precision bf16");
+    }
+    if let Some(n) = args.retrain_steps {
+        f.push_str(&format!(" --retrain-steps {n}"));
+    }
+    if let Some(cap) = args.until_converged {
+        f.push_str(&format!(" --until-converged {cap} --noise-db {}", args.noise_db));
+    }
+    if let Some(v) = args.eval_views {
+        f.push_str(&format!(" --eval-views {v}"));
+    }
+    f
 }
 
 /// `pretrain`: the cached dense model of one seed.

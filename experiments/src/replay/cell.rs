@@ -8,6 +8,7 @@ use nerf::{Checkpoint, Scene, Trainer};
 
 use crate::bridge::pruning::{cost, prune_field, MaskHook};
 use crate::engine::infer::{Engine, EVAL_SPARSE_BELOW};
+use crate::replay::convergence::{Rule, Trend};
 use crate::replay::preset::ReplayConfig;
 use crate::replay::record::{CellResult, CellSpec, Method, Network, Row, Status, Table};
 
@@ -26,6 +27,42 @@ pub fn paper_checkpoints(method: Method) -> Vec<usize> {
         Method::Iterative => 30_000,
     };
     (0..=end).step_by(5_000).collect()
+}
+
+/// Whether a row is at one of the paper's checkpoints (not past its length).
+pub fn within_paper(r: &Row) -> bool {
+    paper_checkpoints(r.method)
+        .last()
+        .is_some_and(|&end| r.paper_step <= end)
+}
+
+/// The paper step of a method's last pruning event: checkpoints from here on are retrained
+/// at the cell's final sparsity (the ones the convergence rule looks at).
+pub fn last_pruning_step(method: Method) -> usize {
+    match method {
+        Method::OneShot => 0,
+        Method::Iterative => 10_000,
+    }
+}
+
+/// The paper's interval between checkpoints, in paper steps; retraining past the paper's
+/// length goes on by this much at a time.
+pub const CHECKPOINT_EVERY: usize = 5_000;
+
+/// Whether a cell's checkpoints so far (its rows, by step) are still rising by `rule`, on
+/// test or on val: the trend over the last half of those at its final sparsity. `false`
+/// where there are too few to draw a trend.
+pub fn still_rising(rows: &[Row], rule: Rule) -> bool {
+    let Some(first) = rows.first() else {
+        return false;
+    };
+    let from = last_pruning_step(first.method);
+    let done: Vec<&Row> = rows.iter().filter(|r| r.paper_step >= from).collect();
+    let trend = |f: fn(&Row) -> f64| Trend::of(&done.iter().map(|r| (r.step as f64, f(r))).collect::<Vec<_>>());
+    [trend(|r| r.psnr_test), trend(|r| r.psnr_val)]
+        .iter()
+        .flatten()
+        .any(|t| rule.rising(t))
 }
 
 /// The sparsity a pruned network should have after the pruning event at paper step `t`, if
@@ -49,7 +86,9 @@ pub struct CellOutput {
     pub checkpoint: Checkpoint,
 }
 
-/// Runs one cell from the pretrained checkpoint `pre`.
+/// Runs one cell from the pretrained checkpoint `pre`: to the paper's length, then (with
+/// [`ReplayConfig::until_converged`]) a checkpoint interval at a time while
+/// [`still_rising`], up to the cap; rows past the paper's length carry their paper step.
 ///
 /// A non-finite loss or PSNR ends the cell early with [`Status::Diverged`], a fall to the
 /// all-white image with [`Status::Collapsed`], each with a message naming the step: results,
@@ -73,7 +112,13 @@ pub fn run_cell(
         .into_iter()
         .map(|p| (cfg.scaled(p), p))
         .collect();
-    let total = evals.last().map_or(0, |e| e.0);
+    let mut total = evals.last().map_or(0, |e| e.0);
+    let paper_end = evals.last().map_or(0, |e| e.1);
+    // Past the paper's length (until converged): the last paper step it may reach.
+    let cap = cfg
+        .until_converged
+        .filter(|_| !cfg.no_eval)
+        .map(|u| ((paper_end as f64 * u.cap) as usize / CHECKPOINT_EVERY) * CHECKPOINT_EVERY);
     if cfg.no_eval {
         evals.clear();
     }
@@ -81,7 +126,8 @@ pub fn run_cell(
     let (mut rows, mut status, mut message) = (Vec::new(), Status::Ok, String::new());
     let mut renders = Vec::new();
     let rc = cfg.nerf.render;
-    for step in 0..=total {
+    let mut step = 0;
+    loop {
         for (net, target) in [(Network::Coarse, spec.coarse), (Network::Fine, spec.fine)] {
             let pruned = spec.network == net || spec.network == Network::Both;
             if let Some(s) = pruned.then(|| pruning_event(spec.method, target, cfg, step)).flatten() {
@@ -138,7 +184,18 @@ pub fn run_cell(
             }
         }
         if step == total {
-            break;
+            // Retrain another checkpoint interval while the rule says it is still rising.
+            let (Some(cap), Some(u)) = (cap, cfg.until_converged) else {
+                break;
+            };
+            let last_paper = evals.last().map_or(0, |e| e.1);
+            if last_paper + CHECKPOINT_EVERY > cap || !still_rising(&rows, u.rule()) {
+                break;
+            }
+            let next = last_paper + CHECKPOINT_EVERY;
+            total = cfg.scaled(next);
+            evals.push((total, next));
+            bar.set_length(total as u64);
         }
         match trainer.step(&mut hook) {
             Ok(s) => {
@@ -160,6 +217,7 @@ pub fn run_cell(
         if let Some(e) = &hook.error {
             anyhow::bail!("cell {}: holding masks at step {step}: {e}", spec.id);
         }
+        step += 1;
     }
     bar.finish_and_clear();
     Ok(CellOutput {
@@ -174,4 +232,79 @@ pub fn run_cell(
         renders,
         checkpoint: trainer.checkpoint(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(method: Method, paper_step: usize, test: f64, val: f64) -> Row {
+        Row {
+            cell: "c".into(),
+            table: Table::A1,
+            network: Network::Coarse,
+            method,
+            target_coarse: 0.9,
+            target_fine: 0.0,
+            seed: 0,
+            step: paper_step / 25,
+            paper_step,
+            sparsity_coarse: 0.9,
+            sparsity_fine: 0.0,
+            nonzero_params: 1,
+            removed_frac: 0.4,
+            nonzero_macs_per_ray: 1,
+            psnr_test: test,
+            psnr_val: val,
+            ssim_test: 0.5,
+            wall_s: 0.0,
+        }
+    }
+
+    fn curve(method: Method, test: &[f64], val: &[f64]) -> Vec<Row> {
+        test.iter()
+            .zip(val)
+            .enumerate()
+            .map(|(i, (&t, &v))| row(method, i * CHECKPOINT_EVERY, t, v))
+            .collect()
+    }
+
+    #[test]
+    fn a_cell_is_still_rising_when_its_test_or_val_trend_is() {
+        let rule = Rule::at(0.0);
+        // One-shot, 0..20k: the last half (10k, 15k, 20k) gains 0.4 on test.
+        let rising = curve(
+            Method::OneShot,
+            &[10.0, 20.0, 20.0, 20.2, 20.4],
+            &[10.0, 20.0, 20.0, 20.0, 20.0],
+        );
+        assert!(still_rising(&rising, rule));
+        // The same rise on val alone is still rising; flat on both is not.
+        let on_val = curve(
+            Method::OneShot,
+            &[10.0, 20.0, 20.0, 20.0, 20.0],
+            &[10.0, 20.0, 20.0, 20.2, 20.4],
+        );
+        assert!(still_rising(&on_val, rule));
+        let flat = curve(
+            Method::OneShot,
+            &[10.0, 20.0, 20.0, 20.1, 20.0],
+            &[10.0, 20.0, 20.0, 20.0, 20.1],
+        );
+        assert!(!still_rising(&flat, rule));
+        // At 0.2 dB of noise the 0.4 dB rise is within its error: not shown to rise.
+        assert!(!still_rising(&rising, Rule::at(0.2)));
+        // Iterative: checkpoints before its last pruning round (10k) are not looked at; the
+        // climb from 0 to 10k is pruning's, and 10k..30k is flat.
+        let iterative = curve(
+            Method::Iterative,
+            &[30.0, 25.0, 27.0, 27.1, 27.0, 27.05, 27.0],
+            &[30.0, 25.0, 27.0, 27.0, 27.1, 27.0, 27.0],
+        );
+        assert!(!still_rising(&iterative, rule));
+        assert!(!still_rising(&[], rule));
+        assert!(within_paper(&row(Method::OneShot, 20_000, 0.0, 0.0)));
+        assert!(!within_paper(&row(Method::OneShot, 25_000, 0.0, 0.0)));
+        assert!(within_paper(&row(Method::Iterative, 30_000, 0.0, 0.0)));
+    }
 }

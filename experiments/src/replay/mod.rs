@@ -1,8 +1,9 @@
 //! The paper's replay: its configuration scaled from a NeRF preset, the cells and the rows they
-//! record, one cell's prune-retrain-evaluate, the resumable runner, and the paper's numbers.
+//! record, one cell's prune-retrain-evaluate (retrained until the convergence rule is met, where asked), the resumable runner, and the paper's numbers.
 
 pub mod cell;
 pub mod controls;
+pub mod convergence;
 pub mod paper;
 pub mod preset;
 pub mod record;

@@ -31,6 +31,53 @@ pub struct ReplayConfig {
     /// of the hash: it changes what is measured, not the model.
     #[serde(skip, default)]
     pub no_eval: bool,
+    /// Retraining past the paper's length until converged. Left out of the config's JSON when
+    /// unset, so replays from before the field keep their hashes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub until_converged: Option<UntilConverged>,
+}
+
+/// How far a cell retrains past the paper's length: a checkpoint interval (the paper's 5k
+/// steps, scaled) at a time, while [`crate::replay::convergence::Rule`] at `noise_sd_db` says
+/// its test or val score is still rising, and at most to `cap` times the paper's length.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct UntilConverged {
+    pub cap: f64,
+    pub noise_sd_db: f64,
+}
+
+/// A setting of [`UntilConverged`] that cannot be run.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ConvergeError {
+    #[error("--until-converged must be a multiple of the paper's retraining from 1 to 20, not {0}")]
+    Cap(f64),
+    #[error("--noise-db must be a finite number of dB from 0 to 5, not {0}")]
+    Noise(f64),
+}
+
+impl UntilConverged {
+    /// The default checkpoint noise: above the 0.05-0.07 dB measured on the 3-view scores of
+    /// the reduced and testable replays, so the rule errs towards retraining longer.
+    pub const DEFAULT_NOISE_DB: f64 = 0.1;
+
+    /// A checked setting.
+    ///
+    /// # Errors
+    /// A cap outside [1, 20] or a noise outside [0, 5] dB (NaN included).
+    pub fn new(cap: f64, noise_sd_db: f64) -> Result<Self, ConvergeError> {
+        if !(1.0..=20.0).contains(&cap) {
+            return Err(ConvergeError::Cap(cap));
+        }
+        if !(0.0..=5.0).contains(&noise_sd_db) {
+            return Err(ConvergeError::Noise(noise_sd_db));
+        }
+        Ok(Self { cap, noise_sd_db })
+    }
+
+    /// The rule a cell stops on.
+    pub fn rule(&self) -> crate::replay::convergence::Rule {
+        crate::replay::convergence::Rule::at(self.noise_sd_db)
+    }
 }
 
 /// The paper's pretraining length, the unit the time scale is measured against.
@@ -57,6 +104,7 @@ impl ReplayConfig {
             sparsities: vec![0.5, 0.6, 0.7, 0.8, 0.9, 0.95],
             cfp: (0.9, 0.5),
             no_eval: false,
+            until_converged: None,
         }
     }
 
@@ -76,5 +124,26 @@ impl ReplayConfig {
     /// A stable hash of the config (FNV-1a over its JSON), naming caches.
     pub fn hash(&self) -> String {
         fnv(&serde_json::to_string(self).expect("config serialises"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn retraining_until_converged_is_checked_and_keeps_old_hashes() {
+        assert!(UntilConverged::new(3.0, 0.1).is_ok());
+        assert_eq!(UntilConverged::new(0.5, 0.1), Err(ConvergeError::Cap(0.5)));
+        assert_eq!(UntilConverged::new(25.0, 0.1), Err(ConvergeError::Cap(25.0)));
+        assert!(UntilConverged::new(f64::NAN, 0.1).is_err());
+        assert!(UntilConverged::new(2.0, -0.1).is_err());
+        assert!(UntilConverged::new(2.0, f64::NAN).is_err());
+        // Unset, the config's JSON (and so its hash and every cached cell) is as before.
+        let mut cfg = ReplayConfig::for_preset(Preset::Smoke);
+        assert!(!serde_json::to_string(&cfg).unwrap().contains("until_converged"));
+        let before = cfg.hash();
+        cfg.until_converged = Some(UntilConverged::new(2.0, 0.1).unwrap());
+        assert_ne!(cfg.hash(), before);
     }
 }

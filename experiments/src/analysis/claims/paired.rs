@@ -12,8 +12,8 @@
 
 use std::collections::BTreeMap;
 
-use super::convergence::Rule;
 use super::summary::{Side, Summary};
+use crate::replay::convergence::Rule;
 
 /// When a value can be judged at all.
 #[derive(Clone, Copy, Debug, PartialEq)]

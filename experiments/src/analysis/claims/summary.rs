@@ -7,7 +7,8 @@
 
 use std::collections::BTreeMap;
 
-use super::convergence::Trend;
+use crate::replay::cell::within_paper;
+use crate::replay::convergence::Trend;
 use crate::replay::record::{Method, Network, Row, Table};
 
 /// How one PSNR is chosen among a cell's checkpoints.
@@ -109,9 +110,12 @@ fn finite_mean(values: impl Iterator<Item = f64>) -> f64 {
 }
 
 /// Groups `rows` by cell (seed dropped) and averages each step over the seeds present at it.
-/// Curves come out sorted by key.
+/// Past the paper's length (a replay retrained until converged), a seed that stopped earlier,
+/// converged or at its cap, holds its last checkpoint's values at the steps other seeds went
+/// on to, so every point past it averages the same seeds. Curves come out sorted by key.
 pub fn curves(rows: &[Row]) -> Vec<Curve> {
     let mut groups: BTreeMap<CellKey, BTreeMap<usize, Vec<&Row>>> = BTreeMap::new();
+    let mut last: BTreeMap<(CellKey, u64), &Row> = BTreeMap::new();
     for r in rows {
         groups
             .entry(CellKey::of(r))
@@ -119,6 +123,19 @@ pub fn curves(rows: &[Row]) -> Vec<Curve> {
             .entry(r.step)
             .or_default()
             .push(r);
+        let l = last.entry((CellKey::of(r), r.seed)).or_insert(r);
+        if r.step > l.step {
+            *l = r;
+        }
+    }
+    for ((key, _), l) in last {
+        let steps = groups.get_mut(&key).expect("grouped above");
+        for (_, rs) in steps.range_mut(l.step + 1..) {
+            // Only at checkpoints past the paper's length: a seed that failed within it holds nothing.
+            if rs.iter().all(|r| !within_paper(r)) && !rs.iter().any(|r| r.seed == l.seed) {
+                rs.push(l);
+            }
+        }
     }
     groups
         .into_iter()
@@ -339,8 +356,8 @@ impl Summary {
     }
 
     /// The checkpoint noise pooled over the trends of every summary in `seeds`.
-    pub fn noise<'a>(seeds: impl IntoIterator<Item = &'a Summary>) -> Option<super::convergence::Noise> {
-        super::convergence::Noise::pooled(seeds.into_iter().flat_map(|s| s.trends.values()))
+    pub fn noise<'a>(seeds: impl IntoIterator<Item = &'a Summary>) -> Option<crate::replay::convergence::Noise> {
+        crate::replay::convergence::Noise::pooled(seeds.into_iter().flat_map(|s| s.trends.values()))
     }
 
     /// One summary per seed, for the stability study.

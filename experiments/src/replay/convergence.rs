@@ -1,4 +1,5 @@
-//! Has a retrained curve converged? A rule that knows the checkpoints' noise (pure).
+//! Has a retrained curve converged? A rule that knows the checkpoints' noise (pure). A cell
+//! retrained until converged stops on it; the claims hold every curve to it.
 //!
 //! The trend of a curve is the least-squares line through its checkpoints in the last half of
 //! retraining (steps from the midpoint of its eligible range on), expressed as the dB it
