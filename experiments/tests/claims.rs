@@ -87,16 +87,16 @@ const LEVELS: [u32; 6] = [50, 60, 70, 80, 90, 95];
 
 /// A world where every claim holds: coarse 36 > fine (35, 35, 32, 30, 30, 30: a knee between
 /// 60% and 80%), iterative +0.5 over one-shot from 60% (+0.2 and +0.25 at 50%: marginal),
-/// step-0 drops 1 (coarse) vs 8 (fine) from 37 (below the final fine PSNRs, so the one-shot
-/// fine max is its final), coarse 95% iterative 36.5 (gap 0.5), CFP 36.8 (above fine-50%
-/// iterative 35.25).
+/// step-0 drops 2 (coarse) vs 8 (fine) from 37 (below the final fine PSNRs, so the one-shot
+/// fine max is its final), coarse 95% iterative 36.5 (gap 0.5 <= 0.3 x 2), CFP 36.8 (above
+/// fine-50% iterative 35.25).
 fn passing() -> World {
     World {
         one_shot_coarse: [36.0; 6],
         one_shot_fine: [35.0, 35.0, 32.0, 30.0, 30.0, 30.0],
         iterative_coarse: [36.2, 36.5, 36.5, 36.5, 36.5, 36.5],
         iterative_fine: [35.25, 35.5, 32.5, 30.5, 30.5, 30.5],
-        step0_coarse: [36.0; 6],
+        step0_coarse: [35.0; 6],
         step0_fine: [29.0; 6],
         cfp: 36.8,
     }
@@ -350,7 +350,7 @@ fn each_claim_fails_on_its_own_counterexample() {
     assert_eq!(verdicts(&rows_of(&w), Protocol::Final), expect_failing(&["a"]));
 
     let mut w = passing();
-    w.iterative_coarse[5] = 35.0; // 95% coarse: iterative 35 < one-shot 36 (gap to dense 2 <= 3)
+    w.one_shot_coarse[5] = 36.6; // 95% coarse: iterative 36.5 < one-shot 36.6 (gap to dense 0.5 <= 0.6)
     assert_eq!(verdicts(&rows_of(&w), Protocol::Final), expect_failing(&["b-coarse"]));
 
     let mut w = passing();
@@ -362,11 +362,11 @@ fn each_claim_fails_on_its_own_counterexample() {
     assert_eq!(verdicts(&rows_of(&w), Protocol::Final), expect_failing(&["c"]));
 
     let mut w = passing();
-    (w.iterative_coarse[5], w.one_shot_coarse[5]) = (33.9, 33.5); // gap 37 - 33.9 = 3.1 > 3
+    w.iterative_coarse[5] = 36.3; // gap 37 - 36.3 = 0.7 > 0.3 x the 2 dB step-0 drop
     assert_eq!(verdicts(&rows_of(&w), Protocol::Final), expect_failing(&["d"]));
 
     let mut w = passing();
-    w.cfp = 34.7; // 0.55 below fine-50% iterative 35.25
+    w.cfp = 34.7; // 0.55 below fine-50% iterative 35.25 > 0.2 x the 2 dB step-0 drop at 90%
     assert_eq!(verdicts(&rows_of(&w), Protocol::Final), expect_failing(&["e"]));
 
     let mut w = passing();
@@ -433,8 +433,10 @@ fn slow_recovery_and_late_gains_fail_their_claims() {
 #[test]
 fn margins_are_inclusive() {
     let mut w = passing();
-    // 37 - 34 = 3 and 35.25 - 34.75 = 0.5, both exact in binary: "within" holds at the margin.
+    // d: 37 - 34 = 3 = 0.3 x (37 - 27); e: 35.25 - 34.75 = 0.5 = 0.2 x (37 - 34.5); both exact
+    // in binary: "within" holds at the margin. (Fine 95% drops 21 at step 0, so c still holds.)
     (w.iterative_coarse[5], w.one_shot_coarse[5], w.cfp) = (34.0, 33.5, 34.75);
+    (w.step0_coarse[5], w.step0_fine[5], w.step0_coarse[4]) = (27.0, 16.0, 34.5);
     assert_eq!(verdicts(&rows_of(&w), Protocol::Final), expect_failing(&[]));
 }
 
@@ -509,4 +511,19 @@ fn stability_on_hand_computed_numbers() {
     // [1, 3] vs [2, 4]: |2 - 3| = 1 < sqrt(2) + sqrt(2): within the spread.
     let s = stability(&[1.0, 3.0], &[2.0, 4.0]).unwrap();
     assert!(!s.beyond_spread && !s.a_beats_b());
+}
+
+#[test]
+fn d_and_e_say_nothing_where_pruning_cost_the_coarse_network_little() {
+    // A coarse network that loses 0.5 dB at 90% and 95% before retraining: there is no loss
+    // for d's and e's shares to be taken of, so neither can pass on it (nor c's ratio fail).
+    let mut w = passing();
+    (w.step0_coarse[4], w.step0_coarse[5]) = (36.5, 36.5);
+    let rows = rows_of(&w);
+    let s = Summary::from_rows(&rows, Protocol::Final);
+    for id in ["d", "e"] {
+        let c = all_claims(&s).into_iter().find(|c| c.id == id).unwrap();
+        assert_eq!(c.verdict, Verdict::NoData, "{id}: {}", c.why);
+        assert!(c.why.contains("the rule says nothing"), "{id}: {}", c.why);
+    }
 }

@@ -37,8 +37,12 @@ pub const ALL_LEVELS: [u32; 6] = [50, 60, 70, 80, 90, 95];
 /// Claim c: the fine network's step-0 drop must exceed this multiple of the coarse one's
 /// (the paper's smallest ratio is 3.0, at 90% and 95%).
 pub const DROP_RATIO: f64 = 2.0;
-/// Claim d: coarse at 95% iterative within this many dB of dense (the paper: 2.73).
-pub const COARSE95_MARGIN_DB: f64 = 3.0;
+/// Claim d: coarse at 95% iterative stays within this share of what one-shot 95% cost it
+/// before retraining (the paper: 37.02 - 34.29 = 2.73 dB of a 10.33 dB drop, 0.26).
+pub const COARSE95_GAP_RATIO: f64 = 0.3;
+/// Claims d and e say nothing where pruning the coarse network cost it less than this before
+/// retraining (the paper's drops: 10.33 dB at 95%, 9.92 at 90%): no loss to hold a share of.
+pub const COARSE_DROP_MIN_DB: f64 = 1.0;
 /// Claim knee: the fine network's loss at 80% exceeds this multiple of its loss at 60%
 /// (the paper: 4.4 one-shot, 3.3 iterative).
 pub const KNEE_RATIO: f64 = 3.0;
@@ -51,9 +55,10 @@ pub const RECOVERY_MIN_DB: f64 = 1.0;
 /// Claim converge: the median one-shot cell gains at most this from paper step 10k to its
 /// last checkpoint (the paper's median: 0.24 dB).
 pub const CONVERGE_GAIN_DB: f64 = 0.5;
-/// Claim e: CFP within this many dB below fine-50% iterative alone (coarse 90% on top costs
-/// at most this; the paper shows CFP's images only, "nearly identical").
-pub const CFP_MARGIN_DB: f64 = 0.5;
+/// Claim e: coarse 90% on top of fine 50% (CFP, iterative) costs at most this share of what
+/// one-shot 90% cost the coarse network before retraining. The paper shows CFP's images only
+/// ("nearly identical"); coarse 90% iterative alone keeps 1.77 dB of a 9.92 dB drop (0.18).
+pub const CFP_COST_RATIO: f64 = 0.2;
 /// CFP's targets (coarse %, fine %).
 pub const CFP_PCT: (u32, u32) = (90, 50);
 /// Claims about the coarse network's tolerance: vacuous when the coarse network does not

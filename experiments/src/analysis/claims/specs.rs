@@ -100,19 +100,32 @@ fn fine_drops_more_at_step0() -> Spec {
     }
 }
 
-/// (d) Coarse at 95% iterative stays within 3 dB of dense.
+/// (d) Coarse at 95% iterative keeps all but a small share of what pruning cost it before
+/// retraining (a share, so the rule scales with how much the coarse network matters).
 fn coarse95_near_dense() -> Spec {
     Spec {
         id: "d",
         section: "§4.3",
         quote: "Even when 95% of the parameters are pruned, the iterative pruning method still yields a maximum PSNR value of above 34",
-        statement: format!("dense - PSNR(coarse, 95%, iterative) <= {COARSE95_MARGIN_DB} dB (the paper: 37.02 - 34.29 = 2.73)"),
-        tests: vec![Test::new(
-            "iterative coarse 95%",
-            vec![Side::Dense, Side::Cell(Method::Iterative, Network::Coarse, 95)],
-            |v| COARSE95_MARGIN_DB - (v[0] - v[1]),
-        )
-        .inclusive()],
+        statement: format!(
+            "dense - PSNR(coarse, 95%, iterative) <= {COARSE95_GAP_RATIO} x (pretrained - coarse one-shot 95% before retraining), where that drop is at least {COARSE_DROP_MIN_DB} dB (the paper: 2.73 <= 0.3 x 10.33)"
+        ),
+        tests: vec![{
+            let step0 = Side::Step0(Network::Coarse, 95);
+            Test::new(
+                "iterative coarse 95%",
+                vec![
+                    Side::Dense,
+                    Side::Cell(Method::Iterative, Network::Coarse, 95),
+                    Side::Pretrained,
+                    step0,
+                ],
+                |v| COARSE95_GAP_RATIO * (v[2] - v[3]) - (v[0] - v[1]),
+            )
+            .inclusive()
+            .collapse_ok(&[step0])
+            .only_if(|v| v[2] - v[3] >= COARSE_DROP_MIN_DB, "pruning cost the coarse network under 1 dB")
+        }],
     }
 }
 
@@ -215,14 +228,24 @@ fn cfp_near_fine50() -> Spec {
         section: "§4.5",
         quote: "the images before and after pruning are nearly identical",
         statement: format!(
-            "PSNR(CFP {c}/{f}, iterative) >= PSNR(fine {f}%, iterative) - {CFP_MARGIN_DB} dB: pruning the coarse network {c}% on top costs at most {CFP_MARGIN_DB} dB (the paper prints no CFP PSNR)"
+            "PSNR(fine {f}%, iterative) - PSNR(CFP {c}/{f}, iterative) <= {CFP_COST_RATIO} x (pretrained - coarse one-shot {c}% before retraining), where that drop is at least {COARSE_DROP_MIN_DB} dB: pruning the coarse network {c}% on top costs at most that share of what pruning it costs untrained (the paper prints no CFP PSNR; coarse {c}% iterative alone keeps 0.18 of it)"
         ),
-        tests: vec![Test::new(
-            "CFP against fine alone",
-            vec![Side::Cfp(c, f), Side::Cell(Method::Iterative, Network::Fine, f), Side::Dense],
-            |v| v[0] - v[1] + CFP_MARGIN_DB,
-        )
-        .inclusive()],
+        tests: vec![{
+            let step0 = Side::Step0(Network::Coarse, c);
+            Test::new(
+                "CFP against fine alone",
+                vec![
+                    Side::Cfp(c, f),
+                    Side::Cell(Method::Iterative, Network::Fine, f),
+                    Side::Pretrained,
+                    step0,
+                ],
+                |v| CFP_COST_RATIO * (v[2] - v[3]) - (v[1] - v[0]),
+            )
+            .inclusive()
+            .collapse_ok(&[step0])
+            .only_if(|v| v[2] - v[3] >= COARSE_DROP_MIN_DB, "pruning cost the coarse network under 1 dB")
+        }],
     }
 }
 
