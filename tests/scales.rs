@@ -28,9 +28,10 @@ fn a_replay_folder_is_read_back_and_judged_beside_the_paper() {
     let s = Scale::load(dir.path()).unwrap();
     assert_eq!(s.dense_db, vec![30.5]);
     let md = markdown(&[s]);
-    assert!(md.contains("| coarse guidance is worth (dB) | — | 0.20 |"), "{md}");
+    assert!(md.contains("| coarse guidance removed costs (dB) | — | 0.20 |"), "{md}");
+    assert!(md.contains("| untrained coarse guide costs (dB) | — | 0.10 |"), "{md}");
     assert!(md.contains("| dense test PSNR (dB) | 37.02 | 30.50 |"), "{md}");
-    // The coarse network is worth < 1 dB there: claim a is NO DATA for the replay, PASS for
+    // Removing the coarse network's guidance costs < 1 dB there: claim a is NO DATA for the replay, PASS for
     // the paper's tables, as read and with the convergence rule held to them (3 of its 8
     // comparisons lose a still-rising cell, and 5 of 8 is still a majority).
     let a = md.lines().find(|l| l.starts_with("| **a** |")).unwrap();

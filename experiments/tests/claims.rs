@@ -527,3 +527,52 @@ fn d_and_e_say_nothing_where_pruning_cost_the_coarse_network_little() {
         assert!(c.why.contains("the rule says nothing"), "{id}: {}", c.why);
     }
 }
+
+/// The one-shot cells of the passing world run on to 20k steps: the first `rising` of them
+/// gain 0.3 dB a checkpoint over their last half, the others stay flat.
+fn one_shot_cells_rising(rising: usize) -> Vec<Row> {
+    let mut rows = rows_of(&passing());
+    let mut keys: Vec<(Network, u32)> = Vec::new();
+    let mut late = Vec::new();
+    for r in rows
+        .iter()
+        .filter(|r| r.method == Method::OneShot && r.paper_step == 10000)
+    {
+        let key = (r.network, (100.0 * (r.target_coarse + r.target_fine)).round() as u32);
+        if !keys.contains(&key) {
+            keys.push(key);
+        }
+        let gain = if keys.iter().position(|k| *k == key).unwrap() < rising {
+            0.3
+        } else {
+            0.0
+        };
+        for (i, step) in [15000, 20000].into_iter().enumerate() {
+            let mut next = r.clone();
+            (next.step, next.paper_step) = (step, step);
+            next.psnr_test += gain * (i + 1) as f64;
+            next.psnr_val += gain * (i + 1) as f64;
+            late.push(next);
+        }
+    }
+    assert_eq!(keys.len(), 12, "the world has 12 one-shot cells");
+    rows.extend(late);
+    rows
+}
+
+#[test]
+fn converge_counts_the_cells_the_rule_says_are_still_rising() {
+    let converge = |rows: &[Row]| {
+        verdicts(rows, Protocol::Final)
+            .into_iter()
+            .find(|(id, _)| *id == "converge")
+            .unwrap()
+            .1
+    };
+    // Each rising cell gains 0.6 dB over its last half, above the 0.25 dB materiality, on
+    // lines with no residual (noise 0): most cells rising fails "typically converges".
+    assert_eq!(converge(&one_shot_cells_rising(0)), Verdict::Pass);
+    assert_eq!(converge(&one_shot_cells_rising(5)), Verdict::Pass);
+    assert_eq!(converge(&one_shot_cells_rising(6)), Verdict::Fail);
+    assert_eq!(converge(&one_shot_cells_rising(7)), Verdict::Fail);
+}

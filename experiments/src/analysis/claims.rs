@@ -52,9 +52,9 @@ pub const RECOVERY_FRACTION: f64 = 0.75;
 /// Claim recovery says nothing about a cell that lost less than this at pruning (the paper's
 /// smallest loss among these cells: 2.31 dB, coarse 50%).
 pub const RECOVERY_MIN_DB: f64 = 1.0;
-/// Claim converge: the median one-shot cell gains at most this from paper step 10k to its
-/// last checkpoint (the paper's median: 0.24 dB).
-pub const CONVERGE_GAIN_DB: f64 = 0.5;
+/// Claim converge ("typically"): the share of one-shot cells still rising over the last half
+/// of retraining must stay under this.
+pub const CONVERGED_SHARE: f64 = 0.5;
 /// Claim e: coarse 90% on top of fine 50% (CFP, iterative) costs at most this share of what
 /// one-shot 90% cost the coarse network before retraining. The paper shows CFP's images only
 /// ("nearly identical"); coarse 90% iterative alone keeps 1.77 dB of a 9.92 dB drop (0.18).
@@ -62,7 +62,7 @@ pub const CFP_COST_RATIO: f64 = 0.2;
 /// CFP's targets (coarse %, fine %).
 pub const CFP_PCT: (u32, u32) = (90, 50);
 /// Claims about the coarse network's tolerance: vacuous when the coarse network does not
-/// matter (its controls cost less than [`COARSE_MATTERS_DB`]).
+/// matter (removing its guidance costs less than [`COARSE_MATTERS_DB`]).
 pub const COARSE_CLAIMS: [&str; 5] = ["a", "b-coarse", "c", "d", "e"];
 /// The coarse network matters when removing its guidance costs at least this (dB).
 pub const COARSE_MATTERS_DB: f64 = 1.0;

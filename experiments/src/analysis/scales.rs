@@ -169,8 +169,11 @@ pub fn markdown(scales: &[Scale]) -> String {
     line(&mut o, "all-white PSNR on the scored views (dB)", "—".into(), &|s| {
         db(s.ctx.white_db)
     });
-    line(&mut o, "coarse guidance is worth (dB)", "—".into(), &|s| {
-        db(s.ctx.coarse_cost_db())
+    line(&mut o, "coarse guidance removed costs (dB)", "—".into(), &|s| {
+        db(s.ctx.guidance_removed_db())
+    });
+    line(&mut o, "untrained coarse guide costs (dB)", "—".into(), &|s| {
+        db(s.ctx.untrained_coarse_cost_db())
     });
     let rows95 = |f: &nerf::FieldConfig| format!("{:.1}", crate::bridge::pruning::row_weights(f, 0.95).0);
     line(&mut o, "weights per output row at 95%", rows95(&paper.field), &|s| {
@@ -181,7 +184,7 @@ pub fn markdown(scales: &[Scale]) -> String {
     let _ = writeln!(o, "## Verdicts\n");
     let _ = writeln!(
         o,
-        "Each cell: the verdict as stated (a coarse-network claim is NO DATA where the coarse network's guidance is worth < 1 dB), then how many of its comparisons were testable and why not.\n"
+        "Each cell: the verdict as stated (a coarse-network claim is NO DATA where removing the coarse network's guidance costs < 1 dB), then how many of its comparisons were testable and why not.\n"
     );
     // The paper's tables as printed (one run, no val split, no white floor): judged as the
     // tables are, as `report.md`'s last column judges a replay's.

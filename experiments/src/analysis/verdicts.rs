@@ -35,16 +35,28 @@ impl Context {
         Criteria::strict(self.white_db)
     }
 
-    /// The mean over seeds of what removing the coarse network's guidance costs (dB), if run.
-    pub fn coarse_cost_db(&self) -> Option<f64> {
+    /// The mean over seeds of one control's cost (dB), if the controls were run.
+    fn mean_control(&self, f: impl Fn(&Controls) -> f64) -> Option<f64> {
         (!self.controls.is_empty())
-            .then(|| self.controls.iter().map(|(_, c)| c.cost_db()).sum::<f64>() / self.controls.len() as f64)
+            .then(|| self.controls.iter().map(|(_, c)| f(c)).sum::<f64>() / self.controls.len() as f64)
     }
 
-    /// Whether the coarse network's tolerance can be tested: its guidance costs at least
-    /// [`COARSE_MATTERS_DB`]. `None` when the controls were not run.
+    /// The mean over seeds of what removing the coarse network's guidance costs (dB): the
+    /// fine network on evenly spaced samples against the model. `None` when not run.
+    pub fn guidance_removed_db(&self) -> Option<f64> {
+        self.mean_control(Controls::guidance_removed_db)
+    }
+
+    /// The mean over seeds of what an untrained coarse network as the guide costs (dB).
+    pub fn untrained_coarse_cost_db(&self) -> Option<f64> {
+        self.mean_control(Controls::untrained_coarse_cost_db)
+    }
+
+    /// Whether the coarse network's tolerance can be tested: removing its guidance costs at
+    /// least [`COARSE_MATTERS_DB`] (a wrong guide costing more says the fine network needs
+    /// *a* guide, not that it needs this one). `None` when the controls were not run.
     pub fn coarse_matters(&self) -> Option<bool> {
-        self.coarse_cost_db().map(|c| c >= COARSE_MATTERS_DB)
+        self.guidance_removed_db().map(|c| c >= COARSE_MATTERS_DB)
     }
 }
 
@@ -61,7 +73,9 @@ pub fn stated(c: &Claim, ctx: &Context) -> Verdict {
 /// How many of a claim's comparisons were testable, and why the others were not.
 pub fn testable(c: &Claim, ctx: &Context) -> String {
     if ctx.coarse_matters() == Some(false) && COARSE_CLAIMS.contains(&c.id) {
-        return format!("no: the coarse network does not matter here (its controls cost < {COARSE_MATTERS_DB} dB)");
+        return format!(
+            "no: the coarse network does not matter here (removing its guidance costs < {COARSE_MATTERS_DB} dB)"
+        );
     }
     let mut t = format!("{} of {}", c.tested, c.total);
     if !c.why.is_empty() {
@@ -101,7 +115,7 @@ pub fn controls_section(ctx: &Context) -> String {
             c.white_db
         );
     }
-    if let Some(cost) = ctx.coarse_cost_db() {
+    if let (Some(cost), Some(wrong)) = (ctx.guidance_removed_db(), ctx.untrained_coarse_cost_db()) {
         let verdict = if cost >= COARSE_MATTERS_DB {
             "the coarse network matters: its tolerance claims are testable"
         } else {
@@ -109,7 +123,7 @@ pub fn controls_section(ctx: &Context) -> String {
         };
         let _ = writeln!(
             o,
-            "\nRemoving the coarse network's guidance costs {cost:.2} dB: {verdict}.\n"
+            "\nRemoving the coarse network's guidance (evenly spaced samples) costs {cost:.2} dB, an untrained coarse network as the guide {wrong:.2} dB; the first is the gate: {verdict}.\n"
         );
     }
     o

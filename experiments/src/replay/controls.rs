@@ -49,9 +49,21 @@ pub struct Controls {
 }
 
 impl Controls {
-    /// What removing the coarse network's guidance costs: the larger of the two controls' drops.
+    /// The larger of the two controls' costs (the pilot's first, looser criterion).
     pub fn cost_db(&self) -> f64 {
-        (self.model_db - self.even_db).max(self.model_db - self.untrained_coarse_db)
+        self.guidance_removed_db().max(self.untrained_coarse_cost_db())
+    }
+
+    /// What removing the coarse network's guidance costs: the model against the fine network
+    /// on evenly spaced samples. The gate of the coarse-network claims.
+    pub fn guidance_removed_db(&self) -> f64 {
+        self.model_db - self.even_db
+    }
+
+    /// What a wrong guide costs: the model against the fine network guided by an untrained
+    /// coarse network (it places the fine samples badly, so it can cost more than none).
+    pub fn untrained_coarse_cost_db(&self) -> f64 {
+        self.model_db - self.untrained_coarse_db
     }
 }
 

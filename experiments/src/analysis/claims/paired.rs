@@ -99,6 +99,10 @@ pub struct Test {
     /// Seeds on which the rule can say something at all (e.g. there was something to
     /// recover), with what the others lack; `None`: every seed.
     pub only_if: Option<(Applies, &'static str)>,
+    /// The margin reads, for each side, whether the convergence rule says it is still rising
+    /// (1) or not (0), not its PSNR; no side is then excluded as unconverged (the
+    /// convergence claim counts unconverged cells against itself).
+    pub reads_rising: bool,
 }
 
 impl Test {
@@ -112,7 +116,14 @@ impl Test {
             margin: Box::new(margin),
             inclusive: false,
             only_if: None,
+            reads_rising: false,
         }
+    }
+
+    /// The margin reads whether each side is still rising by the convergence rule (1 or 0).
+    pub fn reads_rising(mut self) -> Self {
+        self.reads_rising = true;
+        self
     }
 
     /// The rule says nothing on seeds where `pred` is false (they lack `what`).
@@ -218,11 +229,34 @@ pub fn judge(test: &Test, seeds: &BTreeMap<u64, Summary>, criteria: &Criteria) -
             ex.collapsed += 1;
             continue;
         }
-        let unconverged = rule.is_some_and(|r| {
-            test.sides.iter().any(|side| {
-                !test.converge_ok.contains(side) && s.trained(*side) && s.trends.get(side).is_none_or(|t| r.rising(t))
-            })
-        });
+        let vals = if test.reads_rising {
+            // The claim's own content is the rule: where the criteria leave convergence
+            // unjudged, it is still read at the measured checkpoint noise.
+            let r = rule.unwrap_or_else(|| Rule::at(Summary::noise(seeds.values()).map_or(0.0, |n| n.sd_db)));
+            // A cell's last checkpoint is read through the cell's trend (it has a value
+            // under every protocol, so the claim does not need a protocol's pick).
+            let rising = |side: &Side| {
+                let side = match *side {
+                    Side::Last(m, n, p) => Side::Cell(m, n, p),
+                    other => other,
+                };
+                s.trained(side) && s.trends.get(&side).is_none_or(|t| r.rising(t))
+            };
+            test.sides
+                .iter()
+                .map(|side| if rising(side) { 1.0 } else { 0.0 })
+                .collect()
+        } else {
+            vals
+        };
+        let unconverged = !test.reads_rising
+            && rule.is_some_and(|r| {
+                test.sides.iter().any(|side| {
+                    !test.converge_ok.contains(side)
+                        && s.trained(*side)
+                        && s.trends.get(side).is_none_or(|t| r.rising(t))
+                })
+            });
         if unconverged {
             ex.unconverged += 1;
             continue;

@@ -185,36 +185,27 @@ fn early_recovery() -> Spec {
     }
 }
 
-/// (converge) One-shot cells have converged 10k steps before the end of retraining.
+/// (converge) One-shot cells have converged 10k steps before the end of retraining: most of
+/// them are not still rising by the convergence rule, whose trend spans the last half of
+/// retraining (the paper's last 10k of 20k steps).
 fn converged_by_10k() -> Spec {
-    let mut sides = Vec::new();
-    for n in [Network::Coarse, Network::Fine] {
-        for &p in &ALL_LEVELS {
-            sides.push(Side::At(Method::OneShot, n, p, 10_000));
-            sides.push(Side::Last(Method::OneShot, n, p));
-        }
-    }
+    let sides: Vec<Side> = [Network::Coarse, Network::Fine]
+        .into_iter()
+        .flat_map(|n| ALL_LEVELS.iter().map(move |&p| Side::Last(Method::OneShot, n, p)))
+        .collect();
     let all = sides.clone();
-    let test = Test::new("median one-shot cell", sides, |v| {
-        let mut gains: Vec<f64> = v.chunks(2).map(|c| c[1] - c[0]).collect();
-        gains.sort_by(f64::total_cmp);
-        let k = gains.len();
-        let median = if k % 2 == 1 {
-            gains[k / 2]
-        } else {
-            (gains[k / 2 - 1] + gains[k / 2]) / 2.0
-        };
-        CONVERGE_GAIN_DB - median
+    let test = Test::new("one-shot cells still rising (share)", sides, |v| {
+        CONVERGED_SHARE - v.iter().sum::<f64>() / v.len() as f64
     })
-    .inclusive()
-    .collapse_ok(&all)
-    .converge_ok(&all);
+    .reads_rising()
+    .collapse_ok(&all);
     Spec {
         id: "converge",
         section: "Appendix",
         quote: "the network typically converges 10,000 steps before the end of retraining",
         statement: format!(
-            "over the 12 one-shot cells, the median PSNR(last) - PSNR(10k) <= {CONVERGE_GAIN_DB} dB (the paper: 0.24)"
+            "of the 12 one-shot cells, fewer than {:.0}% are still rising by the convergence rule over the last half of retraining (the paper's 10k to 20k steps)",
+            100.0 * CONVERGED_SHARE
         ),
         tests: vec![test],
     }

@@ -328,26 +328,29 @@ impl Summary {
                     s.last.insert((k.method, k.network, k.pct()), p.psnr_test);
                 }
             }
+            let side = match k.table {
+                Table::Dense => Some(Side::Dense),
+                Table::Cfp => Some(Side::Cfp(k.coarse_pct, k.fine_pct)),
+                _ if single => Some(Side::Cell(k.method, k.network, k.pct())),
+                _ => None,
+            };
+            // The trend reads the checkpoints, not the protocol's pick: it exists where the
+            // protocol has no value (the paper under a val-selected protocol).
+            if let (Some(side), Some(t)) = (side, c.trend()) {
+                s.trends.entry(side).or_insert(t);
+            }
             let Some(psnr) = c.psnr(protocol) else {
                 continue;
             };
-            let side = match k.table {
-                Table::Dense => {
-                    s.dense_control = s.dense_control.or(Some(psnr));
-                    Some(Side::Dense)
+            match side {
+                Some(Side::Dense) => s.dense_control = s.dense_control.or(Some(psnr)),
+                Some(Side::Cfp(cp, fp)) => {
+                    s.cfp.insert((cp, fp), psnr);
                 }
-                Table::Cfp => {
-                    s.cfp.insert((k.coarse_pct, k.fine_pct), psnr);
-                    Some(Side::Cfp(k.coarse_pct, k.fine_pct))
+                Some(Side::Cell(m, n, p)) => {
+                    s.cells.insert((m, n, p), psnr);
                 }
-                _ if single => {
-                    s.cells.insert((k.method, k.network, k.pct()), psnr);
-                    Some(Side::Cell(k.method, k.network, k.pct()))
-                }
-                _ => None,
-            };
-            if let (Some(side), Some(t)) = (side, c.trend()) {
-                s.trends.entry(side).or_insert(t);
+                _ => {}
             }
         }
         let pre = finite_mean(unpruned_step0.into_iter());
