@@ -37,13 +37,7 @@ fn scene(target: &DensityBall) -> Scene {
                 .collect()
         })
         .collect();
-    Scene {
-        camera,
-        poses,
-        images,
-        near: 2.0,
-        far: 6.0,
-    }
+    Scene::new(camera, poses, images, 2.0, 6.0).unwrap()
 }
 
 #[test]

@@ -28,6 +28,9 @@ fn model(field: FieldConfig, seed: u64) -> Model {
 
 /// ||a - b|| / ||b|| over one tensor.
 fn rel(a: &[f32], b: &[f32]) -> f64 {
+    // An empty or short gradient is not a match.
+    assert_eq!(a.len(), b.len(), "gradient lengths differ");
+    assert!(!b.is_empty(), "empty gradient");
     let num: f64 = a.iter().zip(b).map(|(x, y)| ((x - y) as f64).powi(2)).sum();
     let den: f64 = b.iter().map(|y| (*y as f64).powi(2)).sum();
     (num / den.max(1e-30)).sqrt()
@@ -37,6 +40,16 @@ fn rel(a: &[f32], b: &[f32]) -> f64 {
 fn worst(got: &StepGrads, want: &StepGrads, m: &Model) -> (f64, String) {
     let names = m.coarse.params.params.iter().map(|p| format!("coarse {}", p.name));
     let names = names.chain(m.fine.params.params.iter().map(|p| format!("fine {}", p.name)));
+    assert_eq!(
+        (got.coarse.len(), got.fine.len()),
+        (want.coarse.len(), want.fine.len()),
+        "tensor counts differ"
+    );
+    assert_eq!(
+        got.coarse.len() + got.fine.len(),
+        names.clone().count(),
+        "a tensor per parameter"
+    );
     let pairs = got
         .coarse
         .iter()

@@ -33,6 +33,9 @@ fn checkpoint(config: nerf::NerfConfig, model: Model) -> nerf::Checkpoint {
 }
 
 fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    // An empty or cut-short image is not a match.
+    assert_eq!(a.len(), b.len(), "image lengths differ");
+    assert!(!a.is_empty(), "empty image");
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max)
 }
 

@@ -199,3 +199,29 @@ fn impossible_cameras_are_refused() {
         assert!(!msg.contains('\n'), "one line: {msg}");
     }
 }
+
+#[test]
+fn a_scene_cannot_be_built_without_views_or_with_parts_that_disagree() {
+    use nerf::ray::Camera;
+    let camera = Camera {
+        width: 2,
+        height: 1,
+        focal: 1.0,
+    };
+    let pose = [
+        [1.0, 0.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 4.0],
+        [0.0, 0.0, 0.0, 1.0],
+    ];
+    let img = vec![0.5; 6];
+    let err = |r: nerf::Result<nerf::Scene>| r.err().map(|e| e.to_string()).unwrap_or_default();
+    assert!(nerf::Scene::new(camera, vec![pose], vec![img.clone()], 2.0, 6.0).is_ok());
+    assert!(err(nerf::Scene::new(camera, vec![], vec![], 2.0, 6.0)).contains("no views"));
+    assert!(
+        err(nerf::Scene::new(camera, vec![pose, pose], vec![img.clone()], 2.0, 6.0)).contains("2 poses for 1 images")
+    );
+    assert!(err(nerf::Scene::new(camera, vec![pose], vec![vec![0.5; 5]], 2.0, 6.0)).contains("has 5 values"));
+    assert!(err(nerf::Scene::new(camera, vec![pose], vec![vec![f32::NAN; 6]], 2.0, 6.0)).contains("non-finite"));
+    assert!(err(nerf::Scene::new(camera, vec![pose], vec![img], 6.0, 2.0)).contains("bounds"));
+}

@@ -257,8 +257,10 @@ fn parse_args() -> Cli {
 }
 
 fn main() {
-    experiments::runtime::stop::write_errors_not_signals();
-    if let Err(e) = run(parse_args()) {
+    let checked = experiments::runtime::stop::write_errors_not_signals()
+        .map_err(anyhow::Error::from)
+        .and_then(|()| nerf::kernels::Kernel::check_env().map_err(anyhow::Error::from));
+    if let Err(e) = checked.and_then(|_| run(parse_args())) {
         // One line naming the problem, with its causes.
         let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
         eprintln!("error: {}", chain.join(": "));

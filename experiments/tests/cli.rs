@@ -37,9 +37,15 @@ fn read_all(mut r: impl Read + Send + 'static) -> std::thread::JoinHandle<Vec<u8
 
 /// Runs the binary with `args` (quiet), its output captured, killed after [`CHILD_LIMIT`].
 fn exp(args: &[&str]) -> Output {
+    exp_with(args, &[])
+}
+
+/// `exp` with environment variables set.
+fn exp_with(args: &[&str], envs: &[(&str, &str)]) -> Output {
     let mut child = Command::new(env!("CARGO_BIN_EXE_experiments"))
         .args(["--quiet"])
         .args(args)
+        .envs(envs.iter().copied())
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -539,4 +545,33 @@ fn a_plan_read_in_part_ends_quietly() {
     let status = wait_until(&mut child, Instant::now() + CHILD_LIMIT, "plan");
     let err = String::from_utf8_lossy(&err.join().unwrap()).into_owned();
     assert!(status.success() && err.is_empty(), "{status}: {err}");
+}
+
+#[test]
+fn a_kernel_that_cannot_be_honoured_is_an_error_naming_the_ones_this_cpu_runs() {
+    use nerf::kernels::Kernel;
+    let plan = ["plan", "--preset", "smoke"];
+    let runs: Vec<&str> = Kernel::ALL
+        .into_iter()
+        .filter(|k| k.supported())
+        .map(Kernel::name)
+        .collect();
+    let out = exp_with(&plan, &[("CFP_KERNEL", "nosuch")]);
+    fails_with(
+        &out,
+        &format!("CFP_KERNEL=nosuch: no such kernel; this CPU runs {}", runs.join(", ")),
+    );
+    for k in Kernel::ALL {
+        let out = exp_with(&plan, &[("CFP_KERNEL", k.name())]);
+        if k.supported() {
+            assert!(
+                out.status.success(),
+                "{}: {}",
+                k.name(),
+                String::from_utf8_lossy(&out.stderr)
+            );
+        } else {
+            fails_with(&out, &format!("CFP_KERNEL={}: this CPU lacks its features", k.name()));
+        }
+    }
 }

@@ -11,6 +11,10 @@ use crate::ray::{Camera, Pose};
 
 /// One split of a scene, images composited onto white.
 #[derive(Clone, Debug)]
+/// Built only by [`Scene::new`] or [`Scene::load`] (`non_exhaustive`: no literal outside
+/// this crate), so a scene always has at least one view, an image per pose of the camera's
+/// size, and finite bounds.
+#[non_exhaustive]
 pub struct Scene {
     pub camera: Camera,
     pub poses: Vec<Pose>,
@@ -65,6 +69,53 @@ pub fn write_split(
 }
 
 impl Scene {
+    /// A scene from its parts, checked.
+    ///
+    /// # Errors
+    /// [`NerfError::Config`] naming the problem: no views, a pose count unlike the image
+    /// count, an image not `width x height x 3` values or with a non-finite value, an empty
+    /// or non-finite camera, or bounds that are not finite with 0 <= near < far.
+    pub fn new(camera: Camera, poses: Vec<Pose>, images: Vec<Vec<f32>>, near: f32, far: f32) -> Result<Self> {
+        let bad = |m: String| Err(NerfError::Config(format!("scene: {m}")));
+        if images.is_empty() {
+            return bad("no views".into());
+        }
+        if poses.len() != images.len() {
+            return bad(format!("{} poses for {} images", poses.len(), images.len()));
+        }
+        if camera.width == 0 || camera.height == 0 || !(camera.focal.is_finite() && camera.focal > 0.0) {
+            return bad(format!(
+                "camera {}x{} with focal {} (want a positive size and focal)",
+                camera.width, camera.height, camera.focal
+            ));
+        }
+        let want = camera.width * camera.height * 3;
+        if let Some((i, img)) = images.iter().enumerate().find(|(_, im)| im.len() != want) {
+            return bad(format!(
+                "image {i} has {} values, the {}x{} camera needs {want}",
+                img.len(),
+                camera.width,
+                camera.height
+            ));
+        }
+        if let Some(i) = images.iter().position(|im| im.iter().any(|v| !v.is_finite())) {
+            return bad(format!("image {i} has a non-finite value"));
+        }
+        if poses.iter().flatten().flatten().any(|v| !v.is_finite()) {
+            return bad("a pose has a non-finite value".into());
+        }
+        if !(near.is_finite() && far.is_finite() && 0.0 <= near && near < far) {
+            return bad(format!("bounds near {near}, far {far} (want finite, 0 <= near < far)"));
+        }
+        Ok(Self {
+            camera,
+            poses,
+            images,
+            near,
+            far,
+        })
+    }
+
     /// Loads split `split` of the scene in `dir`, shrinking images by an integer `downscale`
     /// (box filter; 1 keeps them).
     ///
@@ -125,17 +176,17 @@ impl Scene {
         let ds = downscale.max(1);
         let (w, h) = (w as usize / ds, h as usize / ds);
         let focal = 0.5 * w as f32 / (0.5 * tf.camera_angle_x).tan();
-        Ok(Self {
-            camera: Camera {
+        Self::new(
+            Camera {
                 width: w,
                 height: h,
                 focal,
             },
             poses,
             images,
-            near: 2.0,
-            far: 6.0,
-        })
+            2.0,
+            6.0,
+        )
     }
 
     /// Number of views.

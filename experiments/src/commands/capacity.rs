@@ -31,7 +31,7 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
         root: args.out.clone(),
         work_macs: args.work_macs,
         stop: if trains {
-            crate::runtime::stop::Stop::on_signals()
+            crate::runtime::stop::Stop::on_signals()?
         } else {
             crate::runtime::stop::Stop::default()
         },
@@ -206,7 +206,7 @@ pub fn size_cmd(args: &CapacityArgs, rule: Rule, progress: bool) -> Result<()> {
         eval_views: args.eval_views,
         root: args.out.clone(),
         work_macs: args.work_macs,
-        stop: crate::runtime::stop::Stop::on_signals(),
+        stop: crate::runtime::stop::Stop::on_signals()?,
     };
     let scenes = std::slice::from_ref(&scene);
     if let Some(line) = args.left_out_line()? {

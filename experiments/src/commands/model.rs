@@ -18,7 +18,7 @@ fn kernel_of(cfg: &NerfConfig) -> &'static str {
 /// `train`: trains (or resumes) a dense model into `out`.
 pub fn train(data: &Path, cfg: NerfConfig, out: &Path, eval: bool, log_every: usize, progress: bool) -> Result<()> {
     // Installed first: a signal from here on checkpoints the step reached.
-    let stop = crate::runtime::stop::Stop::on_signals();
+    let stop = crate::runtime::stop::Stop::on_signals()?;
     let scene = Scene::load(data, "train", cfg.downscale)?;
     let ck_path = out.join("checkpoint.safetensors");
     let mut trainer = if ck_path.is_file() {

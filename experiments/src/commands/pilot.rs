@@ -76,7 +76,7 @@ pub fn pilot_cmd(a: &PilotArgs) -> Result<()> {
         print!("{}", write(&runs)?);
         return Ok(());
     }
-    let stop = Stop::on_signals();
+    let stop = Stop::on_signals()?;
     let log = |m: &str| eprintln!("{m}");
     run_in_lanes(&items, jobs, |(c, s)| {
         let r = run::run(c, *s, &a.data_root, &a.out, &stop, &log)?;

@@ -136,6 +136,10 @@ pub fn run(
         }
         None => Trainer::new(cfg, &train)?,
     };
+    // A stop ends the segment in progress at once; the run resumes from the last point's
+    // checkpoint (each step's draw is a function of the step, so it retrains the same).
+    let asked = stop.clone();
+    trainer.stop = Some(Box::new(move || asked.requested()));
     let seg = c.steps / SEGMENTS;
     while trainer.step < c.steps {
         if stop.requested() {

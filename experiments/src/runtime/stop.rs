@@ -12,6 +12,15 @@ static SIGNALLED: std::sync::LazyLock<Arc<AtomicBool>> = std::sync::LazyLock::ne
 #[error("stopped by a signal; unfinished cells kept a partial checkpoint, so the same command resumes them")]
 pub struct Stopped;
 
+/// A signal handler could not be installed.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot install the handler of signal {signal} (a stop would lose the run's progress)")]
+pub struct SignalsError {
+    pub signal: i32,
+    #[source]
+    pub source: std::io::Error,
+}
+
 /// Whether a stop has been asked for: by a signal (when made by [`Stop::on_signals`]) or by
 /// [`Stop::request`]. The default never hears signals, so tests can stop their own runs
 /// without touching others in the same process.
@@ -27,18 +36,22 @@ impl Stop {
     /// Installs the SIGINT and SIGTERM handlers and returns a stop that hears them. The
     /// first signal asks the loops to stop at their next step; the second exits with status
     /// 130 at once.
-    pub fn on_signals() -> Self {
+    ///
+    /// # Errors
+    /// A handler cannot be installed: a run that could not checkpoint on Ctrl-C does not start.
+    pub fn on_signals() -> Result<Self, SignalsError> {
         #[cfg(unix)]
         for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
             // Registered first, so the flag is still unset when the first signal reaches it.
-            let _ = signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&SIGNALLED));
-            let _ = signal_hook::flag::register(sig, Arc::clone(&SIGNALLED));
+            signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&SIGNALLED))
+                .and_then(|_| signal_hook::flag::register(sig, Arc::clone(&SIGNALLED)))
+                .map_err(|source| SignalsError { signal: sig, source })?;
         }
         eprintln_once_on_signal();
-        Self {
+        Ok(Self {
             signals: true,
             ..Self::default()
-        }
+        })
     }
 
     /// A stop that asks itself after answering `n` queries: an interruption at a known point
@@ -93,12 +106,18 @@ fn eprintln_once_on_signal() {
 
 /// Makes a write past a file-size limit (`ulimit -f`) fail with an error naming the file,
 /// as a full disk does, instead of killing the process with SIGXFSZ mid-write.
-pub fn write_errors_not_signals() {
+///
+/// # Errors
+/// The handler cannot be installed.
+pub fn write_errors_not_signals() -> Result<(), SignalsError> {
     #[cfg(unix)]
     {
         // The flag is never read: catching the signal is what turns it into EFBIG.
-        let _ = signal_hook::flag::register(signal_hook::consts::SIGXFSZ, Arc::new(AtomicBool::new(false)));
+        let sig = signal_hook::consts::SIGXFSZ;
+        signal_hook::flag::register(sig, Arc::new(AtomicBool::new(false)))
+            .map_err(|source| SignalsError { signal: sig, source })?;
     }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -81,6 +81,16 @@ impl Epilogue<'_> {
     };
 }
 
+/// `CFP_KERNEL` names a kernel that cannot be used here.
+#[derive(Debug, thiserror::Error)]
+#[error("CFP_KERNEL={asked}: {why}; this CPU runs {runs}")]
+pub struct KernelChoiceError {
+    pub asked: String,
+    pub why: &'static str,
+    /// The kernels this CPU runs, comma-separated.
+    pub runs: String,
+}
+
 impl Kernel {
     /// Every kernel: the bf16 one, then the fp32 ones fastest first.
     pub const ALL: [Kernel; 4] = [Kernel::Avx512Bf16, Kernel::Avx512, Kernel::Avx2, Kernel::Portable];
@@ -106,7 +116,10 @@ impl Kernel {
             Self::Portable => true,
             #[cfg(target_arch = "x86_64")]
             Self::Avx512Bf16 => {
-                std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512bf16")
+                // Rust's `avx512bf16` implies `avx512bw`: the compiled code may use it.
+                std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512bw")
+                    && std::arch::is_x86_feature_detected!("avx512bf16")
             }
             #[cfg(target_arch = "x86_64")]
             Self::Avx512 => {
@@ -140,6 +153,39 @@ impl Kernel {
             .into_iter()
             .filter(|k| k.rounds_to_bf16() && k.supported())
             .collect()
+    }
+
+    /// The kernel `CFP_KERNEL` names, checked: `None` when it is unset (or empty).
+    ///
+    /// # Errors
+    /// It names no kernel, or one this CPU cannot run; the error lists the ones it can.
+    /// Binaries call this at start, so [`Kernel::detect`]'s fallback never hides a typo.
+    pub fn check_env() -> Result<Option<Kernel>, KernelChoiceError> {
+        let Ok(asked) = std::env::var("CFP_KERNEL") else {
+            return Ok(None);
+        };
+        if asked.is_empty() {
+            return Ok(None);
+        }
+        match Kernel::parse(&asked) {
+            Some(k) if k.supported() => Ok(Some(k)),
+            known => {
+                let runs: Vec<&str> = Self::ALL
+                    .into_iter()
+                    .filter(|k| k.supported())
+                    .map(Kernel::name)
+                    .collect();
+                Err(KernelChoiceError {
+                    asked,
+                    why: if known.is_some() {
+                        "this CPU lacks its features"
+                    } else {
+                        "no such kernel"
+                    },
+                    runs: runs.join(", "),
+                })
+            }
+        }
     }
 
     /// The kernel `CFP_KERNEL` names, if this CPU has it.
