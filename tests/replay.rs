@@ -203,6 +203,28 @@ fn smoke_replay_end_to_end() {
     ] {
         assert!(dir.path().join(f).is_file(), "{f} missing");
     }
+
+    // A cell that ended diverged enters no table: its file marked so, merge leaves its value
+    // out of Table 1, keeps its rows in tidy.csv with their status, and the report counts it.
+    let id = "A2-fine-one-shot-50-s0";
+    let path = layout.cell_file(id);
+    let mut cell: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    cell["status"] = "diverged".into();
+    cell["message"] = "non-finite loss at step 3 (marked by the test)".into();
+    std::fs::write(&path, serde_json::to_string(&cell).unwrap()).unwrap();
+    experiments::analysis::merge::merge(&cfg, &layout, &common::lego()).unwrap();
+    let t1 = read("table1.csv");
+    let line = t1.lines().find(|l| l.starts_with("50,")).unwrap();
+    let fine = line.split(',').nth(2).unwrap();
+    assert!(fine.is_empty() || fine.eq_ignore_ascii_case("nan"), "{line}");
+    let tidy = experiments::analysis::tables::read_tidy(&dir.path().join("tidy.csv")).unwrap();
+    assert!(tidy
+        .iter()
+        .filter(|r| r.cell == id)
+        .all(|r| r.status == experiments::replay::record::Status::Diverged));
+    let report = read("report.md");
+    assert!(report.contains("**Failed cells**: 1"), "{report}");
+    assert!(report.contains(&format!("- `{id}`: Diverged: non-finite loss at step 3")));
 }
 
 #[test]

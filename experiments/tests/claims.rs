@@ -7,7 +7,7 @@ use experiments::analysis::claims::{
 use experiments::replay::paper::{
     derived_table1, paper_as_rows, paper_rows, paper_table, paper_table1, PAPER_DENSE_PSNR,
 };
-use experiments::replay::record::{Method, Network, Row, Table};
+use experiments::replay::record::{Method, Network, Row, Status, Table};
 
 /// A row of a hand-made cell; fields the claims do not read are zero.
 #[allow(clippy::too_many_arguments)]
@@ -47,6 +47,7 @@ fn row(
         psnr_val: val,
         ssim_test: 0.0,
         wall_s: 0.0,
+        status: Default::default(),
     }
 }
 
@@ -575,4 +576,41 @@ fn converge_counts_the_cells_the_rule_says_are_still_rising() {
     assert_eq!(converge(&one_shot_cells_rising(5)), Verdict::Pass);
     assert_eq!(converge(&one_shot_cells_rising(6)), Verdict::Fail);
     assert_eq!(converge(&one_shot_cells_rising(7)), Verdict::Fail);
+}
+
+#[test]
+fn a_failed_cell_enters_no_table_and_its_claims_say_what_they_lost() {
+    let mut rows = rows_of(&passing());
+    let fine50 = |r: &Row| r.table == Table::A2 && r.target_fine == 0.5;
+    for r in rows.iter_mut().filter(|r| fine50(r)) {
+        r.status = Status::Diverged;
+    }
+    let s = Summary::from_rows(&rows, Protocol::Final);
+    assert_eq!(s.psnr(Method::OneShot, Network::Fine, 50), None, "no table value");
+    assert_eq!(s.step0.get(&(Network::Fine, 50)), None, "no step-0 value");
+    let table1 = experiments::analysis::tables::table1(&rows, Protocol::Final);
+    assert!(
+        table1[0].1[1].is_nan(),
+        "Table 1 leaves the failed cell empty: {table1:?}"
+    );
+    assert!(curves(&rows)
+        .iter()
+        .all(|c| !(c.key.table == Table::A2 && c.key.fine_pct == 50)));
+    // b-low compares fine one-shot 50% with iterative 50%: it lost its seed to the failure.
+    let claims = all_claims(&s);
+    let b_low = claims.iter().find(|c| c.id == "b-low").unwrap();
+    assert_eq!(b_low.verdict, Verdict::NoData, "{b_low:?}");
+    assert!(b_low.why.contains("lost to a failed cell"), "{}", b_low.why);
+    // A failed dense control is not replaced by the pretrained model.
+    let mut rows = rows_of(&passing());
+    assert!(
+        rows.iter().any(|r| r.table == Table::Dense),
+        "the world has a dense control"
+    );
+    for r in rows.iter_mut().filter(|r| r.table == Table::Dense) {
+        r.status = Status::Collapsed;
+    }
+    let s = Summary::from_rows(&rows, Protocol::Final);
+    assert_eq!(s.dense(), None);
+    assert!(s.lost(experiments::analysis::claims::Side::Dense));
 }

@@ -21,6 +21,7 @@ fn empty() -> Summary {
         at: BTreeMap::new(),
         last: BTreeMap::new(),
         trends: BTreeMap::new(),
+        failed: Default::default(),
     }
 }
 

@@ -141,7 +141,7 @@ fn tested_of(judged: &[Judged]) -> usize {
 fn out_of_scope(j: &Judged) -> bool {
     j.outcome == Outcome::Untestable
         && j.excluded.vacuous > 0
-        && j.excluded.collapsed + j.excluded.unconverged == 0
+        && j.excluded.collapsed + j.excluded.unconverged + j.excluded.failed == 0
         && !j.disagree
 }
 
@@ -174,6 +174,7 @@ fn why_of(judged: &[Judged]) -> String {
         ex.collapsed += j.excluded.collapsed;
         ex.unconverged += j.excluded.unconverged;
         ex.vacuous += j.excluded.vacuous;
+        ex.failed += j.excluded.failed;
         disagree += usize::from(j.disagree);
         missing += usize::from(j.outcome == Outcome::Missing);
     }
@@ -186,6 +187,9 @@ fn why_of(judged: &[Judged]) -> String {
     }
     if ex.unconverged > 0 {
         w.push(format!("{} unconverged seed-comparisons", ex.unconverged));
+    }
+    if ex.failed > 0 {
+        w.push(format!("{} seed-comparisons lost to a failed cell", ex.failed));
     }
     if ex.vacuous > 0 {
         w.push(format!("{} seed-comparisons where the rule says nothing", ex.vacuous));

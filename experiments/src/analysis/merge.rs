@@ -13,7 +13,7 @@ use crate::analysis::verdicts::Context;
 use crate::plots::{self, Chart};
 use crate::replay::controls::{self, Controls};
 use crate::replay::preset::ReplayConfig;
-use crate::replay::record::Table;
+use crate::replay::record::{Status, Table};
 use crate::replay::runner::{load_cells, Layout};
 
 /// The verdicts' context of a replay: the all-white PSNR on the test views the cells were
@@ -54,9 +54,27 @@ pub fn context(
 /// Writes the tables, tidy CSV, config and manifest under `layout.root`.
 pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
     let cells = load_cells(layout, cfg)?;
-    let rows: Vec<_> = cells.iter().flat_map(|c| c.rows.iter().cloned()).collect();
+    // Every row carries its cell's ending; only the `ok` ones feed tables, means and plots.
+    let mut all = Vec::new();
+    for c in &cells {
+        for r in &c.rows {
+            if c.status == Status::Ok && !(r.psnr_test.is_finite() && r.psnr_val.is_finite()) {
+                anyhow::bail!(
+                    "cell {} (seed {}) ended ok but has a non-finite PSNR at step {}: its file is damaged",
+                    c.spec.id,
+                    r.seed,
+                    r.step
+                );
+            }
+            all.push(crate::replay::record::Row {
+                status: c.status.clone(),
+                ..r.clone()
+            });
+        }
+    }
     let root = &layout.root;
-    tables::write_tidy(&root.join("tidy.csv"), &rows)?;
+    tables::write_tidy(&root.join("tidy.csv"), &all)?;
+    let rows = tables::ok_rows(&all);
     for t in Table::SINGLE {
         tables::write_step_table(&root.join(format!("table{t}.csv")), &tables::step_table(&rows, t))?;
     }
@@ -95,7 +113,7 @@ pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
     renders::write_figures(layout, &cells, first_view(&test))?;
     let seeds: std::collections::BTreeSet<u64> = rows.iter().map(|r| r.seed).collect();
     let ctx = context(cfg, layout, &test, &seeds)?;
-    let mut report = crate::analysis::report::report(cfg, &cells, &rows, &ctx);
+    let mut report = crate::analysis::report::report(cfg, &cells, &all, &ctx);
     if let Ok(speed) = std::fs::read_to_string(root.join("speed.md")) {
         // Written by `experiments bench` into the same folder.
         report.push('\n');
@@ -130,7 +148,7 @@ pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
         "machine": machine(),
         "data": data.display().to_string(),
         "cells": cells.len(),
-        "failed_cells": cells.iter().filter(|c| c.status != crate::replay::record::Status::Ok).map(|c| format!("{}: {}", c.spec.id, c.message)).collect::<Vec<_>>(),
+        "failed_cells": cells.iter().filter(|c| c.status != Status::Ok).map(|c| format!("{}: {}", c.spec.id, c.message)).collect::<Vec<_>>(),
     });
     write_atomic(
         &root.join("manifest.json"),

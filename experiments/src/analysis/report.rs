@@ -20,8 +20,11 @@ fn f(v: f64) -> String {
 }
 
 /// The whole report: the verdicts at a glance first, then the tables and the details.
-/// `cells` gives the failed cells and their messages (the rows alone may come from a tidy CSV).
+/// `cells` gives the failed cells' messages (the rows alone may come from a tidy CSV). Rows
+/// of failed cells enter no table or mean; the verdicts see them only to say what they lost.
 pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row], ctx: &Context) -> String {
+    let (all, ok) = (rows, crate::analysis::tables::ok_rows(rows));
+    let rows = ok.as_slice();
     let mut o = String::new();
     let n = &cfg.nerf;
     let _ = writeln!(
@@ -65,17 +68,32 @@ pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row], ctx: &Cont
         seeds,
         last_wall.values().sum::<f64>()
     );
-    o.push_str(&glance(rows, ctx));
-    let failed: Vec<&CellResult> = cells.iter().filter(|c| c.status != Status::Ok).collect();
+    o.push_str(&glance(all, ctx));
+    let mut failed: BTreeMap<&str, &Status> = BTreeMap::new();
+    for r in all.iter().filter(|r| r.status != Status::Ok) {
+        failed.insert(r.cell.as_str(), &r.status);
+    }
     if !failed.is_empty() {
-        let _ = writeln!(o, "**Failed cells** (reported, not averaged in):\n");
-        for c in failed {
-            let _ = writeln!(o, "- `{}`: {}", c.spec.id, c.message);
+        let _ = writeln!(
+            o,
+            "**Failed cells**: {} (left out of every table, mean and plot; a verdict that lost a seed to one says so):\n",
+            failed.len()
+        );
+        for (id, status) in failed {
+            let message = cells
+                .iter()
+                .find(|c| c.spec.id == id)
+                .map_or("", |c| c.message.as_str());
+            let _ = writeln!(
+                o,
+                "- `{id}`: {status:?}{}{message}",
+                if message.is_empty() { "" } else { ": " }
+            );
         }
         o.push('\n');
     }
 
-    let max = Summary::from_rows(rows, Protocol::MaxOverCheckpoints);
+    let max = Summary::from_rows(all, Protocol::MaxOverCheckpoints);
     if let Some((d, src)) = max.dense() {
         let _ = writeln!(
             o,
@@ -160,7 +178,7 @@ pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row], ctx: &Cont
     o.push_str(&structured_section(rows));
     o.push_str(&converged_section(cfg, rows));
 
-    o.push_str(&details(rows, ctx));
+    o.push_str(&details(all, ctx));
 
     if seeds.len() > 1 {
         o.push_str(&stability_section(rows));

@@ -280,6 +280,14 @@ pub fn read_tidy(path: &Path) -> Result<Vec<Row>> {
     Ok(rows)
 }
 
+/// The rows of cells that ended `ok`: what every table, mean and plot is built from.
+pub fn ok_rows(rows: &[Row]) -> Vec<Row> {
+    rows.iter()
+        .filter(|r| r.status == crate::replay::record::Status::Ok)
+        .cloned()
+        .collect()
+}
+
 pub fn write_tidy(path: &Path, rows: &[Row]) -> Result<()> {
     write_rows(path, rows)
 }

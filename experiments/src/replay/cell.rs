@@ -176,6 +176,7 @@ pub fn run_cell(
                 psnr_val: val.mean_psnr as f64,
                 ssim_test: test.mean_ssim as f64,
                 wall_s: t0.elapsed().as_secs_f64(),
+                status: Status::Ok,
             });
             if !test.mean_psnr.is_finite() || !val.mean_psnr.is_finite() {
                 status = Status::Diverged;
@@ -258,6 +259,7 @@ mod tests {
             psnr_val: val,
             ssim_test: 0.5,
             wall_s: 0.0,
+            status: Status::Ok,
         }
     }
 

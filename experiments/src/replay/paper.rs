@@ -23,7 +23,7 @@
 
 use serde::Deserialize;
 
-use crate::replay::record::{Method, Network, Row, Table};
+use crate::replay::record::{Method, Network, Row, Status, Table};
 
 /// The embedded CSV.
 pub const PAPER_TABLES_CSV: &str = include_str!("../../data/paper_tables.csv");
@@ -181,6 +181,7 @@ pub fn paper_as_rows() -> Vec<Row> {
                 psnr_val: f64::NAN,
                 ssim_test: f64::NAN,
                 wall_s: f64::NAN,
+                status: Status::Ok,
             })
         })
         .collect()

@@ -179,14 +179,20 @@ pub struct Row {
     pub ssim_test: f64,
     /// Wall seconds since the cell started.
     pub wall_s: f64,
+    /// How the row's cell ended (`merge` stamps it from the cell's file; a tidy CSV written
+    /// before the column existed reads as `ok`). Only `ok` rows enter a table, a mean or a
+    /// verdict; the others are counted and named.
+    #[serde(default)]
+    pub status: Status,
 }
 
 /// Outcome of a finished cell: each is a result about the model and is saved. A failure of
 /// the code or the machine (pruning or mask-holding that errs, a file that cannot be read or
 /// written) is not an outcome: the cell is reported, not saved, and a rerun retries it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Status {
+    #[default]
     Ok,
     /// Training fell to the all-white image; the message names the step and PSNR.
     Collapsed,

@@ -170,6 +170,8 @@ pub struct Excluded {
     pub unconverged: usize,
     /// Seeds where the rule says nothing ([`Test::only_if`]).
     pub vacuous: usize,
+    /// Seeds that lost a compared value to a cell that collapsed or diverged in training.
+    pub failed: usize,
 }
 
 /// A judged comparison.
@@ -215,7 +217,11 @@ pub fn judge(test: &Test, seeds: &BTreeMap<u64, Summary>, criteria: &Criteria) -
             .map(|&side| s.value(side))
             .collect::<Option<Vec<f64>>>()
         else {
-            ex.missing += 1;
+            if test.sides.iter().any(|&side| s.value(side).is_none() && s.lost(side)) {
+                ex.failed += 1;
+            } else {
+                ex.missing += 1;
+            }
             continue;
         };
         seen.push(vals.clone());
@@ -273,7 +279,7 @@ pub fn judge(test: &Test, seeds: &BTreeMap<u64, Summary>, criteria: &Criteria) -
     let se = standard_error(&margins);
     let m = mean(&margins);
     let (outcome, disagree) = if margins.is_empty() {
-        let o = if ex.collapsed + ex.unconverged + ex.vacuous == 0 {
+        let o = if ex.collapsed + ex.unconverged + ex.vacuous + ex.failed == 0 {
             Outcome::Missing
         } else {
             Outcome::Untestable
@@ -340,6 +346,9 @@ fn describe(
     }
     if ex.unconverged > 0 {
         why.push(format!("{} seed(s) unconverged", ex.unconverged));
+    }
+    if ex.failed > 0 {
+        why.push(format!("{} seed(s) lost to a failed cell", ex.failed));
     }
     if ex.vacuous > 0 {
         let what = test.only_if.as_ref().map_or("", |(_, w)| w);

@@ -5,11 +5,11 @@
 //! pruning is complete take part (see [`Curve::eligible`]), so an iterative cell is never
 //! credited with its still-dense step 0.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use crate::replay::cell::within_paper;
 use crate::replay::convergence::Trend;
-use crate::replay::record::{Method, Network, Row, Table};
+use crate::replay::record::{Method, Network, Row, Status, Table};
 
 /// How one PSNR is chosen among a cell's checkpoints.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -109,14 +109,16 @@ fn finite_mean(values: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
-/// Groups `rows` by cell (seed dropped) and averages each step over the seeds present at it.
+/// Groups `rows` by cell (seed dropped) and averages each step over the seeds present at it;
+/// rows of cells that did not end `ok` (collapsed or diverged) are left out: they are counted
+/// and named by the report, never averaged in.
 /// Past the paper's length (a replay retrained until converged), a seed that stopped earlier,
 /// converged or at its cap, holds its last checkpoint's values at the steps other seeds went
 /// on to, so every point past it averages the same seeds. Curves come out sorted by key.
 pub fn curves(rows: &[Row]) -> Vec<Curve> {
     let mut groups: BTreeMap<CellKey, BTreeMap<usize, Vec<&Row>>> = BTreeMap::new();
     let mut last: BTreeMap<(CellKey, u64), &Row> = BTreeMap::new();
-    for r in rows {
+    for r in rows.iter().filter(|r| r.status == Status::Ok) {
         groups
             .entry(CellKey::of(r))
             .or_default()
@@ -287,6 +289,8 @@ pub struct Summary {
     /// complete ([`Trend`]): how far from converged it still was. Keyed by [`Side::Cell`],
     /// [`Side::Cfp`] and [`Side::Dense`] (the dense control only).
     pub trends: BTreeMap<Side, Trend>,
+    /// Cells of these rows that did not end `ok` on some seed (their rows are left out).
+    pub failed: BTreeSet<CellKey>,
 }
 
 impl Summary {
@@ -302,6 +306,11 @@ impl Summary {
             at: BTreeMap::new(),
             last: BTreeMap::new(),
             trends: BTreeMap::new(),
+            failed: rows
+                .iter()
+                .filter(|r| r.status != Status::Ok)
+                .map(CellKey::of)
+                .collect(),
         };
         let mut unpruned_step0 = Vec::new();
         for c in curves(rows) {
@@ -402,11 +411,29 @@ impl Summary {
         }
     }
 
-    /// The dense reference: the dense control cell if there is one, else the pretrained model.
+    /// The dense reference: the dense control cell if there is one, else the pretrained model
+    /// (but not in place of a dense control that failed).
     pub fn dense(&self) -> Option<(f64, DenseSource)> {
+        if self.dense_control.is_none() && self.lost(Side::Dense) {
+            return None;
+        }
         self.dense_control
             .map(|v| (v, DenseSource::Control))
             .or(self.pretrained.map(|v| (v, DenseSource::Pretrained)))
+    }
+
+    /// Whether `side` belongs to a cell that failed (collapsed or diverged) in these rows.
+    pub fn lost(&self, side: Side) -> bool {
+        let single = |k: &CellKey| !matches!(k.table, Table::Dense | Table::Cfp);
+        self.failed.iter().any(|k| match side {
+            Side::Cell(m, n, p) | Side::Last(m, n, p) | Side::At(m, n, p, _) => {
+                single(k) && (k.method, k.network, k.pct()) == (m, n, p)
+            }
+            Side::Step0(n, p) => single(k) && (k.method, k.network, k.pct()) == (Method::OneShot, n, p),
+            Side::Cfp(c, f) => k.table == Table::Cfp && (k.coarse_pct, k.fine_pct) == (c, f),
+            Side::Dense => k.table == Table::Dense,
+            Side::Pretrained => false,
+        })
     }
 
     /// Table 1's layout: per paper sparsity, the columns of [`crate::replay::paper::TABLE1_COLUMNS`].
