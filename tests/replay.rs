@@ -388,3 +388,27 @@ fn cells_retrained_until_converged_keep_the_papers_checkpoints_and_stop_by_the_r
         assert_eq!(x, y, "{t}");
     }
 }
+
+#[test]
+fn a_damaged_pretrained_cache_is_set_aside_and_redone() {
+    use experiments::replay::runner::pretrain;
+    let cfg = ReplayConfig::for_preset(Preset::Smoke);
+    let dir = tempfile::tempdir().unwrap();
+    let layout = Layout {
+        root: dir.path().to_path_buf(),
+    };
+    let scenes = load_scenes(&common::lego(), &cfg).unwrap();
+    let first = pretrain(&cfg, &layout, &scenes, 0, false).unwrap();
+    let pdir = layout.pretrain_dir(&cfg, 0);
+    let (ck, summary) = (pdir.join("checkpoint.safetensors"), pdir.join("summary.json"));
+    // A summary lost after the checkpoint was written: evaluated again, nothing retrained.
+    std::fs::remove_file(&summary).unwrap();
+    assert_eq!(pretrain(&cfg, &layout, &scenes, 0, false).unwrap(), first);
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(s["trained_steps_this_run"], 0, "{s}");
+    // A truncated checkpoint is set aside and the model trained again, to the same weights.
+    let bytes = std::fs::read(&ck).unwrap();
+    std::fs::write(&ck, &bytes[..bytes.len() - 100]).unwrap();
+    assert_eq!(pretrain(&cfg, &layout, &scenes, 0, false).unwrap(), first);
+    assert!(experiments::runtime::damaged::set_aside_path(&ck).is_file());
+}

@@ -190,10 +190,16 @@ impl Checkpoint {
                     expected: format!("shape {shape:?} F32 for {}", config.field.describe()),
                 });
             }
-            Ok(t.data()
+            let v: Vec<f32> = t
+                .data()
                 .chunks_exact(4)
                 .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect())
+                .collect();
+            // A run that diverged is never saved: a non-finite value is damage.
+            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                return Err(ck(format!("tensor '{name}' has a non-finite value at {i}")));
+            }
+            Ok(v)
         };
         config.field.validate()?;
         let layout = config.field.layout();
@@ -269,6 +275,21 @@ mod tests {
         let st = SafeTensors::deserialize(&bytes).unwrap();
         let out = safetensors::tensor::serialize(st.tensors(), &Some(meta)).unwrap();
         std::fs::write(path, out).unwrap();
+    }
+
+    /// A checkpoint holding a non-finite weight is refused, naming the tensor.
+    #[test]
+    fn a_non_finite_weight_is_damage() {
+        let dir = tempfile::tempdir().unwrap();
+        let (mut ck, p) = saved(dir.path());
+        ck.model.fine.params.params[0].data[1] = f32::NAN;
+        ck.save(&p).unwrap();
+        let e = Checkpoint::load(&p).unwrap_err().to_string();
+        let name = &ck.model.fine.params.params[0].name;
+        assert!(
+            e.contains(&format!("tensor 'fine.{name}' has a non-finite value at 1")),
+            "{e}"
+        );
     }
 
     /// Every metadata field a resume depends on is required: missing or garbled, the load

@@ -67,7 +67,9 @@ impl Sweep {
         if rec.config_hash != self.hash(&job, &scene.name)? || rec.scene_fingerprint != scene.fingerprint {
             return Ok(None);
         }
-        let ck = nerf::Checkpoint::load(&self.model_file(&id))?;
+        let Some(ck) = crate::runtime::damaged::checkpoint(&self.model_file(&id))? else {
+            return Ok(None);
+        };
         Ok((ck.step == rec.steps).then_some((ck, rec.train_s, rec.status)))
     }
 

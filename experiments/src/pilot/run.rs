@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use nerf::{Checkpoint, NerfError, NoHook, Scene, Trainer};
+use nerf::{NerfError, NoHook, Scene, Trainer};
 use serde::{Deserialize, Serialize};
 
 use super::candidate::{Candidate, SEGMENTS};
@@ -128,7 +128,7 @@ pub fn run(
         white_db: white_psnr(&val, val.len()),
         controls: None,
     };
-    let mut trainer = match resume(&ck_path, &curve_path, &rec, &train) {
+    let mut trainer = match resume(&ck_path, &curve_path, &rec, &train)? {
         Some((t, points)) => {
             log(&format!("{}: resuming at step {}", dir.display(), t.step));
             rec.points = points;
@@ -214,16 +214,22 @@ fn resume<'s>(
     curve_path: &Path,
     rec: &PilotRun,
     train: &'s Scene,
-) -> Option<(Trainer<'s>, Vec<Point>)> {
-    let ck = Checkpoint::load(ck_path).ok()?;
-    let text = std::fs::read_to_string(curve_path).ok()?;
-    let curve: PilotRun = serde_json::from_str(&text).ok()?;
+) -> Result<Option<(Trainer<'s>, Vec<Point>)>> {
+    // Damaged files are named and set aside; then the run starts over.
+    crate::runtime::damaged::set_aside_if_damaged::<PilotRun>(curve_path)?;
+    let Some(ck) = crate::runtime::damaged::checkpoint(ck_path)? else {
+        return Ok(None);
+    };
+    let Ok(text) = std::fs::read_to_string(curve_path) else {
+        return Ok(None);
+    };
+    let curve: PilotRun = serde_json::from_str(&text)?;
     if ck.config != rec.candidate.config(rec.seed) || curve.threads != rec.threads || curve.candidate != rec.candidate {
-        return None;
+        return Ok(None);
     }
     let points: Vec<Point> = curve.points.into_iter().filter(|p| p.step <= ck.step).collect();
     if points.last().map(|p| p.step) != Some(ck.step) {
-        return None;
+        return Ok(None);
     }
-    Some((Trainer::resume(ck, train), points))
+    Ok(Some((Trainer::resume(ck, train), points)))
 }

@@ -174,17 +174,20 @@ pub fn pretrain(cfg: &ReplayConfig, layout: &Layout, scenes: &Scenes, seed: u64,
     let dir = layout.pretrain_dir(cfg, seed);
     let path = dir.join("checkpoint.safetensors");
     let want = pretrain_config(cfg, seed);
-    let mut trainer = if path.is_file() {
-        let ck = Checkpoint::load(&path)?;
-        if ck.config != want {
-            bail!("{} holds another config; delete it", path.display());
+    let summary_path = dir.join("summary.json");
+    crate::runtime::damaged::set_aside_if_damaged::<serde_json::Value>(&summary_path)?;
+    let mut trainer = match crate::runtime::damaged::checkpoint(&path)? {
+        Some(ck) => {
+            if ck.config != want {
+                bail!("{} holds another config; delete it", path.display());
+            }
+            // Finished only with its summary: one cut off between the two is evaluated again.
+            if ck.step >= want.train.steps && summary_path.is_file() {
+                return Ok(ck);
+            }
+            Trainer::resume(ck, &scenes.train)
         }
-        if ck.step >= want.train.steps {
-            return Ok(ck);
-        }
-        Trainer::resume(ck, &scenes.train)
-    } else {
-        Trainer::new(want, &scenes.train)?
+        None => Trainer::new(want, &scenes.train)?,
     };
     write_atomic(
         &dir.join("config.json"),
@@ -201,10 +204,7 @@ pub fn pretrain(cfg: &ReplayConfig, layout: &Layout, scenes: &Scenes, seed: u64,
         "seed": seed, "steps": want.train.steps, "trained_steps_this_run": want.train.steps - start,
         "train_seconds_this_run": secs, "test_mean_psnr": test.mean_psnr, "test_mean_ssim": test.mean_ssim,
     });
-    write_atomic(
-        &dir.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?.as_bytes(),
-    )?;
+    write_atomic(&summary_path, serde_json::to_string_pretty(&summary)?.as_bytes())?;
     eprintln!(
         "pretrained seed {seed}: {} steps in {secs:.0} s, test PSNR {:.2} dB",
         want.train.steps - start,
