@@ -7,7 +7,8 @@
 # KILLS_PER_COMMAND (default 5) kill points for each of: train, replay, stability, capacity.
 # Then damaged files: a finished replay's and capacity sweep's cell file truncated (the rerun
 # names it, sets it aside and redoes the cell, to the same result), a finished train's and a
-# replay's pretrained checkpoint truncated (refused in one line naming it). BIN (default
+# replay's pretrained checkpoint truncated (the train's refused in one line naming it; the
+# replay's cached one named, set aside and retrained to the same weights). BIN (default
 # target/release/experiments, built if missing). Everything runs on the smoke preset in a
 # temporary folder; the counts are printed at the end, and the exit status is non-zero if any
 # trial did not survive.
@@ -51,7 +52,7 @@ for kind in ${KINDS:-train replay stability capacity}; do
   ref="$WORK/$kind-ref"
   t0=$(date +%s.%N)
   run "$kind" "$ref"
-  secs=$(echo "$(date +%s.%N) - $t0" | bc)
+  secs=$(awk -v a="$t0" -v b="$(date +%s.%N)" 'BEGIN { printf "%.2f", b - a }')
   want=$(digest "$ref" "$kind")
   echo "$kind: uninterrupted run ${secs%.*} s"
   for i in $(seq 1 "$KILLS"); do
@@ -111,12 +112,29 @@ damage_checkpoint() {
     echo "damaged $what: refused but not in one line naming it: $(cat "$log")"
   fi
 }
+# A cached pretrained checkpoint: named, set aside and trained again, to the same weights.
+damage_pretrained() {
+  local file=$1
+  shift
+  local want
+  want=$(sha256sum "$file" | cut -d' ' -f1)
+  head -c 100 "$file" > "$file.cut" && mv "$file.cut" "$file"
+  damaged_tried=$((damaged_tried + 1))
+  local log="$WORK/damaged-pretrained.log"
+  if "$@" > /dev/null 2> "$log" && grep -q "$(basename "$file") is damaged" "$log" && [ -f "$file.damaged" ] \
+      && [ "$(sha256sum "$file" | cut -d' ' -f1)" = "$want" ]; then
+    damaged_ok=$((damaged_ok + 1))
+    echo "damaged pretrained checkpoint: named, set aside, retrained, equal"
+  else
+    echo "damaged pretrained checkpoint: NOT handled ($(tail -1 "$log"))"
+  fi
+}
 for kind in ${KINDS:-train replay stability capacity}; do
   ref="$WORK/$kind-ref"
   case $kind in
     replay) damage_cell replay "$ref" "$(find "$ref/cells" -maxdepth 1 -name '*.json' | sort | head -1)"
       # (`pretrain`: a replay whose cells are all finished needs no pretrained model.)
-      damage_checkpoint "pretrained checkpoint" "$(find "$ref/pretrain" -name checkpoint.safetensors | head -1)" \
+      damage_pretrained "$(find "$ref/pretrain" -name checkpoint.safetensors | head -1)" \
         "$BIN" --threads 2 --quiet pretrain --seed 0 --preset smoke --data "$DATA" --out "$ref" ;;
     capacity) damage_cell capacity "$ref" "$(find "$ref/cells" -maxdepth 1 -name '*.json' | sort | head -1)" ;;
     train) damage_checkpoint "train checkpoint" "$ref/checkpoint.safetensors" \

@@ -177,13 +177,13 @@ pub struct Row {
     pub psnr_test: f64,
     pub psnr_val: f64,
     pub ssim_test: f64,
-    /// Wall seconds since the cell started.
-    pub wall_s: f64,
     /// How the row's cell ended (`merge` stamps it from the cell's file; a tidy CSV written
     /// before the column existed reads as `ok`). Only `ok` rows enter a table, a mean or a
     /// verdict; the others are counted and named.
     #[serde(default)]
     pub status: Status,
+    /// Wall seconds since the cell started (the last column: comparisons of runs drop it).
+    pub wall_s: f64,
 }
 
 /// Outcome of a finished cell: each is a result about the model and is saved. A failure of
