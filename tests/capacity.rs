@@ -169,6 +169,32 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
         assert_eq!(r.chosen.as_ref().map(|c| c.width), Some(16), "{r:?}");
     }
     assert!(reaches[2..].iter().all(|r| r.chosen.is_none()));
+    // A target inside a scene's range: the choice is the cheapest model meeting it, while the
+    // cheapest of all misses it (so neither "the smallest" nor "the best" passes this).
+    let mut inside = 0;
+    for scene in ["sphere_32", "checker_32"] {
+        let mut dense: Vec<_> = all
+            .iter()
+            .filter(|r| r.scene == scene && r.kind == Kind::Dense && r.status.is_ok() && r.psnr_test.is_finite())
+            .collect();
+        dense.sort_by_key(|r| (r.macs_per_image, r.params));
+        let best = dense.iter().map(|r| r.psnr_test).fold(f64::MIN, f64::max);
+        if dense.len() < 2 || dense[0].psnr_test >= best - 0.1 {
+            continue;
+        }
+        let target = (dense[0].psnr_test + best) / 2.0;
+        let want = dense.iter().find(|r| r.psnr_test >= target).unwrap();
+        let got = experiments::capacity::choice::reach(&all, target);
+        let got = got.iter().find(|r| r.scene == scene).unwrap();
+        assert_eq!(
+            got.chosen.as_ref().map(|c| c.chosen.as_str()),
+            Some(want.cell.as_str()),
+            "{scene} at {target:.2} dB"
+        );
+        assert!(dense[0].psnr_test < target);
+        inside += 1;
+    }
+    assert!(inside >= 1, "no scene's sweep spans a range to choose inside");
     let md = std::fs::read_to_string(out.path().join("capacity.md")).unwrap();
     assert!(
         md.contains("(at least 99.0 dB): no model of the sweep reached it"),

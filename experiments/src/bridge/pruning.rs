@@ -141,3 +141,46 @@ pub fn row_weights(field: &nerf::FieldConfig, sparsity: f64) -> (f64, f64) {
     let mean = per_row.iter().sum::<f64>() / per_row.len().max(1) as f64;
     (mean, per_row.iter().copied().fold(f64::INFINITY, f64::min))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A layer stored as several blocks (the skip layer reads the encoding and the hidden
+    /// features through two matrices) is pruned as one layer: its threshold is drawn over
+    /// every block together, so a block of small weights goes first. Pruned block by block,
+    /// each would lose exactly half.
+    #[test]
+    fn a_split_layer_is_pruned_as_one_layer() {
+        let cfg = nerf::FieldConfig::sized(4, 16);
+        let split = cfg
+            .layers()
+            .layers
+            .into_iter()
+            .find(|l| l.blocks.len() > 1)
+            .expect("a split layer");
+        let mut field = Field::new(cfg, 0).unwrap();
+        let size = |f: &Field, name: &str| f.params.params.iter().find(|p| p.name == name).unwrap().data.len();
+        let mut names: Vec<String> = split.blocks.iter().map(|b| b.weight.clone()).collect();
+        // The smallest block gets the small weights, the others large; distinct magnitudes.
+        names.sort_by_key(|n| size(&field, n));
+        for (k, name) in names.iter().enumerate() {
+            let p = field.params.params.iter_mut().find(|p| &p.name == name).unwrap();
+            let base = if k == 0 { 0.01 } else { 10.0 };
+            for (i, w) in p.data.iter_mut().enumerate() {
+                *w = base + 1e-6 * i as f32;
+            }
+        }
+        let small = size(&field, &names[0]);
+        let total: usize = names.iter().map(|n| size(&field, n)).sum();
+        assert!(small < total / 2, "the small block fits in the pruned half");
+        prune_field(&mut field, 0.5, &mut MaskSet::new()).unwrap();
+        let zeros = |name: &str| {
+            let p = field.params.params.iter().find(|p| p.name == name).unwrap();
+            p.data.iter().filter(|w| **w == 0.0).count()
+        };
+        assert_eq!(zeros(&names[0]), small, "{} all pruned", names[0]);
+        let rest: usize = names[1..].iter().map(|n| zeros(n)).sum();
+        assert_eq!(rest, total / 2 - small, "the rest of the half from the large blocks");
+    }
+}
