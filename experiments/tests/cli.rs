@@ -527,10 +527,10 @@ fn train_stops_on_sigint_with_a_checkpoint_that_resumes() {
 fn a_plan_read_in_part_ends_quietly() {
     // 40 seeds: far more than a pipe's buffer, so the binary is still writing when the
     // reader goes away.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_string_lossy().into_owned();
     let mut child = Command::new(env!("CARGO_BIN_EXE_experiments"))
-        .args([
-            "--quiet", "plan", "--preset", "smoke", "--seeds", "40", "--out", "unused",
-        ])
+        .args(["--quiet", "plan", "--preset", "smoke", "--seeds", "40", "--out", &out])
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -550,7 +550,9 @@ fn a_plan_read_in_part_ends_quietly() {
 #[test]
 fn a_kernel_that_cannot_be_honoured_is_an_error_naming_the_ones_this_cpu_runs() {
     use nerf::kernels::Kernel;
-    let plan = ["plan", "--preset", "smoke"];
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_string_lossy().into_owned();
+    let plan = ["plan", "--preset", "smoke", "--out", &out];
     let runs: Vec<&str> = Kernel::ALL
         .into_iter()
         .filter(|k| k.supported())
@@ -574,4 +576,30 @@ fn a_kernel_that_cannot_be_honoured_is_an_error_naming_the_ones_this_cpu_runs() 
             fails_with(&out, &format!("CFP_KERNEL={}: this CPU lacks its features", k.name()));
         }
     }
+}
+
+#[test]
+fn merge_names_the_planned_cells_that_did_not_finish() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_string_lossy().into_owned();
+    let flags = [
+        "--preset",
+        "smoke",
+        "--data",
+        &lego(),
+        "--only",
+        "CFP",
+        "--seeds",
+        "2",
+        "--out",
+        &out,
+    ];
+    let plan = exp(&[&["plan"][..], &flags].concat());
+    assert!(plan.status.success(), "{}", String::from_utf8_lossy(&plan.stderr));
+    fails_with(&exp(&[&["merge"][..], &flags].concat()), "2 of the 2 cells planned in");
+    let err = String::from_utf8_lossy(&exp(&[&["merge"][..], &flags].concat()).stderr).into_owned();
+    assert!(
+        err.contains("CFP-both-iterative-90-50-s0, CFP-both-iterative-90-50-s1"),
+        "{err}"
+    );
 }

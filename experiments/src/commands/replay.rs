@@ -99,6 +99,10 @@ pub fn plan(args: &ReplayArgs, stability: bool) -> Result<()> {
         .map(|seed| format!("experiments pretrain --seed {seed} {common}"));
     let run = cells.iter().map(|c| format!("experiments run-cell {} {common}", c.id));
     let merge = std::iter::once(format!("experiments merge {common}"));
+    // Recorded first, so the merge at the end can name any cell that did not finish.
+    std::fs::create_dir_all(&layout.root).with_context(|| format!("creating {}", layout.root.display()))?;
+    let ids: Vec<&str> = cells.iter().map(|c| c.id.as_str()).collect();
+    nerf::write_atomic(&plan_file(&layout), serde_json::to_string_pretty(&ids)?.as_bytes())?;
     crate::runtime::print::print_lines(pretrain.chain(run).chain(merge))?;
     Ok(())
 }
@@ -157,7 +161,44 @@ pub fn run_one(id: &str, args: &ReplayArgs, progress: bool) -> Result<()> {
 /// `merge`: tables, plots and report from the cells' files.
 pub fn merge(args: &ReplayArgs) -> Result<()> {
     let (cfg, layout) = setup(args)?;
+    check_planned_cells_done(&cfg, &layout)?;
     crate::analysis::merge::merge(&cfg, &layout, &args.data)
+}
+
+/// Where `plan` records the cells it planned, for `merge` to check.
+fn plan_file(layout: &Layout) -> std::path::PathBuf {
+    layout.root.join("plan.json")
+}
+
+/// The cells `plan` recorded that are not finished under this config, named in the error
+/// (the first ten); no plan recorded, nothing to check.
+fn check_planned_cells_done(cfg: &ReplayConfig, layout: &Layout) -> Result<()> {
+    let path = plan_file(layout);
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(());
+    };
+    let planned: Vec<String> = serde_json::from_str(&text).with_context(|| format!("malformed {}", path.display()))?;
+    let mut missing = Vec::new();
+    for id in &planned {
+        if crate::replay::runner::finished(layout, cfg, id)?.is_none() {
+            missing.push(id.as_str());
+        }
+    }
+    if !missing.is_empty() {
+        let more = if missing.len() > 10 {
+            format!(" and {} more", missing.len() - 10)
+        } else {
+            String::new()
+        };
+        bail!(
+            "{} of the {} cells planned in {} are not finished: {}{more}; run them, then merge again",
+            missing.len(),
+            planned.len(),
+            path.display(),
+            missing[..missing.len().min(10)].join(", ")
+        );
+    }
+    Ok(())
 }
 
 /// `report`: `report.md` from a tidy CSV, with the all-white PSNR of `data`'s test views and
