@@ -178,6 +178,14 @@ pub fn load_sparse(path: &Path) -> Result<(Vec<NamedTensor>, HashMap<String, Str
             v
         };
         let (ip, ix, vs) = (part("indptr")?, part("indices")?, part("values")?);
+        // 16-bit indices are written only for matrices at most 2^16 wide: a wider shape with
+        // them is a damaged header (and would size a dense matrix the file cannot describe).
+        if ix.dtype() == Dtype::U16 && cols > 1 << 16 {
+            return Err(st_error(
+                path,
+                format!("shape {rows}x{cols} of `{name}` is wider than its 16-bit indices address"),
+            ));
+        }
         let indptr = read_u(&ip, path, name)?;
         let indices = read_u(&ix, path, name)?;
         let values = read_f32(&vs, path, name)?;
@@ -188,7 +196,8 @@ pub fn load_sparse(path: &Path) -> Result<(Vec<NamedTensor>, HashMap<String, Str
                     format!("CSR parts of `{name}` do not fit its shape {rows}x{cols}: {e}"),
                 )
             })?
-            .to_dense();
+            .try_to_dense()
+            .map_err(|e| st_error(path, format!("`{name}`: {e}")))?;
         out.push(NamedTensor::new(name.clone(), vec![rows, cols], dense)?);
     }
     for (name, view) in st.tensors() {
@@ -210,6 +219,44 @@ mod tests {
         (0..rows * cols)
             .map(|i| if i % keep_every == 0 { i as f32 * 0.5 - 3.0 } else { 0.0 })
             .collect()
+    }
+
+    /// A shape in the header that does not fit memory is an error naming the tensor, checked
+    /// before anything that size is allocated (it would abort the process).
+    #[test]
+    fn an_impossible_shape_in_the_header_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let w = matrix(4, 90, 10);
+        let p = dir.path().join("s.safetensors");
+        save_sparse(
+            &p,
+            &[TensorRef::new("l.weight", &[4, 90], &w).unwrap()],
+            &HashMap::new(),
+        )
+        .unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        let (_, header) = SafeTensors::read_metadata(&bytes).unwrap();
+        let meta = header.metadata().clone().unwrap();
+        let key = format!("{CSR_KEY}l.weight");
+        assert_eq!(meta.get(&key).map(String::as_str), Some("4,90"));
+        for (dims, want) in [
+            (format!("4,{}", usize::MAX), "wider than its 16-bit indices"),
+            (format!("4,{}", 1usize << 30), "wider than its 16-bit indices"),
+            ("5,90".to_string(), "indptr has 5 entries"),
+        ] {
+            let mut m = meta.clone();
+            m.insert(key.clone(), dims.clone());
+            let st = SafeTensors::deserialize(&bytes).unwrap();
+            let out = safetensors::tensor::serialize(st.tensors(), &Some(m)).unwrap();
+            std::fs::write(&p, out).unwrap();
+            let e = load_sparse(&p).unwrap_err().to_string();
+            assert!(e.contains(want) && e.contains("l.weight"), "{dims}: {e}");
+        }
+        // With 32-bit indices the bound is memory: refused before allocating.
+        for cols in [usize::MAX, 1 << 60] {
+            let e = Csr::new(4, cols, vec![0; 5], vec![], vec![]).unwrap_err();
+            assert_eq!(e, crate::sparse::CsrError::TooLarge { rows: 4, cols });
+        }
     }
 
     #[test]

@@ -85,6 +85,14 @@ pub enum CsrError {
         /// The matrix's columns.
         cols: usize,
     },
+    /// The dense matrix would not fit in memory (or rows x cols overflows).
+    #[error("a {rows}x{cols} matrix does not fit in memory")]
+    TooLarge {
+        /// The matrix's rows.
+        rows: usize,
+        /// The matrix's columns.
+        cols: usize,
+    },
 }
 
 impl Csr {
@@ -102,6 +110,9 @@ impl Csr {
         indices: Vec<u32>,
         values: Vec<f32>,
     ) -> Result<Self, CsrError> {
+        if rows.checked_mul(cols).is_none_or(|n| n > isize::MAX as usize / 4) {
+            return Err(CsrError::TooLarge { rows, cols });
+        }
         if rows.checked_add(1) != Some(indptr.len()) {
             return Err(CsrError::IndptrLength {
                 got: indptr.len(),
@@ -220,17 +231,36 @@ impl Csr {
 
     /// Back to a dense (rows, cols) matrix.
     pub fn to_dense(&self) -> Vec<f32> {
-        let len = self
-            .rows
-            .checked_mul(self.cols)
-            .expect("Csr::to_dense: rows * cols overflows");
-        let mut w = vec![0.0; len];
+        // `new` checked that rows * cols fits.
+        let mut w = vec![0.0; self.rows * self.cols];
+        self.fill_dense(&mut w);
+        w
+    }
+
+    /// [`Csr::to_dense`], with a matrix too large for memory an error, not an abort (a shape
+    /// read from a file).
+    ///
+    /// # Errors
+    /// [`CsrError::TooLarge`] when the dense matrix cannot be allocated.
+    pub fn try_to_dense(&self) -> Result<Vec<f32>, CsrError> {
+        let len = self.rows * self.cols;
+        let mut w = Vec::new();
+        w.try_reserve_exact(len).map_err(|_| CsrError::TooLarge {
+            rows: self.rows,
+            cols: self.cols,
+        })?;
+        w.resize(len, 0.0);
+        self.fill_dense(&mut w);
+        Ok(w)
+    }
+
+    /// Writes the stored entries into `w`, a zeroed rows x cols row-major matrix.
+    fn fill_dense(&self, w: &mut [f32]) {
         for r in 0..self.rows {
             for k in self.indptr[r] as usize..self.indptr[r + 1] as usize {
                 w[r * self.cols + self.indices[k] as usize] = self.values[k];
             }
         }
-        w
     }
 }
 
