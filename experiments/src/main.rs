@@ -73,7 +73,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             )
         }
         Some(Command::Replay { replay }) => sweep::replay(&replay, progress),
-        Some(Command::Plan { replay, stability }) => sweep::plan(&replay, stability),
+        Some(Command::Plan {
+            replay,
+            stability,
+            scheduler,
+            task_threads,
+        }) => sweep::plan(&replay, stability, scheduler, task_threads),
         Some(Command::Pretrain { replay, seed }) => sweep::pretrain_cmd(&replay, seed, progress),
         Some(Command::RunCell { id, replay }) => sweep::run_one(&id, &replay, progress),
         Some(Command::Merge { replay }) => sweep::merge(&replay),

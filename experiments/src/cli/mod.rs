@@ -40,6 +40,13 @@ pub enum Command {
         /// Plan the stability study instead.
         #[arg(long)]
         stability: bool,
+        /// How to write the plan: command lines, a GNU parallel script, or a Slurm
+        /// submission script (pretraining, the cells as one array after it, merge).
+        #[arg(long, value_enum, default_value = "lines")]
+        scheduler: crate::runtime::schedule::Scheduler,
+        /// CPUs per task (its `--threads`) in the parallel and Slurm scripts.
+        #[arg(long, default_value_t = 1)]
+        task_threads: usize,
     },
     /// Pretrain the dense model of a seed (cached).
     Pretrain {

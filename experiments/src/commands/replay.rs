@@ -79,7 +79,16 @@ pub fn stability(args: &ReplayArgs, progress: bool) -> Result<()> {
 }
 
 /// `plan`: one shell command per unit of work, pretraining first.
-pub fn plan(args: &ReplayArgs, stability: bool) -> Result<()> {
+pub fn plan(
+    args: &ReplayArgs,
+    stability: bool,
+    scheduler: crate::runtime::schedule::Scheduler,
+    task_threads: usize,
+) -> Result<()> {
+    use crate::runtime::schedule::{Phase, Unit};
+    if task_threads == 0 {
+        bail!("--task-threads must be at least 1");
+    }
     let (cfg, layout) = setup(args)?;
     let s = seeds(args);
     let cells = if stability {
@@ -94,16 +103,47 @@ pub fn plan(args: &ReplayArgs, stability: bool) -> Result<()> {
         layout.root.display(),
         config_flags(args)
     );
-    let pretrain = s
+    let per_step = crate::engine::train_cost::train_flop_per_step(&cfg.nerf);
+    let cap = cfg.until_converged.map_or(1.0, |u| u.cap);
+    let mut units: Vec<Unit> = s
         .iter()
-        .map(|seed| format!("experiments pretrain --seed {seed} {common}"));
-    let run = cells.iter().map(|c| format!("experiments run-cell {} {common}", c.id));
-    let merge = std::iter::once(format!("experiments merge {common}"));
+        .map(|seed| Unit {
+            phase: Phase::Pretrain,
+            id: format!("pretrain-s{seed}"),
+            command: format!("experiments pretrain --seed {seed} {common}"),
+            train_flop: per_step * cfg.nerf.train.steps as f64,
+        })
+        .collect();
+    units.extend(cells.iter().map(|c| {
+        let paper_steps = crate::replay::cell::paper_checkpoints(c.method)
+            .last()
+            .copied()
+            .unwrap_or(0);
+        Unit {
+            phase: Phase::Cell,
+            id: c.id.clone(),
+            command: format!("experiments run-cell {} {common}", c.id),
+            train_flop: per_step * cfg.scaled(paper_steps) as f64 * cap,
+        }
+    }));
+    units.push(Unit {
+        phase: Phase::Merge,
+        id: "merge".into(),
+        command: format!("experiments merge {common}"),
+        train_flop: 0.0,
+    });
     // Recorded first, so the merge at the end can name any cell that did not finish.
     std::fs::create_dir_all(&layout.root).with_context(|| format!("creating {}", layout.root.display()))?;
     let ids: Vec<&str> = cells.iter().map(|c| c.id.as_str()).collect();
     nerf::write_atomic(&plan_file(&layout), serde_json::to_string_pretty(&ids)?.as_bytes())?;
-    crate::runtime::print::print_lines(pretrain.chain(run).chain(merge))?;
+    let text = crate::runtime::schedule::format(
+        &units,
+        scheduler,
+        &layout.root.display().to_string(),
+        task_threads,
+        jobs(args),
+    );
+    crate::runtime::print::print_lines(text.lines())?;
     Ok(())
 }
 
