@@ -176,10 +176,10 @@ pub fn run(
         trainer.checkpoint().save(&ck_path)?;
         let g = guidance.map_or(String::new(), |g| {
             format!(
-                "; guidance removed -{:.2}, untrained coarse -{:.2}, coarse 95% -{:.2} dB",
-                g.even_cost(),
-                g.untrained_cost(),
-                g.coarse95_drop()
+                "; guidance removed {:+.2}, untrained coarse {:+.2}, coarse 95% {:+.2} dB",
+                -g.even_cost(),
+                -g.untrained_cost(),
+                -g.coarse95_drop()
             )
         });
         log(&format!(
