@@ -210,6 +210,11 @@ pub fn judge(test: &Test, seeds: &BTreeMap<u64, Summary>, criteria: &Criteria) -
     let (mut used, mut seen): (Vec<Vec<f64>>, Vec<Vec<f64>>) = (Vec::new(), Vec::new());
     let mut margins = Vec::new();
     let rule = criteria.rule(seeds);
+    // A test that reads the rule itself: where the criteria leave convergence unjudged, it
+    // is still read at the measured checkpoint noise.
+    let rising_rule = test
+        .reads_rising
+        .then(|| rule.unwrap_or_else(|| Rule::at(Summary::noise(seeds.values()).map_or(0.0, |n| n.sd_db))));
     for s in seeds.values() {
         let Some(vals) = test
             .sides
@@ -235,33 +240,25 @@ pub fn judge(test: &Test, seeds: &BTreeMap<u64, Summary>, criteria: &Criteria) -
             ex.collapsed += 1;
             continue;
         }
-        let vals = if test.reads_rising {
-            // The claim's own content is the rule: where the criteria leave convergence
-            // unjudged, it is still read at the measured checkpoint noise.
-            let r = rule.unwrap_or_else(|| Rule::at(Summary::noise(seeds.values()).map_or(0.0, |n| n.sd_db)));
+        let vals = if let Some(r) = rising_rule {
             // A cell's last checkpoint is read through the cell's trend (it has a value
             // under every protocol, so the claim does not need a protocol's pick).
-            let rising = |side: &Side| {
-                let side = match *side {
-                    Side::Last(m, n, p) => Side::Cell(m, n, p),
-                    other => other,
-                };
-                s.trained(side) && s.trends.get(&side).is_none_or(|t| r.rising(t))
+            let cell = |side: Side| match side {
+                Side::Last(m, n, p) => Side::Cell(m, n, p),
+                other => other,
             };
             test.sides
                 .iter()
-                .map(|side| if rising(side) { 1.0 } else { 0.0 })
+                .map(|&side| if s.rising(cell(side), &r) { 1.0 } else { 0.0 })
                 .collect()
         } else {
             vals
         };
         let unconverged = !test.reads_rising
             && rule.is_some_and(|r| {
-                test.sides.iter().any(|side| {
-                    !test.converge_ok.contains(side)
-                        && s.trained(*side)
-                        && s.trends.get(side).is_none_or(|t| r.rising(t))
-                })
+                test.sides
+                    .iter()
+                    .any(|&side| !test.converge_ok.contains(&side) && s.rising(side, &r))
             });
         if unconverged {
             ex.unconverged += 1;

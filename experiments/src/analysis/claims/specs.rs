@@ -100,6 +100,22 @@ fn fine_drops_more_at_step0() -> Spec {
     }
 }
 
+/// `reference - pruned <= ratio x (pretrained - coarse one-shot pct% before retraining)`: what
+/// pruning costs once retrained, as a share of what pruning the coarse network cost before;
+/// nothing said where that drop is under [`COARSE_DROP_MIN_DB`] (d and e).
+fn share_of_coarse_drop(label: &str, reference: Side, pruned: Side, pct: u32, ratio: f64) -> Test {
+    let step0 = Side::Step0(Network::Coarse, pct);
+    Test::new(label, vec![reference, pruned, Side::Pretrained, step0], move |v| {
+        ratio * (v[2] - v[3]) - (v[0] - v[1])
+    })
+    .inclusive()
+    .collapse_ok(&[step0])
+    .only_if(
+        |v| v[2] - v[3] >= COARSE_DROP_MIN_DB,
+        "pruning cost the coarse network under 1 dB",
+    )
+}
+
 /// (d) Coarse at 95% iterative keeps all but a small share of what pruning cost it before
 /// retraining (a share, so the rule scales with how much the coarse network matters).
 fn coarse95_near_dense() -> Spec {
@@ -110,22 +126,13 @@ fn coarse95_near_dense() -> Spec {
         statement: format!(
             "dense - PSNR(coarse, 95%, iterative) <= {COARSE95_GAP_RATIO} x (pretrained - coarse one-shot 95% before retraining), where that drop is at least {COARSE_DROP_MIN_DB} dB (the paper: 2.73 <= 0.3 x 10.33)"
         ),
-        tests: vec![{
-            let step0 = Side::Step0(Network::Coarse, 95);
-            Test::new(
-                "iterative coarse 95%",
-                vec![
-                    Side::Dense,
-                    Side::Cell(Method::Iterative, Network::Coarse, 95),
-                    Side::Pretrained,
-                    step0,
-                ],
-                |v| COARSE95_GAP_RATIO * (v[2] - v[3]) - (v[0] - v[1]),
-            )
-            .inclusive()
-            .collapse_ok(&[step0])
-            .only_if(|v| v[2] - v[3] >= COARSE_DROP_MIN_DB, "pruning cost the coarse network under 1 dB")
-        }],
+        tests: vec![share_of_coarse_drop(
+            "iterative coarse 95%",
+            Side::Dense,
+            Side::Cell(Method::Iterative, Network::Coarse, 95),
+            95,
+            COARSE95_GAP_RATIO,
+        )],
     }
 }
 
@@ -221,22 +228,13 @@ fn cfp_near_fine50() -> Spec {
         statement: format!(
             "PSNR(fine {f}%, iterative) - PSNR(CFP {c}/{f}, iterative) <= {CFP_COST_RATIO} x (pretrained - coarse one-shot {c}% before retraining), where that drop is at least {COARSE_DROP_MIN_DB} dB: pruning the coarse network {c}% on top costs at most that share of what pruning it costs untrained (the paper prints no CFP PSNR; coarse {c}% iterative alone keeps 0.18 of it)"
         ),
-        tests: vec![{
-            let step0 = Side::Step0(Network::Coarse, c);
-            Test::new(
-                "CFP against fine alone",
-                vec![
-                    Side::Cfp(c, f),
-                    Side::Cell(Method::Iterative, Network::Fine, f),
-                    Side::Pretrained,
-                    step0,
-                ],
-                |v| CFP_COST_RATIO * (v[2] - v[3]) - (v[1] - v[0]),
-            )
-            .inclusive()
-            .collapse_ok(&[step0])
-            .only_if(|v| v[2] - v[3] >= COARSE_DROP_MIN_DB, "pruning cost the coarse network under 1 dB")
-        }],
+        tests: vec![share_of_coarse_drop(
+            "CFP against fine alone",
+            Side::Cell(Method::Iterative, Network::Fine, f),
+            Side::Cfp(c, f),
+            c,
+            CFP_COST_RATIO,
+        )],
     }
 }
 

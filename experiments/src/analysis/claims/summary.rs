@@ -422,6 +422,12 @@ impl Summary {
             .or(self.pretrained.map(|v| (v, DenseSource::Pretrained)))
     }
 
+    /// Whether the retrained value `side` is still rising by `rule` (a trained value without
+    /// a trend counts as rising: nothing shows it settled).
+    pub fn rising(&self, side: Side, rule: &crate::replay::convergence::Rule) -> bool {
+        self.trained(side) && self.trends.get(&side).is_none_or(|t| rule.rising(t))
+    }
+
     /// Whether `side` belongs to a cell that failed (collapsed or diverged) in these rows.
     pub fn lost(&self, side: Side) -> bool {
         let single = |k: &CellKey| !matches!(k.table, Table::Dense | Table::Cfp);
