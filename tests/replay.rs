@@ -6,6 +6,7 @@ mod common;
 use experiments::replay::preset::ReplayConfig;
 use experiments::replay::record::{Method, Network, Row, Table};
 use experiments::replay::runner::{load_cells, load_scenes, replay_cells, run_cells, Layout};
+use experiments::runtime::stop::Stop;
 use nerf::Preset;
 
 fn rows_without_time(layout: &Layout, cfg: &ReplayConfig) -> Vec<Row> {
@@ -137,7 +138,7 @@ fn smoke_replay_end_to_end() {
     let cells = replay_cells(&cfg, &[0], None).unwrap();
     // dense control + 4 tables x 6 sparsities + CFP + 2 structured cells.
     assert_eq!(cells.len(), 28);
-    run_cells(&cfg, &layout, &scenes, &cells, false, 2).unwrap();
+    run_cells(&cfg, &layout, &scenes, &cells, false, 2, &Stop::default()).unwrap();
     experiments::analysis::merge::merge(&cfg, &layout, &common::lego()).unwrap();
     // The checks that name what broke come first, the snapshots (which catch any change) last.
     let rows = rows_without_time(&layout, &cfg);
@@ -239,20 +240,20 @@ fn resumed_and_separately_run_cells_equal_one_run() {
     let whole = Layout {
         root: whole.path().to_path_buf(),
     };
-    run_cells(&cfg, &whole, &scenes, &cells, false, 2).unwrap();
+    run_cells(&cfg, &whole, &scenes, &cells, false, 2, &Stop::default()).unwrap();
 
     // Interrupted after three cells (a fourth left half-written), then rerun.
     let resumed_dir = tempfile::tempdir().unwrap();
     let resumed = Layout {
         root: resumed_dir.path().to_path_buf(),
     };
-    run_cells(&cfg, &resumed, &scenes, &cells[..3], false, 2).unwrap();
+    run_cells(&cfg, &resumed, &scenes, &cells[..3], false, 2, &Stop::default()).unwrap();
     std::fs::write(resumed.cells().join(format!("{}.json.tmp", cells[3].id)), b"{ half").unwrap();
     let before = std::fs::metadata(resumed.cell_file(&cells[0].id))
         .unwrap()
         .modified()
         .unwrap();
-    run_cells(&cfg, &resumed, &scenes, &cells, false, 2).unwrap();
+    run_cells(&cfg, &resumed, &scenes, &cells, false, 2, &Stop::default()).unwrap();
     let after = std::fs::metadata(resumed.cell_file(&cells[0].id))
         .unwrap()
         .modified()
@@ -260,13 +261,45 @@ fn resumed_and_separately_run_cells_equal_one_run() {
     assert_eq!(before, after, "a finished cell was redone");
     assert_eq!(rows_without_time(&resumed, &cfg), rows_without_time(&whole, &cfg));
 
+    // Stopped mid-cell (as by SIGTERM): the running cells save and the run says Stopped; the
+    // rerun resumes them from their saves, to the same rows.
+    let stopped_dir = tempfile::tempdir().unwrap();
+    let stopped = Layout {
+        root: stopped_dir.path().to_path_buf(),
+    };
+    experiments::replay::runner::pretrain(&cfg, &stopped, &scenes, 0, false, &Stop::default()).unwrap();
+    let e = run_cells(&cfg, &stopped, &scenes, &cells, false, 2, &Stop::after(40)).unwrap_err();
+    assert!(e.is::<experiments::runtime::stop::Stopped>(), "{e:#}");
+    let saved: Vec<_> = cells
+        .iter()
+        .filter(|c| experiments::replay::partial::exists(&stopped.partial_dir(&c.id)))
+        .collect();
+    assert!(!saved.is_empty(), "no cell saved its progress on the stop");
+    assert!(saved.iter().all(|c| !stopped.cell_file(&c.id).exists()));
+    run_cells(&cfg, &stopped, &scenes, &cells, false, 2, &Stop::default()).unwrap();
+    assert_eq!(rows_without_time(&stopped, &cfg), rows_without_time(&whole, &cfg));
+    for c in &cells {
+        assert!(!stopped.partial_dir(&c.id).exists() && !stopped.lock_file(&c.id).exists());
+    }
+
+    // A cell whose lock a live process holds is not run here: an error names the holder.
+    let locked_dir = tempfile::tempdir().unwrap();
+    let locked = Layout {
+        root: locked_dir.path().to_path_buf(),
+    };
+    let guard = experiments::runtime::lock::acquire(&locked.lock_file(&cells[0].id), "a test").unwrap();
+    let e = run_cells(&cfg, &locked, &scenes, &cells[..1], false, 2, &Stop::default()).unwrap_err();
+    assert!(format!("{e:#}").contains("is being run by"), "{e:#}");
+    assert!(!locked.cell_file(&cells[0].id).exists());
+    drop(guard);
+
     // Each cell run on its own (as `run-cell` from a job array), then merged.
     let sep_dir = tempfile::tempdir().unwrap();
     let sep = Layout {
         root: sep_dir.path().to_path_buf(),
     };
     for c in cells.iter().rev() {
-        run_cells(&cfg, &sep, &scenes, std::slice::from_ref(c), false, 2).unwrap();
+        run_cells(&cfg, &sep, &scenes, std::slice::from_ref(c), false, 2, &Stop::default()).unwrap();
     }
     assert_eq!(rows_without_time(&sep, &cfg), rows_without_time(&whole, &cfg));
     experiments::analysis::merge::merge(&cfg, &sep, &common::lego()).unwrap();
@@ -305,7 +338,16 @@ fn an_erring_cell_is_reported_not_saved_and_the_others_finish() {
     // A sparsity of 1.5 makes pruning fail: a bug of the caller, not a property of the model.
     let bad = cell(Table::A2, Network::Fine, Method::OneShot, 0.0, 1.5, 0);
     let good = cell(Table::A2, Network::Fine, Method::OneShot, 0.0, 0.5, 0);
-    let err = run_cells(&cfg, &layout, &scenes, &[bad.clone(), good.clone()], false, 2).unwrap_err();
+    let err = run_cells(
+        &cfg,
+        &layout,
+        &scenes,
+        &[bad.clone(), good.clone()],
+        false,
+        2,
+        &Stop::default(),
+    )
+    .unwrap_err();
     let msg = format!("{err:#}");
     assert!(
         msg.contains("not saved") && msg.contains(&bad.id) && msg.contains("pruning"),
@@ -314,7 +356,7 @@ fn an_erring_cell_is_reported_not_saved_and_the_others_finish() {
     assert!(!layout.cell_file(&bad.id).exists(), "an error was saved as a result");
     assert!(layout.cell_file(&good.id).is_file(), "the other cell did not finish");
     // A rerun retries the erring cell (and fails again), and leaves the finished one alone.
-    let err = run_cells(&cfg, &layout, &scenes, &[bad.clone(), good], false, 2).unwrap_err();
+    let err = run_cells(&cfg, &layout, &scenes, &[bad.clone(), good], false, 2, &Stop::default()).unwrap_err();
     assert!(format!("{err:#}").contains(&bad.id));
     assert!(!layout.cell_file(&bad.id).exists());
 }
@@ -341,8 +383,8 @@ fn cells_retrained_until_converged_keep_the_papers_checkpoints_and_stop_by_the_r
             root: b.path().to_path_buf(),
         },
     );
-    run_cells(&plain, &la, &scenes, &cells, false, 2).unwrap();
-    run_cells(&cfg, &lb, &scenes, &cells, false, 2).unwrap();
+    run_cells(&plain, &la, &scenes, &cells, false, 2, &Stop::default()).unwrap();
+    run_cells(&cfg, &lb, &scenes, &cells, false, 2, &Stop::default()).unwrap();
     let (short, long) = (rows_without_time(&la, &plain), rows_without_time(&lb, &cfg));
     // Up to the paper's length the two runs are the same cells.
     let within: Vec<Row> = long.iter().filter(|r| within_paper(r)).cloned().collect();
@@ -398,17 +440,23 @@ fn a_damaged_pretrained_cache_is_set_aside_and_redone() {
         root: dir.path().to_path_buf(),
     };
     let scenes = load_scenes(&common::lego(), &cfg).unwrap();
-    let first = pretrain(&cfg, &layout, &scenes, 0, false).unwrap();
+    let first = pretrain(&cfg, &layout, &scenes, 0, false, &Stop::default()).unwrap();
     let pdir = layout.pretrain_dir(&cfg, 0);
     let (ck, summary) = (pdir.join("checkpoint.safetensors"), pdir.join("summary.json"));
     // A summary lost after the checkpoint was written: evaluated again, nothing retrained.
     std::fs::remove_file(&summary).unwrap();
-    assert_eq!(pretrain(&cfg, &layout, &scenes, 0, false).unwrap(), first);
+    assert_eq!(
+        pretrain(&cfg, &layout, &scenes, 0, false, &Stop::default()).unwrap(),
+        first
+    );
     let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     assert_eq!(s["trained_steps_this_run"], 0, "{s}");
     // A truncated checkpoint is set aside and the model trained again, to the same weights.
     let bytes = std::fs::read(&ck).unwrap();
     std::fs::write(&ck, &bytes[..bytes.len() - 100]).unwrap();
-    assert_eq!(pretrain(&cfg, &layout, &scenes, 0, false).unwrap(), first);
+    assert_eq!(
+        pretrain(&cfg, &layout, &scenes, 0, false, &Stop::default()).unwrap(),
+        first
+    );
     assert!(experiments::runtime::damaged::set_aside_path(&ck).is_file());
 }

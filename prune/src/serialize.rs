@@ -38,6 +38,9 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> PruneError + '_ {
 /// `safetensors::serialize` with the header's keys sorted: safetensors writes its metadata
 /// map in hash order, so two saves of the same tensors differed in their header bytes. The
 /// sorted header is the same compact JSON in another order, so it has the same length.
+///
+/// A file of no tensors is written here: safetensors 0.3 writes its header as `{},"__metadata__":…}`,
+/// which is not JSON.
 pub(crate) fn serialize_sorted<S, V, I>(
     views: I,
     meta: &Option<HashMap<String, String>>,
@@ -47,6 +50,10 @@ where
     V: safetensors::View,
     I: IntoIterator<Item = (S, V)>,
 {
+    let views: Vec<(S, V)> = views.into_iter().collect();
+    if views.is_empty() {
+        return Ok(empty_file(meta));
+    }
     let mut buf = safetensors::serialize(views, meta)?;
     let n = u64::from_le_bytes(buf[..8].try_into().expect("8 bytes")) as usize;
     let header: serde_json::Value = serde_json::from_slice(&buf[8..8 + n]).expect("safetensors wrote JSON");
@@ -228,4 +235,32 @@ pub fn load_tensors(path: &Path) -> Result<Vec<NamedTensor>, PruneError> {
     }
     out.sort_by(|a, b| a.name.cmp(&b.name));
     Ok(out)
+}
+
+/// A safetensors file holding no tensor, only `meta`: the header (padded with spaces to a
+/// multiple of 8 bytes, as safetensors pads) and its length.
+fn empty_file(meta: &Option<HashMap<String, String>>) -> Vec<u8> {
+    let mut header = serde_json::Map::new();
+    if let Some(m) = meta {
+        let sorted: std::collections::BTreeMap<&String, &String> = m.iter().collect();
+        header.insert("__metadata__".into(), serde_json::json!(sorted));
+    }
+    let mut h = serde_json::to_vec(&header).expect("JSON serialises");
+    h.resize(h.len().div_ceil(8) * 8, b' ');
+    let mut buf = (h.len() as u64).to_le_bytes().to_vec();
+    buf.extend_from_slice(&h);
+    buf
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_empty_mask_set_round_trips() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("m.safetensors");
+        save_masks(&p, &MaskSet::new()).unwrap();
+        assert!(load_masks(&p).unwrap().is_empty());
+    }
 }

@@ -279,7 +279,7 @@ impl Sweep {
                     let status = Outcome::Stopped(format!("pretraining: {why}"));
                     (pre.model, pre.config, status, Kind::pruned(p.method), from, p.sparsity)
                 } else {
-                    let out = run_cell(&spec, &rc, &pre, &scene.scenes, bars)?;
+                    let out = run_cell(&spec, &rc, &pre, &scene.scenes, bars, None)?;
                     let status = if out.result.message.is_empty() {
                         Outcome::Ok
                     } else {

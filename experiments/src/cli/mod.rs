@@ -47,6 +47,10 @@ pub enum Command {
         /// CPUs per task (its `--threads`) in the parallel and Slurm scripts.
         #[arg(long, default_value_t = 1)]
         task_threads: usize,
+        /// Leave out what `--out` already holds: finished cells, and the pretraining of seeds
+        /// pretrained or with no cell left (merge is always written).
+        #[arg(long)]
+        resume: bool,
     },
     /// Pretrain the dense model of a seed (cached).
     Pretrain {

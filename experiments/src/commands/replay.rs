@@ -10,6 +10,7 @@ use crate::replay::cell::run_cell;
 use crate::replay::preset::ReplayConfig;
 use crate::replay::record::{Method, Network, Table};
 use crate::replay::runner::{self, load_scenes, pretrain, replay_cells, run_cells, stability_cells, Layout};
+use crate::runtime::stop::Stop;
 
 /// The config and output layout of a replay's arguments.
 pub fn setup(args: &ReplayArgs) -> Result<(ReplayConfig, Layout)> {
@@ -53,11 +54,12 @@ fn seeds(args: &ReplayArgs) -> Vec<u64> {
 
 /// `replay`: pretrain, run all cells, merge.
 pub fn replay(args: &ReplayArgs, progress: bool) -> Result<()> {
+    let stop = Stop::on_signals()?;
     let (cfg, layout) = setup(args)?;
     let cells = replay_cells(&cfg, &seeds(args), args.only.as_deref())?;
     let scenes = load_scenes(&args.data, &cfg)?;
     let t0 = std::time::Instant::now();
-    run_cells(&cfg, &layout, &scenes, &cells, progress, jobs(args))?;
+    run_cells(&cfg, &layout, &scenes, &cells, progress, jobs(args), &stop)?;
     eprintln!(
         "replay: {} cells done in {:.0} s this run",
         cells.len(),
@@ -68,13 +70,14 @@ pub fn replay(args: &ReplayArgs, progress: bool) -> Result<()> {
 
 /// `stability`: the failure cells and CFP over `--seeds` (at least 3).
 pub fn stability(args: &ReplayArgs, progress: bool) -> Result<()> {
+    let stop = Stop::on_signals()?;
     let (cfg, layout) = setup(args)?;
     if args.seeds < 3 {
         bail!("the stability study needs --seeds 3 or more (got {})", args.seeds);
     }
     let cells = stability_cells(&cfg, &seeds(args));
     let scenes = load_scenes(&args.data, &cfg)?;
-    run_cells(&cfg, &layout, &scenes, &cells, progress, jobs(args))?;
+    run_cells(&cfg, &layout, &scenes, &cells, progress, jobs(args), &stop)?;
     crate::analysis::merge::merge(&cfg, &layout, &args.data)
 }
 
@@ -84,6 +87,7 @@ pub fn plan(
     stability: bool,
     scheduler: crate::runtime::schedule::Scheduler,
     task_threads: usize,
+    resume: bool,
 ) -> Result<()> {
     use crate::runtime::schedule::{Phase, Unit};
     if task_threads == 0 {
@@ -105,7 +109,28 @@ pub fn plan(
     );
     let per_step = crate::engine::train_cost::train_flop_per_step(&cfg.nerf);
     let cap = cfg.until_converged.map_or(1.0, |u| u.cap);
-    let mut units: Vec<Unit> = s
+    // What is left: with --resume, the cells not finished and the seeds they still need.
+    let mut todo: Vec<&crate::replay::record::CellSpec> = Vec::new();
+    for c in &cells {
+        if !resume || runner::finished(&layout, &cfg, &c.id)?.is_none() {
+            todo.push(c);
+        }
+    }
+    let pretrain_seeds: Vec<u64> = s
+        .iter()
+        .copied()
+        .filter(|&seed| !resume || (todo.iter().any(|c| c.seed == seed) && !runner::pretrained(&cfg, &layout, seed)))
+        .collect();
+    if resume {
+        eprintln!(
+            "plan --resume: {} of {} cells and {} of {} pretrainings left",
+            todo.len(),
+            cells.len(),
+            pretrain_seeds.len(),
+            s.len()
+        );
+    }
+    let mut units: Vec<Unit> = pretrain_seeds
         .iter()
         .map(|seed| Unit {
             phase: Phase::Pretrain,
@@ -114,7 +139,7 @@ pub fn plan(
             train_flop: per_step * cfg.nerf.train.steps as f64,
         })
         .collect();
-    units.extend(cells.iter().map(|c| {
+    units.extend(todo.iter().map(|c| {
         let paper_steps = crate::replay::cell::paper_checkpoints(c.method)
             .last()
             .copied()
@@ -171,15 +196,17 @@ fn config_flags(args: &ReplayArgs) -> String {
 
 /// `pretrain`: the cached dense model of one seed.
 pub fn pretrain_cmd(args: &ReplayArgs, seed: u64, progress: bool) -> Result<()> {
+    let stop = Stop::on_signals()?;
     let (cfg, layout) = setup(args)?;
     let scenes = load_scenes(&args.data, &cfg)?;
-    pretrain(&cfg, &layout, &scenes, seed, progress)?;
+    pretrain(&cfg, &layout, &scenes, seed, progress, &stop)?;
     Ok(())
 }
 
 /// `run-cell ID`: one cell, found among the replay's and the stability study's cells for
 /// seeds up to the one its id names.
 pub fn run_one(id: &str, args: &ReplayArgs, progress: bool) -> Result<()> {
+    let stop = Stop::on_signals()?;
     let (cfg, layout) = setup(args)?;
     let seed: u64 = id
         .rsplit_once("-s")
@@ -195,7 +222,7 @@ pub fn run_one(id: &str, args: &ReplayArgs, progress: bool) -> Result<()> {
         );
     };
     let scenes = load_scenes(&args.data, &cfg)?;
-    run_cells(&cfg, &layout, &scenes, &[spec], progress, jobs(args))
+    run_cells(&cfg, &layout, &scenes, &[spec], progress, jobs(args), &stop)
 }
 
 /// `merge`: tables, plots and report from the cells' files.
@@ -307,7 +334,7 @@ pub fn prune_cmd(
         _ => Network::Both,
     };
     let spec = runner::cell(Table::Manual, network, method, coarse, fine, pre.config.train.seed);
-    let res = run_cell(&spec, &cfg, &pre, &scenes, &nerf::progress::multi(progress))?.result;
+    let res = run_cell(&spec, &cfg, &pre, &scenes, &nerf::progress::multi(progress), None)?.result;
     crate::analysis::tables::write_tidy(&out.join("rows.csv"), &res.rows)?;
     nerf::write_atomic(&out.join("cell.json"), serde_json::to_string_pretty(&res)?.as_bytes())?;
     let last = res.rows.last().context("the cell produced no rows")?;

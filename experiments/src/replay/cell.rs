@@ -9,6 +9,7 @@ use nerf::{Checkpoint, Scene, Trainer};
 use crate::bridge::pruning::{cost, prune_field, MaskHook};
 use crate::engine::infer::{Engine, EVAL_SPARSE_BELOW};
 use crate::replay::convergence::{Rule, Trend};
+use crate::replay::partial::{Partial, Progress};
 use crate::replay::preset::ReplayConfig;
 use crate::replay::record::{CellResult, CellSpec, Method, Network, Row, Status, Table};
 
@@ -77,10 +78,25 @@ pub fn pruning_event(method: Method, target: f64, cfg: &ReplayConfig, step: usiz
     }
 }
 
+/// Where a resumable cell saves its progress, and the stop it listens to.
+pub struct Persist<'a> {
+    pub partial: Partial,
+    /// Where the renders of the checkpoints before a save are written at the save (the
+    /// names the finished cell's are written under).
+    pub renders_dir: std::path::PathBuf,
+    pub stop: &'a crate::runtime::stop::Stop,
+}
+
+/// The file a cell's render of the first test view at retraining step `step` is saved as.
+pub fn render_name(step: usize, psnr: f32) -> String {
+    format!("test0_step{step:06}_psnr{psnr:.2}.png")
+}
+
 /// A cell's result and its render of the first test view at every checkpoint.
 pub struct CellOutput {
     pub result: CellResult,
-    /// (step, test PSNR of that view, image (H, W, 3)).
+    /// (step, test PSNR of that view, image (H, W, 3)); with [`Persist`], those made since the
+    /// last save (earlier ones are on disk already).
     pub renders: Vec<(usize, f32, Vec<f32>)>,
     /// The retrained model at the cell's end (where it stopped, for a diverged cell).
     pub checkpoint: Checkpoint,
@@ -94,6 +110,9 @@ pub struct CellOutput {
 /// all-white image with [`Status::Collapsed`], each with a message naming the step: results,
 /// saved like any other.
 ///
+/// With `persist`, the cell resumes from its last save and saves after every evaluated
+/// checkpoint and when a stop is asked for (then returns [`crate::runtime::stop::Stopped`]).
+///
 /// # Errors
 /// Pruning or holding the masks fails, or training fails otherwise (a bug or a stop, not a
 /// property of the model): nothing of the cell is a result.
@@ -103,8 +122,11 @@ pub fn run_cell(
     pre: &Checkpoint,
     scenes: &Scenes,
     bars: &indicatif::MultiProgress,
+    persist: Option<&Persist<'_>>,
 ) -> anyhow::Result<CellOutput> {
     let t0 = Instant::now();
+    let threads = rayon::current_num_threads();
+    let hash = cfg.hash();
     let mut trainer = Trainer::resume(pre.clone(), &scenes.train);
     trainer.config.train.seed = spec.seed;
     let mut hook = MaskHook::default();
@@ -112,22 +134,31 @@ pub fn run_cell(
         .into_iter()
         .map(|p| (cfg.scaled(p), p))
         .collect();
-    let mut total = evals.last().map_or(0, |e| e.0);
     let paper_end = evals.last().map_or(0, |e| e.1);
+    if cfg.no_eval {
+        evals.clear();
+    }
+    let mut total = cfg.scaled(paper_end);
+    let (mut rows, mut step, mut wall0) = (Vec::new(), 0, 0.0);
+    if let Some(r) = persist.map(|p| p.partial.load(&hash, threads)).transpose()?.flatten() {
+        trainer = Trainer::resume(r.checkpoint, &scenes.train);
+        (hook.coarse, hook.fine) = (r.coarse, r.fine);
+        let p = r.progress;
+        (evals, total, rows, step, wall0) = (p.evals, p.total, p.rows, p.step, p.wall_s);
+        bars.suspend(|| eprintln!("cell {}: resumed at retraining step {step} of {total}", spec.id));
+    }
     // Past the paper's length (until converged): the last paper step it may reach.
     let cap = cfg
         .until_converged
         .filter(|_| !cfg.no_eval)
         .map(|u| ((paper_end as f64 * u.cap) as usize / CHECKPOINT_EVERY) * CHECKPOINT_EVERY);
-    if cfg.no_eval {
-        evals.clear();
-    }
     let bar = nerf::progress::bar_in(bars, total as u64, &spec.id);
-    let (mut rows, mut status, mut message) = (Vec::new(), Status::Ok, String::new());
-    let mut renders = Vec::new();
+    bar.set_position(step as u64);
+    let (mut status, mut message) = (Status::Ok, String::new());
+    let mut renders: Vec<(usize, f32, Vec<f32>)> = Vec::new();
     let rc = cfg.nerf.render;
-    let mut step = 0;
     loop {
+        let mut evaluated = false;
         for (net, target) in [(Network::Coarse, spec.coarse), (Network::Fine, spec.fine)] {
             let pruned = spec.network == net || spec.network == Network::Both;
             if let Some(s) = pruned.then(|| pruning_event(spec.method, target, cfg, step)).flatten() {
@@ -175,9 +206,10 @@ pub fn run_cell(
                 psnr_test: test.mean_psnr as f64,
                 psnr_val: val.mean_psnr as f64,
                 ssim_test: test.mean_ssim as f64,
-                wall_s: t0.elapsed().as_secs_f64(),
+                wall_s: wall0 + t0.elapsed().as_secs_f64(),
                 status: Status::Ok,
             });
+            evaluated = true;
             if !test.mean_psnr.is_finite() || !val.mean_psnr.is_finite() {
                 status = Status::Diverged;
                 message = format!("non-finite PSNR at step {step}");
@@ -219,6 +251,30 @@ pub fn run_cell(
             anyhow::bail!("cell {}: holding masks at step {step}: {e}", spec.id);
         }
         step += 1;
+        if let Some(p) = persist {
+            let stopping = p.stop.requested();
+            if evaluated || stopping {
+                let progress = Progress {
+                    config_hash: hash.clone(),
+                    threads,
+                    step,
+                    total,
+                    evals: evals.clone(),
+                    rows: rows.clone(),
+                    wall_s: wall0 + t0.elapsed().as_secs_f64(),
+                };
+                let (w, h) = (scenes.test.camera.width, scenes.test.camera.height);
+                for (s, psnr, img) in renders.drain(..) {
+                    nerf::eval::save_png(&p.renders_dir.join(render_name(s, psnr)), &img, w, h)?;
+                }
+                p.partial
+                    .save(&progress, &trainer.checkpoint(), &hook.coarse, &hook.fine)?;
+            }
+            if stopping {
+                bar.abandon();
+                return Err(crate::runtime::stop::Stopped.into());
+            }
+        }
     }
     bar.finish_and_clear();
     Ok(CellOutput {
@@ -228,7 +284,7 @@ pub fn run_cell(
             status,
             message,
             rows,
-            threads: rayon::current_num_threads(),
+            threads,
         },
         renders,
         checkpoint: trainer.checkpoint(),

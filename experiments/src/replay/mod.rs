@@ -5,6 +5,7 @@ pub mod cell;
 pub mod controls;
 pub mod convergence;
 pub mod paper;
+pub mod partial;
 pub mod preset;
 pub mod record;
 pub mod runner;

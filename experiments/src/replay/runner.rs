@@ -8,10 +8,12 @@ use anyhow::{bail, Context, Result};
 use nerf::eval::save_png;
 use nerf::{write_atomic, Checkpoint, NoHook, Scene, Trainer};
 
-use crate::replay::cell::{run_cell, CellOutput, Scenes};
+use crate::replay::cell::{render_name, run_cell, CellOutput, Persist, Scenes};
+use crate::replay::partial::Partial;
 use crate::replay::preset::ReplayConfig;
 use crate::replay::record::{CellResult, CellSpec, Method, Network, Table};
 use crate::runtime::hash::fnv;
+use crate::runtime::stop::{Stop, Stopped};
 
 /// The tables a cell can belong to, in run order.
 pub const TABLES: [Table; 7] = [
@@ -144,6 +146,18 @@ impl Layout {
     pub fn renders(&self, id: &str) -> PathBuf {
         self.cells().join(id)
     }
+    /// An unfinished cell's saves ([`Partial`]).
+    pub fn partial_dir(&self, id: &str) -> PathBuf {
+        self.cells().join(format!("{id}.partial"))
+    }
+    /// The lock held while a process runs the cell.
+    pub fn lock_file(&self, id: &str) -> PathBuf {
+        self.cells().join(format!("{id}.lock"))
+    }
+    /// The lock held while a process pretrains a seed.
+    pub fn pretrain_lock(&self, seed: u64) -> PathBuf {
+        self.root.join("pretrain").join(format!("seed{seed}.lock"))
+    }
     /// The pretrained checkpoint of a seed, keyed by the exact NeRF config.
     pub fn pretrain_dir(&self, cfg: &ReplayConfig, seed: u64) -> PathBuf {
         self.root.join("pretrain").join(fnv(
@@ -169,9 +183,33 @@ pub fn load_scenes(data: &Path, cfg: &ReplayConfig) -> Result<Scenes> {
 }
 
 /// The pretrained dense model of `seed`: loaded from the cache when finished, resumed when
-/// interrupted, trained otherwise.
-pub fn pretrain(cfg: &ReplayConfig, layout: &Layout, scenes: &Scenes, seed: u64, progress: bool) -> Result<Checkpoint> {
+/// interrupted, trained otherwise (under a lock, checkpointing when `stop` is asked).
+pub fn pretrain(
+    cfg: &ReplayConfig,
+    layout: &Layout,
+    scenes: &Scenes,
+    seed: u64,
+    progress: bool,
+    stop: &Stop,
+) -> Result<Checkpoint> {
     let dir = layout.pretrain_dir(cfg, seed);
+    // Another process pretraining this seed (or reading it back) is waited for.
+    let what = format!("the pretraining of seed {seed}");
+    let mut said = false;
+    let _lock = loop {
+        match crate::runtime::lock::acquire(&layout.pretrain_lock(seed), &what) {
+            Ok(g) => break g,
+            Err(e) if e.is::<crate::runtime::lock::Held>() => {
+                if !said {
+                    eprintln!("waiting: {e}");
+                    said = true;
+                }
+                stop.check()?;
+                std::thread::sleep(std::time::Duration::from_millis(500));
+            }
+            Err(e) => return Err(e),
+        }
+    };
     let path = dir.join("checkpoint.safetensors");
     let want = pretrain_config(cfg, seed);
     let summary_path = dir.join("summary.json");
@@ -195,9 +233,12 @@ pub fn pretrain(cfg: &ReplayConfig, layout: &Layout, scenes: &Scenes, seed: u64,
     )?;
     let t0 = Instant::now();
     let start = trainer.step;
-    trainer
-        .train_until(want.train.steps, &mut NoHook, Some(&path), progress)
-        .with_context(|| format!("pretraining seed {seed}"))?;
+    let asked = stop.clone();
+    trainer.stop = Some(Box::new(move || asked.requested()));
+    match trainer.train_until(want.train.steps, &mut NoHook, Some(&path), progress) {
+        Err(nerf::NerfError::Stopped { .. }) => return Err(Stopped.into()),
+        r => r.with_context(|| format!("pretraining seed {seed}"))?,
+    }
     let secs = t0.elapsed().as_secs_f64();
     let (test, _) = crate::engine::infer::evaluate(&trainer.model, &want.render, &scenes.test, None, false);
     let summary = serde_json::json!({
@@ -211,6 +252,13 @@ pub fn pretrain(cfg: &ReplayConfig, layout: &Layout, scenes: &Scenes, seed: u64,
         test.mean_psnr
     );
     Ok(trainer.checkpoint())
+}
+
+/// Whether the pretraining of `seed` has finished (its checkpoint and, written after it, its
+/// summary are there).
+pub fn pretrained(cfg: &ReplayConfig, layout: &Layout, seed: u64) -> bool {
+    let dir = layout.pretrain_dir(cfg, seed);
+    dir.join("checkpoint.safetensors").is_file() && dir.join("summary.json").is_file()
 }
 
 /// A finished cell, if its file exists and was made under this config.
@@ -230,6 +278,10 @@ pub fn finished(layout: &Layout, cfg: &ReplayConfig, id: &str) -> Result<Option<
 /// Pretraining (one seed at a time) gets every worker thread; then `jobs` cells run at once
 /// ([`crate::runtime::lanes::run_in_lanes`]). A cell's numbers depend on its thread count (it is in
 /// each cell's file), never on which cells ran beside it or in what order.
+///
+/// Each cell runs under its lock (a cell another live process runs is an error here, and not
+/// run), resumes from its last save and saves as it goes ([`Partial`]); when `stop` is asked,
+/// the running cells save, no new one starts, and the run returns [`Stopped`].
 pub fn run_cells(
     cfg: &ReplayConfig,
     layout: &Layout,
@@ -237,6 +289,7 @@ pub fn run_cells(
     cells: &[CellSpec],
     progress: bool,
     jobs: usize,
+    stop: &Stop,
 ) -> Result<()> {
     for c in cells {
         crate::runtime::damaged::set_aside_if_damaged::<CellResult>(&layout.cell_file(&c.id))?;
@@ -257,7 +310,7 @@ pub fn run_cells(
     seeds.dedup();
     let pretrained = seeds
         .iter()
-        .map(|&seed| Ok((seed, pretrain(cfg, layout, scenes, seed, progress)?)))
+        .map(|&seed| Ok((seed, pretrain(cfg, layout, scenes, seed, progress, stop)?)))
         .collect::<Result<Vec<(u64, Checkpoint)>>>()?;
     let bars = nerf::progress::multi(progress);
     let overall = nerf::progress::bar_in(&bars, todo.len() as u64, "cells");
@@ -268,23 +321,43 @@ pub fn run_cells(
             .find(|p| p.0 == spec.seed)
             .expect("pretrained above")
             .1;
+        if stop.requested() {
+            return Ok(());
+        }
+        let fail = |e: anyhow::Error| {
+            bars.suspend(|| eprintln!("error: {e:#}"));
+            errors.lock().expect("no panic holds the lock").push(format!("{e:#}"));
+            overall.inc(1);
+        };
+        let _lock = match crate::runtime::lock::acquire(&layout.lock_file(&spec.id), &format!("cell {}", spec.id)) {
+            Ok(l) => l,
+            Err(e) => {
+                fail(e);
+                return Ok(());
+            }
+        };
         // Finished meanwhile by another process (a `run-cell` beside this run, or during the
         // pretraining): not run twice.
         if matches!(finished(layout, cfg, &spec.id), Ok(Some(_))) {
             overall.inc(1);
             return Ok(());
         }
+        let persist = Persist {
+            partial: Partial::new(layout.partial_dir(&spec.id)),
+            renders_dir: layout.renders(&spec.id),
+            stop,
+        };
         // An error is no result: reported, not saved, retried by a rerun; the other cells go on.
-        let out = match run_cell(spec, cfg, pre, scenes, &bars) {
+        let out = match run_cell(spec, cfg, pre, scenes, &bars, Some(&persist)) {
             Ok(out) => out,
+            Err(e) if e.is::<Stopped>() => return Ok(()),
             Err(e) => {
-                bars.suspend(|| eprintln!("error: {e:#}"));
-                errors.lock().expect("no panic holds the lock").push(format!("{e:#}"));
-                overall.inc(1);
+                fail(e);
                 return Ok(());
             }
         };
         save_cell(layout, scenes, spec, &out)?;
+        persist.partial.remove()?;
         if !out.result.message.is_empty() {
             bars.suspend(|| eprintln!("cell {}: {:?}: {}", spec.id, out.result.status, out.result.message));
         }
@@ -293,6 +366,9 @@ pub fn run_cells(
     });
     overall.finish_and_clear();
     done?;
+    if stop.requested() {
+        return Err(Stopped.into());
+    }
     let errors = errors.into_inner().expect("no panic holds the lock");
     if !errors.is_empty() {
         bail!(
@@ -310,7 +386,7 @@ fn save_cell(layout: &Layout, scenes: &Scenes, spec: &CellSpec, out: &CellOutput
     let dir = layout.renders(&spec.id);
     let (w, h) = (scenes.test.camera.width, scenes.test.camera.height);
     for (step, psnr, img) in &out.renders {
-        save_png(&dir.join(format!("test0_step{step:06}_psnr{psnr:.2}.png")), img, w, h)?;
+        save_png(&dir.join(render_name(*step, *psnr)), img, w, h)?;
     }
     // The retrained model, for `eval`, `render` and `bench`.
     out.checkpoint.save(&dir.join("model.safetensors"))?;

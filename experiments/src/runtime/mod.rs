@@ -6,6 +6,7 @@ pub mod alloc;
 pub mod damaged;
 pub mod hash;
 pub mod lanes;
+pub mod lock;
 pub mod print;
 pub mod schedule;
 pub mod stop;

@@ -103,7 +103,11 @@ fn slurm(o: &mut String, units: &[Unit], out: &str, threads: usize) {
          # OUT must be on storage every node sees: each task writes its cell there, merge reads them all.\n\
          # Submit from the folder the plan was made in (its paths are relative to it), with\n\
          # `experiments` on every node's PATH. Tasks are requeued when preempted (--requeue) and\n\
-         # resume from their last checkpoint. Logs: OUT/logs/<unit id>.log.\n\
+         # resume from their last save (a cell saves at every checkpoint and on SIGTERM); a task\n\
+         # killed otherwise is requeued by hand (`scontrol requeue JOB_TASK`) or by a later\n\
+         # `plan --resume`. Merge runs when every task has ended, and names the cells that did\n\
+         # not finish (exiting non-zero) if any. Logs: OUT/logs/<unit id>.log, appended to by\n\
+         # every attempt.\n\
          # Time limits assume {:.0} GFLOP/s per thread with a margin of {TIME_MARGIN}x.\n\
          set -euo pipefail\n\
          OUT={}\n\
@@ -113,15 +117,18 @@ fn slurm(o: &mut String, units: &[Unit], out: &str, threads: usize) {
         ASSUMED_FLOPS_PER_THREAD / 1e9,
         quote(out)
     );
-    let _ = writeln!(o, "cat > \"$OUT/cells.txt\" <<'CELLS'");
-    for u in &cells {
-        let _ = writeln!(o, "{} {}", u.id, u.command);
+    // Named by its content, so that a later plan's list never changes what the tasks of an
+    // array still running read.
+    let listing: String = cells.iter().map(|u| format!("{} {}\n", u.id, u.command)).collect();
+    let cells_txt = format!("{out}/cells-{}.txt", super::hash::fnv(&listing));
+    if !cells.is_empty() {
+        let _ = write!(o, "cat > {} <<'CELLS'\n{listing}CELLS\n", quote(&cells_txt));
     }
-    let _ = writeln!(o, "CELLS\nPRE=");
+    let _ = writeln!(o, "PRE=");
     for u in &pre {
         let _ = writeln!(
             o,
-            "PRE=\"$PRE:$(sbatch --parsable --job-name=cfp-{} --cpus-per-task={threads} --time={} --requeue --output={} --wrap {})\"",
+            "PRE=\"$PRE:$(sbatch --parsable --job-name=cfp-{} --cpus-per-task={threads} --time={} --requeue --open-mode=append --output={} --wrap {})\"",
             u.id,
             time_limit(u.train_flop, threads),
             quote(&format!("{logs}/{}.log", u.id)),
@@ -130,8 +137,8 @@ fn slurm(o: &mut String, units: &[Unit], out: &str, threads: usize) {
     }
     // Each array task reads its line: the cell's id names its log, the rest is its command.
     let task = format!(
-        "line=$(sed -n \"${{SLURM_ARRAY_TASK_ID}}p\" {cells_txt}); id=${{line%% *}}; eval \"${{line#* }} --threads {threads}\" > {logs_q}/\"$id\".log 2>&1",
-        cells_txt = quote(&format!("{out}/cells.txt")),
+        "line=$(sed -n \"${{SLURM_ARRAY_TASK_ID}}p\" {cells_txt}); id=${{line%% *}}; {{ echo \"== $id: attempt ${{SLURM_RESTART_COUNT:-0}} of job ${{SLURM_JOB_ID:-?}} on $(hostname) at $(date -u +%FT%TZ)\"; eval \"${{line#* }} --threads {threads}\"; }} >> {logs_q}/\"$id\".log 2>&1",
+        cells_txt = quote(&cells_txt),
         logs_q = quote(&logs),
     );
     let dep = if pre.is_empty() {
@@ -139,17 +146,23 @@ fn slurm(o: &mut String, units: &[Unit], out: &str, threads: usize) {
     } else {
         "--dependency=afterok${PRE} ".into()
     };
-    let _ = writeln!(
-        o,
-        "ARRAY=$(sbatch --parsable {dep}--array=1-{} --job-name=cfp-cells --cpus-per-task={threads} --time={} --requeue --output=/dev/null --wrap {})",
-        cells.len(),
-        time_limit(cell_flop, threads),
-        quote(&task)
-    );
+    // Merge waits for every task to end, whatever its outcome, and checks the cells itself.
+    let merge_dep = if cells.is_empty() {
+        dep.replace("afterok", "afterany")
+    } else {
+        let _ = writeln!(
+            o,
+            "ARRAY=$(sbatch --parsable {dep}--array=1-{} --job-name=cfp-cells --cpus-per-task={threads} --time={} --requeue --output=/dev/null --wrap {})",
+            cells.len(),
+            time_limit(cell_flop, threads),
+            quote(&task)
+        );
+        "--dependency=afterany:$ARRAY ".into()
+    };
     for u in &merge {
         let _ = writeln!(
             o,
-            "sbatch --parsable --dependency=afterok:$ARRAY --job-name=cfp-merge --cpus-per-task={threads} --time={} --output={} --wrap {}",
+            "sbatch --parsable {merge_dep}--job-name=cfp-merge --cpus-per-task={threads} --time={} --open-mode=append --output={} --wrap {}",
             time_limit(0.0, threads),
             quote(&format!("{logs}/merge.log")),
             quote(&format!("{} --threads {threads}", u.command))
@@ -209,11 +222,19 @@ mod tests {
         // The array waits on the pretraining, has one task per cell and the longest cell's limit.
         assert!(s.contains("--dependency=afterok${PRE} --array=1-2 --job-name=cfp-cells --cpus-per-task=2 --time=0:50:00 --requeue"), "{s}");
         assert!(
-            s.contains("--job-name=cfp-pretrain-s0 --cpus-per-task=2 --time=2:00:00 --requeue"),
+            s.contains("--job-name=cfp-pretrain-s0 --cpus-per-task=2 --time=2:00:00 --requeue --open-mode=append"),
             "{s}"
         );
-        assert!(s.contains("--dependency=afterok:$ARRAY --job-name=cfp-merge"), "{s}");
+        // Merge waits for every task to end, ok or not (a requeued task's first failure would
+        // leave `afterok` unsatisfiable for good), and checks the cells itself.
+        assert!(s.contains("--dependency=afterany:$ARRAY --job-name=cfp-merge"), "{s}");
+        assert!(s.contains(">> '/s/o/logs'/\"$id\".log 2>&1"), "{s}");
         assert!(s.contains("--threads 2"), "{s}");
+        // Nothing left to run (a resumed plan): no array, merge only.
+        let merge_only: Vec<Unit> = units().into_iter().filter(|u| u.phase == Phase::Merge).collect();
+        let m = format(&merge_only, Scheduler::Slurm, "/s/o", 2, 1);
+        assert!(!m.contains("--array") && !m.contains("$ARRAY"), "{m}");
+        assert!(m.contains("sbatch --parsable --job-name=cfp-merge"), "{m}");
         // The script is valid bash.
         let dir = tempfile::tempdir().unwrap();
         let f = dir.path().join("submit.sh");
