@@ -20,8 +20,8 @@ fn smoke(steps: usize) -> ConfigArgs {
         seed: None,
         sigma_bias_init: None,
         collapse_margin_db: None,
-        engine: nerf::fast::Engine::Fused,
-        precision: nerf::fast::Precision::Fp32,
+        engine: nerf::train::fused_step::Engine::Fused,
+        precision: nerf::train::fused_step::Precision::Fp32,
     }
 }
 

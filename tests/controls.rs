@@ -3,8 +3,8 @@
 //! over), and one where it does not (coarse samples dense enough to find it alone).
 
 use experiments::replay::controls::{controls_with, white_psnr};
-use nerf::analytic::DensityBall;
-use nerf::orbit::circle;
+use nerf::data::orbit::circle;
+use nerf::render::density_ball::DensityBall;
 use nerf::{Camera, FieldConfig, RenderConfig, Scene};
 
 /// A ball at the origin seen from the orbit (depth ~4.03 in [2, 6]).

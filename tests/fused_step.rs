@@ -5,10 +5,10 @@
 
 use std::path::{Path, PathBuf};
 
-use nerf::fast::{train_grads_fused, FusedOptions, Precision};
 use nerf::field::device;
 use nerf::kernels::Kernel;
-use nerf::renderer::{train_grads, StepGrads};
+use nerf::render::renderer::{train_grads, StepGrads};
+use nerf::train::fused_step::{train_grads_fused, FusedOptions, Precision};
 use nerf::{FieldConfig, Model, NerfConfig, Preset, RenderConfig, Scene, Trainer};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

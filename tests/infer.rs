@@ -5,7 +5,7 @@ mod common;
 use experiments::bridge::pruning::prune_field;
 use experiments::engine::infer::Engine;
 use nerf::field::device;
-use nerf::renderer::{render_rays, render_rays_with};
+use nerf::render::renderer::{render_rays, render_rays_with};
 use nerf::{FieldConfig, Model, Preset, Rays, Scene};
 use prune::MaskSet;
 
@@ -72,7 +72,7 @@ fn fast_paths_render_the_training_forward_image() {
 /// over block edges (700 samples: blocks of 256 and a partial one) and rays of 7 samples.
 #[test]
 fn engine_encodes_block_by_block_exactly() {
-    use nerf::renderer::{encode_points, FieldEval};
+    use nerf::render::renderer::{encode_points, FieldEval};
     let (cfg, _, _) = setup(0);
     let mut model = Model::new(cfg.field, 11).unwrap();
     prune_field(model.field_mut("coarse").unwrap(), 0.9, &mut MaskSet::new()).unwrap();
@@ -167,7 +167,7 @@ fn sparse_export_round_trips_and_shrinks_with_sparsity() {
 #[test]
 fn interleaved_paths_time_the_images_they_render() {
     use experiments::engine::timing::{evaluators, time_paths, Path};
-    use nerf::renderer::FieldEval;
+    use nerf::render::renderer::FieldEval;
     let (cfg, scene, _) = setup(0);
     let mut model = Model::new(cfg.field, 2).unwrap();
     prune_field(model.field_mut("coarse").unwrap(), 0.9, &mut MaskSet::new()).unwrap();
@@ -244,7 +244,7 @@ fn the_engine_renders_the_forward_image_on_every_fp32_kernel() {
 #[test]
 fn the_bf16_engine_stays_near_the_fp32_one() {
     use nerf::kernels::Kernel;
-    use nerf::renderer::FieldEval;
+    use nerf::render::renderer::FieldEval;
     let Some(&bf16) = Kernel::available_bf16().first() else {
         return;
     };

@@ -5,7 +5,7 @@
 mod common;
 
 use experiments::bridge::pruning::{prune_field, MaskHook};
-use nerf::fast::Engine;
+use nerf::train::fused_step::Engine;
 use nerf::{Field, NoHook, Preset, Scene, StepHook, Trainer};
 use prune::MaskSet;
 

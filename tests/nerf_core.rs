@@ -2,9 +2,9 @@
 //! through the fused dfdx op, sampling, and metrics on hand-computed values.
 
 use dfdx::prelude::*;
-use nerf::composite::{composite, composite_backward};
+use nerf::field::reference_layer::Node;
 use nerf::field::{device, eval, forward, to_tensors, DfTensor, Weights};
-use nerf::fused::Node;
+use nerf::render::composite::{composite, composite_backward};
 use nerf::{Field, FieldConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

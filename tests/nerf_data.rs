@@ -202,7 +202,7 @@ fn impossible_cameras_are_refused() {
 
 #[test]
 fn a_scene_cannot_be_built_without_views_or_with_parts_that_disagree() {
-    use nerf::ray::Camera;
+    use nerf::data::ray::Camera;
     let camera = Camera {
         width: 2,
         height: 1,

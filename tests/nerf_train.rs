@@ -176,7 +176,7 @@ fn paper_preset_is_the_papers_setting_and_starts_and_checkpoints() {
 
 /// Fraction of samples in a cube where a field's density is positive at initialisation.
 fn alive_density(field: &nerf::Field) -> f64 {
-    use nerf::renderer::{DfField, FieldEval};
+    use nerf::render::renderer::{DfField, FieldEval};
     let n = 2048;
     let pts: Vec<f32> = (0..3 * n).map(|i| ((i * 37 % 101) as f32 / 50.0 - 1.0) * 1.5).collect();
     let f = DfField::new(&nerf::field::device(), field);

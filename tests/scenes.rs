@@ -3,9 +3,9 @@
 
 mod common;
 
-use nerf::analytic::DensityBall;
-use nerf::orbit::{circle, CAMERA_ANGLE_X, RADIUS};
-use nerf::renderer::{render_rays_with, Rays};
+use nerf::data::orbit::{circle, CAMERA_ANGLE_X, RADIUS};
+use nerf::render::density_ball::DensityBall;
+use nerf::render::renderer::{render_rays_with, Rays};
 use nerf::{Camera, FieldConfig, RenderConfig, Scene};
 
 fn camera(size: usize) -> Camera {

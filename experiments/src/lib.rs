@@ -7,6 +7,8 @@
 //! export, timing), `bridge` (where `nerf` meets `prune`), `plots` and `runtime` (lanes,
 //! stopping, allocator, hashing).
 
+#![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
+
 pub mod analysis;
 pub mod bridge;
 pub mod capacity;

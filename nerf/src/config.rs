@@ -5,8 +5,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{NerfError, Result};
-use crate::fast::{Engine, Precision};
 use crate::field::FieldConfig;
+use crate::kernels::Kernel;
 use crate::model::RenderConfig;
 
 /// How a run trains.
@@ -212,5 +212,86 @@ impl Preset {
                 downscale: 2,
             },
         }
+    }
+}
+
+/// Which implementation computes a training step's gradients.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Engine {
+    /// The fields on dfdx's tape, one fused layer at a time ([`crate::render::renderer::train_grads`]),
+    /// the reference.
+    Dfdx,
+    /// The whole step fused block by block ([`crate::train::fused_step::train_grads_fused`]).
+    #[default]
+    Fused,
+}
+
+impl Engine {
+    /// The name used on the command line and in result files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Dfdx => "dfdx",
+            Self::Fused => "fused",
+        }
+    }
+
+    /// What configs written before the fused engine existed trained with.
+    pub fn legacy() -> Self {
+        Self::Dfdx
+    }
+
+    /// True for [`Engine::legacy`] (not written into configs, so their hashes are unchanged).
+    pub fn is_legacy(&self) -> bool {
+        *self == Self::legacy()
+    }
+}
+
+impl std::str::FromStr for Engine {
+    type Err = crate::NerfError;
+    fn from_str(s: &str) -> crate::Result<Self> {
+        match s {
+            "dfdx" => Ok(Self::Dfdx),
+            "fused" => Ok(Self::Fused),
+            other => Err(crate::NerfError::Config(format!(
+                "unknown engine '{other}' (expected dfdx or fused)"
+            ))),
+        }
+    }
+}
+
+/// The precision of the products' operands.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// fp32 operands and sums.
+    #[default]
+    Fp32,
+    /// bfloat16 operands, fp32 sums.
+    Bf16,
+}
+
+impl Precision {
+    /// The name used on the command line and in result files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Fp32 => "fp32",
+            Self::Bf16 => "bf16",
+        }
+    }
+
+    /// The kernel for this precision's products on this CPU: [`Kernel::detect`] for fp32;
+    /// for bf16 [`Kernel::detect_bf16`], the CPU's bf16 kernel where it has one, otherwise an
+    /// fp32 kernel on operands the step rounds.
+    pub fn kernel(self) -> Kernel {
+        match self {
+            Self::Fp32 => Kernel::detect(),
+            Self::Bf16 => Kernel::detect_bf16(),
+        }
+    }
+
+    /// True for fp32 (the default, not written into configs).
+    pub fn is_fp32(&self) -> bool {
+        *self == Self::Fp32
     }
 }

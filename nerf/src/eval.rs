@@ -1,16 +1,23 @@
 //! Evaluation of a model on a split: PSNR (the mean of per-image PSNRs) and SSIM per view,
 //! and the rendered images.
 
-use std::path::Path;
-
 use dfdx::prelude::Cpu;
 use serde::Serialize;
 
-use crate::dataset::Scene;
-use crate::error::{NerfError, Result};
+use crate::data::scene::Scene;
 use crate::metrics::{psnr, ssim};
 use crate::model::{Model, RenderConfig};
-use crate::renderer::{render_rays_with, DfField, FieldEval, Rays};
+use crate::render::renderer::{render_rays_with, DfField, FieldEval, Rays};
+
+/// What a scene scores when evaluated.
+impl Scene {
+    /// Mean PSNR of rendering every view as pure white (the collapsed solution).
+    pub fn white_psnr(&self) -> f32 {
+        let white: Vec<f32> = vec![1.0; self.pixels() * 3];
+        let v: Vec<f32> = self.images.iter().map(|im| psnr(&white, im)).collect();
+        v.iter().sum::<f32>() / v.len() as f32
+    }
+}
 
 /// Metrics of one view (fine network's image; the coarse one's PSNR beside it).
 #[derive(Clone, Debug, Serialize)]
@@ -106,35 +113,4 @@ pub fn evaluate_with(
         },
         images,
     )
-}
-
-/// Writes an (H, W, 3) image in [0, 1] as an 8-bit PNG, atomically.
-pub fn save_png(path: &Path, img: &[f32], w: usize, h: usize) -> Result<()> {
-    write_png(path, img, w, h, 3)
-}
-
-/// Writes an (H, W, channels) image in [0, 1], 3 (RGB) or 4 (RGBA) channels, as an 8-bit PNG,
-/// atomically.
-pub(crate) fn write_png(path: &Path, img: &[f32], w: usize, h: usize, channels: usize) -> Result<()> {
-    let bytes: Vec<u8> = img.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
-    let bad = || NerfError::Image {
-        path: path.to_path_buf(),
-        msg: format!("buffer of {} values is not {w}x{h}x{channels}", img.len()),
-    };
-    let mut png = Vec::new();
-    let mut out = std::io::Cursor::new(&mut png);
-    let encoded = match channels {
-        3 => image::RgbImage::from_raw(w as u32, h as u32, bytes)
-            .ok_or_else(bad)?
-            .write_to(&mut out, image::ImageOutputFormat::Png),
-        4 => image::RgbaImage::from_raw(w as u32, h as u32, bytes)
-            .ok_or_else(bad)?
-            .write_to(&mut out, image::ImageOutputFormat::Png),
-        _ => return Err(bad()),
-    };
-    encoded.map_err(|e| NerfError::Image {
-        path: path.to_path_buf(),
-        msg: e.to_string(),
-    })?;
-    crate::checkpoint::write_atomic(path, &png)
 }

@@ -7,41 +7,32 @@
 
 #![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
 
-pub mod adam;
-pub mod analytic;
-pub mod checkpoint;
-pub mod composite;
+pub mod atomic;
 pub mod config;
-pub mod dataset;
-pub mod encoding;
+pub mod data;
 pub mod error;
 pub mod eval;
-pub mod fast;
 pub mod field;
-pub mod fused;
 pub mod kernels;
-pub mod layers;
 pub mod matmul;
 pub mod metrics;
 pub mod model;
-pub mod orbit;
-pub mod params;
 pub mod progress;
-pub mod ray;
-pub mod renderer;
-pub mod sampling;
+pub mod render;
 pub mod train;
 
-pub use adam::{AdamConfig, AdamState};
-pub use checkpoint::{write_atomic, Checkpoint};
-pub use config::{NerfConfig, Preset, TrainConfig};
-pub use dataset::Scene;
+pub use atomic::write_atomic;
+pub use config::{Engine, NerfConfig, Precision, Preset, TrainConfig};
+pub use data::image::save_png;
+pub use data::ray::{Camera, Pose};
+pub use data::scene::Scene;
 pub use error::{NerfError, Result};
-pub use eval::{evaluate, evaluate_with, save_png, EvalResult, ViewMetrics};
+pub use eval::{evaluate, evaluate_with, EvalResult, ViewMetrics};
+pub use field::layers::FieldLayers;
+pub use field::params::{Param, ParamStore};
 pub use field::{Field, FieldConfig};
-pub use layers::FieldLayers;
 pub use model::{Model, RenderConfig};
-pub use params::{Param, ParamStore};
-pub use ray::{Camera, Pose};
-pub use renderer::{render_rays, train_grads, Rays, Rendered};
-pub use train::{NoHook, Run, StepHook, StepProfile, StepStats, Trainer};
+pub use render::renderer::{render_rays, train_grads, Rays, Rendered};
+pub use train::adam::{AdamConfig, AdamState};
+pub use train::checkpoint::Checkpoint;
+pub use train::trainer::{NoHook, Run, StepHook, StepProfile, StepStats, Trainer};

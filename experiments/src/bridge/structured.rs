@@ -2,8 +2,8 @@
 //! `prune::Structure`, neurons removed by L2 norm (held at zero by masks while retraining),
 //! and the smaller dense field the inference engine runs.
 
-use nerf::layers::Input;
-use nerf::{encoding::encoded_dim, Field, FieldConfig};
+use nerf::field::layers::Input;
+use nerf::{field::encoding::encoded_dim, Field, FieldConfig};
 use prune::{Block, Layer, MaskSet, NamedTensor, NeuronMask, PruneError, Source, Structure};
 
 use crate::bridge::pruning::{apply_masks, tensors};

@@ -47,7 +47,9 @@ pub fn config_from(args: &ConfigArgs) -> Result<NerfConfig> {
     }
     cfg.train.engine = args.engine;
     cfg.train.precision = args.precision;
-    if cfg.train.engine == nerf::fast::Engine::Dfdx && cfg.train.precision != nerf::fast::Precision::Fp32 {
+    if cfg.train.engine == nerf::train::fused_step::Engine::Dfdx
+        && cfg.train.precision != nerf::train::fused_step::Precision::Fp32
+    {
         bail!("--precision bf16 needs --engine fused (dfdx computes in fp32)");
     }
     cfg.field.validate()?;

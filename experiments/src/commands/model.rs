@@ -10,8 +10,8 @@ use nerf::{save_png, Checkpoint, EvalResult, NerfConfig, NoHook, Scene, Trainer}
 /// The products' kernel a config's training runs on here.
 fn kernel_of(cfg: &NerfConfig) -> &'static str {
     match cfg.train.engine {
-        nerf::fast::Engine::Fused => cfg.train.precision.kernel().name(),
-        nerf::fast::Engine::Dfdx => "dfdx-matmul",
+        nerf::train::fused_step::Engine::Fused => cfg.train.precision.kernel().name(),
+        nerf::train::fused_step::Engine::Dfdx => "dfdx-matmul",
     }
 }
 

@@ -30,7 +30,9 @@ pub fn setup(args: &ReplayArgs) -> Result<(ReplayConfig, Layout)> {
     if let Some(v) = args.eval_views {
         cfg.eval_views = if v == 0 { usize::MAX } else { v };
     }
-    if cfg.nerf.train.engine == nerf::fast::Engine::Dfdx && cfg.nerf.train.precision != nerf::fast::Precision::Fp32 {
+    if cfg.nerf.train.engine == nerf::train::fused_step::Engine::Dfdx
+        && cfg.nerf.train.precision != nerf::train::fused_step::Precision::Fp32
+    {
         bail!("--precision bf16 needs --engine fused (dfdx computes in fp32)");
     }
     let root = args
@@ -176,10 +178,10 @@ pub fn plan(
 /// every command it writes (a cell run without them hashes differently and is another cell).
 fn config_flags(args: &ReplayArgs) -> String {
     let mut f = String::new();
-    if args.engine != nerf::fast::Engine::Fused {
+    if args.engine != nerf::train::fused_step::Engine::Fused {
         f.push_str(" --engine dfdx");
     }
-    if args.precision != nerf::fast::Precision::Fp32 {
+    if args.precision != nerf::train::fused_step::Precision::Fp32 {
         f.push_str(" --precision bf16");
     }
     if let Some(n) = args.retrain_steps {

@@ -1,11 +1,11 @@
-//! `experiments scene`: writes an analytic scene (see `nerf::analytic`) in the Blender layout,
+//! `experiments scene`: writes an analytic scene (see `nerf::data::analytic`) in the Blender layout,
 //! with nerf_synthetic's camera distance and field of view.
 
 use std::path::Path;
 
 use anyhow::{bail, Result};
-use nerf::analytic::{AnalyticScene, SCENE_NAMES};
-use nerf::orbit::{circle, hemisphere, CAMERA_ANGLE_X};
+use nerf::data::analytic::{AnalyticScene, SCENE_NAMES};
+use nerf::data::orbit::{circle, hemisphere, CAMERA_ANGLE_X};
 use nerf::Camera;
 
 /// Views per split: train and val over the upper hemisphere, test on a circle at 30 degrees.
@@ -41,7 +41,7 @@ pub fn generate(name: &str, size: usize, out: &Path) -> Result<()> {
             _ => circle(n),
         };
         let images: Vec<Vec<f32>> = poses.iter().map(|p| scene.render_image(&cam, p, SUPERSAMPLE)).collect();
-        nerf::dataset::write_split(out, split, CAMERA_ANGLE_X, &poses, &images, (size, size))?;
+        nerf::data::scene::write_split(out, split, CAMERA_ANGLE_X, &poses, &images, (size, size))?;
     }
     Ok(())
 }

@@ -5,10 +5,10 @@
 //! It implements `nerf`'s [`FieldEval`], so the same renderer draws images with it; a test
 //! pins its images to the training-time (dfdx) forward pass.
 
-use nerf::fused::Act;
+use nerf::field::layers::Input;
+use nerf::field::reference_layer::Act;
 use nerf::kernels::{Epilogue as KernelEpilogue, Kernel};
-use nerf::layers::Input;
-use nerf::renderer::FieldEval;
+use nerf::render::renderer::FieldEval;
 use nerf::{EvalResult, Field, FieldConfig, Model, RenderConfig, Scene};
 use prune::{spmm, spmm_bias_act, Csr, Epilogue};
 use rayon::prelude::*;
@@ -297,8 +297,8 @@ impl Engine {
     /// Widths of the position and direction encodings.
     fn input_dims(&self) -> (usize, usize) {
         (
-            nerf::encoding::encoded_dim(self.config.pos_freqs),
-            nerf::encoding::encoded_dim(self.config.dir_freqs),
+            nerf::field::encoding::encoded_dim(self.config.pos_freqs),
+            nerf::field::encoding::encoded_dim(self.config.dir_freqs),
         )
     }
 
@@ -368,10 +368,10 @@ impl FieldEval for Engine {
     /// array, no transposes): the same values as encoding first, as a test checks.
     fn eval_points(&self, pts: &[f32], view: &[f32], per_ray: usize) -> (Vec<f32>, Vec<f32>) {
         let (dx, dd) = self.input_dims();
-        let views = nerf::encoding::encode(view, self.config.dir_freqs);
+        let views = nerf::field::encoding::encode(view, self.config.dir_freqs);
         self.run_blocks(pts.len() / 3, |s, s0, m| {
             s.x.resize(dx * m, 0.0);
-            nerf::encoding::encode_columns(&pts[3 * s0..3 * (s0 + m)], self.config.pos_freqs, &mut s.x);
+            nerf::field::encoding::encode_columns(&pts[3 * s0..3 * (s0 + m)], self.config.pos_freqs, &mut s.x);
             s.d.resize(dd * m, 0.0);
             for j in 0..m {
                 let e = &views[(s0 + j) / per_ray * dd..][..dd];

@@ -6,7 +6,7 @@ use std::cell::Cell;
 use std::time::{Duration, Instant};
 
 use nerf::kernels::Kernel;
-use nerf::renderer::{render_rays_with, DfField, FieldEval};
+use nerf::render::renderer::{render_rays_with, DfField, FieldEval};
 use nerf::{Checkpoint, FieldConfig, Rays, Scene};
 use prune::Csr;
 use rand::{Rng, SeedableRng};

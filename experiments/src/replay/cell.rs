@@ -265,7 +265,7 @@ pub fn run_cell(
                 };
                 let (w, h) = (scenes.test.camera.width, scenes.test.camera.height);
                 for (s, psnr, img) in renders.drain(..) {
-                    nerf::eval::save_png(&p.renders_dir.join(render_name(s, psnr)), &img, w, h)?;
+                    nerf::save_png(&p.renders_dir.join(render_name(s, psnr)), &img, w, h)?;
                 }
                 p.partial
                     .save(&progress, &trainer.checkpoint(), &hook.coarse, &hook.fine)?;

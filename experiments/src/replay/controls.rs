@@ -5,7 +5,7 @@
 //! is vacuous. Also the PSNR of the all-white image on the same views: the floor below which a
 //! model has collapsed.
 
-use nerf::renderer::FieldEval;
+use nerf::render::renderer::FieldEval;
 use nerf::{FieldConfig, Model, RenderConfig, Scene};
 
 use serde::{Deserialize, Serialize};
@@ -25,7 +25,7 @@ impl FieldEval for Haze {
         &self.0
     }
     fn eval(&self, x: Vec<f32>, _d: Vec<f32>) -> (Vec<f32>, Vec<f32>) {
-        let n = x.len() / nerf::encoding::encoded_dim(self.0.pos_freqs);
+        let n = x.len() / nerf::field::encoding::encoded_dim(self.0.pos_freqs);
         (vec![HAZE_SIGMA; n], vec![1.0; 3 * n])
     }
     fn eval_points(&self, pts: &[f32], _view: &[f32], _per_ray: usize) -> (Vec<f32>, Vec<f32>) {

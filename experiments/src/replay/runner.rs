@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use nerf::eval::save_png;
+use nerf::save_png;
 use nerf::{write_atomic, Checkpoint, NoHook, Scene, Trainer};
 
 use crate::replay::cell::{render_name, run_cell, CellOutput, Persist, Scenes};

@@ -228,7 +228,8 @@ mod tests {
         // Merge waits for every task to end, ok or not (a requeued task's first failure would
         // leave `afterok` unsatisfiable for good), and checks the cells itself.
         assert!(s.contains("--dependency=afterany:$ARRAY --job-name=cfp-merge"), "{s}");
-        assert!(s.contains(">> '/s/o/logs'/\"$id\".log 2>&1"), "{s}");
+        // Every attempt appends to the cell's log (quoted once more inside --wrap's quotes).
+        assert!(s.contains(r#"} >> '\''/s/o/logs'\''/"$id".log 2>&1"#), "{s}");
         assert!(s.contains("--threads 2"), "{s}");
         // Nothing left to run (a resumed plan): no array, merge only.
         let merge_only: Vec<Unit> = units().into_iter().filter(|u| u.phase == Phase::Merge).collect();

@@ -4,7 +4,7 @@
 //! AVX-512 kernel's.
 //!
 //! Both operands are rounded to bf16 (`vcvtneps2bf16`: to nearest, ties to even, as
-//! [`crate::fast::round_bf16`], but a subnormal to zero) while they are packed into pairs
+//! [`crate::train::fused_step::round_bf16`], but a subnormal to zero) while they are packed into pairs
 //! along k: A once per product, B one 32-column panel at a time; an odd k gets a zero partner. A product of two bf16
 //! values is exact in fp32, so the result differs from the fp32 kernels' on the same rounded
 //! operands only in the order and rounding of the sums (each instruction adds a pair's two

@@ -1,4 +1,4 @@
-//! The single-threaded products of the fused training step ([`crate::fast`]), one
+//! The single-threaded products of the fused training step ([`crate::train::fused_step`]), one
 //! implementation per instruction set, chosen at run time.
 //!
 //! Two shapes cover every product of a field's forward and backward pass on a block of
@@ -38,7 +38,7 @@ use serde::{Deserialize, Serialize};
 #[serde(rename_all = "lowercase")]
 pub enum Kernel {
     /// AVX512-BF16: bf16 operands (rounded in the kernel) and fp32 sums, 12 x 32 tiles of
-    /// `vdpbf16ps`; the products of [`crate::fast::Precision::Bf16`] where the CPU has it,
+    /// `vdpbf16ps`; the products of [`crate::train::fused_step::Precision::Bf16`] where the CPU has it,
     /// never an fp32 kernel.
     Avx512Bf16,
     /// AVX-512F: 12 x 32 tiles of C in 24 zmm registers (24 x 16 tiles for products at most

@@ -284,7 +284,7 @@ fn the_avx512_tile_choice_never_changes_a_bit() {
 /// `v` with every value rounded to bf16.
 fn rounded(v: &[f32]) -> Vec<f32> {
     let mut r = v.to_vec();
-    crate::fast::round_bf16(&mut r);
+    crate::train::fused_step::round_bf16(&mut r);
     r
 }
 

@@ -1,4 +1,4 @@
-//! Single-precision matrix products for the reference engine's layer ([`crate::fused`], on
+//! Single-precision matrix products for the reference engine's layer ([`crate::field::reference_layer`], on
 //! dfdx's tape): an AVX-512 kernel chosen at run time where the CPU has it, the `gemm` crate
 //! (AVX2/FMA or scalar) elsewhere. The fused training step and the inference engine use
 //! [`crate::kernels`] instead.

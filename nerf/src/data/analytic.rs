@@ -1,14 +1,12 @@
 //! Scenes whose images are known in closed form: an analytic ray tracer of spheres and boxes
-//! with diffuse shading, and a constant-density ball whose volume rendering has a closed form.
+//! with diffuse shading (the renderer's closed-form field is `render::density_ball`).
 //!
 //! These give the project scenes of known difficulty (a plain sphere, coloured boxes, a
 //! checkered sphere) in the Blender layout, and give the renderer a ground truth. Pure
 //! functions; writing the files is `dataset::write_split`'s job.
 
+use crate::data::ray::{Camera, Pose};
 use crate::error::{NerfError, Result};
-use crate::field::FieldConfig;
-use crate::ray::{Camera, Pose};
-use crate::renderer::FieldEval;
 
 /// An RGB colour in [0, 1].
 pub type Rgb = [f32; 3];
@@ -58,11 +56,11 @@ pub struct AnalyticScene {
 /// The scenes `experiments scene NAME` writes.
 pub const SCENE_NAMES: [&str; 3] = ["sphere", "boxes", "checker"];
 
-fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
+pub(crate) fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
-fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+pub(crate) fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 
@@ -268,48 +266,6 @@ impl AnalyticScene {
     }
 }
 
-/// A ball of constant density and colour: a radiance field whose rendering onto white has
-/// the closed form `alpha c + (1 - alpha)`, `alpha = 1 - exp(-sigma L)`, with L the chord
-/// length inside [near, far].
-#[derive(Clone, Debug)]
-pub struct DensityBall {
-    pub config: FieldConfig,
-    pub center: [f32; 3],
-    pub radius: f32,
-    pub sigma: f32,
-    pub color: Rgb,
-}
-
-impl DensityBall {
-    /// The exact colour of the ray o + t d, t in [near, far] (d unnormalised).
-    pub fn closed_form(&self, o: [f32; 3], d: [f32; 3], near: f32, far: f32) -> Rgb {
-        let chord = sphere_span(o, d, self.center, self.radius)
-            .map_or(0.0, |(t0, t1)| (t1.min(far) - t0.max(near)).max(0.0) * dot(d, d).sqrt());
-        let alpha = 1.0 - (-self.sigma * chord).exp();
-        self.color.map(|c| alpha * c + 1.0 - alpha)
-    }
-}
-
-impl FieldEval for DensityBall {
-    fn config(&self) -> &FieldConfig {
-        &self.config
-    }
-
-    /// Reads the raw position from the encoding's first three columns.
-    fn eval(&self, x: Vec<f32>, _d: Vec<f32>) -> (Vec<f32>, Vec<f32>) {
-        let dx = crate::encoding::encoded_dim(self.config.pos_freqs);
-        let r2 = self.radius * self.radius;
-        let mut sigma = Vec::with_capacity(x.len() / dx);
-        let mut rgb = Vec::with_capacity(3 * x.len() / dx);
-        for p in x.chunks_exact(dx) {
-            let q = sub([p[0], p[1], p[2]], self.center);
-            sigma.push(if dot(q, q) <= r2 { self.sigma } else { 0.0 });
-            rgb.extend_from_slice(&self.color);
-        }
-        (sigma, rgb)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -361,7 +317,7 @@ mod tests {
             height: 24,
             focal: 30.0,
         };
-        let pose = crate::orbit::circle(4)[1];
+        let pose = crate::data::orbit::circle(4)[1];
         let (o, d) = cam.rays(&pose);
         assert_eq!(scene.render_image(&cam, &pose, 1), scene.render_rgba(&o, &d));
         let aa = scene.render_image(&cam, &pose, 4);

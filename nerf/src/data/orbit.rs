@@ -1,7 +1,7 @@
 //! Camera poses on a sphere around the origin, looking at it, as nerf_synthetic's: train and
 //! val views spread over the upper hemisphere, test views on a circle at 30 degrees.
 
-use crate::ray::Pose;
+use crate::data::ray::Pose;
 
 /// nerf_synthetic's camera distance from the origin.
 pub const RADIUS: f32 = 4.031_129;
@@ -60,7 +60,7 @@ pub fn circle(n: usize) -> Vec<Pose> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ray::Camera;
+    use crate::data::ray::Camera;
 
     #[test]
     fn the_centre_ray_of_every_view_passes_through_the_origin() {

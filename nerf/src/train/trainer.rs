@@ -8,14 +8,14 @@ use dfdx::prelude::Cpu;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::adam::{adam_update, AdamConfig, AdamState};
-use crate::checkpoint::Checkpoint;
 use crate::config::NerfConfig;
-use crate::dataset::Scene;
+use crate::data::scene::Scene;
 use crate::error::{NerfError, Result};
-use crate::fast::{train_grads_fused, Engine, FusedOptions, Precision, StepSplit};
 use crate::model::Model;
-use crate::renderer::{train_grads, Rays};
+use crate::render::renderer::{train_grads, Rays};
+use crate::train::adam::{adam_update, AdamConfig, AdamState};
+use crate::train::checkpoint::Checkpoint;
+use crate::train::fused_step::{train_grads_fused, Engine, FusedOptions, Precision, StepSplit};
 use std::time::Instant;
 
 /// Called around every optimizer step; `experiments` uses it to hold pruning masks.

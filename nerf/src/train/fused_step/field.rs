@@ -1,7 +1,7 @@
 //! One field's forward and backward pass on a block of samples, row-major (samples x
 //! features), every product on a [`Kernel`].
 //!
-//! The field is the one [`crate::layers::FieldLayers`] describes and dfdx runs (its slots are
+//! The field is the one [`crate::field::layers::FieldLayers`] describes and dfdx runs (its slots are
 //! read off the description, which is checked to be this chain): `depth` ReLU layers on
 //! gamma(x) with gamma(x) re-injected at the skip layer, a density head (ReLU) and a linear
 //! feature layer on the last, a view layer (ReLU) on [feature, gamma(d)], an rgb head
@@ -9,12 +9,12 @@
 //! result: the view layer's term on gamma(d) (the direction is the same along a ray), and its
 //! weight gradient (the sum over a ray's samples of their gradients, times gamma(d)).
 
+use super::clock::{Clock, Stage};
 use super::precision::round_bf16;
 use super::slots::Slots;
-use super::step::{Clock, Stage};
 use super::workspace::{FieldGrads, Workspace};
 use super::Precision;
-use crate::encoding::{encode_columns, encode_into, encoded_dim};
+use crate::field::encoding::{encode_columns, encode_into, encoded_dim};
 use crate::field::{Field, FieldConfig};
 use crate::kernels::{Epilogue, Kernel};
 

@@ -1,8 +1,8 @@
 //! Where each tensor of a field sits in its parameter store, read off the field's layer
 //! description and checked to be the chain the fused pass computes.
 
+use crate::field::layers::{Input, Layer};
 use crate::field::Field;
-use crate::layers::{Input, Layer};
 
 /// Where each of a field's tensors sits in its [`crate::ParamStore`] (layout order).
 #[derive(Clone, Debug)]

@@ -3,7 +3,7 @@
 //!
 //! Everything that walks a field's layers derives its walk from [`FieldLayers::of`]: the
 //! tensors and their order ([`crate::FieldConfig::layout`]) and their initialisation, the
-//! dfdx forward ([`crate::field::forward`]), the fused training step ([`crate::fast`]), and
+//! dfdx forward ([`crate::field::forward`]), the fused training step ([`crate::train::fused_step`]), and
 //! in the `experiments` crate the inference engine, the pruning scopes and structured
 //! pruning. A change to the architecture is made here.
 //!
@@ -11,8 +11,8 @@
 //! layer's `[feature, gamma(d)]`) has one weight block per part; the block reading an
 //! earlier layer comes first.
 
-use crate::encoding::encoded_dim;
-use crate::field::FieldConfig;
+use crate::field::encoding::encoded_dim;
+use crate::field::shape::FieldConfig;
 
 /// What a weight block reads.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -164,6 +164,28 @@ impl FieldLayers {
     /// The index of the layer named `name`.
     pub fn index(&self, name: &str) -> Option<usize> {
         self.layers.iter().position(|l| l.name == name)
+    }
+}
+
+/// What a field's shape implies through its layers.
+impl FieldConfig {
+    /// Weight and bias tensors in forward order: (name, shape), as [`FieldLayers`] has them.
+    pub fn layout(&self) -> Vec<(String, Vec<usize>)> {
+        FieldLayers::of(self).tensors()
+    }
+
+    /// The field's layers ([`FieldLayers::of`]).
+    pub fn layers(&self) -> FieldLayers {
+        FieldLayers::of(self)
+    }
+
+    /// Multiply-adds of one evaluation of the field (dense).
+    pub fn macs_per_sample(&self) -> usize {
+        self.layout()
+            .iter()
+            .filter(|(n, _)| n.ends_with("weight"))
+            .map(|(_, s)| s.iter().product::<usize>())
+            .sum()
     }
 }
 

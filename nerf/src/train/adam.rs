@@ -3,7 +3,7 @@
 //! Hand-written rather than dfdx's `Adam` because dfdx 0.13 cannot serialise its moments,
 //! and an exact resume needs them.
 
-use crate::params::ParamStore;
+use crate::field::params::ParamStore;
 
 /// Adam's hyper-parameters (PyTorch defaults; NeRF uses betas (0.9, 0.999)).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -87,7 +87,7 @@ mod tests {
         assert!((p[0] - 0.9).abs() < 1e-6 && (p[1] - 1.1).abs() < 1e-6, "{p:?}");
     }
 
-    use crate::params::{Param, ParamStore};
+    use crate::field::params::{Param, ParamStore};
 
     /// Step `t`'s gradient of element i: both signs, magnitudes from 1e-3 to about 8, and a
     /// sign that flips between steps for some elements (so m and v disagree in shape).

@@ -17,108 +17,18 @@
 use dfdx::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
 
-use crate::encoding::encoded_dim;
-use crate::error::{NerfError, Result};
-use crate::fused::{dense, Node};
-use crate::layers::{FieldLayers, Input};
-use crate::params::ParamStore;
+use crate::error::Result;
+use crate::field::encoding::encoded_dim;
+use crate::field::layers::Input;
+use crate::field::params::ParamStore;
+use crate::field::reference_layer::{dense, Node};
+use crate::field::shape::FieldConfig;
 
 /// A 2-D activation or weight tensor of dynamic shape.
 pub type Mat<T = NoneTape> = Tensor<(usize, usize), f32, Cpu, T>;
 /// A 1-D bias tensor of dynamic shape.
 pub type Vector<T = NoneTape> = Tensor<(usize,), f32, Cpu, T>;
-
-/// Shape of one field network.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct FieldConfig {
-    pub depth: usize,
-    pub width: usize,
-    /// Index of the layer that reads `[gamma(x), h]`; `None` for no skip.
-    pub skip: Option<usize>,
-    /// Frequencies of the position encoding (paper: 10).
-    pub pos_freqs: usize,
-    /// Frequencies of the direction encoding (paper: 4).
-    pub dir_freqs: usize,
-}
-
-impl Default for FieldConfig {
-    /// The paper's 8x256 field with the skip at layer 4.
-    fn default() -> Self {
-        Self {
-            depth: 8,
-            width: 256,
-            skip: Some(4),
-            pos_freqs: 10,
-            dir_freqs: 4,
-        }
-    }
-}
-
-impl FieldConfig {
-    /// A field of `depth` x `width` with the skip at `depth / 2` (none below depth 3).
-    pub fn sized(depth: usize, width: usize) -> Self {
-        Self {
-            depth,
-            width,
-            skip: (depth >= 3).then_some(depth / 2),
-            ..Self::default()
-        }
-    }
-
-    /// Checks the shape is buildable.
-    pub fn validate(&self) -> Result<()> {
-        if self.depth == 0 || self.width < 2 || !self.width.is_multiple_of(2) {
-            return Err(NerfError::Config(format!(
-                "field depth {} / width {}: depth must be >= 1 and width even and >= 2",
-                self.depth, self.width
-            )));
-        }
-        if let Some(s) = self.skip {
-            if s == 0 || s >= self.depth {
-                return Err(NerfError::Config(format!(
-                    "skip layer {s} must be in 1..{}",
-                    self.depth
-                )));
-            }
-        }
-        Ok(())
-    }
-
-    /// Weight and bias tensors in forward order: (name, shape), as [`FieldLayers`] has them.
-    pub fn layout(&self) -> Vec<(String, Vec<usize>)> {
-        FieldLayers::of(self).tensors()
-    }
-
-    /// The field's layers ([`FieldLayers::of`]).
-    pub fn layers(&self) -> FieldLayers {
-        FieldLayers::of(self)
-    }
-
-    /// Multiply-adds of one evaluation of the field (dense).
-    pub fn macs_per_sample(&self) -> usize {
-        self.layout()
-            .iter()
-            .filter(|(n, _)| n.ends_with("weight"))
-            .map(|(_, s)| s.iter().product::<usize>())
-            .sum()
-    }
-
-    /// A human-readable name of the shape, e.g. `8x64 skip 4`.
-    pub fn describe(&self) -> String {
-        match self.skip {
-            Some(s) => format!(
-                "{}x{} skip {s} (pe {}/{})",
-                self.depth, self.width, self.pos_freqs, self.dir_freqs
-            ),
-            None => format!(
-                "{}x{} (pe {}/{})",
-                self.depth, self.width, self.pos_freqs, self.dir_freqs
-            ),
-        }
-    }
-}
 
 /// One field network: its shape and its parameters.
 #[derive(Clone, Debug, PartialEq)]
@@ -208,7 +118,7 @@ impl<T: Tape<f32, Cpu>> Weights<T> {
 ///
 /// x: gamma(positions), (n, 63); d: gamma(directions), (n, 27); neither gets a gradient.
 /// Tensors are consumed in [`FieldConfig::layout`] order. Each layer is one fused op
-/// ([`crate::fused::dense`]).
+/// ([`crate::field::reference_layer::dense`]).
 pub fn forward<T: Tape<f32, Cpu>>(cfg: &FieldConfig, mut p: Weights<T>, x: &Node, d: &Node) -> FieldOut<T> {
     let layers = cfg.layers();
     let mut readers: Vec<usize> = (0..layers.layers.len()).map(|i| layers.readers(i)).collect();

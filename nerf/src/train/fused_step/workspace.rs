@@ -2,7 +2,7 @@
 //! samples ([`Workspace`]) and the gradient sums of a field over the worker's blocks
 //! ([`FieldGrads`]).
 
-use crate::encoding::encoded_dim;
+use crate::field::encoding::encoded_dim;
 use crate::field::FieldConfig;
 
 /// One worker's gradient sums of a field: every tensor in layout order, the weights on

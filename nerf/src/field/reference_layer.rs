@@ -18,7 +18,7 @@ use std::rc::Rc;
 use crate::matmul::matmul;
 
 /// The activation after the affine map (the field description's).
-pub use crate::layers::Activation as Act;
+pub use crate::field::layers::Activation as Act;
 
 /// Rows per parallel chunk of the elementwise passes (fixed, so results do not depend on
 /// how rayon schedules them).

@@ -5,12 +5,12 @@
 use dfdx::prelude::*;
 use rand::Rng;
 
-use crate::composite::{composite, composite_backward};
-use crate::encoding::{encode_into, encoded_dim};
+use crate::field::encoding::{encode_into, encoded_dim};
+use crate::field::reference_layer::Node;
 use crate::field::{forward, to_tensors, DfTensor, FieldConfig, Weights};
-use crate::fused::Node;
 use crate::model::{Model, RenderConfig};
-use crate::sampling::{coarse_depths, fine_depths};
+use crate::render::composite::{composite, composite_backward};
+use crate::render::sampling::{coarse_depths, fine_depths};
 
 /// A batch of rays. origins, dirs: (n, 3); dirs need not be unit length.
 #[derive(Clone, Debug, Default)]
@@ -74,7 +74,7 @@ pub fn encode_points(cfg: &FieldConfig, pts: &[f32], view: &[f32], per_ray: usiz
     let mut x = vec![0.0; n * dx];
     encode_chunks(pts, cfg.pos_freqs, &mut x);
     // The view direction is the same at every sample of a ray: encode it once per ray.
-    let per_ray_enc = crate::encoding::encode(view, cfg.dir_freqs);
+    let per_ray_enc = crate::field::encoding::encode(view, cfg.dir_freqs);
     let mut v = Vec::with_capacity(n * dd);
     for e in per_ray_enc.chunks_exact(dd) {
         for _ in 0..per_ray {

@@ -6,8 +6,8 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::data::ray::{Camera, Pose};
 use crate::error::{io_err, NerfError, Result};
-use crate::ray::{Camera, Pose};
 
 /// One split of a scene, images composited onto white.
 #[derive(Clone, Debug)]
@@ -58,14 +58,14 @@ pub fn write_split(
     for (i, (pose, img)) in poses.iter().zip(images).enumerate() {
         let rel = format!("./{split}/r_{i}");
         let path = dir.join(format!("{split}/r_{i}.png"));
-        crate::eval::write_png(&path, img, w, h, 4)?;
+        crate::data::image::write_png(&path, img, w, h, 4)?;
         frames.push(Frame {
             file_path: rel,
             transform_matrix: pose.iter().map(|row| row.to_vec()).collect(),
         });
     }
     let json = serde_json::to_string_pretty(&Transforms { camera_angle_x, frames }).expect("serialises");
-    crate::checkpoint::write_atomic(&dir.join(format!("transforms_{split}.json")), json.as_bytes())
+    crate::atomic::write_atomic(&dir.join(format!("transforms_{split}.json")), json.as_bytes())
 }
 
 impl Scene {
@@ -202,13 +202,6 @@ impl Scene {
     /// Pixels per image.
     pub fn pixels(&self) -> usize {
         self.camera.width * self.camera.height
-    }
-
-    /// Mean PSNR of rendering every view as pure white (the collapsed solution).
-    pub fn white_psnr(&self) -> f32 {
-        let white: Vec<f32> = vec![1.0; self.pixels() * 3];
-        let v: Vec<f32> = self.images.iter().map(|im| crate::metrics::psnr(&white, im)).collect();
-        v.iter().sum::<f32>() / v.len() as f32
     }
 }
 
