@@ -23,7 +23,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         None => {
             let args = ReplayArgs {
                 preset: nerf::Preset::Reduced,
-                data: "data/lego_100".into(),
+                data: None,
                 out: None,
                 seeds: 1,
                 only: None,

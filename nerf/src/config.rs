@@ -99,6 +99,8 @@ impl Default for NerfConfig {
 
 /// Pretraining steps of [`Preset::Testable`].
 const TESTABLE_STEPS: usize = 8_000;
+/// Pretraining steps of [`Preset::Regime`].
+const REGIME_STEPS: usize = 24_000;
 
 /// The named presets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -112,6 +114,10 @@ pub enum Preset {
     /// 2-core CPU: a field wide enough that 95% pruning leaves weights in every row, trained
     /// long enough to flatten (`experiments pilot`; docs/README.md has its record).
     Testable,
+    /// Where the coarse network matters: `lego_200`, a 4x128 field on 8 + 16 samples, 24k
+    /// pretraining steps. The regime pilot's first candidate whose coarse guidance is worth
+    /// more than 1 dB over evenly spaced samples (docs/README.md has its record).
+    Regime,
     /// The paper's exact setting; for machines with far more compute.
     Paper,
 }
@@ -123,9 +129,10 @@ impl std::str::FromStr for Preset {
             "smoke" => Ok(Self::Smoke),
             "reduced" => Ok(Self::Reduced),
             "testable" => Ok(Self::Testable),
+            "regime" => Ok(Self::Regime),
             "paper" => Ok(Self::Paper),
             other => Err(NerfError::Config(format!(
-                "unknown preset '{other}' (expected smoke, reduced, testable or paper)"
+                "unknown preset '{other}' (expected smoke, reduced, testable, regime or paper)"
             ))),
         }
     }
@@ -138,7 +145,16 @@ impl Preset {
             Self::Smoke => "smoke",
             Self::Reduced => "reduced",
             Self::Testable => "testable",
+            Self::Regime => "regime",
             Self::Paper => "paper",
+        }
+    }
+
+    /// The scene folder under `data/` the preset is sized for.
+    pub fn scene(self) -> &'static str {
+        match self {
+            Self::Regime => "lego_200",
+            _ => "lego_100",
         }
     }
 
@@ -188,6 +204,27 @@ impl Preset {
                 },
                 ..paper
             },
+            // The pilot's candidate `lego_200:4x128:8+16:256:24000` exactly (the `reduced`
+            // preset with its levers), so its seed-0 run is this preset's pretraining.
+            Self::Regime => {
+                let reduced = Self::Reduced.config();
+                NerfConfig {
+                    field: FieldConfig::sized(4, 128),
+                    render: RenderConfig {
+                        n_coarse: 8,
+                        n_fine: 16,
+                        ..reduced.render
+                    },
+                    train: TrainConfig {
+                        steps: REGIME_STEPS,
+                        rays_per_step: 256,
+                        lr_decay_steps: REGIME_STEPS * 5 / 4,
+                        checkpoint_every: REGIME_STEPS / 16,
+                        ..reduced.train
+                    },
+                    ..reduced
+                }
+            }
             // Tests and CI. 800 steps (not fewer) so the smoke lego learns to about 19 dB,
             // 10 above white: at 200 it sat at 12 and the smoke replay's tables could not tell
             // a pruning bug from noise; now the fine network's fall with sparsity shows.

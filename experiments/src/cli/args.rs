@@ -8,7 +8,7 @@ use clap::Args;
 /// A preset and the fields a user may override on the command line.
 #[derive(Args, Debug, Clone)]
 pub struct ConfigArgs {
-    /// smoke, reduced, testable or paper.
+    /// smoke, reduced, testable, regime or paper.
     #[arg(long, default_value = "reduced")]
     pub preset: nerf::Preset,
     /// Training steps (the learning-rate decay is scaled with them).
@@ -53,12 +53,12 @@ pub struct ConfigArgs {
 /// Where a replay runs and what it covers.
 #[derive(Args, Debug, Clone)]
 pub struct ReplayArgs {
-    /// smoke, reduced, testable or paper.
+    /// smoke, reduced, testable, regime or paper.
     #[arg(long, default_value = "reduced")]
     pub preset: nerf::Preset,
-    /// The scene.
-    #[arg(long, default_value = "data/lego_100")]
-    pub data: PathBuf,
+    /// The scene (default: the preset's, `data/lego_200` for regime, else `data/lego_100`).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
     /// Output folder (default: results/<preset>).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -132,4 +132,13 @@ pub struct SweepArgs {
     /// training as any other cell). The sizes left out are named on stderr.
     #[arg(long)]
     pub min_steps: Option<usize>,
+}
+
+impl ReplayArgs {
+    /// The scene folder: `--data`, else the preset's under `data/`.
+    pub fn data(&self) -> PathBuf {
+        self.data
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("data").join(self.preset.scene()))
+    }
 }

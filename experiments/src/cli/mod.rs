@@ -298,7 +298,7 @@ pub enum Command {
     /// Render benchmark of the replay's models (dense, sparse and dfdx paths) and the
     /// kernel benchmark: writes bench.csv, kernels.csv, charts and speed.md.
     Bench {
-        /// smoke, reduced, testable or paper: whose replay's models are timed.
+        /// smoke, reduced, testable, regime or paper: whose replay's models are timed.
         #[arg(long, default_value = "reduced")]
         preset: nerf::Preset,
         /// The replay folder holding the models (default: results/<preset>).

@@ -59,7 +59,7 @@ pub fn replay(args: &ReplayArgs, progress: bool) -> Result<()> {
     let stop = Stop::on_signals()?;
     let (cfg, layout) = setup(args)?;
     let cells = replay_cells(&cfg, &seeds(args), args.only.as_deref())?;
-    let scenes = load_scenes(&args.data, &cfg)?;
+    let scenes = load_scenes(&args.data(), &cfg)?;
     let t0 = std::time::Instant::now();
     run_cells(&cfg, &layout, &scenes, &cells, progress, jobs(args), &stop)?;
     eprintln!(
@@ -67,7 +67,7 @@ pub fn replay(args: &ReplayArgs, progress: bool) -> Result<()> {
         cells.len(),
         t0.elapsed().as_secs_f64()
     );
-    crate::analysis::merge::merge(&cfg, &layout, &args.data)
+    crate::analysis::merge::merge(&cfg, &layout, &args.data())
 }
 
 /// `stability`: the failure cells and CFP over `--seeds` (at least 3).
@@ -78,9 +78,9 @@ pub fn stability(args: &ReplayArgs, progress: bool) -> Result<()> {
         bail!("the stability study needs --seeds 3 or more (got {})", args.seeds);
     }
     let cells = stability_cells(&cfg, &seeds(args));
-    let scenes = load_scenes(&args.data, &cfg)?;
+    let scenes = load_scenes(&args.data(), &cfg)?;
     run_cells(&cfg, &layout, &scenes, &cells, progress, jobs(args), &stop)?;
-    crate::analysis::merge::merge(&cfg, &layout, &args.data)
+    crate::analysis::merge::merge(&cfg, &layout, &args.data())
 }
 
 /// `plan`: one shell command per unit of work, pretraining first.
@@ -105,7 +105,7 @@ pub fn plan(
     let common = format!(
         "--preset {} --data {} --out {}{}",
         args.preset.name(),
-        args.data.display(),
+        args.data().display(),
         layout.root.display(),
         config_flags(args)
     );
@@ -200,7 +200,7 @@ fn config_flags(args: &ReplayArgs) -> String {
 pub fn pretrain_cmd(args: &ReplayArgs, seed: u64, progress: bool) -> Result<()> {
     let stop = Stop::on_signals()?;
     let (cfg, layout) = setup(args)?;
-    let scenes = load_scenes(&args.data, &cfg)?;
+    let scenes = load_scenes(&args.data(), &cfg)?;
     pretrain(&cfg, &layout, &scenes, seed, progress, &stop)?;
     Ok(())
 }
@@ -223,7 +223,7 @@ pub fn run_one(id: &str, args: &ReplayArgs, progress: bool) -> Result<()> {
             args.preset.name()
         );
     };
-    let scenes = load_scenes(&args.data, &cfg)?;
+    let scenes = load_scenes(&args.data(), &cfg)?;
     run_cells(&cfg, &layout, &scenes, &[spec], progress, jobs(args), &stop)
 }
 
@@ -231,7 +231,7 @@ pub fn run_one(id: &str, args: &ReplayArgs, progress: bool) -> Result<()> {
 pub fn merge(args: &ReplayArgs) -> Result<()> {
     let (cfg, layout) = setup(args)?;
     check_planned_cells_done(&cfg, &layout)?;
-    crate::analysis::merge::merge(&cfg, &layout, &args.data)
+    crate::analysis::merge::merge(&cfg, &layout, &args.data())
 }
 
 /// Where `plan` records the cells it planned, for `merge` to check.

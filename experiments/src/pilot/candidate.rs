@@ -145,5 +145,8 @@ mod tests {
         // Its pilot run's curve is the preset's seed-0 pretraining.
         let c = Candidate::parse("lego_100:4x128:16+32:256:8000").unwrap();
         assert_eq!(c.config(0), Preset::Testable.config());
+        let c = Candidate::parse("lego_200:4x128:8+16:256:24000").unwrap();
+        assert_eq!(c.config(0), Preset::Regime.config());
+        assert_eq!(format!("data/{}", Preset::Regime.scene()), "data/lego_200");
     }
 }

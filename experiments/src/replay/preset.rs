@@ -93,6 +93,8 @@ impl ReplayConfig {
             // 100x100 view of the reduced model takes ~0.6 s on 2 cores, and the replay has
             // ~150 checkpoints; all 10 + 10 would take longer than the retraining itself.
             Preset::Reduced | Preset::Testable => 3,
+            // Scores above the checkpoint noise: every view.
+            Preset::Regime => usize::MAX,
             Preset::Paper => usize::MAX,
         };
         Self {
