@@ -11,7 +11,8 @@
 # Then checks that the killed cells' logs show them resumed from their saves, that no lock or partial
 # save is left, and that `tidy.csv` equals a local `replay --preset smoke` on one thread
 # column by column (wall seconds aside). Then plans again with `--resume` and checks that
-# only merge is left to submit. BIN defaults to target/release/experiments (built if
+# only merge is left to submit. Then a capacity sweep of three sizes through its Slurm plan,
+# its capacity.csv compared with a local run's (timings aside). BIN defaults to target/release/experiments (built if
 # missing). Exits non-zero on any difference.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -128,4 +129,29 @@ grep -q -- "--array" "$WORK/resume.sh" && fail "plan --resume still submits cell
 grep -q "cfp-pretrain" "$WORK/resume.sh" && fail "plan --resume still submits pretraining"
 grep -q "cfp-merge" "$WORK/resume.sh" || fail "plan --resume does not submit merge"
 say "$(cat "$WORK/resume.err")"
+# A small capacity sweep the same way: the array, the closing run and --retime after it.
+say "a capacity sweep of three sizes through the Slurm plan"
+SCENE="$WORK/sphere_64"
+experiments --quiet scene sphere --size 64 --out "$SCENE" > /dev/null
+cap=(capacity --scenes "$SCENE" --preset smoke --steps 60 --eval-views 2 --grid 2x16-16+32,2x32-16+32,4x32-16+32)
+experiments "${cap[@]}" --out "$WORK/cap-slurm" --plan --scheduler slurm --task-threads 1 > "$WORK/cap.sh"
+bash "$WORK/cap.sh" > /dev/null
+for _ in $(seq 1 1800); do
+    [ -z "$(squeue -h 2>/dev/null)" ] && break
+    sleep 1
+done
+[ -f "$WORK/cap-slurm/capacity.csv" ] || { cat "$WORK/cap-slurm/logs/merge.log" >&2; fail "the capacity merge wrote no capacity.csv"; }
+experiments --threads 1 --quiet "${cap[@]}" --out "$WORK/cap-local" --jobs 1 > /dev/null 2>&1 || fail "the local capacity sweep failed"
+# capacity.csv without its timings: train_s and render_ms, found by name.
+strip_cap() {
+    awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i == "train_s" || $i == "render_ms") drop[i] = 1 }
+             { out = ""; for (i = 1; i <= NF; i++) if (!(i in drop)) out = out (out == "" ? "" : ",") $i; print out }' "$1"
+}
+strip_cap "$WORK/cap-slurm/capacity.csv" > "$WORK/ca.csv"
+strip_cap "$WORK/cap-local/capacity.csv" > "$WORK/cb.csv"
+if ! diff -q "$WORK/ca.csv" "$WORK/cb.csv" > /dev/null; then
+    diff "$WORK/ca.csv" "$WORK/cb.csv" | head -n 20 >&2
+    fail "capacity.csv under Slurm differs from the local run's"
+fi
+say "capacity.csv: $(($(wc -l < "$WORK/ca.csv") - 1)) rows, equal to the local run's but for the timings"
 say "PASS in $(( $(date +%s) - t0 )) s"

@@ -129,6 +129,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             sweep,
             scenes,
             plan,
+            scheduler,
+            task_threads,
             cell,
             large_sparse,
             retime,
@@ -141,6 +143,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 .unwrap_or_else(|| format!("results/capacity-{}", sweep.config.preset.name()).into());
             let mut args = sweep_args(&sweep, scenes, out, plan, cell)?;
             args.large_sparse = large_sparse;
+            args.scheduler = scheduler;
+            args.task_threads = task_threads;
             args.retime = retime;
             args.report = report;
             args.targets_db = target_db
@@ -237,6 +241,8 @@ fn sweep_args(
         eval_views: s.eval_views,
         jobs: s.jobs.unwrap_or_else(rayon::current_num_threads),
         plan,
+        scheduler: experiments::runtime::schedule::Scheduler::Lines,
+        task_threads: 1,
         cell,
         large_sparse: false,
         retime: false,

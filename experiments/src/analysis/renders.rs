@@ -14,7 +14,7 @@ use image::RgbImage;
 use nerf::write_atomic;
 
 use crate::plots::mosaic::{self, Mosaic, Tile};
-use crate::replay::record::{CellResult, Method, Network, Table};
+use crate::replay::record::{CellResult, Method, Network, Status, Table};
 use crate::replay::runner::Layout;
 
 /// A render file of a cell: `test0_step{step}_psnr{psnr}.png`.
@@ -81,12 +81,21 @@ fn tile(cell: &CellResult, r: &Render) -> Result<Tile> {
     let image = image::open(&r.path)
         .with_context(|| format!("reading render {}", r.path.display()))?
         .to_rgb8();
-    let paper = paper_step(cell, r);
-    let at = paper.map_or(format!("step {}", r.step), |p| format!("paper step {p}"));
     Ok(Tile {
         image,
-        caption: format!("{} dB at {at}", r.psnr),
+        caption: caption(cell, r),
     })
+}
+
+/// A tile's caption: its PSNR and step; a failed cell's render is shown as what it is, named
+/// so (its numbers are in no table).
+fn caption(cell: &CellResult, r: &Render) -> String {
+    let paper = paper_step(cell, r);
+    let at = paper.map_or(format!("step {}", r.step), |p| format!("paper step {p}"));
+    match &cell.status {
+        Status::Ok => format!("{} dB at {at}", r.psnr),
+        s => format!("{s:?}, not counted: {} dB at {at}", r.psnr),
+    }
 }
 
 /// The figures under `layout.root/figures`, from the seed-0 cells. `truth` is the first test
@@ -198,4 +207,30 @@ fn copy(src: &Path, dir: &Path, id: &str) -> Result<()> {
     let name = src.file_name().and_then(|s| s.to_str()).unwrap_or("render.png");
     write_atomic(&dir.join(format!("{id}_{name}")), &std::fs::read(src)?)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failed_cells_render_is_captioned_as_not_counted() {
+        let spec = crate::replay::runner::cell(Table::A2, Network::Fine, Method::OneShot, 0.0, 0.9, 0);
+        let mut cell = CellResult {
+            spec,
+            config_hash: String::new(),
+            status: Status::Ok,
+            message: String::new(),
+            rows: Vec::new(),
+            threads: 1,
+        };
+        let r = Render {
+            path: PathBuf::from("x.png"),
+            step: 40,
+            psnr: "21.50".into(),
+        };
+        assert_eq!(caption(&cell, &r), "21.50 dB at step 40");
+        cell.status = Status::Diverged;
+        assert_eq!(caption(&cell, &r), "Diverged, not counted: 21.50 dB at step 40");
+    }
 }

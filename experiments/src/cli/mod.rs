@@ -186,6 +186,14 @@ pub enum Command {
         /// Print one command per cell (for a scheduler) instead of running.
         #[arg(long)]
         plan: bool,
+        /// With --plan: command lines, a GNU parallel script, or a Slurm submission script
+        /// (the large models' pretraining first, the cells as one array, the closing run
+        /// and --retime after).
+        #[arg(long, value_enum, default_value = "lines")]
+        scheduler: crate::runtime::schedule::Scheduler,
+        /// CPUs per task (its `--threads`) in the parallel and Slurm scripts.
+        #[arg(long, default_value_t = 1)]
+        task_threads: usize,
         /// Run only this cell (as `--plan` prints them).
         #[arg(long)]
         cell: Option<String>,

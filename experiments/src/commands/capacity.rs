@@ -36,6 +36,9 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
             crate::runtime::stop::Stop::default()
         },
     };
+    if args.plan && args.scheduler != crate::runtime::schedule::Scheduler::Lines {
+        return plan_for_scheduler(args, &sweep, &work);
+    }
     if args.plan {
         let scenes: Vec<String> = args.scenes.iter().map(|p| p.display().to_string()).collect();
         let flags = args.flags();
@@ -241,5 +244,70 @@ pub fn size_cmd(args: &CapacityArgs, rule: Rule, progress: bool) -> Result<()> {
         );
     }
     println!("{}", recommendation(&rows, rule)?);
+    Ok(())
+}
+
+/// `capacity --plan --scheduler parallel|slurm`: the cells as units of work. A large size's
+/// model that pruned cells start from (its pretraining under a budget, else its dense cell)
+/// is trained first, in the pretraining phase; the other cells form the array; the closing
+/// whole run (which merges the cells and trains `--descend`'s rounds) and `--retime` come last.
+fn plan_for_scheduler(args: &CapacityArgs, sweep: &Sweep, work: &[Job]) -> Result<()> {
+    use crate::runtime::schedule::{format, Phase, Unit};
+    if args.task_threads == 0 {
+        bail!("--task-threads must be at least 1");
+    }
+    let flags = args.flags();
+    let per_step =
+        |cfg: &nerf::NerfConfig| crate::engine::train_cost::train_flop_per_step(cfg) * cfg.train.steps as f64;
+    // Sizes whose model pruned cells start from.
+    let starts: Vec<String> = work
+        .iter()
+        .filter_map(|j| match j {
+            Job::Pruned(p) => Some(p.from.id()),
+            _ => None,
+        })
+        .collect();
+    let mut units = Vec::new();
+    for dir in &args.scenes {
+        let name = dir
+            .file_name()
+            .map_or("scene".into(), |n| n.to_string_lossy().into_owned());
+        for job in work {
+            let (phase, flop) = match job {
+                Job::Pretrain(s) => (Phase::Pretrain, per_step(&sweep.pretrain_config(s)?)),
+                Job::Dense(s) => {
+                    // Under a budget the pruned cells have a pretraining job of their own.
+                    let first = args.work_macs.is_none() && starts.contains(&s.id());
+                    let phase = if first { Phase::Pretrain } else { Phase::Cell };
+                    (phase, per_step(&sweep.config(s)?))
+                }
+                Job::Pruned(p) => (Phase::Cell, per_step(&sweep.config(&p.from)?)),
+            };
+            let id = Sweep::cell_id(&name, job);
+            units.push(Unit {
+                phase,
+                command: format!("experiments capacity --cell {id} --scenes {}{flags}", dir.display()),
+                id,
+                train_flop: flop,
+            });
+        }
+    }
+    let scenes: Vec<String> = args.scenes.iter().map(|p| p.display().to_string()).collect();
+    let whole = format!("experiments capacity --scenes {}{flags}", scenes.join(","));
+    units.push(Unit {
+        phase: Phase::Merge,
+        id: "merge".into(),
+        // The scheduler gives the last command its --threads; the first gets the same here.
+        command: format!("{whole} --threads {} && {whole} --retime", args.task_threads),
+        train_flop: 0.0,
+    });
+    let text = format(
+        &units,
+        args.scheduler,
+        &args.out.display().to_string(),
+        args.task_threads,
+        args.jobs,
+    );
+    crate::runtime::print::print_lines(text.lines())?;
     Ok(())
 }

@@ -154,6 +154,8 @@ pub fn run_cell(
         .map(|u| ((paper_end as f64 * u.cap) as usize / CHECKPOINT_EVERY) * CHECKPOINT_EVERY);
     let bar = nerf::progress::bar_in(bars, total as u64, &spec.id);
     bar.set_position(step as u64);
+    // A resumed cell's rate and ETA count from here, not from a jump to `step`.
+    bar.reset_eta();
     let (mut status, mut message) = (Status::Ok, String::new());
     let mut renders: Vec<(usize, f32, Vec<f32>)> = Vec::new();
     let rc = cfg.nerf.render;

@@ -104,8 +104,8 @@ fn slurm(o: &mut String, units: &[Unit], out: &str, threads: usize) {
          # Submit from the folder the plan was made in (its paths are relative to it), with\n\
          # `experiments` on every node's PATH. Tasks are requeued when preempted (--requeue) and\n\
          # resume from their last save (a cell saves at every checkpoint and on SIGTERM); a task\n\
-         # killed otherwise is requeued by hand (`scontrol requeue JOB_TASK`) or by a later\n\
-         # `plan --resume`. Merge runs when every task has ended, and names the cells that did\n\
+         # killed otherwise is requeued by hand (`scontrol requeue JOB_TASK`), or the plan is\n\
+         # submitted again (finished cells are skipped). Merge runs when every task has ended, and names the cells that did\n\
          # not finish (exiting non-zero) if any. Logs: OUT/logs/<unit id>.log, appended to by\n\
          # every attempt.\n\
          # Time limits assume {:.0} GFLOP/s per thread with a margin of {TIME_MARGIN}x.\n\

@@ -320,6 +320,8 @@ impl<'a> Trainer<'a> {
             Ok(())
         };
         bar.set_position(self.step as u64);
+        // A resumed run's rate and ETA count from here, not from a jump to its step.
+        bar.reset_eta();
         let every = self.config.train.checkpoint_every;
         let mut window = (0.0f64, 0.0f64, 0usize);
         while self.step < until {
