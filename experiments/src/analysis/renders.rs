@@ -129,7 +129,11 @@ pub fn write_figures(layout: &Layout, cells: &[CellResult], truth: Option<RgbIma
         reference: reference.clone(),
         ..Mosaic::default()
     };
-    let picks = [Pick::First, Pick::PaperStep(5_000), Pick::Last];
+    let picks = [
+        Pick::First,
+        Pick::PaperStep(crate::replay::paper::PAPER_CHECKPOINT_EVERY),
+        Pick::Last,
+    ];
     let mut shown: Vec<(&CellResult, &str, Vec<Render>, Vec<usize>)> = Vec::new();
     for (t, net) in [(Table::A1, Network::Coarse), (Table::A2, Network::Fine)] {
         for pct in [60, 95] {

@@ -42,8 +42,8 @@ pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row], ctx: &Cont
         n.train.rays_per_step,
         n.train.steps,
         cfg.retrain_scale(),
-        cfg.scaled(20_000),
-        cfg.scaled(5_000),
+        cfg.scaled(crate::replay::paper::PAPER_ONE_SHOT_STEPS),
+        cfg.scaled(crate::replay::paper::PAPER_CHECKPOINT_EVERY),
         views(cfg.eval_views),
         views(cfg.eval_views),
     );

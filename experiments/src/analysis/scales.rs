@@ -160,7 +160,13 @@ pub fn markdown(scales: &[Scale]) -> String {
         &mut o,
         "retraining steps (one-shot / iterative)",
         "20000 / 30000".into(),
-        &|s| format!("{} / {}", s.cfg.scaled(20_000), s.cfg.scaled(30_000)),
+        &|s| {
+            format!(
+                "{} / {}",
+                s.cfg.scaled(crate::replay::paper::PAPER_ONE_SHOT_STEPS),
+                s.cfg.scaled(crate::replay::paper::PAPER_ITERATIVE_STEPS)
+            )
+        },
     );
     line(&mut o, "seeds", "1".into(), &|s| s.seeds().to_string());
     line(&mut o, "dense test PSNR (dB)", "37.02".into(), &|s| {

@@ -22,7 +22,7 @@ pub fn setup(args: &ReplayArgs) -> Result<(ReplayConfig, Layout)> {
         if n < 20 {
             bail!("--retrain-steps must be at least 20 (4 checkpoints of 5 steps), not {n}");
         }
-        cfg.retrain_scale = Some(n as f64 / 20_000.0);
+        cfg.retrain_scale = Some(n as f64 / crate::replay::paper::PAPER_ONE_SHOT_STEPS as f64);
     }
     if let Some(cap) = args.until_converged {
         cfg.until_converged = Some(crate::replay::preset::UntilConverged::new(cap, args.noise_db)?);

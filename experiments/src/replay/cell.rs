@@ -9,6 +9,9 @@ use nerf::{Checkpoint, Scene, Trainer};
 use crate::bridge::pruning::{cost, prune_field, MaskHook};
 use crate::engine::infer::{Engine, EVAL_SPARSE_BELOW};
 use crate::replay::convergence::{Rule, Trend};
+use crate::replay::paper::{
+    PAPER_CHECKPOINT_EVERY, PAPER_ITERATIVE_PRUNING_END, PAPER_ITERATIVE_STEPS, PAPER_ONE_SHOT_STEPS, PAPER_ROUND_EVERY,
+};
 use crate::replay::partial::{Partial, Progress};
 use crate::replay::preset::ReplayConfig;
 use crate::replay::record::{CellResult, CellSpec, Method, Network, Row, Status, Table};
@@ -24,10 +27,10 @@ pub struct Scenes {
 /// (iterative, whose first 10k prune).
 pub fn paper_checkpoints(method: Method) -> Vec<usize> {
     let end = match method {
-        Method::OneShot => 20_000,
-        Method::Iterative => 30_000,
+        Method::OneShot => PAPER_ONE_SHOT_STEPS,
+        Method::Iterative => PAPER_ITERATIVE_STEPS,
     };
-    (0..=end).step_by(5_000).collect()
+    (0..=end).step_by(CHECKPOINT_EVERY).collect()
 }
 
 /// Whether a row is at one of the paper's checkpoints (not past its length).
@@ -42,13 +45,13 @@ pub fn within_paper(r: &Row) -> bool {
 pub fn last_pruning_step(method: Method) -> usize {
     match method {
         Method::OneShot => 0,
-        Method::Iterative => 10_000,
+        Method::Iterative => PAPER_ITERATIVE_PRUNING_END,
     }
 }
 
 /// The paper's interval between checkpoints, in paper steps; retraining past the paper's
 /// length goes on by this much at a time.
-pub const CHECKPOINT_EVERY: usize = 5_000;
+pub const CHECKPOINT_EVERY: usize = PAPER_CHECKPOINT_EVERY;
 
 /// Whether a cell's checkpoints so far (its rows, by step) are still rising by `rule`, on
 /// test or on val: the trend over the last half of those at its final sparsity. `false`
@@ -72,7 +75,7 @@ pub fn still_rising(rows: &[Row], rule: Rule) -> bool {
 pub fn pruning_event(method: Method, target: f64, cfg: &ReplayConfig, step: usize) -> Option<f64> {
     match method {
         Method::OneShot => (step == 0).then_some(target),
-        Method::Iterative => prune::Schedule::paper_iterative_every(target, cfg.scaled(1_000) as u64)
+        Method::Iterative => prune::Schedule::paper_iterative_every(target, cfg.scaled(PAPER_ROUND_EVERY) as u64)
             .round_at(step as u64)
             .expect("the paper's schedule with a sparsity in [0, 1] is valid"),
     }

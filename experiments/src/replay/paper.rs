@@ -34,8 +34,21 @@ pub const PAPER_DENSE_PSNR: f64 = 37.02;
 /// PSNR of CFP: the paper states none (Fig. 9 shows images only).
 pub const PAPER_CFP_PSNR: Option<f64> = None;
 
+/// The paper's schedule, in its steps, written once: retraining after one-shot pruning,
+/// iterative pruning's whole run (its rounds, then retraining at the final sparsity), the
+/// interval between checkpoints, and the rounds of iterative pruning.
+pub const PAPER_ONE_SHOT_STEPS: usize = 20_000;
+/// See [`PAPER_ONE_SHOT_STEPS`].
+pub const PAPER_ITERATIVE_STEPS: usize = 30_000;
+/// See [`PAPER_ONE_SHOT_STEPS`].
+pub const PAPER_CHECKPOINT_EVERY: usize = 5_000;
+/// Iterative pruning's rounds, one every [`PAPER_ROUND_EVERY`] steps.
+pub const PAPER_ROUNDS: usize = 10;
+/// See [`PAPER_ROUNDS`].
+pub const PAPER_ROUND_EVERY: usize = 1_000;
+
 /// The paper step at which iterative pruning is complete: ten rounds, one every 1k steps.
-pub const PAPER_ITERATIVE_PRUNING_END: usize = 10_000;
+pub const PAPER_ITERATIVE_PRUNING_END: usize = PAPER_ROUNDS * PAPER_ROUND_EVERY;
 
 /// The columns of Table 1, in the paper's order.
 pub const TABLE1_COLUMNS: [(Method, Network); 4] = [
@@ -149,7 +162,9 @@ pub fn paper_as_rows() -> Vec<Row> {
             let table: Table = r.table.parse().ok()?;
             let done = match method {
                 Method::OneShot => 1.0,
-                Method::Iterative => (step.min(PAPER_ITERATIVE_PRUNING_END) / 1_000) as f64 / 10.0,
+                Method::Iterative => {
+                    (step.min(PAPER_ITERATIVE_PRUNING_END) / PAPER_ROUND_EVERY) as f64 / PAPER_ROUNDS as f64
+                }
             };
             let (target_coarse, target_fine) = match r.network {
                 Network::Coarse => (r.sparsity, 0.0),

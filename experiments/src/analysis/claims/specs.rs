@@ -168,7 +168,10 @@ fn early_recovery() -> Spec {
     let mut tests = Vec::new();
     for n in [Network::Coarse, Network::Fine] {
         for p in [50, 60] {
-            let (s0, at5) = (Side::Step0(n, p), Side::At(Method::OneShot, n, p, 5_000));
+            let (s0, at5) = (
+                Side::Step0(n, p),
+                Side::At(Method::OneShot, n, p, crate::replay::paper::PAPER_CHECKPOINT_EVERY),
+            );
             tests.push(
                 Test::new(
                     format!("{} {p}%", n.name()),
