@@ -71,8 +71,16 @@ pub fn bench(
     let own: Vec<KernelRow> = krows.iter().filter(|r| r.width == width).cloned().collect();
     let sparse_below = break_even_density(&own);
     crate::analysis::tables::write_rows(&out.join("kernels.csv"), &krows)?;
+    let roof = crate::engine::roofline::Roofline {
+        gflops: krows.iter().map(|r| r.dense_gflops).fold(0.0, f64::max),
+        gbs: crate::engine::roofline::copy_bandwidth(),
+    };
+    write_atomic(
+        &out.join("roofline.json"),
+        serde_json::to_string_pretty(&roof)?.as_bytes(),
+    )?;
     if opts.kernels_only {
-        let md = speed_md(&krows, &[], sparse_below, width);
+        let md = speed_md(&krows, &[], sparse_below, width, Some(&roof));
         write_atomic(&out.join("speed.md"), md.as_bytes())?;
         print!("{md}");
         return Ok(());
@@ -177,7 +185,7 @@ pub fn bench(
     bar.finish_and_clear();
     crate::analysis::tables::write_rows(&out.join("bench.csv"), &mrows)?;
     charts(out, &mrows, &loaded[0].0)?;
-    let md = speed_md(&krows, &mrows, sparse_below, width);
+    let md = speed_md(&krows, &mrows, sparse_below, width, Some(&roof));
     write_atomic(&out.join("speed.md"), md.as_bytes())?;
     print!("{md}");
     Ok(())
@@ -244,24 +252,46 @@ fn charts(out: &Path, rows: &[ModelRow], scene: &str) -> Result<()> {
     Ok(())
 }
 
-/// The "what pruning really buys in time" section.
-pub fn speed_md(k: &[KernelRow], m: &[ModelRow], sparse_below: f64, width: usize) -> String {
+/// The "what pruning really buys in time" section; with `roof`, each kernel row read
+/// against this machine's roofline.
+pub fn speed_md(
+    k: &[KernelRow],
+    m: &[ModelRow],
+    sparse_below: f64,
+    width: usize,
+    roof: Option<&crate::engine::roofline::Roofline>,
+) -> String {
+    use crate::engine::roofline::Work;
     let mut o = String::from("## What pruning really buys in time\n\n");
     let _ = writeln!(
         o,
         "Measured side by side in one run on this machine; medians of repeated runs.\n"
     );
-    let _ = writeln!(o, "### Sparse kernel (CSR) against the dense kernel, one layer\n\n| width | sparsity | dense ms | sparse ms | speedup | bound 1/(1-s) |\n|---|---|---|---|---|---|");
+    if let Some(r) = roof {
+        let _ = writeln!(o, "Roofline of this run: the dense kernel's best rate, **{:.1} GFLOP/s**, is the compute roof (our kernel's, on the run's threads, not the chip's datasheet); a copy of {} MiB, **{:.1} GB/s** read and written, the memory roof. *of roof* is the least time the two allow for the row's work (multiply-adds, and the weights, indices and activations it must move at least) over the time measured.\n", r.gflops, crate::engine::roofline::COPY_BYTES >> 20, r.gbs);
+    }
+    let _ = writeln!(o, "### Sparse kernel (CSR) against the dense kernel, one layer\n\n| width | sparsity | dense ms | sparse ms | speedup | bound 1/(1-s) | dense GFLOP/s | sparse GFLOP/s (kept) | dense of roof | sparse of roof | sparse bound by |\n|---|---|---|---|---|---|---|---|---|---|---|");
     for r in k {
+        let (d_share, s_share, limit) = roof.map_or((String::new(), String::new(), ""), |roof| {
+            let d = Work::dense(r.width, r.width, r.samples);
+            let s = Work::sparse(r.width, r.width, r.nnz, r.samples);
+            (
+                format!("{:.0}%", 100.0 * d.bound_s(roof) / (r.dense_ms / 1e3)),
+                format!("{:.0}%", 100.0 * s.bound_s(roof) / (r.sparse_ms / 1e3)),
+                s.limit(roof),
+            )
+        });
         let _ = writeln!(
             o,
-            "| {} | {:.0}% | {:.3} | {:.3} | {:.2}x | {:.1}x |",
+            "| {} | {:.0}% | {:.3} | {:.3} | {:.2}x | {:.1}x | {:.1} | {:.1} | {d_share} | {s_share} | {limit} |",
             r.width,
             r.sparsity * 100.0,
             r.dense_ms,
             r.sparse_ms,
             r.speedup,
-            r.bound
+            r.bound,
+            r.dense_gflops,
+            r.sparse_gflops,
         );
     }
     let _ = writeln!(o, "\nLayers of the {width}-wide models are stored sparse at density <= {sparse_below:.2} (the measured break-even), dense otherwise.\n");

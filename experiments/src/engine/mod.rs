@@ -4,5 +4,6 @@
 
 pub mod export;
 pub mod infer;
+pub mod roofline;
 pub mod timing;
 pub mod train_cost;

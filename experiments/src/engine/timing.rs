@@ -47,6 +47,12 @@ pub struct KernelRow {
     pub speedup: f64,
     /// The speedup nonzero multiply-adds allow: 1 / (1 - sparsity).
     pub bound: f64,
+    /// Weights kept.
+    pub nnz: usize,
+    /// The dense kernel's rate (GFLOP/s, two per multiply-add of the whole matrix).
+    pub dense_gflops: f64,
+    /// The sparse kernel's useful rate (GFLOP/s over the kept weights' multiply-adds).
+    pub sparse_gflops: f64,
 }
 
 /// Times the dense and the sparse kernel on one random layer (weights pruned by magnitude,
@@ -95,14 +101,19 @@ pub fn kernel_row(width: usize, sparsity: f64, samples: usize, reps: usize) -> K
         s.push(t.elapsed().as_secs_f64());
     }
     let (d, s) = (Timing::of(d).median_ms, Timing::of(s).median_ms);
+    let n = blocks * block;
+    let nnz = width * width - k;
     KernelRow {
         width,
         sparsity,
-        samples: blocks * block,
+        samples: n,
         dense_ms: d,
         sparse_ms: s,
         speedup: d / s,
         bound: 1.0 / (1.0 - sparsity).max(1e-9),
+        nnz,
+        dense_gflops: super::roofline::Work::dense(width, width, n).flop / (d * 1e6),
+        sparse_gflops: super::roofline::Work::sparse(width, width, nnz, n).flop / (s * 1e6),
     }
 }
 
@@ -428,6 +439,9 @@ mod tests {
             sparse_ms: 1.0,
             speedup,
             bound: 1.0,
+            nnz: 1,
+            dense_gflops: 1.0,
+            sparse_gflops: 1.0,
         }
     }
 
