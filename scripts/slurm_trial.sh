@@ -12,7 +12,8 @@
 # save is left, and that `tidy.csv` equals a local `replay --preset smoke` on one thread
 # column by column (wall seconds aside). Then plans again with `--resume` and checks that
 # only merge is left to submit. Then a capacity sweep of three sizes through its Slurm plan,
-# its capacity.csv compared with a local run's (timings aside). BIN defaults to target/release/experiments (built if
+# its capacity.csv compared with a local run's (timings aside), and a pilot of one candidate
+# on two seeds the same way (pilot.csv). BIN defaults to target/release/experiments (built if
 # missing). Exits non-zero on any difference.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -154,4 +155,28 @@ if ! diff -q "$WORK/ca.csv" "$WORK/cb.csv" > /dev/null; then
     fail "capacity.csv under Slurm differs from the local run's"
 fi
 say "capacity.csv: $(($(wc -l < "$WORK/ca.csv") - 1)) rows, equal to the local run's but for the timings"
+# The pilot the same way: a tiny candidate on two seeds, a task each, the report after.
+say "a pilot of one candidate on two seeds through the Slurm plan"
+pil=(pilot --data-root data --candidate lego_100:2x16:8+8:64:160 --seeds 0,1)
+experiments "${pil[@]}" --out "$WORK/pilot-slurm" --plan --scheduler slurm --task-threads 1 > "$WORK/pilot.sh"
+bash "$WORK/pilot.sh" > /dev/null
+for _ in $(seq 1 1800); do
+    [ -z "$(squeue -h 2>/dev/null)" ] && break
+    sleep 1
+done
+[ -f "$WORK/pilot-slurm/pilot.csv" ] || { cat "$WORK/pilot-slurm/logs/merge.log" >&2; fail "the pilot's report wrote no pilot.csv"; }
+experiments --threads 1 --quiet "${pil[@]}" --out "$WORK/pilot-local" --jobs 1 > /dev/null 2>&1 || fail "the local pilot failed"
+# pilot.csv without its timings (train_s, s_per_step and replay_h, which is read from it).
+strip_timed() {
+    awk -F, -v cols="$2" 'BEGIN { n = split(cols, c, " "); for (i = 1; i <= n; i++) want[c[i]] = 1 }
+             NR == 1 { for (i = 1; i <= NF; i++) if ($i in want) drop[i] = 1 }
+             { out = ""; for (i = 1; i <= NF; i++) if (!(i in drop)) out = out (out == "" ? "" : ",") $i; print out }' "$1"
+}
+strip_timed "$WORK/pilot-slurm/pilot.csv" "train_s s_per_step replay_h" > "$WORK/pa.csv"
+strip_timed "$WORK/pilot-local/pilot.csv" "train_s s_per_step replay_h" > "$WORK/pb.csv"
+if ! diff -q "$WORK/pa.csv" "$WORK/pb.csv" > /dev/null; then
+    diff "$WORK/pa.csv" "$WORK/pb.csv" | head -n 20 >&2
+    fail "pilot.csv under Slurm differs from the local run's"
+fi
+say "pilot.csv: $(($(wc -l < "$WORK/pa.csv") - 1)) runs, equal to the local run's but for the timings"
 say "PASS in $(( $(date +%s) - t0 )) s"

@@ -205,6 +205,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             jobs,
             list,
             report_only,
+            plan,
+            scheduler,
+            task_threads,
         }) => {
             let args = experiments::commands::pilot::PilotArgs {
                 data_root,
@@ -214,6 +217,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 jobs,
                 list,
                 report_only,
+                plan: plan.then_some((scheduler, task_threads)),
             };
             experiments::commands::pilot::pilot_cmd(&args)
         }

@@ -289,6 +289,16 @@ pub enum Command {
         /// Only rewrite the report from the finished runs in OUT.
         #[arg(long)]
         report_only: bool,
+        /// Print the runs as units of work for a scheduler instead of running them: one per
+        /// candidate and seed, then the report (see --scheduler).
+        #[arg(long)]
+        plan: bool,
+        /// With --plan: command lines, a GNU parallel script, or a Slurm submission script.
+        #[arg(long, value_enum, default_value = "lines")]
+        scheduler: crate::runtime::schedule::Scheduler,
+        /// CPUs per task (its `--threads`) in the parallel and Slurm scripts.
+        #[arg(long, default_value_t = 1)]
+        task_threads: usize,
     },
     /// Measure training throughput (rays per second) at a config.
     BenchTrain {

@@ -19,6 +19,8 @@ pub struct PilotArgs {
     pub jobs: usize,
     pub list: bool,
     pub report_only: bool,
+    /// Print the runs for this scheduler, each task on this many threads, instead of running.
+    pub plan: Option<(crate::runtime::schedule::Scheduler, usize)>,
 }
 
 /// Runs the pilot.
@@ -43,6 +45,9 @@ pub fn pilot_cmd(a: &PilotArgs) -> Result<()> {
         .flat_map(|c| a.seeds.iter().map(move |&s| (c.clone(), s)))
         .collect();
     items.sort_by(|x, y| y.0.train_flop().total_cmp(&x.0.train_flop()).then(x.1.cmp(&y.1)));
+    if let Some((scheduler, threads)) = a.plan {
+        return plan(a, &cands, &items, scheduler, threads);
+    }
     if a.list {
         for (c, s) in &items {
             println!("{} seed {s}: {:.1} TFLOP", c.id(), c.train_flop() / 1e12);
@@ -87,5 +92,48 @@ pub fn pilot_cmd(a: &PilotArgs) -> Result<()> {
     })?;
     let f = finished.into_inner().map_err(|_| anyhow::anyhow!("a lane panicked"))?;
     print!("{}", write(&f)?);
+    Ok(())
+}
+
+/// `pilot --plan`: one unit per candidate and seed (a resumable run on one lane), then the
+/// report from every run (`--report-only`).
+fn plan(
+    a: &PilotArgs,
+    cands: &[Candidate],
+    items: &[(Candidate, u64)],
+    scheduler: crate::runtime::schedule::Scheduler,
+    threads: usize,
+) -> Result<()> {
+    use crate::runtime::schedule::{format, Phase, Unit};
+    if threads == 0 {
+        bail!("--task-threads must be at least 1");
+    }
+    let common = format!("--data-root {} --out {}", a.data_root.display(), a.out.display());
+    let mut units: Vec<Unit> = items
+        .iter()
+        .map(|(c, s)| Unit {
+            phase: Phase::Cell,
+            id: format!("{}-seed{s}", c.id()),
+            command: format!(
+                "experiments pilot {common} --candidate {} --seeds {s} --jobs 1",
+                c.spec()
+            ),
+            train_flop: c.train_flop(),
+        })
+        .collect();
+    let all: Vec<String> = cands.iter().map(Candidate::spec).collect();
+    let seeds: Vec<String> = a.seeds.iter().map(u64::to_string).collect();
+    units.push(Unit {
+        phase: Phase::Merge,
+        id: "merge".into(),
+        command: format!(
+            "experiments pilot {common} --candidate {} --seeds {} --jobs 1 --report-only",
+            all.join(","),
+            seeds.join(",")
+        ),
+        train_flop: 0.0,
+    });
+    let text = format(&units, scheduler, &a.out.display().to_string(), threads, a.jobs.max(1));
+    crate::runtime::print::print_lines(text.lines())?;
     Ok(())
 }

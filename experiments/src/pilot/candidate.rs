@@ -22,6 +22,14 @@ pub struct Candidate {
 }
 
 impl Candidate {
+    /// The spec it parses from: `lego_100:4x64:16+32:512:8000`.
+    pub fn spec(&self) -> String {
+        format!(
+            "{}:{}x{}:{}+{}:{}:{}",
+            self.scene, self.depth, self.width, self.n_coarse, self.n_fine, self.rays, self.steps
+        )
+    }
+
     /// The name of its folder and its rows: `lego_100-4x64-16+32-r512-8000`.
     pub fn id(&self) -> String {
         format!(
@@ -122,6 +130,7 @@ mod tests {
     fn a_spec_round_trips_through_its_id_and_bad_specs_say_why() {
         let c = Candidate::parse("lego_100:4x64:16+32:512:8000").unwrap();
         assert_eq!(c.id(), "lego_100-4x64-16+32-r512-8000");
+        assert_eq!(Candidate::parse(&c.spec()).unwrap(), c);
         let cfg = c.config(3);
         assert_eq!(
             (cfg.train.seed, cfg.train.lr_decay_steps, cfg.train.checkpoint_every),
