@@ -108,11 +108,11 @@ fn bad_inputs_give_one_line_and_nonzero_exit() {
     let bf16_on_dfdx = ["--preset", "smoke", "--engine", "dfdx", "--precision", "bf16"];
     fails_with(
         &exp(&[&["train", "--data", &lego(), "--out", &out][..], &bf16_on_dfdx].concat()),
-        "needs --engine fused",
+        "precision bf16 needs the fused engine",
     );
     fails_with(
         &exp(&[&["replay", "--out", &out][..], &bf16_on_dfdx].concat()),
-        "needs --engine fused",
+        "precision bf16 needs the fused engine",
     );
 }
 

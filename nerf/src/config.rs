@@ -54,6 +54,22 @@ pub struct TrainConfig {
     pub precision: Precision,
 }
 
+impl TrainConfig {
+    /// The one check that its engine computes in its precision: dfdx computes in fp32 only.
+    ///
+    /// # Errors
+    /// [`NerfError::Config`] naming both.
+    pub fn check_engine(&self) -> Result<()> {
+        if self.engine == Engine::Dfdx && self.precision != Precision::Fp32 {
+            return Err(NerfError::Config(format!(
+                "precision {} needs the fused engine (dfdx computes in fp32)",
+                self.precision.name()
+            )));
+        }
+        Ok(())
+    }
+}
+
 impl Default for TrainConfig {
     fn default() -> Self {
         Self {

@@ -47,11 +47,7 @@ pub fn config_from(args: &ConfigArgs) -> Result<NerfConfig> {
     }
     cfg.train.engine = args.engine;
     cfg.train.precision = args.precision;
-    if cfg.train.engine == nerf::train::fused_step::Engine::Dfdx
-        && cfg.train.precision != nerf::train::fused_step::Precision::Fp32
-    {
-        bail!("--precision bf16 needs --engine fused (dfdx computes in fp32)");
-    }
+    cfg.train.check_engine()?;
     cfg.field.validate()?;
     if cfg.render.n_coarse < 3 || cfg.train.rays_per_step == 0 || cfg.train.steps == 0 {
         bail!("need at least 3 coarse samples, 1 ray per step and 1 step");

@@ -30,11 +30,7 @@ pub fn setup(args: &ReplayArgs) -> Result<(ReplayConfig, Layout)> {
     if let Some(v) = args.eval_views {
         cfg.eval_views = if v == 0 { usize::MAX } else { v };
     }
-    if cfg.nerf.train.engine == nerf::train::fused_step::Engine::Dfdx
-        && cfg.nerf.train.precision != nerf::train::fused_step::Precision::Fp32
-    {
-        bail!("--precision bf16 needs --engine fused (dfdx computes in fp32)");
-    }
+    cfg.nerf.train.check_engine()?;
     let root = args
         .out
         .clone()

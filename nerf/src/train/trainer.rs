@@ -15,7 +15,7 @@ use crate::model::Model;
 use crate::render::renderer::{train_grads, Rays};
 use crate::train::adam::{adam_update, AdamConfig, AdamState};
 use crate::train::checkpoint::Checkpoint;
-use crate::train::fused_step::{train_grads_fused, Engine, FusedOptions, Precision, StepSplit};
+use crate::train::fused_step::{train_grads_fused, Engine, FusedOptions, StepSplit};
 use std::time::Instant;
 
 /// Called around every optimizer step; `experiments` uses it to hold pruning masks.
@@ -204,17 +204,13 @@ impl<'a> Trainer<'a> {
         let (near, far) = (self.scene.near, self.scene.far);
         let t0 = self.profile.then(Instant::now);
         let (tc, rc) = (&self.config.train, &self.config.render);
+        tc.check_engine()?;
         let (g, split) = match (tc.engine, tc.precision) {
-            (Engine::Dfdx, Precision::Fp32) => (
+            // fp32: check_engine refuses dfdx in any other precision.
+            (Engine::Dfdx, _) => (
                 train_grads(&self.dev, &self.model, rc, &rays, &target, near, far, &mut rng),
                 None,
             ),
-            (Engine::Dfdx, p) => {
-                return Err(NerfError::Config(format!(
-                    "precision {} needs the fused engine (dfdx computes in fp32)",
-                    p.name()
-                )))
-            }
             (Engine::Fused, precision) => {
                 let opts = FusedOptions {
                     kernel: precision.kernel(),
