@@ -36,6 +36,30 @@ LOCAL="$WORK/local"
 fail() { echo "slurm_trial: FAIL: $*" >&2; squeue >&2 || true; [ -z "${KEEP:-}" ] || echo "slurm_trial: kept $WORK" >&2; exit 1; }
 say() { echo "slurm_trial: $*" >&2; }
 
+# Waits until the queue is empty (at most $1 seconds).
+wait_queue() {
+    for _ in $(seq 1 "$1"); do
+        [ -z "$(squeue -h 2>/dev/null)" ] && return
+        sleep 1
+    done
+    fail "jobs still queued after $1 s"
+}
+
+# Checks that CSV $1 (under Slurm) equals CSV $2 (local) with the columns named in $3
+# (space-separated: the timings) left out; $4 names the table in the messages.
+same_but() {
+    local strip='BEGIN { n = split(cols, c, " "); for (i = 1; i <= n; i++) want[c[i]] = 1 }
+        NR == 1 { for (i = 1; i <= NF; i++) if ($i in want) drop[i] = 1 }
+        { out = ""; for (i = 1; i <= NF; i++) if (!(i in drop)) out = out (out == "" ? "" : ",") $i; print out }'
+    awk -F, -v cols="$3" "$strip" "$1" > "$WORK/a.csv"
+    awk -F, -v cols="$3" "$strip" "$2" > "$WORK/b.csv"
+    if ! diff -q "$WORK/a.csv" "$WORK/b.csv" > /dev/null; then
+        diff "$WORK/a.csv" "$WORK/b.csv" | head -n 20 >&2
+        fail "$4 under Slurm differs from the local run's"
+    fi
+    say "$4: $(($(wc -l < "$WORK/a.csv") - 1)) rows, equal to the local run's in every column but $3"
+}
+
 t0=$(date +%s)
 experiments plan --preset smoke --data data/lego_100 --out "$OUT" --scheduler slurm --task-threads 1 > "$WORK/submit.sh"
 bash "$WORK/submit.sh" > "$WORK/submitted.txt"
@@ -91,11 +115,7 @@ first=$(running_saved 0)
 kill_and_requeue "$first" scancel
 kill_and_requeue "$(running_saved "$first")" kill9
 
-for _ in $(seq 1 3600); do
-    [ -z "$(squeue -h 2>/dev/null)" ] && break
-    sleep 1
-done
-[ -z "$(squeue -h)" ] || fail "jobs still queued after an hour"
+wait_queue 3600
 say "the array and merge ended after $(( $(date +%s) - t0 )) s"
 
 for id in $victims; do
@@ -111,18 +131,7 @@ say "the same replay locally on one thread"
 experiments --threads 1 --quiet replay --preset smoke --data data/lego_100 --out "$LOCAL" --jobs 1 > /dev/null 2>&1 \
     || fail "the local replay failed"
 
-# tidy.csv without its wall-seconds column, found by name.
-strip() {
-    awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i == "wall_s") w = i }
-             { out = ""; for (i = 1; i <= NF; i++) if (i != w) out = out (out == "" ? "" : ",") $i; print out }' "$1"
-}
-strip "$OUT/tidy.csv" > "$WORK/a.csv"
-strip "$LOCAL/tidy.csv" > "$WORK/b.csv"
-if ! diff -q "$WORK/a.csv" "$WORK/b.csv" > /dev/null; then
-    diff "$WORK/a.csv" "$WORK/b.csv" | head -n 20 >&2
-    fail "tidy.csv under Slurm differs from the local run's"
-fi
-say "tidy.csv: $(($(wc -l < "$WORK/a.csv") - 1)) rows, equal to the local run's in every column but wall_s"
+same_but "$OUT/tidy.csv" "$LOCAL/tidy.csv" "wall_s" tidy.csv
 
 experiments plan --preset smoke --data data/lego_100 --out "$OUT" --scheduler slurm --task-threads 1 --resume \
     > "$WORK/resume.sh" 2> "$WORK/resume.err"
@@ -137,46 +146,18 @@ experiments --quiet scene sphere --size 64 --out "$SCENE" > /dev/null
 cap=(capacity --scenes "$SCENE" --preset smoke --steps 60 --eval-views 2 --grid 2x16-16+32,2x32-16+32,4x32-16+32)
 experiments "${cap[@]}" --out "$WORK/cap-slurm" --plan --scheduler slurm --task-threads 1 > "$WORK/cap.sh"
 bash "$WORK/cap.sh" > /dev/null
-for _ in $(seq 1 1800); do
-    [ -z "$(squeue -h 2>/dev/null)" ] && break
-    sleep 1
-done
+wait_queue 1800
 [ -f "$WORK/cap-slurm/capacity.csv" ] || { cat "$WORK/cap-slurm/logs/merge.log" >&2; fail "the capacity merge wrote no capacity.csv"; }
 experiments --threads 1 --quiet "${cap[@]}" --out "$WORK/cap-local" --jobs 1 > /dev/null 2>&1 || fail "the local capacity sweep failed"
-# capacity.csv without its timings: train_s and render_ms, found by name.
-strip_cap() {
-    awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i == "train_s" || $i == "render_ms") drop[i] = 1 }
-             { out = ""; for (i = 1; i <= NF; i++) if (!(i in drop)) out = out (out == "" ? "" : ",") $i; print out }' "$1"
-}
-strip_cap "$WORK/cap-slurm/capacity.csv" > "$WORK/ca.csv"
-strip_cap "$WORK/cap-local/capacity.csv" > "$WORK/cb.csv"
-if ! diff -q "$WORK/ca.csv" "$WORK/cb.csv" > /dev/null; then
-    diff "$WORK/ca.csv" "$WORK/cb.csv" | head -n 20 >&2
-    fail "capacity.csv under Slurm differs from the local run's"
-fi
-say "capacity.csv: $(($(wc -l < "$WORK/ca.csv") - 1)) rows, equal to the local run's but for the timings"
+same_but "$WORK/cap-slurm/capacity.csv" "$WORK/cap-local/capacity.csv" "train_s render_ms" capacity.csv
 # The pilot the same way: a tiny candidate on two seeds, a task each, the report after.
 say "a pilot of one candidate on two seeds through the Slurm plan"
 pil=(pilot --data-root data --candidate lego_100:2x16:8+8:64:160 --seeds 0,1)
 experiments "${pil[@]}" --out "$WORK/pilot-slurm" --plan --scheduler slurm --task-threads 1 > "$WORK/pilot.sh"
 bash "$WORK/pilot.sh" > /dev/null
-for _ in $(seq 1 1800); do
-    [ -z "$(squeue -h 2>/dev/null)" ] && break
-    sleep 1
-done
+wait_queue 1800
 [ -f "$WORK/pilot-slurm/pilot.csv" ] || { cat "$WORK/pilot-slurm/logs/merge.log" >&2; fail "the pilot's report wrote no pilot.csv"; }
 experiments --threads 1 --quiet "${pil[@]}" --out "$WORK/pilot-local" --jobs 1 > /dev/null 2>&1 || fail "the local pilot failed"
-# pilot.csv without its timings (train_s, s_per_step and replay_h, which is read from it).
-strip_timed() {
-    awk -F, -v cols="$2" 'BEGIN { n = split(cols, c, " "); for (i = 1; i <= n; i++) want[c[i]] = 1 }
-             NR == 1 { for (i = 1; i <= NF; i++) if ($i in want) drop[i] = 1 }
-             { out = ""; for (i = 1; i <= NF; i++) if (!(i in drop)) out = out (out == "" ? "" : ",") $i; print out }' "$1"
-}
-strip_timed "$WORK/pilot-slurm/pilot.csv" "train_s s_per_step replay_h" > "$WORK/pa.csv"
-strip_timed "$WORK/pilot-local/pilot.csv" "train_s s_per_step replay_h" > "$WORK/pb.csv"
-if ! diff -q "$WORK/pa.csv" "$WORK/pb.csv" > /dev/null; then
-    diff "$WORK/pa.csv" "$WORK/pb.csv" | head -n 20 >&2
-    fail "pilot.csv under Slurm differs from the local run's"
-fi
-say "pilot.csv: $(($(wc -l < "$WORK/pa.csv") - 1)) runs, equal to the local run's but for the timings"
+# replay_h is read from s_per_step: a timing too.
+same_but "$WORK/pilot-slurm/pilot.csv" "$WORK/pilot-local/pilot.csv" "train_s s_per_step replay_h" pilot.csv
 say "PASS in $(( $(date +%s) - t0 )) s"

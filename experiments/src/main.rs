@@ -76,10 +76,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Plan {
             replay,
             stability,
-            scheduler,
-            task_threads,
+            schedule,
             resume,
-        }) => sweep::plan(&replay, stability, scheduler, task_threads, resume),
+        }) => sweep::plan(&replay, stability, schedule, resume),
         Some(Command::Pretrain { replay, seed }) => sweep::pretrain_cmd(&replay, seed, progress),
         Some(Command::RunCell { id, replay }) => sweep::run_one(&id, &replay, progress),
         Some(Command::Merge { replay }) => sweep::merge(&replay),
@@ -129,8 +128,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             sweep,
             scenes,
             plan,
-            scheduler,
-            task_threads,
+            schedule,
             cell,
             large_sparse,
             retime,
@@ -143,8 +141,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 .unwrap_or_else(|| format!("results/capacity-{}", sweep.config.preset.name()).into());
             let mut args = sweep_args(&sweep, scenes, out, plan, cell)?;
             args.large_sparse = large_sparse;
-            args.scheduler = scheduler;
-            args.task_threads = task_threads;
+            args.schedule = schedule;
             args.retime = retime;
             args.report = report;
             args.targets_db = target_db
@@ -206,8 +203,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             list,
             report_only,
             plan,
-            scheduler,
-            task_threads,
+            schedule,
         }) => {
             let args = experiments::commands::pilot::PilotArgs {
                 data_root,
@@ -217,7 +213,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 jobs,
                 list,
                 report_only,
-                plan: plan.then_some((scheduler, task_threads)),
+                plan: plan.then_some(schedule),
             };
             experiments::commands::pilot::pilot_cmd(&args)
         }
@@ -245,8 +241,7 @@ fn sweep_args(
         eval_views: s.eval_views,
         jobs: s.jobs.unwrap_or_else(rayon::current_num_threads),
         plan,
-        scheduler: experiments::runtime::schedule::Scheduler::Lines,
-        task_threads: 1,
+        schedule: experiments::cli::SchedulerArgs::default(),
         cell,
         large_sparse: false,
         retime: false,

@@ -300,6 +300,19 @@ impl Engine {
     }
 }
 
+impl std::str::FromStr for Precision {
+    type Err = crate::NerfError;
+    fn from_str(s: &str) -> crate::Result<Self> {
+        match s {
+            "fp32" => Ok(Self::Fp32),
+            "bf16" => Ok(Self::Bf16),
+            other => Err(crate::NerfError::Config(format!(
+                "unknown precision '{other}' (expected fp32 or bf16)"
+            ))),
+        }
+    }
+}
+
 impl std::str::FromStr for Engine {
     type Err = crate::NerfError;
     fn from_str(s: &str) -> crate::Result<Self> {

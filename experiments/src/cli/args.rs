@@ -1,9 +1,40 @@
 //! The argument groups several subcommands share: a preset with its overrides
-//! ([`ConfigArgs`]), a replay's ([`ReplayArgs`]) and a capacity sweep's ([`SweepArgs`]).
+//! ([`ConfigArgs`]), a replay's ([`ReplayArgs`]), a capacity sweep's ([`SweepArgs`]) and how
+//! a plan is written for a scheduler ([`SchedulerArgs`]).
 
 use std::path::PathBuf;
 
 use clap::Args;
+
+/// How a study's units of work are written for a scheduler (`plan`, `capacity --plan`,
+/// `pilot --plan`).
+#[derive(Args, Debug, Clone, Copy)]
+pub struct SchedulerArgs {
+    /// Command lines, a GNU parallel script, or a Slurm submission script (the pretraining
+    /// first, the cells as one array after it, then the merge).
+    #[arg(long, value_enum, default_value = "lines")]
+    pub scheduler: crate::runtime::schedule::Scheduler,
+    /// CPUs per task (its `--threads`) in the parallel and Slurm scripts.
+    #[arg(long, default_value_t = 1, value_parser = at_least_one)]
+    pub task_threads: usize,
+}
+
+impl Default for SchedulerArgs {
+    fn default() -> Self {
+        Self {
+            scheduler: crate::runtime::schedule::Scheduler::Lines,
+            task_threads: 1,
+        }
+    }
+}
+
+/// A count of at least 1.
+fn at_least_one(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => Err(format!("must be a whole number at least 1, not {s:?}")),
+    }
+}
 
 /// A preset and the fields a user may override on the command line.
 #[derive(Args, Debug, Clone)]

@@ -18,9 +18,7 @@ pub struct CapacityArgs {
     /// Print one command per cell instead of running.
     pub plan: bool,
     /// How `--plan` writes the cells.
-    pub scheduler: crate::runtime::schedule::Scheduler,
-    /// CPUs (and `--threads`) per task in a parallel or Slurm plan.
-    pub task_threads: usize,
+    pub schedule: crate::cli::SchedulerArgs,
     /// Run only this cell (`SCENE-SIZE`, as `--plan` prints them).
     pub cell: Option<String>,
     /// Also prune the 128- and 256-wide base-depth models (large-sparse against small-dense).

@@ -4,7 +4,7 @@ mod args;
 pub mod capacity;
 mod config;
 
-pub use args::{ConfigArgs, ReplayArgs, SweepArgs};
+pub use args::{ConfigArgs, ReplayArgs, SchedulerArgs, SweepArgs};
 pub use config::config_from;
 
 use std::path::PathBuf;
@@ -40,13 +40,8 @@ pub enum Command {
         /// Plan the stability study instead.
         #[arg(long)]
         stability: bool,
-        /// How to write the plan: command lines, a GNU parallel script, or a Slurm
-        /// submission script (pretraining, the cells as one array after it, merge).
-        #[arg(long, value_enum, default_value = "lines")]
-        scheduler: crate::runtime::schedule::Scheduler,
-        /// CPUs per task (its `--threads`) in the parallel and Slurm scripts.
-        #[arg(long, default_value_t = 1)]
-        task_threads: usize,
+        #[command(flatten)]
+        schedule: SchedulerArgs,
         /// Leave out what `--out` already holds: finished cells, and the pretraining of seeds
         /// pretrained or with no cell left (merge is always written).
         #[arg(long)]
@@ -186,14 +181,9 @@ pub enum Command {
         /// Print one command per cell (for a scheduler) instead of running.
         #[arg(long)]
         plan: bool,
-        /// With --plan: command lines, a GNU parallel script, or a Slurm submission script
-        /// (the large models' pretraining first, the cells as one array, the closing run
-        /// and --retime after).
-        #[arg(long, value_enum, default_value = "lines")]
-        scheduler: crate::runtime::schedule::Scheduler,
-        /// CPUs per task (its `--threads`) in the parallel and Slurm scripts.
-        #[arg(long, default_value_t = 1)]
-        task_threads: usize,
+        /// With --plan: how it is written.
+        #[command(flatten)]
+        schedule: SchedulerArgs,
         /// Run only this cell (as `--plan` prints them).
         #[arg(long)]
         cell: Option<String>,
@@ -293,12 +283,9 @@ pub enum Command {
         /// candidate and seed, then the report (see --scheduler).
         #[arg(long)]
         plan: bool,
-        /// With --plan: command lines, a GNU parallel script, or a Slurm submission script.
-        #[arg(long, value_enum, default_value = "lines")]
-        scheduler: crate::runtime::schedule::Scheduler,
-        /// CPUs per task (its `--threads`) in the parallel and Slurm scripts.
-        #[arg(long, default_value_t = 1)]
-        task_threads: usize,
+        /// With --plan: how it is written.
+        #[command(flatten)]
+        schedule: SchedulerArgs,
     },
     /// Measure training throughput (rays per second) at a config.
     BenchTrain {

@@ -36,7 +36,7 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
             crate::runtime::stop::Stop::default()
         },
     };
-    if args.plan && args.scheduler != crate::runtime::schedule::Scheduler::Lines {
+    if args.plan && args.schedule.scheduler != crate::runtime::schedule::Scheduler::Lines {
         return plan_for_scheduler(args, &sweep, &work);
     }
     if args.plan {
@@ -253,9 +253,6 @@ pub fn size_cmd(args: &CapacityArgs, rule: Rule, progress: bool) -> Result<()> {
 /// whole run (which merges the cells and trains `--descend`'s rounds) and `--retime` come last.
 fn plan_for_scheduler(args: &CapacityArgs, sweep: &Sweep, work: &[Job]) -> Result<()> {
     use crate::runtime::schedule::{format, Phase, Unit};
-    if args.task_threads == 0 {
-        bail!("--task-threads must be at least 1");
-    }
     let flags = args.flags();
     let per_step =
         |cfg: &nerf::NerfConfig| crate::engine::train_cost::train_flop_per_step(cfg) * cfg.train.steps as f64;
@@ -298,14 +295,14 @@ fn plan_for_scheduler(args: &CapacityArgs, sweep: &Sweep, work: &[Job]) -> Resul
         phase: Phase::Merge,
         id: "merge".into(),
         // The scheduler gives the last command its --threads; the first gets the same here.
-        command: format!("{whole} --threads {} && {whole} --retime", args.task_threads),
+        command: format!("{whole} --threads {} && {whole} --retime", args.schedule.task_threads),
         train_flop: 0.0,
     });
     let text = format(
         &units,
-        args.scheduler,
+        args.schedule.scheduler,
         &args.out.display().to_string(),
-        args.task_threads,
+        args.schedule.task_threads,
         args.jobs,
     );
     crate::runtime::print::print_lines(text.lines())?;

@@ -19,8 +19,8 @@ pub struct PilotArgs {
     pub jobs: usize,
     pub list: bool,
     pub report_only: bool,
-    /// Print the runs for this scheduler, each task on this many threads, instead of running.
-    pub plan: Option<(crate::runtime::schedule::Scheduler, usize)>,
+    /// Print the runs for a scheduler instead of running them.
+    pub plan: Option<crate::cli::SchedulerArgs>,
 }
 
 /// Runs the pilot.
@@ -45,8 +45,8 @@ pub fn pilot_cmd(a: &PilotArgs) -> Result<()> {
         .flat_map(|c| a.seeds.iter().map(move |&s| (c.clone(), s)))
         .collect();
     items.sort_by(|x, y| y.0.train_flop().total_cmp(&x.0.train_flop()).then(x.1.cmp(&y.1)));
-    if let Some((scheduler, threads)) = a.plan {
-        return plan(a, &cands, &items, scheduler, threads);
+    if let Some(schedule) = a.plan {
+        return plan(a, &cands, &items, schedule);
     }
     if a.list {
         for (c, s) in &items {
@@ -101,13 +101,9 @@ fn plan(
     a: &PilotArgs,
     cands: &[Candidate],
     items: &[(Candidate, u64)],
-    scheduler: crate::runtime::schedule::Scheduler,
-    threads: usize,
+    schedule: crate::cli::SchedulerArgs,
 ) -> Result<()> {
     use crate::runtime::schedule::{format, Phase, Unit};
-    if threads == 0 {
-        bail!("--task-threads must be at least 1");
-    }
     let common = format!("--data-root {} --out {}", a.data_root.display(), a.out.display());
     let mut units: Vec<Unit> = items
         .iter()
@@ -133,7 +129,13 @@ fn plan(
         ),
         train_flop: 0.0,
     });
-    let text = format(&units, scheduler, &a.out.display().to_string(), threads, a.jobs.max(1));
+    let text = format(
+        &units,
+        schedule.scheduler,
+        &a.out.display().to_string(),
+        schedule.task_threads,
+        a.jobs.max(1),
+    );
     crate::runtime::print::print_lines(text.lines())?;
     Ok(())
 }

@@ -80,17 +80,8 @@ pub fn stability(args: &ReplayArgs, progress: bool) -> Result<()> {
 }
 
 /// `plan`: one shell command per unit of work, pretraining first.
-pub fn plan(
-    args: &ReplayArgs,
-    stability: bool,
-    scheduler: crate::runtime::schedule::Scheduler,
-    task_threads: usize,
-    resume: bool,
-) -> Result<()> {
+pub fn plan(args: &ReplayArgs, stability: bool, schedule: crate::cli::SchedulerArgs, resume: bool) -> Result<()> {
     use crate::runtime::schedule::{Phase, Unit};
-    if task_threads == 0 {
-        bail!("--task-threads must be at least 1");
-    }
     let (cfg, layout) = setup(args)?;
     let s = seeds(args);
     let cells = if stability {
@@ -161,9 +152,9 @@ pub fn plan(
     nerf::write_atomic(&plan_file(&layout), serde_json::to_string_pretty(&ids)?.as_bytes())?;
     let text = crate::runtime::schedule::format(
         &units,
-        scheduler,
+        schedule.scheduler,
         &layout.root.display().to_string(),
-        task_threads,
+        schedule.task_threads,
         jobs(args),
     );
     crate::runtime::print::print_lines(text.lines())?;

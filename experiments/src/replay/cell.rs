@@ -90,9 +90,17 @@ pub struct Persist<'a> {
     pub stop: &'a crate::runtime::stop::Stop,
 }
 
-/// The file a cell's render of the first test view at retraining step `step` is saved as.
-pub fn render_name(step: usize, psnr: f32) -> String {
-    format!("test0_step{step:06}_psnr{psnr:.2}.png")
+/// Writes a cell's renders of the first test view, (step, PSNR, image) each, into `dir` as
+/// `test0_step<step>_psnr<psnr>.png` (the names Figs. 7-9 read back).
+///
+/// # Errors
+/// A render cannot be written.
+pub fn save_renders(dir: &std::path::Path, renders: &[(usize, f32, Vec<f32>)], test: &Scene) -> nerf::Result<()> {
+    let (w, h) = (test.camera.width, test.camera.height);
+    for (step, psnr, img) in renders {
+        nerf::save_png(&dir.join(format!("test0_step{step:06}_psnr{psnr:.2}.png")), img, w, h)?;
+    }
+    Ok(())
 }
 
 /// A cell's result and its render of the first test view at every checkpoint.
@@ -268,10 +276,8 @@ pub fn run_cell(
                     rows: rows.clone(),
                     wall_s: wall0 + t0.elapsed().as_secs_f64(),
                 };
-                let (w, h) = (scenes.test.camera.width, scenes.test.camera.height);
-                for (s, psnr, img) in renders.drain(..) {
-                    nerf::save_png(&p.renders_dir.join(render_name(s, psnr)), &img, w, h)?;
-                }
+                save_renders(&p.renders_dir, &renders, &scenes.test)?;
+                renders.clear();
                 p.partial
                     .save(&progress, &trainer.checkpoint(), &hook.coarse, &hook.fine)?;
             }

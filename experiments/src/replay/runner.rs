@@ -5,10 +5,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use nerf::save_png;
 use nerf::{write_atomic, Checkpoint, NoHook, Scene, Trainer};
 
-use crate::replay::cell::{render_name, run_cell, CellOutput, Persist, Scenes};
+use crate::replay::cell::{run_cell, save_renders, CellOutput, Persist, Scenes};
 use crate::replay::partial::Partial;
 use crate::replay::preset::ReplayConfig;
 use crate::replay::record::{CellResult, CellSpec, Method, Network, Table};
@@ -384,10 +383,7 @@ pub fn run_cells(
 /// the cell finished), each atomically.
 fn save_cell(layout: &Layout, scenes: &Scenes, spec: &CellSpec, out: &CellOutput) -> Result<()> {
     let dir = layout.renders(&spec.id);
-    let (w, h) = (scenes.test.camera.width, scenes.test.camera.height);
-    for (step, psnr, img) in &out.renders {
-        save_png(&dir.join(render_name(*step, *psnr)), img, w, h)?;
-    }
+    save_renders(&dir, &out.renders, &scenes.test)?;
     // The retrained model, for `eval`, `render` and `bench`.
     out.checkpoint.save(&dir.join("model.safetensors"))?;
     write_atomic(

@@ -41,13 +41,17 @@ fn host() -> String {
         .unwrap_or_else(|_| "unknown-host".into())
 }
 
-/// A process's start time in clock ticks since boot (`/proc/PID/stat`, field 22), `None`
-/// when there is no such process (or no `/proc`).
+/// A running process's start time in clock ticks since boot (`/proc/PID/stat`, field 22),
+/// `None` when there is no such process (or no `/proc`), or it has exited and waits to be
+/// reaped (a zombie, state `Z`, or dead, `X`: a killed holder whose parent has not waited).
 fn start_time(pid: u32) -> Option<String> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     // The command name (field 2) is in parentheses and may hold spaces: count after it.
-    let rest = &stat[stat.rfind(')')? + 1..];
-    rest.split_whitespace().nth(19).map(str::to_string)
+    let mut rest = stat[stat.rfind(')')? + 1..].split_whitespace();
+    if matches!(rest.next(), Some("Z" | "X")) {
+        return None;
+    }
+    rest.nth(18).map(str::to_string)
 }
 
 /// Whether the lock with `content`, last touched `age` ago, no longer has a live holder.
@@ -182,6 +186,23 @@ mod tests {
         // This process, but started at another time: its pid was reused.
         std::fs::write(&p, format!("{} {} 1", host(), std::process::id())).unwrap();
         drop(acquire(&p, "cell c").unwrap());
+        // A holder killed and not yet reaped (a zombie) no longer runs.
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let pid = child.id();
+        let start = start_time(pid);
+        for _ in 0..100 {
+            if start_time(pid).is_none() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        assert!(
+            start.is_none() || start_time(pid).is_none(),
+            "a zombie reads as running"
+        );
+        std::fs::write(&p, format!("{} {pid} {}", host(), start.unwrap_or_default())).unwrap();
+        drop(acquire(&p, "cell c").unwrap());
+        child.wait().unwrap();
         // Another host's live-looking lock is held until it is old.
         let other = "some-other-node 1 1";
         assert!(!stale(other, Duration::from_secs(10)));

@@ -1,19 +1,4 @@
-//! The rounding that gives the fused step's products bf16 operands ([`Precision::Bf16`]).
-
-use crate::config::Precision;
-
-impl std::str::FromStr for Precision {
-    type Err = crate::NerfError;
-    fn from_str(s: &str) -> crate::Result<Self> {
-        match s {
-            "fp32" => Ok(Self::Fp32),
-            "bf16" => Ok(Self::Bf16),
-            other => Err(crate::NerfError::Config(format!(
-                "unknown precision '{other}' (expected fp32 or bf16)"
-            ))),
-        }
-    }
-}
+//! The rounding that gives the fused step's products bf16 operands ([`crate::config::Precision::Bf16`]).
 
 /// Rounds every value to the nearest bfloat16 (ties to even), kept as f32: the operand a
 /// bf16 kernel would read. NaN stays NaN.
