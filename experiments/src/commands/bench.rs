@@ -52,7 +52,7 @@ pub fn bench(
     }
     let samples = kernel_samples(cfg);
     let width = cfg.nerf.field.width;
-    let mut widths = vec![64, 256];
+    let mut widths = vec![64, 128, 256];
     if !widths.contains(&width) {
         widths.insert(0, width);
     }
@@ -268,13 +268,13 @@ pub fn speed_md(
         "Measured side by side in one run on this machine; medians of repeated runs.\n"
     );
     if let Some(r) = roof {
-        let _ = writeln!(o, "Roofline of this run: the dense kernel's best rate, **{:.1} GFLOP/s**, is the compute roof (our kernel's, on the run's threads, not the chip's datasheet); a copy of {} MiB, **{:.1} GB/s** read and written, the memory roof. *of roof* is the least time the two allow for the row's work (multiply-adds, and the weights, indices and activations it must move at least) over the time measured.\n", r.gflops, crate::engine::roofline::COPY_BYTES >> 20, r.gbs);
+        let _ = writeln!(o, "Roofline of this run: the dense kernel's best rate, **{:.1} GFLOP/s**, is the compute roof (our kernel's, on the run's threads, not the chip's datasheet); a copy of {} MiB, **{:.1} GB/s** read and written, the memory roof. *of roof* is the least time the two allow for the row's work (multiply-adds, and the weights and indices it must read at least, once per block of samples: the activations stay in the workers' cache, as in the engine) over the time measured.\n", r.gflops, crate::engine::roofline::COPY_BYTES >> 20, r.gbs);
     }
     let _ = writeln!(o, "### Sparse kernel (CSR) against the dense kernel, one layer\n\n| width | sparsity | dense ms | sparse ms | speedup | bound 1/(1-s) | dense GFLOP/s | sparse GFLOP/s (kept) | dense of roof | sparse of roof | sparse bound by |\n|---|---|---|---|---|---|---|---|---|---|---|");
     for r in k {
         let (d_share, s_share, limit) = roof.map_or((String::new(), String::new(), ""), |roof| {
-            let d = Work::dense(r.width, r.width, r.samples);
-            let s = Work::sparse(r.width, r.width, r.nnz, r.samples);
+            let d = Work::dense(r.width, r.width, r.samples, crate::engine::infer::BLOCK);
+            let s = Work::sparse(r.width, r.nnz, r.samples, crate::engine::infer::BLOCK);
             (
                 format!("{:.0}%", 100.0 * d.bound_s(roof) / (r.dense_ms / 1e3)),
                 format!("{:.0}%", 100.0 * s.bound_s(roof) / (r.sparse_ms / 1e3)),

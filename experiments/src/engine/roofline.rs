@@ -42,9 +42,12 @@ pub fn copy_bandwidth() -> f64 {
     2.0 * COPY_BYTES as f64 / best / 1e9
 }
 
-/// One layer's product (`out` x `cols` weights with `nnz` kept, on `samples` samples, fp32):
-/// its floating-point operations and the bytes it must move at least (the weights once, the
-/// input read and the output written; CSR adds a 4-byte index per weight and a row pointer).
+/// One layer's product (`out` x `cols` weights with `nnz` kept, on `samples` samples in
+/// blocks of `block`, fp32): its floating-point operations and the bytes it must move at
+/// least from memory. The engine's activations are its workers' reused block buffers (a
+/// layer's input is the previous layer's output, in cache), so what may come from memory
+/// is the weights, read once per block (CSR adds a 4-byte index per weight and the row
+/// pointers).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Work {
     pub flop: f64,
@@ -53,18 +56,18 @@ pub struct Work {
 
 impl Work {
     /// The dense product.
-    pub fn dense(out: usize, cols: usize, samples: usize) -> Self {
+    pub fn dense(out: usize, cols: usize, samples: usize, block: usize) -> Self {
         Self {
             flop: 2.0 * (out * cols * samples) as f64,
-            bytes: 4.0 * (out * cols + (cols + out) * samples) as f64,
+            bytes: (4 * out * cols * samples.div_ceil(block.max(1))) as f64,
         }
     }
 
     /// The CSR product over its `nnz` weights.
-    pub fn sparse(out: usize, cols: usize, nnz: usize, samples: usize) -> Self {
+    pub fn sparse(out: usize, nnz: usize, samples: usize, block: usize) -> Self {
         Self {
             flop: 2.0 * (nnz * samples) as f64,
-            bytes: (8 * nnz + 4 * (out + 1)) as f64 + 4.0 * ((cols + out) * samples) as f64,
+            bytes: ((8 * nnz + 4 * (out + 1)) * samples.div_ceil(block.max(1))) as f64,
         }
     }
 
@@ -93,15 +96,18 @@ mod tests {
             gflops: 100.0,
             gbs: 10.0,
         };
-        let d = Work::dense(256, 256, 4096);
+        let d = Work::dense(256, 256, 4096, 256);
         assert_eq!(d.flop, 2.0 * 256.0 * 256.0 * 4096.0);
-        // 537 MFLOP at 100 GFLOP/s: 5.4 ms; 8.6 MB at 10 GB/s: 0.86 ms: compute bound.
+        // 537 MFLOP at 100 GFLOP/s: 5.4 ms; the weights 16 times, 4.2 MB at 10 GB/s:
+        // 0.42 ms: compute bound.
+        assert_eq!(d.bytes, 4.0 * 65536.0 * 16.0);
         assert!((d.bound_s(&roof) - d.flop / 100e9).abs() < 1e-12);
         assert_eq!(d.limit(&roof), "compute");
-        let s = Work::sparse(256, 256, 256 * 256 / 10, 4096);
+        let s = Work::sparse(256, 256 * 256 / 10, 4096, 256);
         assert!((s.flop / d.flop - 0.1).abs() < 1e-3);
-        // A tenth of the work, but the activations still move: memory can bind.
-        assert!(s.bytes > d.bytes * 0.9);
-        assert_eq!(Work::sparse(256, 256, 655, 4096).limit(&roof), "memory");
+        // A tenth of the work, and a fifth of the bytes (value and index per weight).
+        assert!((s.bytes / d.bytes - 0.2).abs() < 1e-2);
+        // Blocks of one sample read the weights for every sample: memory binds.
+        assert_eq!(Work::sparse(256, 6554, 4096, 1).limit(&roof), "memory");
     }
 }

@@ -57,8 +57,8 @@ pub struct KernelRow {
 
 /// Times the dense and the sparse kernel on one random layer (weights pruned by magnitude,
 /// exactly round(s * n) of them) as the engine runs it ([`Weight::apply`]): the samples in
-/// blocks of [`crate::engine::infer::BLOCK`], blocks in parallel, each product on one thread,
-/// with its bias and ReLU. One warm-up of each, then `reps` interleaved timings of each; the
+/// blocks of [`crate::engine::infer::BLOCK`], blocks in parallel, each product on one thread
+/// over its worker's reused block buffers, with its bias and ReLU. One warm-up of each, then `reps` interleaved timings of each; the
 /// medians are kept.
 pub fn kernel_row(width: usize, sparsity: f64, samples: usize, reps: usize) -> KernelRow {
     use rayon::prelude::*;
@@ -71,9 +71,15 @@ pub fn kernel_row(width: usize, sparsity: f64, samples: usize, reps: usize) -> K
     }
     let bias: Vec<f32> = (0..width).map(|_| rng.gen_range(-0.1..0.1)).collect();
     let blocks = samples.div_ceil(block);
-    // Each block's input (width, block) feature-major, as the engine holds it.
-    let x: Vec<Vec<f32>> = (0..blocks)
-        .map(|_| (0..width * block).map(|_| rng.gen_range(-1.0..1.0)).collect())
+    // One worker's block input (width, block) and output, feature-major, reused from block
+    // to block as the engine's workers reuse theirs: there a layer's input is the previous
+    // layer's output, just written, so it is read from cache, not from memory.
+    let workers = rayon::current_num_threads().clamp(1, blocks);
+    let mut bufs: Vec<(Vec<f32>, Vec<f32>)> = (0..workers)
+        .map(|_| {
+            let x = (0..width * block).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            (x, vec![0.0f32; width * block])
+        })
         .collect();
     let sparse_w = Weight::Sparse(Csr::from_dense(width, width, &w));
     let dense_w = Weight::Dense {
@@ -81,23 +87,25 @@ pub fn kernel_row(width: usize, sparsity: f64, samples: usize, reps: usize) -> K
         cols: width,
         w,
     };
-    let mut y: Vec<Vec<f32>> = vec![vec![0.0f32; width * block]; blocks];
-    let run = |weight: &Weight, y: &mut Vec<Vec<f32>>| {
-        y.par_iter_mut()
-            .zip(&x)
-            .for_each(|(yb, xb)| weight.apply(Kernel::detect(), xb, block, yb, false, Some((&bias, true))))
+    // Worker i runs blocks i, i + workers, ...: every block once.
+    let run = |weight: &Weight, bufs: &mut Vec<(Vec<f32>, Vec<f32>)>| {
+        bufs.par_iter_mut().enumerate().for_each(|(i, (x, y))| {
+            for _ in (i..blocks).step_by(workers) {
+                weight.apply(Kernel::detect(), x, block, y, false, Some((&bias, true)));
+            }
+        })
     };
-    let dense = |y: &mut Vec<Vec<f32>>| run(&dense_w, y);
-    let sparse = |y: &mut Vec<Vec<f32>>| run(&sparse_w, y);
-    dense(&mut y);
-    sparse(&mut y);
+    let dense = |b: &mut Vec<(Vec<f32>, Vec<f32>)>| run(&dense_w, b);
+    let sparse = |b: &mut Vec<(Vec<f32>, Vec<f32>)>| run(&sparse_w, b);
+    dense(&mut bufs);
+    sparse(&mut bufs);
     let (mut d, mut s) = (Vec::new(), Vec::new());
     for _ in 0..reps {
         let t = Instant::now();
-        dense(&mut y);
+        dense(&mut bufs);
         d.push(t.elapsed().as_secs_f64());
         let t = Instant::now();
-        sparse(&mut y);
+        sparse(&mut bufs);
         s.push(t.elapsed().as_secs_f64());
     }
     let (d, s) = (Timing::of(d).median_ms, Timing::of(s).median_ms);
@@ -112,8 +120,8 @@ pub fn kernel_row(width: usize, sparsity: f64, samples: usize, reps: usize) -> K
         speedup: d / s,
         bound: 1.0 / (1.0 - sparsity).max(1e-9),
         nnz,
-        dense_gflops: super::roofline::Work::dense(width, width, n).flop / (d * 1e6),
-        sparse_gflops: super::roofline::Work::sparse(width, width, nnz, n).flop / (s * 1e6),
+        dense_gflops: super::roofline::Work::dense(width, width, n, block).flop / (d * 1e6),
+        sparse_gflops: super::roofline::Work::sparse(width, nnz, n, block).flop / (s * 1e6),
     }
 }
 

@@ -4,7 +4,8 @@
 //! A zeroed weight in a dense matrix costs as much as any other; here only nonzeros are
 //! stored and multiplied. Layout: activations are (features, samples) row-major, so one
 //! weight `w[o][c]` scales the contiguous row `x[c][..]` into `y[o][..]`; the kernel keeps
-//! a tile of samples of one output in registers while it walks that output's nonzeros.
+//! a tile of samples of one output in registers while it walks that output's nonzeros, over
+//! a copy of the tile's activations packed contiguous (the same sums in the same order).
 //! The SIMD width is chosen at run time (AVX-512, AVX2+FMA, or portable code).
 
 use rayon::prelude::*;
@@ -417,7 +418,9 @@ unsafe fn range(o: Operands, s0: usize, s1: usize) {
 
 /// The x86 kernels: explicit vector accumulators, one row's tile of samples in registers
 /// (128 samples in 8 zmm, or 64 in 8 ymm), each nonzero one broadcast and a fused
-/// multiply-add per register; single registers, then the portable kernel, for the tail.
+/// multiply-add per register, the tile's activations packed contiguous first so that they
+/// stay in cache while the rows are walked; single registers, then the portable kernel,
+/// for the tail.
 /// Every load and store is a full, unmasked vector inside [s0, s1).
 #[cfg(target_arch = "x86_64")]
 mod simd;

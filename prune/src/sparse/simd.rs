@@ -2,13 +2,45 @@
 
 use super::{range, Operands};
 use std::arch::x86_64::*;
+use std::cell::Cell;
 
 /// Registers of samples per full tile.
 const R: usize = 8;
 
+thread_local! {
+    /// A worker's packed tile of activations, reused from call to call (a fresh buffer of a
+    /// few hundred KB per call would cost an allocation, for large ones a map and unmap).
+    static PACKED: Cell<Vec<f32>> = const { Cell::new(Vec::new()) };
+}
+
+/// Nonzeros per input column from which a tile's activations are packed: the copy reads
+/// each column once, the product once per nonzero. Measured side by side (AVX2, 256-sample
+/// blocks), packing is 1.2-1.9x faster from 4 nonzeros per column up and 0.96x at 3.2 (a
+/// 64-wide layer at 95%).
+const PACK_REUSE: usize = 4;
+
+/// Whether packing a tile's activations pays for `w` ([`PACK_REUSE`]).
+fn w_reuses_columns(w: &super::Csr) -> bool {
+    w.nnz() >= PACK_REUSE * w.cols
+}
+
+/// Where one tile's operands lie: its activations `x` (row `c` at `x + c * xs`) and its
+/// outputs `y` (row `r` at `y + r * ys`).
+#[derive(Clone, Copy)]
+struct Tile {
+    x: *const f32,
+    xs: usize,
+    y: *mut f32,
+    ys: usize,
+}
+
 /// One instruction set's kernel: `$range` over samples [s0, s1) in full tiles of R
-/// registers, then single registers, then the portable kernel; `$rows` does every
-/// output row over the `T * $lanes` samples from `s`.
+/// registers, each tile's activations first copied into one contiguous block where `w`
+/// reads each column often enough (rows of a block strided by its sample count share a
+/// few cache sets: a 256-sample block's 64-sample tile uses a quarter of L1, the packed
+/// tile all of it), then single registers,
+/// then the portable kernel; `$rows` does every output row of one tile of `T * $lanes`
+/// samples.
 macro_rules! kernel {
     ($range:ident, $rows:ident, $feature:literal, $lanes:literal, $zero:ident, $set1:ident,
      $load:ident, $store:ident, $fmadd:ident, $add:ident, $max:ident) => {
@@ -16,15 +48,58 @@ macro_rules! kernel {
         /// As [`super::dispatch`], and the CPU has every feature in `$feature`.
         #[target_feature(enable = $feature)]
         pub(super) unsafe fn $range(o: Operands, s0: usize, s1: usize) {
+            let (cols, n, t) = (o.w.cols, o.n, $lanes * R);
             let mut s = s0;
-            while s + $lanes * R <= s1 {
-                // SAFETY: samples s..s + lanes * R lie in [s0, s1); the caller's contract.
-                unsafe { $rows::<R>(o, s) };
-                s += $lanes * R;
+            if s + t <= s1 && w_reuses_columns(o.w) {
+                let mut packed = PACKED.take();
+                packed.clear();
+                packed.resize(cols * t, 0.0);
+                while s + t <= s1 {
+                    for c in 0..cols {
+                        // SAFETY: c < cols and s + t <= s1 <= n, so x[c * n + s..][..t] lies in
+                        // x's (cols, n) values; packed holds cols * t values.
+                        unsafe { std::ptr::copy_nonoverlapping(o.x.add(c * n + s), packed.as_mut_ptr().add(c * t), t) };
+                    }
+                    let tile = Tile {
+                        x: packed.as_ptr(),
+                        xs: t,
+                        // SAFETY: s < n, so y + s lies in y.
+                        y: unsafe { o.y.add(s) },
+                        ys: n,
+                    };
+                    // SAFETY: the packed tile is (cols, t); y's rows from s hold t samples in
+                    // [s0, s1), this call's columns (the caller's contract).
+                    unsafe { $rows::<R>(o, tile) };
+                    s += t;
+                }
+                PACKED.set(packed);
+            }
+            while s + t <= s1 {
+                // SAFETY: x and y from sample s, strided by n, hold t samples of every row in
+                // [s0, s1) (s + t <= s1 <= n); the caller's contract.
+                unsafe {
+                    let tile = Tile {
+                        x: o.x.add(s),
+                        xs: n,
+                        y: o.y.add(s),
+                        ys: n,
+                    };
+                    $rows::<R>(o, tile)
+                };
+                s += t;
             }
             while s + $lanes <= s1 {
-                // SAFETY: as above, for lanes samples.
-                unsafe { $rows::<1>(o, s) };
+                // SAFETY: x and y from sample s, strided by n, hold lanes samples of every row
+                // in [s0, s1) (s + lanes <= s1 <= n); the caller's contract.
+                unsafe {
+                    let tile = Tile {
+                        x: o.x.add(s),
+                        xs: n,
+                        y: o.y.add(s),
+                        ys: n,
+                    };
+                    $rows::<1>(o, tile)
+                };
                 s += $lanes;
             }
             if s < s1 {
@@ -34,20 +109,21 @@ macro_rules! kernel {
         }
 
         /// # Safety
-        /// As [`super::dispatch`] for samples [s, s + T * lanes), and the CPU has every
-        /// feature in `$feature`.
+        /// `tile.x` holds `o.w.cols` rows and `tile.y` `o.w.rows` rows of `T * lanes`
+        /// samples at their strides, y's written by no one else during the call; a bias has
+        /// one value per row; the CPU has every feature in `$feature`.
         #[target_feature(enable = $feature)]
         #[inline]
-        unsafe fn $rows<const T: usize>(o: Operands, s: usize) {
-            let (w, n) = (o.w, o.n);
+        unsafe fn $rows<const T: usize>(o: Operands, tile: Tile) {
+            let w = o.w;
             let zero = $zero();
             for r in 0..w.rows {
-                // SAFETY: r < rows, so y[r * n + s..][..T * lanes] lies in y (s + T * lanes
-                // <= n) in the columns this call alone touches; a valid Csr's offsets of
-                // row r are at most nnz, its indices below cols, so x[c * n + s..][..T *
-                // lanes] lies in x; a bias has one value per row.
+                // SAFETY: r < rows, so y's row r holds T * lanes samples at tile.y + r *
+                // tile.ys; a valid Csr's offsets of row r are at most nnz and its indices
+                // below cols, so x's row c holds T * lanes samples at tile.x + c * tile.xs;
+                // a bias has one value per row.
                 unsafe {
-                    let yp = o.y.add(r * n + s);
+                    let yp = tile.y.add(r * tile.ys);
                     let mut a = [zero; T];
                     if o.accumulate {
                         for (j, a) in a.iter_mut().enumerate() {
@@ -60,7 +136,7 @@ macro_rules! kernel {
                     );
                     for k in lo..hi {
                         let v = $set1(*w.values.get_unchecked(k));
-                        let xp = o.x.add(*w.indices.get_unchecked(k) as usize * n + s);
+                        let xp = tile.x.add(*w.indices.get_unchecked(k) as usize * tile.xs);
                         for (j, a) in a.iter_mut().enumerate() {
                             *a = $fmadd(v, $load(xp.add($lanes * j)), *a);
                         }

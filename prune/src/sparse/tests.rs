@@ -226,3 +226,49 @@ fn every_available_kernel_matches_the_portable_one() {
         }
     }
 }
+
+/// The kernels run over any sample range a parallel task is given: [0, n) in two ranges
+/// split anywhere (mid-tile, mid-register) gives the values of one call over [0, n), so a
+/// tile packed from an offset reads and writes the right columns.
+#[test]
+fn split_ranges_give_the_whole_range() {
+    let (rows, cols, n) = (6, 37, 300);
+    let w = pruned_matrix(rows, cols, 3);
+    let csr = Csr::from_dense(rows, cols, &w);
+    let bias: Vec<f32> = (0..rows).map(|r| r as f32 * 0.1 - 0.2).collect();
+    let x: Vec<f32> = (0..cols * n).map(|i| ((i * 7 % 13) as f32 - 6.0) / 6.0).collect();
+    let ep = Epilogue {
+        bias: Some(&bias),
+        relu: true,
+    };
+    let run = |cuts: &[usize]| {
+        let mut y: Vec<f32> = (0..rows * n).map(|i| (i % 4) as f32 * 0.25).collect();
+        for r in cuts.windows(2) {
+            // SAFETY: x is (cols, n), y (rows, n), ranges within [0, n), one thread.
+            unsafe { dispatch(&csr, &x, n, y.as_mut_ptr(), r[0], r[1], true, ep) };
+        }
+        y
+    };
+    let whole = run(&[0, n]);
+    for cut in [1, 8, 63, 64, 65, 128, 129, 200, 299] {
+        // A sample can fall in a vector tile in one split and in the portable tail (a
+        // separate multiply and add) in the other: equal to rounding, not bit for bit.
+        let got = run(&[0, cut, n]);
+        let worst = got
+            .iter()
+            .zip(&whole)
+            .map(|(g, w)| (g - w).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < 1e-5, "cut at {cut}: off by {worst}");
+    }
+    let mut want = vec![0.0; rows * n];
+    for r in 0..rows {
+        for s in 0..n {
+            let sum: f32 = (0..cols).map(|c| w[r * cols + c] * x[c * n + s]).sum();
+            want[r * n + s] = (((r * n + s) % 4) as f32 * 0.25 + sum + bias[r]).max(0.0);
+        }
+    }
+    for (g, e) in whole.iter().zip(&want) {
+        assert!((g - e).abs() < 1e-4, "{g} vs {e}");
+    }
+}
