@@ -174,7 +174,7 @@ fn interleaved_paths_time_the_images_they_render() {
     let ck = checkpoint(cfg, model);
     let evals: Vec<_> = [Path::Dense, Path::Auto, Path::Dfdx]
         .iter()
-        .map(|p| evaluators(*p, &ck, 0.5))
+        .map(|p| evaluators(*p, &ck, 0.5.into()))
         .collect();
     let pairs: Vec<(&dyn FieldEval, &dyn FieldEval)> = evals.iter().map(|(c, f)| (c.as_ref(), f.as_ref())).collect();
     let timed = time_paths(&pairs, &ck, &scene, 2, true);
@@ -203,7 +203,19 @@ fn a_benchmark_row_has_a_bf16_time_where_the_cpu_has_the_kernel() {
     let (cfg, scene, _) = setup(0);
     let model = Model::new(cfg.field, 2).unwrap();
     let ck = checkpoint(cfg, model);
-    let r = model_row("m", "dense", "-", (0.0, 0.0), &ck, "lego", &scene, 0.3, 1, 0.0, false);
+    let r = model_row(
+        "m",
+        "dense",
+        "-",
+        (0.0, 0.0),
+        &ck,
+        "lego",
+        &scene,
+        0.3.into(),
+        1,
+        0.0,
+        false,
+    );
     assert!(r.dfdx_ms.is_nan() && r.dense_path_ms > 0.0 && r.auto_ms > 0.0);
     if bf16_kernel().is_some() {
         assert!(r.dense_bf16_ms > 0.0 && r.auto_bf16_ms > 0.0, "{r:?}");

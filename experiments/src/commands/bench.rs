@@ -62,7 +62,7 @@ pub fn bench(
     for &w in &widths {
         for &s in &sparsities {
             // Kernels take milliseconds: at least 10 reps, so one slow run cannot move the
-            // break-even that decides which layers go sparse.
+            // break-even the table reports.
             krows.push(kernel_row(w, s, samples, reps.max(10)));
             bar.inc(1);
         }
@@ -172,7 +172,7 @@ pub fn bench(
                 &ck,
                 sn,
                 scene,
-                sparse_below,
+                crate::engine::calibrate::Storage::Measured,
                 reps,
                 *psnr,
                 with_dfdx,
@@ -294,7 +294,7 @@ pub fn speed_md(
             r.sparse_gflops,
         );
     }
-    let _ = writeln!(o, "\nLayers of the {width}-wide models are stored sparse at density <= {sparse_below:.2} (the measured break-even), dense otherwise.\n");
+    let _ = writeln!(o, "\nThe auto path stores each layer of a model dense or sparse by timing both on that layer's own shape and nonzeros (one block of samples, the fastest of 7 interleaved timings each). For {width}-wide layers the table above breaks even at density {sparse_below:.2}.\n");
     let _ = writeln!(o, "Each model renders test view 0 through the all-dense engine (the cost of the dense model: the same shapes) and through the auto path (dead neurons removed, layers sparse where that is faster), after one warm-up render each, their timed renders interleaved; *speedup vs dense* is the ratio of the two medians and *of bound* that speedup over the bound its nonzero multiply-adds allow. Coarse and fine times include encoding the samples; *rest* is ray generation, sample positions, importance sampling and compositing.\n");
     let _ = writeln!(o, "### Rendering one test image\n\n| model | scene | PSNR | nonzero MACs | bound | dfdx ms | dense-path ms | auto ms (min-max) | coarse / fine / rest ms | speedup vs dense | of bound | sparse layers |\n|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in m {

@@ -1,5 +1,5 @@
 //! A fast inference path for trained, possibly pruned fields: every layer dense or sparse
-//! (CSR, skipping pruned weights) by its measured break-even density, activations
+//! (CSR, skipping pruned weights) by a density rule or by a measurement on this CPU, activations
 //! feature-major, samples processed in cache-sized blocks in parallel.
 //!
 //! It implements `nerf`'s [`FieldEval`], so the same renderer draws images with it; a test
@@ -12,6 +12,8 @@ use nerf::render::renderer::FieldEval;
 use nerf::{EvalResult, Field, FieldConfig, Model, RenderConfig, Scene};
 use prune::{spmm, spmm_bias_act, Csr, Epilogue};
 use rayon::prelude::*;
+
+use super::calibrate::{self, Storage};
 
 /// Where a layer's input comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -32,10 +34,15 @@ pub enum Weight {
 }
 
 impl Weight {
-    /// Stores `w` (out, cols) sparse when its density is at most `max_sparse_density`.
-    pub fn choose(out: usize, cols: usize, w: &[f32], max_sparse_density: f64) -> Self {
+    /// Stores `w` (out, cols) sparse by `storage`: when its density is at most a bound, or
+    /// where the CSR kernel multiplies it faster than `kernel` on this CPU.
+    pub fn choose(out: usize, cols: usize, w: &[f32], storage: Storage, kernel: Kernel) -> Self {
         let csr = Csr::from_dense(out, cols, w);
-        if csr.density() <= max_sparse_density {
+        let sparse = match storage {
+            Storage::Below(max_density) => csr.density() <= max_density,
+            Storage::Measured => calibrate::sparse_pays(kernel, &csr, w),
+        };
+        if sparse {
             Self::Sparse(csr)
         } else {
             Self::Dense {
@@ -146,20 +153,20 @@ type Lookup<'a> = dyn Fn(&str) -> (&'a [usize], &'a [f32]) + 'a;
 pub const BLOCK: usize = 256;
 
 impl Engine {
-    /// Builds the engine of a field; each weight matrix is stored sparse when its density is
-    /// at most `max_sparse_density` (0 keeps everything dense).
-    pub fn from_field(field: &Field, max_sparse_density: f64) -> Self {
+    /// Builds the engine of a field; each weight matrix is stored sparse by `storage`: a
+    /// density bound (an `f64`; 0 keeps everything dense) or [`Storage::Measured`].
+    pub fn from_field(field: &Field, storage: impl Into<Storage>) -> Self {
         let get = |name: &str| -> (&[usize], &[f32]) {
             let t = field.params.get(name).unwrap_or_else(|| panic!("field has no {name}"));
             (&t.shape, &t.data)
         };
-        Self::from_tensors(field.config, &get, max_sparse_density)
+        Self::from_tensors(field.config, &get, storage.into())
     }
 
     /// The engine of a field with its dead neurons removed (`structured::compact`): smaller
     /// dense (or sparse) layers that compute the same field. A field without dead neurons
     /// gives the same engine as [`Engine::from_field`].
-    pub fn compacted(field: &Field, max_sparse_density: f64) -> Self {
+    pub fn compacted(field: &Field, storage: impl Into<Storage>) -> Self {
         let tensors = crate::bridge::structured::compact(field).expect("a field's own structure fits it");
         let tensors = &tensors;
         let get = |name: &str| -> (&[usize], &[f32]) {
@@ -169,15 +176,16 @@ impl Engine {
                 .unwrap_or_else(|| panic!("no {name}"));
             (&t.shape, &t.data)
         };
-        Self::from_tensors(field.config, &get, max_sparse_density)
+        Self::from_tensors(field.config, &get, storage.into())
     }
 
     /// Builds the engine from tensors named as in `FieldConfig::layout`, of any widths that
     /// chain (each layer's width is its bias's length).
-    fn from_tensors<'a>(cfg: FieldConfig, get: &Lookup<'a>, max_sparse_density: f64) -> Self {
+    fn from_tensors<'a>(cfg: FieldConfig, get: &Lookup<'a>, storage: Storage) -> Self {
+        let kernel = Kernel::detect();
         let w = |name: &str| {
             let (shape, data) = get(name);
-            Weight::choose(shape[0], shape[1], data, max_sparse_density)
+            Weight::choose(shape[0], shape[1], data, storage, kernel)
         };
         let b = |name: &str| get(name).1.to_vec();
         let op = |inputs: Vec<(Source, Weight)>, bias: Vec<f32>, act: Act| Op {
@@ -211,7 +219,7 @@ impl Engine {
             sigma: layers.sigma,
             rgb: layers.rgb,
             ops,
-            kernel: Kernel::detect(),
+            kernel,
         }
     }
 

@@ -13,6 +13,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use crate::engine::calibrate::Storage;
 use crate::engine::infer::{Engine, Weight};
 
 /// Median, minimum and maximum of repeated timings, in milliseconds.
@@ -259,7 +260,7 @@ pub enum Path {
     /// [`Engine`] with every layer dense.
     Dense,
     /// [`Engine`] on the field with its dead neurons removed, each layer dense or sparse by
-    /// the measured break-even.
+    /// the storage the benchmark gives (the bench: measured per layer on this CPU).
     Auto,
     /// [`Engine`] with every layer dense, on the CPU's bf16 kernel (where it has one).
     DenseBf16,
@@ -269,7 +270,7 @@ pub enum Path {
 }
 
 /// Builds the two evaluators of a path.
-pub fn evaluators(path: Path, ck: &Checkpoint, sparse_below: f64) -> (Box<dyn FieldEval>, Box<dyn FieldEval>) {
+pub fn evaluators(path: Path, ck: &Checkpoint, storage: Storage) -> (Box<dyn FieldEval>, Box<dyn FieldEval>) {
     if path == Path::Dfdx {
         let dev = nerf::field::device();
         return (
@@ -280,7 +281,7 @@ pub fn evaluators(path: Path, ck: &Checkpoint, sparse_below: f64) -> (Box<dyn Fi
     let engine = |field| match path {
         Path::Dense | Path::DenseBf16 => Engine::from_field(field, 0.0),
         // Dead neurons (structured pruning) removed, then each layer dense or sparse.
-        _ => Engine::compacted(field, sparse_below),
+        _ => Engine::compacted(field, storage),
     };
     let (mut coarse, mut fine) = (engine(&ck.model.coarse), engine(&ck.model.fine));
     if matches!(path, Path::DenseBf16 | Path::AutoBf16) {
@@ -359,7 +360,7 @@ pub fn model_row(
     ck: &Checkpoint,
     scene_name: &str,
     scene: &Scene,
-    sparse_below: f64,
+    storage: Storage,
     reps: usize,
     psnr_test: f64,
     with_dfdx: bool,
@@ -375,7 +376,7 @@ pub fn model_row(
     if with_bf16 {
         paths.extend([Path::DenseBf16, Path::AutoBf16]);
     }
-    let evals: Vec<_> = paths.iter().map(|p| evaluators(*p, ck, sparse_below)).collect();
+    let evals: Vec<_> = paths.iter().map(|p| evaluators(*p, ck, storage)).collect();
     let pairs: Vec<(&dyn FieldEval, &dyn FieldEval)> = evals.iter().map(|(c, f)| (c.as_ref(), f.as_ref())).collect();
     let mut timed = time_paths(&pairs, ck, scene, reps, true);
     // (ms, PSNR of view 0) of a bf16 path, NaN where the CPU has no bf16 kernel.
@@ -393,8 +394,8 @@ pub fn model_row(
     let (t, img) = auto.expect("auto path timed");
     let ms = [dfdx_ms, dense_ms];
     let engine = (
-        Engine::compacted(&ck.model.coarse, sparse_below),
-        Engine::compacted(&ck.model.fine, sparse_below),
+        Engine::compacted(&ck.model.coarse, storage),
+        Engine::compacted(&ck.model.fine, storage),
     );
     let (sc, nc) = engine.0.sparse_layers();
     let (sf, nf) = engine.1.sparse_layers();
