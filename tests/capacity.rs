@@ -221,19 +221,15 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
             r.psnr_test
         );
     }
-    let table: Vec<String> = rows
-        .iter()
-        .map(|r| {
-            format!(
-                "{} params {} macs {} psnr {:.1}",
-                r.cell,
-                r.params,
-                r.macs_per_image,
-                (r.psnr_test * 2.0).round() / 2.0
-            )
-        })
+    let table: Vec<String> = std::iter::once("cell,params,macs_per_image,psnr_test".to_string())
+        .chain(
+            rows.iter()
+                .map(|r| format!("{},{},{},{:.2}", r.cell, r.params, r.macs_per_image, r.psnr_test)),
+        )
         .collect();
-    common::golden("smoke_capacity", &table.join("\n"));
+    // Parameters and multiply-adds are integers: any change is off by 1 or more. The PSNRs'
+    // spread across kernels is not measured here; 0.5 dB is what the rounding allowed before.
+    common::golden_psnr("smoke_capacity", &table.join("\n"), 0.5);
 
     // A rerun finds every cell finished and redoes none.
     let before = std::fs::metadata(out.path().join("cells/sphere_32-2x16-16+32.json"))

@@ -19,30 +19,6 @@ fn rows_without_time(layout: &Layout, cfg: &ReplayConfig) -> Vec<Row> {
     rows
 }
 
-/// Rounds every number of a CSV table to `step` dB, so the snapshot holds on this machine
-/// across runs and across CPUs whose kernels round differently (see the note in golden/).
-fn rounded(csv: &str, step: f64) -> String {
-    csv.lines()
-        .enumerate()
-        .map(|(i, line)| {
-            if i == 0 {
-                return line.to_string();
-            }
-            let mut cells = line.split(',');
-            let first = cells.next().unwrap_or("").to_string();
-            let rest: Vec<String> = cells
-                .map(|c| {
-                    c.parse::<f64>()
-                        .map(|v| format!("{:.1}", (v / step).round() * step))
-                        .unwrap_or_else(|_| c.into())
-                })
-                .collect();
-            std::iter::once(first).chain(rest).collect::<Vec<_>>().join(",")
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
-}
-
 /// The sparsity measured on every row of the single-network tables: one-shot cells at their
 /// target from the first checkpoint, iterative ones rising to it by the last, the other
 /// network untouched. Pruning that prunes nothing, or masks not held through retraining,
@@ -145,8 +121,17 @@ fn smoke_replay_end_to_end() {
     check_sparsity_on_every_row(&rows);
     check_the_papers_orderings(&rows);
     let read = |f: &str| std::fs::read_to_string(dir.path().join(f)).unwrap();
-    for t in ["table1", "tableA1", "tableA2", "tableA3", "tableA4"] {
-        common::golden(&format!("smoke_{t}"), &rounded(&read(&format!("{t}.csv")), 0.5));
+    // Off the recorded arithmetic: the coarse tables moved by up to 0.10 dB and the fine
+    // ones (and Table 1, which holds fine cells) by up to 1.03 dB between the avx2 and the
+    // portable kernel (one thread, `replay --preset smoke`, 2026-12-22); twice that, rounded.
+    for (t, tol) in [
+        ("table1", 2.0),
+        ("tableA1", 0.3),
+        ("tableA2", 2.0),
+        ("tableA3", 0.3),
+        ("tableA4", 2.0),
+    ] {
+        common::golden_psnr(&format!("smoke_{t}"), &read(&format!("{t}.csv")), tol);
     }
     let cfp = rows
         .iter()
