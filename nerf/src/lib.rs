@@ -14,7 +14,6 @@ pub mod error;
 pub mod eval;
 pub mod field;
 pub mod kernels;
-pub mod matmul;
 pub mod metrics;
 pub mod model;
 pub mod progress;

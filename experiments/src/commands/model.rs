@@ -8,10 +8,11 @@ use anyhow::{bail, Context, Result};
 use nerf::{save_png, Checkpoint, EvalResult, NerfConfig, NoHook, Scene, Trainer};
 
 /// The products' kernel a config's training runs on here.
-fn kernel_of(cfg: &NerfConfig) -> &'static str {
+fn kernel_of(cfg: &NerfConfig) -> String {
     match cfg.train.engine {
-        nerf::train::fused_step::Engine::Fused => cfg.train.precision.kernel().name(),
-        nerf::train::fused_step::Engine::Dfdx => "dfdx-matmul",
+        nerf::train::fused_step::Engine::Fused => cfg.train.precision.kernel().name().into(),
+        // The dfdx reference's layers run on the same fp32 kernels.
+        nerf::train::fused_step::Engine::Dfdx => format!("dfdx on {}", nerf::kernels::Kernel::detect().name()),
     }
 }
 

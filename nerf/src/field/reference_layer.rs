@@ -4,8 +4,8 @@
 //! Why: built from dfdx 0.13's generic ops, each layer is a matmul, a broadcast, an add and
 //! an activation, each allocating a full (n, width) buffer and each with a strided generic
 //! backward; profiling a training step showed those elementwise kernels and page faults
-//! taking more time than the matrix products. Here the products go straight to `gemm` (the
-//! crate dfdx itself calls), bias and activation are fused, and the inputs that need no
+//! taking more time than the matrix products. Here the products go straight to this crate's
+//! kernels ([`crate::kernels`], as the fused step's), bias and activation are fused, and the inputs that need no
 //! gradient (the encodings `c_k`) get none, which saves one product per such input.
 //!
 //! Layout: activations (n, features) row-major; weights (out, in) row-major as PyTorch.
@@ -15,7 +15,7 @@ use dfdx::tensor::Gradients;
 use rayon::prelude::*;
 use std::rc::Rc;
 
-use crate::matmul::matmul;
+use crate::kernels::{Epilogue, Kernel};
 
 /// The activation after the affine map (the field description's).
 pub use crate::field::layers::Activation as Act;
@@ -82,13 +82,62 @@ impl<T: Tape<f32, Cpu>, S: Shape> Node<T, S> {
     }
 }
 
+/// Rows of C per parallel task of the products below (fixed, so results do not depend on
+/// the thread count).
+const C_ROWS: usize = 16;
+
+/// C (m x n) [+]= A (m x k) B (k x n), all row-major and contiguous, on [`Kernel::detect`]:
+/// C's rows in tasks of [`ROWS`], in parallel.
+fn product_nn(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], c: &mut [f32], accumulate: bool) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    let kernel = Kernel::detect();
+    let epi = Epilogue {
+        accumulate,
+        ..Epilogue::STORE
+    };
+    c[..m * n]
+        .par_chunks_mut(ROWS * n)
+        .zip(a[..m * k].par_chunks(ROWS * k))
+        .for_each(|(c, a)| kernel.gemm_nn(c.len() / n, n, k, a, k, b, n, c, n, epi));
+}
+
+/// C (m x n) [+]= A^T B with A stored (k x m) and B (k x n), row-major and contiguous, on
+/// [`Kernel::detect`]: C's rows (A's columns) in tasks of [`C_ROWS`], in parallel.
+fn product_tn(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], c: &mut [f32], accumulate: bool) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    let kernel = Kernel::detect();
+    let epi = Epilogue {
+        accumulate,
+        ..Epilogue::STORE
+    };
+    c[..m * n]
+        .par_chunks_mut(C_ROWS * n)
+        .enumerate()
+        .for_each(|(i, c)| kernel.gemm_tn(c.len() / n, n, k, &a[i * C_ROWS..], m, b, n, c, n, epi));
+}
+
+/// W (rows, cols) row-major as (cols, rows) row-major.
+fn transpose(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut t = vec![0.0f32; w.len()];
+    for (r, row) in w.chunks_exact(cols).enumerate() {
+        for (c, v) in row.iter().enumerate() {
+            t[c * rows + r] = *v;
+        }
+    }
+    t
+}
+
 /// Forward kernel: y (n, out) = act(sum_k x_k W_k^T + b). inputs: (x_k (n, in_k), W_k (out, in_k)).
 pub fn dense_forward(n: usize, out: usize, inputs: &[(&[f32], &[f32])], bias: &[f32], act: Act) -> Vec<f32> {
     let mut y = vec![0.0f32; n * out];
     for (k, (x, w)) in inputs.iter().enumerate() {
         let d_in = w.len() / out;
-        // y += x W^T: W^T is (in, out) with strides (1, in).
-        matmul(n, out, d_in, &mut y, out, k > 0, x, (d_in, 1), w, (1, d_in));
+        // y += x W^T.
+        product_nn(n, out, d_in, x, &transpose(w, out, d_in), &mut y, k > 0);
     }
     y.par_chunks_mut(ROWS * out).for_each(|rows| {
         // One loop per activation, so each vectorises.
@@ -181,24 +230,13 @@ pub fn dense<T: Tape<f32, Cpu>>(
                 let d_in = w.t.shape().1;
                 let gw = grads.get_or_alloc_mut(wg)?;
                 // dW (out, in) += dpre^T (out, n) x (n, in).
-                matmul(out, d_in, n, gw, d_in, true, &g, (1, out), x.as_slice(), (d_in, 1));
+                product_tn(out, d_in, n, &g, x.as_slice(), gw, true);
             }
             if let Some(hg) = &h_ghost {
                 let d_in = ws[0].t.shape().1;
                 let gh = grads.get_or_alloc_mut(hg)?;
                 // dh (n, in) += dpre (n, out) W_h (out, in).
-                matmul(
-                    n,
-                    d_in,
-                    out,
-                    gh,
-                    d_in,
-                    true,
-                    &g,
-                    (out, 1),
-                    ws[0].buf.as_slice(),
-                    (d_in, 1),
-                );
+                product_nn(n, d_in, out, &g, ws[0].buf.as_slice(), gh, true);
             }
             **grads.get_or_alloc_mut(&y_ghost)? = g;
             Ok(())
