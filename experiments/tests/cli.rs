@@ -116,6 +116,30 @@ fn bad_inputs_give_one_line_and_nonzero_exit() {
     );
 }
 
+/// `bench-train` times steps and judges no model: a preset's first few dozen steps are near
+/// white, and its collapse check (scaled down with `--steps`) must not turn the timing into
+/// an error (it did: "training collapsed at step 4" for `--preset reduced --steps 30`).
+#[test]
+fn bench_train_times_early_steps_without_a_collapse_check() {
+    let t = exp(&[
+        "bench-train",
+        "--data",
+        &lego(),
+        "--preset",
+        "reduced",
+        "--steps",
+        "30",
+        "--timed",
+        "2",
+        "--threads",
+        "1",
+    ]);
+    assert!(t.status.success(), "{}", String::from_utf8_lossy(&t.stderr));
+    let stdout = String::from_utf8_lossy(&t.stdout);
+    let row: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    assert!(row["median_sec_per_step"].as_f64().unwrap() > 0.0, "{row}");
+}
+
 #[test]
 fn train_then_eval_prints_json_and_rejects_a_missing_split() {
     let dir = tempfile::tempdir().unwrap();

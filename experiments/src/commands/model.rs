@@ -101,7 +101,10 @@ pub fn render(checkpoint: &Path, data: &Path, split: &str, out: &Path, progress:
 }
 
 /// `bench`: rays per second of the training step at a config.
-pub fn bench_train(data: &Path, cfg: NerfConfig, steps: usize, block_samples: Option<usize>) -> Result<()> {
+pub fn bench_train(data: &Path, mut cfg: NerfConfig, steps: usize, block_samples: Option<usize>) -> Result<()> {
+    // A timing judges no model: `--steps` scales the schedule, the collapse check with it, and
+    // a few dozen steps of a preset are still near white, which is not a failure here.
+    cfg.train.collapse_check_step = 0;
     let scene = Scene::load(data, "train", cfg.downscale)?;
     let mut trainer = Trainer::new(cfg, &scene)?;
     if let Some(b) = block_samples {
