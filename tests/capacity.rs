@@ -4,24 +4,14 @@
 mod common;
 
 use experiments::capacity::{Job, Kind, Outcome, Pruned, Size, Sweep, SweepScene};
-use experiments::cli::ConfigArgs;
 use experiments::replay::record::Method;
 use experiments::runtime::stop::{Stop, Stopped};
 
-fn smoke(steps: usize) -> ConfigArgs {
-    ConfigArgs {
-        preset: nerf::Preset::Smoke,
+/// The smoke preset trained for `steps`.
+fn smoke(steps: usize) -> nerf::Overrides {
+    nerf::Overrides {
         steps: Some(steps),
-        width: None,
-        depth: None,
-        nc: None,
-        nf: None,
-        rays: None,
-        seed: None,
-        sigma_bias_init: None,
-        collapse_margin_db: None,
-        engine: nerf::train::fused_step::Engine::Fused,
-        precision: nerf::train::fused_step::Precision::Fp32,
+        ..nerf::Overrides::default()
     }
 }
 
@@ -41,6 +31,7 @@ fn dense(depth: usize, width: usize) -> Job {
 /// A sweep at the smoke preset for `steps` steps into `root`, scoring one view, no work budget.
 fn smoke_sweep(steps: usize, root: &std::path::Path) -> Sweep {
     Sweep {
+        preset: nerf::Preset::Smoke,
         base: smoke(steps),
         eval_views: 1,
         root: root.to_path_buf(),
@@ -114,6 +105,7 @@ fn smoke_capacity_sweep_snapshot_and_resume() {
         .collect();
     let out = tempfile::tempdir().unwrap();
     let sweep = Sweep {
+        preset: nerf::Preset::Smoke,
         base: smoke(150),
         eval_views: 2,
         root: out.path().to_path_buf(),
@@ -271,6 +263,7 @@ fn an_interrupted_dense_cell_resumes_from_its_partial_checkpoint() {
     let data = tempfile::tempdir().unwrap();
     let scenes = sphere(data.path(), 32);
     let sweep_in = |root: &std::path::Path| Sweep {
+        preset: nerf::Preset::Smoke,
         base: smoke(60),
         eval_views: 1,
         root: root.to_path_buf(),
@@ -371,6 +364,7 @@ fn a_stopped_sweep_saves_its_step_and_resumes_to_the_same_model() {
     let data = tempfile::tempdir().unwrap();
     let scenes = sphere(data.path(), 16);
     let sweep_in = |root: &std::path::Path, stop: Stop| Sweep {
+        preset: nerf::Preset::Smoke,
         base: smoke(40),
         eval_views: 1,
         root: root.to_path_buf(),
@@ -417,6 +411,7 @@ fn under_a_work_budget_every_size_and_every_large_sparse_model_trains_the_same_w
     let out = tempfile::tempdir().unwrap();
     let work_macs = 3e10;
     let sweep = Sweep {
+        preset: nerf::Preset::Smoke,
         base: smoke(150),
         eval_views: 1,
         root: out.path().to_path_buf(),

@@ -246,7 +246,7 @@ impl Sweep {
                     }
                     (from, nerf::Checkpoint::load(&path)?)
                 };
-                let mut rc = ReplayConfig::for_preset(self.base.preset);
+                let mut rc = ReplayConfig::for_preset(self.preset);
                 rc.nerf = pre.config;
                 rc.time_scale = pre.config.train.steps as f64 / PAPER_PRETRAIN_STEPS as f64;
                 if self.work_macs.is_some() {

@@ -8,11 +8,10 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use nerf::eval::render_view_with;
 use nerf::metrics::{psnr, ssim};
-use nerf::{NerfConfig, Scene};
+use nerf::{NerfConfig, Overrides, Preset, Scene};
 use serde::{Deserialize, Serialize};
 
 use crate::capacity::{CapacityRow, Job, Size};
-use crate::cli::ConfigArgs;
 use crate::engine::infer::Engine;
 use crate::replay::cell::Scenes;
 use crate::runtime::hash::{fnv, fnv_bytes};
@@ -32,8 +31,10 @@ pub(super) struct CellFile {
 /// What every cell of a sweep shares.
 #[derive(Clone, Debug)]
 pub struct Sweep {
-    /// Preset and overrides; each cell sets width, depth and samples.
-    pub base: ConfigArgs,
+    /// The preset every cell starts from.
+    pub preset: Preset,
+    /// The user's overrides of it; each cell sets width, depth and samples.
+    pub base: Overrides,
     /// Test views scored per cell (the first ones).
     pub eval_views: usize,
     pub root: PathBuf,
@@ -66,8 +67,8 @@ pub fn steps_for(macs: f64, cfg: &NerfConfig) -> usize {
 }
 
 /// `base` with a size's width, depth and samples.
-fn size_args(base: &ConfigArgs, size: &Size) -> ConfigArgs {
-    ConfigArgs {
+fn size_args(base: &Overrides, size: &Size) -> Overrides {
+    Overrides {
         width: Some(size.width),
         depth: Some(size.depth),
         nc: Some(size.n_coarse),
@@ -76,13 +77,13 @@ fn size_args(base: &ConfigArgs, size: &Size) -> ConfigArgs {
     }
 }
 
-/// The steps `macs` training multiply-adds buy `size` on `base`'s preset and rays.
-pub fn steps_under(base: &ConfigArgs, size: &Size, macs: f64) -> Result<usize> {
+/// The steps `macs` training multiply-adds buy `size` on `preset` with `base`'s rays.
+pub fn steps_under(preset: Preset, base: &Overrides, size: &Size, macs: f64) -> Result<usize> {
     anyhow::ensure!(
         macs.is_finite() && macs > 0.0,
         "--work must be a positive number of multiply-adds, not {macs}"
     );
-    Ok(steps_for(macs, &crate::cli::config_from(&size_args(base, size))?))
+    Ok(steps_for(macs, &preset.with(&size_args(base, size))?))
 }
 
 /// A scene of the sweep, loaded once for all its cells.
@@ -138,10 +139,10 @@ impl Sweep {
     fn config_for(&self, size: &Size, macs: Option<f64>) -> Result<NerfConfig> {
         let args = size_args(&self.base, size);
         match macs {
-            None => crate::cli::config_from(&args),
+            None => Ok(self.preset.with(&args)?),
             Some(m) => {
-                let mut cfg = crate::cli::config_from(&ConfigArgs {
-                    steps: Some(steps_under(&self.base, size, m)?),
+                let mut cfg = self.preset.with(&Overrides {
+                    steps: Some(steps_under(self.preset, &self.base, size, m)?),
                     ..args
                 })?;
                 // No collapse check: at equal work a size that has not left the all-white

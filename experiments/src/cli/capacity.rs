@@ -113,7 +113,7 @@ impl CapacityArgs {
         };
         let mut out = Vec::new();
         for s in grid(&self.grid) {
-            let steps = steps_under(&self.config, &s, w)?;
+            let steps = steps_under(self.config.preset, &self.config.overrides(), &s, w)?;
             if steps < min {
                 out.push((s, steps));
             }

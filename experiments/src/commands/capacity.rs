@@ -26,7 +26,8 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
     // Only a run that trains hears Ctrl-C: --retime, --report and --plan stop at once.
     let trains = !(args.plan || args.report || args.retime);
     let sweep = Sweep {
-        base: args.config.clone(),
+        preset: args.config.preset,
+        base: args.config.overrides(),
         eval_views: args.eval_views,
         root: args.out.clone(),
         work_macs: args.work_macs,
@@ -205,7 +206,8 @@ pub fn size_cmd(args: &CapacityArgs, rule: Rule, progress: bool) -> Result<()> {
     let downscale = crate::cli::config_from(&args.config)?.downscale;
     let scene = SweepScene::load(&args.scenes[0], downscale)?;
     let sweep = Sweep {
-        base: args.config.clone(),
+        preset: args.config.preset,
+        base: args.config.overrides(),
         eval_views: args.eval_views,
         root: args.out.clone(),
         work_macs: args.work_macs,
