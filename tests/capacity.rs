@@ -521,3 +521,22 @@ fn descending_trains_the_missing_halvings_of_the_best_and_a_report_finds_them_ag
     let next = next_below(&rows, "sphere_16");
     assert!(next.iter().all(|s| !rows.iter().any(|r| r.size() == *s)), "{next:?}");
 }
+
+/// Two processes given one cell: while one holds its lock the other is refused with a line
+/// naming the holder and writes nothing; once the lock is released the cell runs.
+#[test]
+fn a_cell_held_by_a_live_process_is_refused() {
+    let data = tempfile::tempdir().unwrap();
+    let scenes = sphere(data.path(), 16);
+    let out = tempfile::tempdir().unwrap();
+    let sweep = smoke_sweep(10, out.path());
+    let job = dense(2, 16);
+    let id = Sweep::cell_id(&scenes[0].name, &job);
+    let held = experiments::runtime::lock::acquire(&sweep.lock_file(&id), "the test").unwrap();
+    let e = sweep.run(&scenes, &[job], 1, false).unwrap_err();
+    assert!(e.is::<experiments::runtime::lock::Held>(), "{e:#}");
+    assert!(format!("{e:#}").contains("is being run by"), "{e:#}");
+    assert!(!out.path().join(format!("cells/{id}.json")).exists());
+    drop(held);
+    assert_eq!(sweep.run(&scenes, &[job], 1, false).unwrap().len(), 1);
+}

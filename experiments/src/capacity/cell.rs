@@ -187,6 +187,12 @@ impl Sweep {
         bars: &indicatif::MultiProgress,
     ) -> Result<Option<CapacityRow>> {
         let id = Self::cell_id(&scene.name, job);
+        // One writer per cell: a second process (a hand-run duplicate, a task given the same
+        // cell twice) is refused while this one lives; finished meanwhile, it is not redone.
+        let _lock = crate::runtime::lock::acquire(&self.lock_file(&id), &format!("capacity cell {id}"))?;
+        if self.is_done(scene, job)? {
+            return Ok(None);
+        }
         if let Job::Pretrain(size) = job {
             let cfg = self.pretrain_config(size)?;
             let t0 = Instant::now();

@@ -163,6 +163,11 @@ impl Sweep {
         self.root.join("cells").join(format!("{id}.json"))
     }
 
+    /// The lock of a cell (or pretraining) while a process runs it.
+    pub fn lock_file(&self, id: &str) -> PathBuf {
+        self.root.join("cells").join(format!("{id}.lock"))
+    }
+
     pub(super) fn model_file(&self, id: &str) -> PathBuf {
         self.root.join("models").join(format!("{id}.safetensors"))
     }
