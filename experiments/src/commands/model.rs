@@ -11,8 +11,10 @@ use nerf::{save_png, Checkpoint, EvalResult, NerfConfig, NoHook, Scene, Trainer}
 fn kernel_of(cfg: &NerfConfig) -> String {
     match cfg.train.engine {
         nerf::train::fused_step::Engine::Fused => cfg.train.precision.kernel().name().into(),
-        // The dfdx reference's layers run on the same fp32 kernels.
-        nerf::train::fused_step::Engine::Dfdx => format!("dfdx on {}", nerf::kernels::Kernel::detect().name()),
+        // The dfdx reference's layers run on the CPU's fastest fp32 kernel.
+        nerf::train::fused_step::Engine::Dfdx => {
+            format!("dfdx on {}", nerf::field::reference_layer::reference_kernel().name())
+        }
     }
 }
 

@@ -86,13 +86,20 @@ impl<T: Tape<f32, Cpu>, S: Shape> Node<T, S> {
 /// the thread count).
 const C_ROWS: usize = 16;
 
-/// C (m x n) [+]= A (m x k) B (k x n), all row-major and contiguous, on [`Kernel::detect`]:
-/// C's rows in tasks of [`ROWS`], in parallel.
+/// The reference's kernel: this CPU's fastest fp32 one, whatever `CFP_KERNEL` forces on the
+/// fused step and the engine, so that every kernel is compared against the same reference.
+pub fn reference_kernel() -> Kernel {
+    static PICK: std::sync::OnceLock<Kernel> = std::sync::OnceLock::new();
+    *PICK.get_or_init(|| Kernel::available()[0])
+}
+
+/// C (m x n) [+]= A (m x k) B (k x n), all row-major and contiguous, on
+/// [`reference_kernel`]: C's rows in tasks of [`ROWS`], in parallel.
 fn product_nn(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], c: &mut [f32], accumulate: bool) {
     if m == 0 || n == 0 {
         return;
     }
-    let kernel = Kernel::detect();
+    let kernel = reference_kernel();
     let epi = Epilogue {
         accumulate,
         ..Epilogue::STORE
@@ -104,12 +111,12 @@ fn product_nn(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], c: &mut [f32],
 }
 
 /// C (m x n) [+]= A^T B with A stored (k x m) and B (k x n), row-major and contiguous, on
-/// [`Kernel::detect`]: C's rows (A's columns) in tasks of [`C_ROWS`], in parallel.
+/// [`reference_kernel`]: C's rows (A's columns) in tasks of [`C_ROWS`], in parallel.
 fn product_tn(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], c: &mut [f32], accumulate: bool) {
     if m == 0 || n == 0 {
         return;
     }
-    let kernel = Kernel::detect();
+    let kernel = reference_kernel();
     let epi = Epilogue {
         accumulate,
         ..Epilogue::STORE
