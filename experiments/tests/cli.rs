@@ -627,3 +627,23 @@ fn merge_names_the_planned_cells_that_did_not_finish() {
         "{err}"
     );
 }
+
+/// A merge given other flags than the replay's finds none of its cells: refused in one line,
+/// and the last merge's tables are not overwritten with empty ones.
+#[test]
+fn merge_under_other_flags_than_the_replays_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_string_lossy().into_owned();
+    let flags = ["--preset", "smoke", "--data", &lego(), "--only", "CFP", "--out", &out];
+    let run = exp(&[&["--threads", "1", "replay"][..], &flags].concat());
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let tidy = dir.path().join("tidy.csv");
+    let before = std::fs::read(&tidy).unwrap();
+    fails_with(
+        &exp(&[&["merge"][..], &flags, &["--retrain-steps", "40"]].concat()),
+        "none of the 1 cell files",
+    );
+    assert_eq!(std::fs::read(&tidy).unwrap(), before);
+    let again = exp(&[&["merge"][..], &flags].concat());
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+}
