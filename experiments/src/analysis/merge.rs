@@ -51,9 +51,31 @@ pub fn context(
     Ok(ctx)
 }
 
+/// Refuses a merge that found none of the folder's cell files: they were run under another
+/// config (a flag that changes a cell, such as `--until-converged`, left out), and merging
+/// nothing would overwrite the tables of the last merge with empty ones.
+fn refuse_if_cells_of_another_config(layout: &Layout) -> Result<()> {
+    let dir = layout.root.join("cells");
+    let on_disk = std::fs::read_dir(&dir).map_or(0, |d| {
+        d.filter_map(|e| e.ok())
+            .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
+            .count()
+    });
+    if on_disk > 0 {
+        anyhow::bail!(
+            "none of the {on_disk} cell files in {} was run under this config: give merge the replay's flags (--preset, --seeds, --retrain-steps, --until-converged, --eval-views, ...); nothing written",
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
 /// Writes the tables, tidy CSV, config and manifest under `layout.root`.
 pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
     let cells = load_cells(layout, cfg)?;
+    if cells.is_empty() {
+        refuse_if_cells_of_another_config(layout)?;
+    }
     // Every row carries its cell's ending; only the `ok` ones feed tables, means and plots.
     let mut all = Vec::new();
     for c in &cells {

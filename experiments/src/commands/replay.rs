@@ -218,27 +218,7 @@ pub fn run_one(id: &str, args: &ReplayArgs, progress: bool) -> Result<()> {
 pub fn merge(args: &ReplayArgs) -> Result<()> {
     let (cfg, layout) = setup(args)?;
     check_planned_cells_done(&cfg, &layout)?;
-    check_some_cells_match(&cfg, &layout)?;
     crate::analysis::merge::merge(&cfg, &layout, &args.data())
-}
-
-/// Refuses a merge that would find none of the folder's cells: finished cells there were run
-/// under another config (a flag that changes a cell, such as `--until-converged`, left out),
-/// and merging nothing would overwrite the tables of the last merge with empty ones.
-fn check_some_cells_match(cfg: &ReplayConfig, layout: &Layout) -> Result<()> {
-    let dir = layout.root.join("cells");
-    let on_disk = std::fs::read_dir(&dir).map_or(0, |d| {
-        d.filter_map(|e| e.ok())
-            .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
-            .count()
-    });
-    if on_disk > 0 && crate::replay::runner::load_cells(layout, cfg)?.is_empty() {
-        bail!(
-            "none of the {on_disk} cell files in {} was run under this config: give merge the replay's flags (--preset, --seeds, --retrain-steps, --until-converged, --eval-views, ...); nothing written",
-            dir.display()
-        );
-    }
-    Ok(())
 }
 
 /// Where `plan` records the cells it planned, for `merge` to check.

@@ -93,9 +93,11 @@ pub fn reference_kernel() -> Kernel {
     *PICK.get_or_init(|| Kernel::available()[0])
 }
 
-/// C (m x n) [+]= A (m x k) B (k x n), all row-major and contiguous, on
-/// [`reference_kernel`]: C's rows in tasks of [`ROWS`], in parallel.
-fn product_nn(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], c: &mut [f32], accumulate: bool) {
+/// C (m x n) [+]= A B, or A^T B with `a_transposed` (A stored (k x m)), with A (m x k) and
+/// B (k x n) row-major and contiguous, on [`reference_kernel`]: C's rows in parallel tasks of
+/// [`ROWS`] (of [`C_ROWS`] for A^T B, whose C has as many rows as a layer has outputs).
+#[allow(clippy::too_many_arguments)]
+fn product(a_transposed: bool, m: usize, n: usize, k: usize, a: &[f32], b: &[f32], c: &mut [f32], accumulate: bool) {
     if m == 0 || n == 0 {
         return;
     }
@@ -104,27 +106,15 @@ fn product_nn(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], c: &mut [f32],
         accumulate,
         ..Epilogue::STORE
     };
-    c[..m * n]
-        .par_chunks_mut(ROWS * n)
-        .zip(a[..m * k].par_chunks(ROWS * k))
-        .for_each(|(c, a)| kernel.gemm_nn(c.len() / n, n, k, a, k, b, n, c, n, epi));
-}
-
-/// C (m x n) [+]= A^T B with A stored (k x m) and B (k x n), row-major and contiguous, on
-/// [`reference_kernel`]: C's rows (A's columns) in tasks of [`C_ROWS`], in parallel.
-fn product_tn(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], c: &mut [f32], accumulate: bool) {
-    if m == 0 || n == 0 {
-        return;
-    }
-    let kernel = reference_kernel();
-    let epi = Epilogue {
-        accumulate,
-        ..Epilogue::STORE
-    };
-    c[..m * n]
-        .par_chunks_mut(C_ROWS * n)
-        .enumerate()
-        .for_each(|(i, c)| kernel.gemm_tn(c.len() / n, n, k, &a[i * C_ROWS..], m, b, n, c, n, epi));
+    let rows = if a_transposed { C_ROWS } else { ROWS };
+    c[..m * n].par_chunks_mut(rows * n).enumerate().for_each(|(i, c)| {
+        let (r0, mc) = (i * rows, c.len() / n);
+        if a_transposed {
+            kernel.gemm_tn(mc, n, k, &a[r0..], m, b, n, c, n, epi)
+        } else {
+            kernel.gemm_nn(mc, n, k, &a[r0 * k..], k, b, n, c, n, epi)
+        }
+    });
 }
 
 /// W (rows, cols) row-major as (cols, rows) row-major.
@@ -144,7 +134,7 @@ pub fn dense_forward(n: usize, out: usize, inputs: &[(&[f32], &[f32])], bias: &[
     for (k, (x, w)) in inputs.iter().enumerate() {
         let d_in = w.len() / out;
         // y += x W^T.
-        product_nn(n, out, d_in, x, &transpose(w, out, d_in), &mut y, k > 0);
+        product(false, n, out, d_in, x, &transpose(w, out, d_in), &mut y, k > 0);
     }
     y.par_chunks_mut(ROWS * out).for_each(|rows| {
         // One loop per activation, so each vectorises.
@@ -237,13 +227,13 @@ pub fn dense<T: Tape<f32, Cpu>>(
                 let d_in = w.t.shape().1;
                 let gw = grads.get_or_alloc_mut(wg)?;
                 // dW (out, in) += dpre^T (out, n) x (n, in).
-                product_tn(out, d_in, n, &g, x.as_slice(), gw, true);
+                product(true, out, d_in, n, &g, x.as_slice(), gw, true);
             }
             if let Some(hg) = &h_ghost {
                 let d_in = ws[0].t.shape().1;
                 let gh = grads.get_or_alloc_mut(hg)?;
                 // dh (n, in) += dpre (n, out) W_h (out, in).
-                product_nn(n, d_in, out, &g, ws[0].buf.as_slice(), gh, true);
+                product(false, n, d_in, out, &g, ws[0].buf.as_slice(), gh, true);
             }
             **grads.get_or_alloc_mut(&y_ghost)? = g;
             Ok(())

@@ -34,6 +34,19 @@ struct Tile {
     ys: usize,
 }
 
+impl Tile {
+    /// The tile of `o`'s x and y from sample `s`, in place (rows strided by `o.n`). Only the
+    /// kernels dereference it, under their callers' contract that `s` lies in [0, n).
+    fn in_place(o: &Operands, s: usize) -> Self {
+        Self {
+            x: o.x.wrapping_add(s),
+            xs: o.n,
+            y: o.y.wrapping_add(s),
+            ys: o.n,
+        }
+    }
+}
+
 /// One instruction set's kernel: `$range` over samples [s0, s1) in full tiles of R
 /// registers, each tile's activations first copied into one contiguous block where `w`
 /// reads each column often enough (rows of a block strided by its sample count share a
@@ -63,9 +76,7 @@ macro_rules! kernel {
                     let tile = Tile {
                         x: packed.as_ptr(),
                         xs: t,
-                        // SAFETY: s < n, so y + s lies in y.
-                        y: unsafe { o.y.add(s) },
-                        ys: n,
+                        ..Tile::in_place(&o, s)
                     };
                     // SAFETY: the packed tile is (cols, t); y's rows from s hold t samples in
                     // [s0, s1), this call's columns (the caller's contract).
@@ -77,29 +88,13 @@ macro_rules! kernel {
             while s + t <= s1 {
                 // SAFETY: x and y from sample s, strided by n, hold t samples of every row in
                 // [s0, s1) (s + t <= s1 <= n); the caller's contract.
-                unsafe {
-                    let tile = Tile {
-                        x: o.x.add(s),
-                        xs: n,
-                        y: o.y.add(s),
-                        ys: n,
-                    };
-                    $rows::<R>(o, tile)
-                };
+                unsafe { $rows::<R>(o, Tile::in_place(&o, s)) };
                 s += t;
             }
             while s + $lanes <= s1 {
                 // SAFETY: x and y from sample s, strided by n, hold lanes samples of every row
                 // in [s0, s1) (s + lanes <= s1 <= n); the caller's contract.
-                unsafe {
-                    let tile = Tile {
-                        x: o.x.add(s),
-                        xs: n,
-                        y: o.y.add(s),
-                        ys: n,
-                    };
-                    $rows::<1>(o, tile)
-                };
+                unsafe { $rows::<1>(o, Tile::in_place(&o, s)) };
                 s += $lanes;
             }
             if s < s1 {
