@@ -4,7 +4,7 @@
 use proptest::prelude::*;
 use prune::{
     bake, load_masks, load_tensors, save_masks, save_tensors, views, views_mut, Mask, MaskSet, NameFilter, NamedTensor,
-    PruneError, Report, Schedule, Scope, TensorRef,
+    PruneError, Random, Report, Schedule, Scope, TensorRef,
 };
 
 const CASES: u32 = 64;
@@ -133,6 +133,55 @@ proptest! {
             let (pmax, kmin) = pruned_max_kept_min(std::iter::once((&t.data[..], m.get(&t.name).unwrap())));
             prop_assert!(pmax <= kmin, "{}: pruned {} > kept {}", t.name, pmax, kmin);
         }
+    }
+
+    #[test]
+    fn random_pruning_counts_exactly_and_ignores_magnitude(
+        ts in model(),
+        s in 0.0f64..=1.0,
+        seed in any::<u64>(),
+        global in any::<bool>(),
+    ) {
+        let scope = if global { Scope::global() } else { Scope::per_layer() };
+        let by = Random { seed };
+        let m = scope.masks_by(&by, &views(&ts), s, &MaskSet::new()).unwrap();
+        // Exactly magnitude's counts per tensor (per-layer) or in all (global).
+        let magnitude = masks_for(&ts, &scope, s);
+        if global {
+            prop_assert_eq!(m.pruned_count(), magnitude.pruned_count());
+        } else {
+            for t in ts.iter().filter(|t| t.name.ends_with("weight")) {
+                prop_assert_eq!(m.get(&t.name).unwrap().pruned_count(), expected_count(s, t.data.len()));
+            }
+        }
+        // The weights' values do not move the choice: negated and scaled weights give the
+        // same masks.
+        let mut other = ts.clone();
+        for x in other.iter_mut().flat_map(|t| t.data.iter_mut()) {
+            *x = -3.0 * *x + 1.0;
+        }
+        prop_assert_eq!(scope.masks_by(&by, &views(&other), s, &MaskSet::new()).unwrap(), m);
+    }
+
+    #[test]
+    fn random_pruning_in_rounds_is_random_pruning_in_one_shot(
+        ts in model(),
+        s in 0.0f64..=1.0,
+        seed in any::<u64>(),
+        noise in prop::collection::vec(-1.0f32..1.0, 64),
+    ) {
+        // Rounds at s/3, 2s/3, s with the weights moved between them give the masks of one
+        // shot at s: the scores are fixed, so the masks grow along one random order.
+        let (scope, by) = (Scope::per_layer(), Random { seed });
+        let one_shot = scope.masks_by(&by, &views(&ts), s, &MaskSet::new()).unwrap();
+        let (mut moved, mut masks) = (ts.clone(), MaskSet::new());
+        for k in 1..=3 {
+            for (i, x) in moved.iter_mut().flat_map(|t| t.data.iter_mut()).enumerate() {
+                *x += noise[(i + k) % noise.len()];
+            }
+            scope.prune_by(&by, &mut views_mut(&mut moved), s * k as f64 / 3.0, &mut masks).unwrap();
+        }
+        prop_assert_eq!(masks, one_shot);
     }
 
     #[test]

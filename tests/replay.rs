@@ -214,6 +214,48 @@ fn smoke_replay_end_to_end() {
 }
 
 #[test]
+fn random_pruning_cells_mirror_the_magnitude_ones_and_lose_to_them() {
+    let cfg = ReplayConfig::for_preset(Preset::Smoke);
+    // Table R runs only when named.
+    assert!(replay_cells(&cfg, &[0], None)
+        .unwrap()
+        .iter()
+        .all(|c| c.table != Table::Random));
+    let only = vec!["A2".to_string(), "R".to_string()];
+    let cells = replay_cells(&cfg, &[0], Some(&only)).unwrap();
+    assert_eq!(cells.len(), 6 + 2 * 6);
+    let dir = tempfile::tempdir().unwrap();
+    let layout = Layout {
+        root: dir.path().to_path_buf(),
+    };
+    let scenes = load_scenes(&common::lego(), &cfg).unwrap();
+    run_cells(&cfg, &layout, &scenes, &cells, false, 2, &Stop::default()).unwrap();
+    experiments::analysis::merge::merge(&cfg, &layout, &common::lego()).unwrap();
+    let rows = rows_without_time(&layout, &cfg);
+    // The same counts as magnitude: each R cell's network at its target on every row, the
+    // other network untouched.
+    for r in rows.iter().filter(|r| r.table == Table::Random) {
+        let (pruned, other, target) = match r.network {
+            Network::Coarse => (r.sparsity_coarse, r.sparsity_fine, r.target_coarse),
+            _ => (r.sparsity_fine, r.sparsity_coarse, r.target_fine),
+        };
+        assert!((pruned - target).abs() < 1e-3 && other == 0.0, "{r:?}");
+    }
+    // Paired with A2 only (A1 not run): one line per fine sparsity. Chance costs the fine
+    // network far more than magnitude right after pruning at 50% (about 7 dB at smoke); a
+    // random criterion that fell back to magnitude would show no gap.
+    let table = std::fs::read_to_string(dir.path().join("tableR.csv")).unwrap();
+    let lines: Vec<&str> = table.lines().skip(1).collect();
+    assert_eq!(lines.len(), 6, "{table}");
+    assert!(lines.iter().all(|l| l.starts_with("fine,")), "{table}");
+    let fields: Vec<f64> = lines[0].split(',').skip(3).map(|x| x.parse().unwrap()).collect();
+    let (magnitude_step0, random_step0) = (fields[0], fields[1]);
+    assert!(magnitude_step0 > random_step0 + 2.0, "{table}");
+    let report = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
+    assert!(report.contains("## Table R (beyond the paper)"), "{report}");
+}
+
+#[test]
 fn resumed_and_separately_run_cells_equal_one_run() {
     let cfg = ReplayConfig::for_preset(Preset::Smoke);
     let scenes = load_scenes(&common::lego(), &cfg).unwrap();

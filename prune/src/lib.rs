@@ -1,5 +1,5 @@
-//! Magnitude pruning for named parameter tensors: exact-count masks, scopes, schedules,
-//! reports, mask files, and structured (neuron) pruning.
+//! Magnitude pruning for named parameter tensors: exact-count masks, scopes, criteria
+//! (magnitude, random), schedules, reports, mask files, and structured (neuron) pruning.
 //!
 //! `prune` knows nothing about NeRF or dfdx: it works on named tensors (name, shape,
 //! row-major `f32` slice) lent by whoever owns the parameters.
@@ -21,6 +21,7 @@
 
 #![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
 
+mod criterion;
 mod error;
 mod mask;
 mod report;
@@ -33,6 +34,7 @@ mod sparse_file;
 mod structured;
 mod tensor;
 
+pub use criterion::{Criterion, Magnitude, Random};
 pub use error::{check_sparsity, PruneError};
 pub use mask::{apply_keep, Mask, MaskSet};
 pub use report::{weights_once, Report, TensorReport};

@@ -1,4 +1,5 @@
-//! Scopes: which tensors are pruned, and which of them share one magnitude ranking.
+//! Scopes: which tensors are pruned, and which of them share one ranking (by magnitude, or
+//! by another [`Criterion`]).
 //!
 //! A scope resolves a list of tensors into *units*; each unit is pruned to the requested
 //! sparsity as one flat vector (exact count `round(s * n_unit)`, see
@@ -18,6 +19,7 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use serde::{Deserialize, Serialize};
 
+use crate::criterion::{Criterion, Magnitude};
 use crate::error::{check_sparsity, PruneError};
 use crate::mask::{Mask, MaskSet};
 use crate::select::{grow_pruned, prune_count};
@@ -228,6 +230,20 @@ impl Scope {
     /// [`PruneError::SparsityOutOfRange`]; those of [`Scope::units`];
     /// [`PruneError::ShapeMismatch`] when a mask in `previous` differs from its tensor.
     pub fn masks(&self, tensors: &[TensorRef<'_>], sparsity: f64, previous: &MaskSet) -> Result<MaskSet, PruneError> {
+        self.masks_by(&Magnitude, tensors, sparsity, previous)
+    }
+
+    /// [`Scope::masks`] with the entries ranked by `criterion` instead of by magnitude.
+    ///
+    /// # Errors
+    /// Those of [`Scope::masks`].
+    pub fn masks_by(
+        &self,
+        criterion: &dyn Criterion,
+        tensors: &[TensorRef<'_>],
+        sparsity: f64,
+        previous: &MaskSet,
+    ) -> Result<MaskSet, PruneError> {
         check_sparsity(sparsity)?;
         let mut out = previous.clone();
         for unit in self.units(tensors)? {
@@ -249,7 +265,7 @@ impl Scope {
                 }
             }
             let target = prune_count(sparsity, values.len())?;
-            grow_pruned(&values, &mut pruned, target);
+            grow_pruned(&criterion.scores(&unit.name, &values), &mut pruned, target);
             let mut offset = 0;
             for t in members {
                 let part = &pruned[offset..offset + t.numel()];
@@ -267,8 +283,22 @@ impl Scope {
     /// # Errors
     /// Those of [`Scope::masks`] and [`MaskSet::apply`].
     pub fn prune(&self, tensors: &mut [TensorMut<'_>], sparsity: f64, masks: &mut MaskSet) -> Result<(), PruneError> {
+        self.prune_by(&Magnitude, tensors, sparsity, masks)
+    }
+
+    /// [`Scope::prune`] with the entries ranked by `criterion`.
+    ///
+    /// # Errors
+    /// Those of [`Scope::prune`].
+    pub fn prune_by(
+        &self,
+        criterion: &dyn Criterion,
+        tensors: &mut [TensorMut<'_>],
+        sparsity: f64,
+        masks: &mut MaskSet,
+    ) -> Result<(), PruneError> {
         let views: Vec<TensorRef<'_>> = tensors.iter().map(TensorMut::view).collect();
-        let next = self.masks(&views, sparsity, masks)?;
+        let next = self.masks_by(criterion, &views, sparsity, masks)?;
         next.apply(tensors)?;
         *masks = next;
         Ok(())

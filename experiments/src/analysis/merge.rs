@@ -110,6 +110,10 @@ pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
         &tables::table1(&rows, Protocol::ValSelected),
     )?;
     tables::write_summaries(&root.join("summary.csv"), &rows)?;
+    let random = crate::analysis::random::random_vs_magnitude(&rows);
+    if !random.is_empty() {
+        crate::analysis::random::write_random(&root.join("tableR.csv"), &random)?;
+    }
     if let Some(u) = cfg.until_converged {
         tables::write_converged(&root.join("converged.csv"), &tables::converged(&rows, u.rule()))?;
     }

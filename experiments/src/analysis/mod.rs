@@ -5,6 +5,7 @@
 pub mod claims;
 pub mod figures;
 pub mod merge;
+pub mod random;
 pub mod renders;
 pub mod report;
 pub mod scales;

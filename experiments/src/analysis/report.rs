@@ -176,6 +176,9 @@ pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row], ctx: &Cont
     }
 
     o.push_str(&structured_section(rows));
+    o.push_str(&crate::analysis::random::section(
+        &crate::analysis::random::random_vs_magnitude(rows),
+    ));
     o.push_str(&converged_section(cfg, rows));
 
     o.push_str(&details(all, ctx));

@@ -301,7 +301,7 @@ pub fn write_rows<T: serde::Serialize>(path: &Path, rows: &[T]) -> Result<()> {
     write_csv(path, w)
 }
 
-fn fmt(v: f64) -> String {
+pub(crate) fn fmt(v: f64) -> String {
     if v.is_finite() {
         format!("{v:.2}")
     } else {
@@ -309,7 +309,7 @@ fn fmt(v: f64) -> String {
     }
 }
 
-fn write_csv(path: &Path, w: csv::Writer<Vec<u8>>) -> Result<()> {
+pub(crate) fn write_csv(path: &Path, w: csv::Writer<Vec<u8>>) -> Result<()> {
     let bytes = w.into_inner().map_err(|e| anyhow::anyhow!("csv: {e}"))?;
     nerf::write_atomic(path, &bytes)?;
     Ok(())

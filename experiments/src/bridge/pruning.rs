@@ -43,8 +43,18 @@ pub fn field_scope(cfg: &FieldConfig) -> Scope {
 
 /// Grows `masks` so each layer of `field` is pruned to `sparsity`, and zeroes those weights.
 pub fn prune_field(field: &mut Field, sparsity: f64, masks: &mut MaskSet) -> Result<(), PruneError> {
+    prune_field_by(field, &prune::Magnitude, sparsity, masks)
+}
+
+/// [`prune_field`] with the weights ranked by `criterion` (same layers, same counts).
+pub fn prune_field_by(
+    field: &mut Field,
+    criterion: &dyn prune::Criterion,
+    sparsity: f64,
+    masks: &mut MaskSet,
+) -> Result<(), PruneError> {
     let scope = field_scope(&field.config);
-    scope.prune(&mut tensors_mut(field), sparsity, masks)
+    scope.prune_by(criterion, &mut tensors_mut(field), sparsity, masks)
 }
 
 /// Zeroes the pruned weights of `field` again.

@@ -180,10 +180,14 @@ pub fn run_cell(
                     _ => (&mut trainer.model.fine, &mut hook.fine),
                 };
                 if s > 0.0 {
-                    let pruned = if spec.table == Table::Structured {
-                        crate::bridge::structured::prune_neurons(field, s, masks)
-                    } else {
-                        prune_field(field, s, masks)
+                    let pruned = match spec.table {
+                        Table::Structured => crate::bridge::structured::prune_neurons(field, s, masks),
+                        // The two networks' layers share names: each gets its own order.
+                        Table::Random => {
+                            let seed = 2 * spec.seed + u64::from(net == Network::Fine);
+                            crate::bridge::pruning::prune_field_by(field, &prune::Random { seed }, s, masks)
+                        }
+                        _ => prune_field(field, s, masks),
                     };
                     if let Err(e) = pruned {
                         anyhow::bail!("cell {}: pruning at step {step}: {e}", spec.id);

@@ -25,6 +25,10 @@ pub const TABLES: [Table; 7] = [
     Table::Structured,
 ];
 
+/// Tables run only when `--only` names them (beyond the paper, and not in a replay's
+/// default set, so that adding them changes no earlier record): R, random pruning.
+pub const OPT_IN: [Table; 1] = [Table::Random];
+
 /// Table S (beyond the paper): structured one-shot pruning of both networks, removing these
 /// fractions of the neurons of every hidden layer (about 1 - (1 - s)^2 of the weights).
 pub const STRUCTURED_LEVELS: [f64; 2] = [0.25, 0.5];
@@ -53,10 +57,17 @@ pub fn cell(table: Table, network: Network, method: Method, coarse: f64, fine: f
 }
 
 /// Every cell of the paper's study for each seed: the dense control (retrained as long as
-/// the iterative cells), Tables A1-A4 and CFP. `only` keeps the named tables (`table1`
-/// stands for A1-A4).
+/// the iterative cells), Tables A1-A4, CFP and S. `only` keeps the named tables (`table1`
+/// stands for A1-A4) and may add the [`OPT_IN`] ones.
 pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) -> Result<Vec<CellSpec>> {
-    let names = || TABLES.map(Table::name).join(", ");
+    let names = || {
+        TABLES
+            .iter()
+            .chain(&OPT_IN)
+            .map(|t| t.name())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     let wanted: Vec<Table> = match only {
         None => TABLES.to_vec(),
         Some(list) => {
@@ -65,7 +76,7 @@ pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) 
                 match name.as_str() {
                     "table1" => w.extend(Table::SINGLE),
                     t => match t.parse::<Table>() {
-                        Ok(t) if TABLES.contains(&t) => w.push(t),
+                        Ok(t) if TABLES.contains(&t) || OPT_IN.contains(&t) => w.push(t),
                         _ => bail!("unknown table '{t}' in --only (expected one of {}, table1)", names()),
                     },
                 }
@@ -75,7 +86,7 @@ pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) 
     };
     let mut cells = Vec::new();
     for &seed in seeds {
-        for t in TABLES.into_iter().filter(|t| wanted.contains(t)) {
+        for t in TABLES.into_iter().chain(OPT_IN).filter(|t| wanted.contains(t)) {
             let (net, method) = match t {
                 Table::A1 => (Network::Coarse, Method::OneShot),
                 Table::A2 => (Network::Fine, Method::OneShot),
@@ -89,6 +100,15 @@ pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) 
                 }
                 Table::Cfp => {
                     cells.push(cfp_cell(cfg, seed));
+                    continue;
+                }
+                Table::Random => {
+                    // A1's and A2's twins: each network one-shot at every sparsity.
+                    for net in [Network::Coarse, Network::Fine] {
+                        for &s in &cfg.sparsities {
+                            cells.push(cell(Table::Random, net, Method::OneShot, s, s, seed));
+                        }
+                    }
                     continue;
                 }
                 Table::Dense | Table::Capacity | Table::Manual => {

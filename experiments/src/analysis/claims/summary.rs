@@ -321,8 +321,8 @@ impl Summary {
             {
                 unpruned_step0.push(p.psnr_test);
             }
-            let single =
-                matches!(k.network, Network::Coarse | Network::Fine) && !matches!(k.table, Table::Dense | Table::Cfp);
+            // Tables A1-A4 only: the paper's claims are about magnitude pruning.
+            let single = k.table.is_single();
             if let Some(p) = c
                 .step0()
                 .filter(|p| single && k.method == Method::OneShot && p.psnr_test.is_finite())
@@ -430,7 +430,7 @@ impl Summary {
 
     /// Whether `side` belongs to a cell that failed (collapsed or diverged) in these rows.
     pub fn lost(&self, side: Side) -> bool {
-        let single = |k: &CellKey| !matches!(k.table, Table::Dense | Table::Cfp);
+        let single = |k: &CellKey| k.table.is_single();
         self.failed.iter().any(|k| match side {
             Side::Cell(m, n, p) | Side::Last(m, n, p) | Side::At(m, n, p, _) => {
                 single(k) && (k.method, k.network, k.pct()) == (m, n, p)
