@@ -647,3 +647,87 @@ fn merge_under_other_flags_than_the_replays_writes_nothing() {
     let again = exp(&[&["merge"][..], &flags].concat());
     assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
 }
+
+/// `tidy.csv` without its last column (wall seconds), line by line.
+fn tidy_without_wall(dir: &Path) -> Vec<String> {
+    std::fs::read_to_string(dir.join("tidy.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.rsplit_once(',').map_or(l, |(a, _)| a).to_string())
+        .collect()
+}
+
+/// A replay killed as `kill -9` would (`CFP_KILL_AT`: the process aborts, no handler runs) at
+/// exact points, one after another in the same folder: the pretraining's checkpoint half
+/// written, right after a cell's second save, mid-way through a cell's third save (its
+/// checkpoint written, its index not), and a finished cell's file half written. Each time the
+/// same command goes on from what was saved, and the last run's `tidy.csv` equals an
+/// uninterrupted run's in every column but the wall seconds. Not timed: each kill lands
+/// where it is named.
+#[cfg(unix)]
+#[test]
+fn a_replay_killed_at_any_save_resumes_to_the_uninterrupted_result() {
+    let dir = tempfile::tempdir().unwrap();
+    let (whole, killed) = (dir.path().join("whole"), dir.path().join("killed"));
+    let data = lego();
+    let args = |out: &Path| -> Vec<String> {
+        let out = out.to_string_lossy().into_owned();
+        [
+            "--threads",
+            "1",
+            "replay",
+            "--preset",
+            "smoke",
+            "--data",
+            &data,
+            "--only",
+            "A2",
+            "--jobs",
+            "1",
+            "--out",
+            &out,
+        ]
+        .map(String::from)
+        .to_vec()
+    };
+    let run = |out: &Path, kill: Option<&str>| {
+        let a = args(out);
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        exp_with(&a, &kill.map(|k| ("CFP_KILL_AT", k)).into_iter().collect::<Vec<_>>())
+    };
+    let o = run(&whole, None);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut resumed = 0;
+    for kill in [
+        "checkpoint.safetensors:1:before",
+        "progress.json:2:after",
+        "progress.json:3:before",
+        "A2-fine-one-shot-70-s0.json:1:before",
+    ] {
+        let o = run(&killed, Some(kill));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains("CFP_KILL_AT: killed at write"),
+            "{kill}: not killed: {err}"
+        );
+        resumed += err.matches("resumed at retraining step").count();
+    }
+    let o = run(&killed, None);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    resumed += err.matches("resumed at retraining step").count();
+    // The kills after and mid-way through a save each left a cell to resume from a save.
+    assert!(resumed >= 2, "{resumed} resumptions");
+    let (got, want) = (tidy_without_wall(&killed), tidy_without_wall(&whole));
+    assert_eq!(
+        got.len(),
+        want.len(),
+        "rows after the kills against an uninterrupted run"
+    );
+    for (g, w) in got.iter().zip(&want) {
+        assert_eq!(g, w, "a row after the kills differs from the uninterrupted run's");
+    }
+    // A malformed kill point is refused, not ignored.
+    let o = run(&killed, Some("progress.json:zero:before"));
+    assert!(!o.status.success());
+}
