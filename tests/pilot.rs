@@ -42,3 +42,27 @@ fn a_stopped_pilot_run_resumes_to_the_uninterrupted_run_and_the_report_judges_it
     let curves = std::fs::read_to_string(cut_dir.path().join("curves.csv")).unwrap();
     assert_eq!(curves.lines().count(), 1 + 16);
 }
+
+/// Two processes given one run: while one holds its lock the other is refused with a line
+/// naming the holder and trains nothing; once it is released the run goes ahead.
+#[test]
+fn a_pilot_run_held_by_a_live_process_is_refused() {
+    let data = tempfile::tempdir().unwrap();
+    experiments::commands::scene::generate("sphere", 16, &data.path().join("sphere_16")).unwrap();
+    let c = Candidate::parse("sphere_16:2x16:8+8:64:16").unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let quiet = |_: &str| {};
+    let held = experiments::runtime::lock::acquire(&run::lock_file(out.path(), &c, 0), "the test").unwrap();
+    let e = run::run(&c, 0, data.path(), out.path(), &Stop::default(), &quiet).unwrap_err();
+    assert!(e.is::<experiments::runtime::lock::Held>(), "{e:#}");
+    assert!(format!("{e:#}").contains("is being run by"), "{e:#}");
+    let dir = run::run_dir(out.path(), &c, 0);
+    assert!(!dir.join("curve.json").exists() && !dir.join("result.json").exists());
+    drop(held);
+    let r = run::run(&c, 0, data.path(), out.path(), &Stop::default(), &quiet).unwrap();
+    assert_eq!(r.points.last().unwrap().step, 16);
+    assert!(
+        !run::lock_file(out.path(), &c, 0).exists(),
+        "the lock is removed with its run"
+    );
+}

@@ -77,8 +77,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             replay,
             stability,
             schedule,
-            resume,
-        }) => sweep::plan(&replay, stability, schedule, resume),
+        }) => sweep::plan(&replay, stability, schedule),
         Some(Command::Pretrain { replay, seed }) => sweep::pretrain_cmd(&replay, seed, progress),
         Some(Command::RunCell { id, replay }) => sweep::run_one(&id, &replay, progress),
         Some(Command::Merge { replay }) => sweep::merge(&replay),
@@ -214,6 +213,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 list,
                 report_only,
                 plan: plan.then_some(schedule),
+                resume: schedule.resume,
             };
             experiments::commands::pilot::pilot_cmd(&args)
         }

@@ -731,3 +731,103 @@ fn a_replay_killed_at_any_save_resumes_to_the_uninterrupted_result() {
     let o = run(&killed, Some("progress.json:zero:before"));
     assert!(!o.status.success());
 }
+
+/// `--plan --resume` for the capacity sweep and the pilot: what the output folder holds
+/// finished is left out of the submission (only the closing merge or report when all is done),
+/// a damaged or removed result is planned again, and `--resume` without a scheduler's plan
+/// is refused.
+#[test]
+fn capacity_and_pilot_plans_resume_with_what_is_left() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let scene = root.join("sphere_16").to_string_lossy().into_owned();
+    assert!(exp(&["scene", "sphere", "--size", "16", "--out", &scene])
+        .status
+        .success());
+    let out = root.join("cap").to_string_lossy().into_owned();
+    let cap = [
+        "capacity",
+        "--scenes",
+        &scene,
+        "--preset",
+        "smoke",
+        "--steps",
+        "20",
+        "--eval-views",
+        "1",
+        "--grid",
+        "2x8-8+8,2x16-8+8",
+        "--out",
+        &out,
+    ];
+    let plan = |base: &[&str]| {
+        let mut a = base.to_vec();
+        a.extend(["--plan", "--scheduler", "slurm", "--task-threads", "1", "--resume"]);
+        exp(&a)
+    };
+    let cells_in = |o: &Output| {
+        let text = String::from_utf8_lossy(&o.stdout).into_owned();
+        text.lines().filter(|l| l.contains("--cell ")).count()
+    };
+    let o = plan(&cap);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("2 of 2 cells left"));
+    let mut whole = vec!["--threads", "1"];
+    whole.extend(cap);
+    let o = exp(&whole);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = plan(&cap);
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("0 of 2 cells left"),
+        "{o:?}"
+    );
+    assert_eq!(cells_in(&o), 0, "{}", String::from_utf8_lossy(&o.stdout));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("--retime"),
+        "the closing run is always planned"
+    );
+    let cells = Path::new(&out).join("cells");
+    let one = std::fs::read_dir(&cells)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .find(|e| e.path().extension().is_some_and(|x| x == "json"))
+        .unwrap()
+        .path();
+    std::fs::write(&one, b"{ damaged").unwrap();
+    let o = plan(&cap);
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("1 of 2 cells left"),
+        "{o:?}"
+    );
+    fails_with(&exp(&[&cap[..], &["--resume"]].concat()), "--resume");
+
+    let pout = root.join("pilot").to_string_lossy().into_owned();
+    let data_root = root.to_string_lossy().into_owned();
+    let pil = [
+        "pilot",
+        "--data-root",
+        &data_root,
+        "--candidate",
+        "sphere_16:2x16:8+8:64:16",
+        "--seeds",
+        "0,1",
+        "--out",
+        &pout,
+    ];
+    let o = plan(&pil);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("2 of 2 runs left"), "{o:?}");
+    let mut whole = vec!["--threads", "1"];
+    whole.extend(pil);
+    whole.extend(["--jobs", "1"]);
+    let o = exp(&whole);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::remove_file(Path::new(&pout).join("runs/sphere_16-2x16-8+8-r64-16-seed1/result.json")).unwrap();
+    let o = plan(&pil);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("1 of 2 runs left"), "{o:?}");
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("--seeds 1 --jobs 1") && !text.contains("--seeds 0 --jobs 1"),
+        "{text}"
+    );
+    fails_with(&exp(&[&pil[..], &["--resume"]].concat()), "--resume");
+}

@@ -17,6 +17,11 @@ pub struct SchedulerArgs {
     /// CPUs per task (its `--threads`) in the parallel and Slurm scripts.
     #[arg(long, default_value_t = 1, value_parser = at_least_one)]
     pub task_threads: usize,
+    /// Leave out what `--out` already holds, finished on `--task-threads` threads: finished
+    /// cells (and runs), the pretraining of seeds (and sizes) pretrained or with no cell left;
+    /// the closing merge is always written.
+    #[arg(long)]
+    pub resume: bool,
 }
 
 impl Default for SchedulerArgs {
@@ -24,6 +29,7 @@ impl Default for SchedulerArgs {
         Self {
             scheduler: crate::runtime::schedule::Scheduler::Lines,
             task_threads: 1,
+            resume: false,
         }
     }
 }

@@ -42,10 +42,6 @@ pub enum Command {
         stability: bool,
         #[command(flatten)]
         schedule: SchedulerArgs,
-        /// Leave out what `--out` already holds: finished cells, and the pretraining of seeds
-        /// pretrained or with no cell left (merge is always written).
-        #[arg(long)]
-        resume: bool,
     },
     /// Pretrain the dense model of a seed (cached).
     Pretrain {

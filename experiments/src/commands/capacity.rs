@@ -18,6 +18,9 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
     if args.report && (args.retime || args.plan || args.cell.is_some()) {
         bail!("--report trains and renders nothing: it cannot go with --retime, --plan or --cell");
     }
+    if args.schedule.resume && !(args.plan && args.schedule.scheduler != crate::runtime::schedule::Scheduler::Lines) {
+        bail!("--resume plans what is left: it goes with --plan --scheduler parallel or slurm");
+    }
     let work = args.work()?;
     if let Some(line) = args.left_out_line()? {
         eprintln!("{line}");
@@ -38,7 +41,7 @@ pub fn capacity_cmd(args: &CapacityArgs, progress: bool) -> Result<()> {
         },
     };
     if args.plan && args.schedule.scheduler != crate::runtime::schedule::Scheduler::Lines {
-        return plan_for_scheduler(args, &sweep, &work);
+        return plan_for_scheduler(args, &sweep, &work, downscale);
     }
     if args.plan {
         let scenes: Vec<String> = args.scenes.iter().map(|p| p.display().to_string()).collect();
@@ -253,7 +256,7 @@ pub fn size_cmd(args: &CapacityArgs, rule: Rule, progress: bool) -> Result<()> {
 /// model that pruned cells start from (its pretraining under a budget, else its dense cell)
 /// is trained first, in the pretraining phase; the other cells form the array; the closing
 /// whole run (which merges the cells and trains `--descend`'s rounds) and `--retime` come last.
-fn plan_for_scheduler(args: &CapacityArgs, sweep: &Sweep, work: &[Job]) -> Result<()> {
+fn plan_for_scheduler(args: &CapacityArgs, sweep: &Sweep, work: &[Job], downscale: usize) -> Result<()> {
     use crate::runtime::schedule::{format, Phase, Unit};
     let flags = args.flags();
     let per_step =
@@ -267,11 +270,25 @@ fn plan_for_scheduler(args: &CapacityArgs, sweep: &Sweep, work: &[Job]) -> Resul
         })
         .collect();
     let mut units = Vec::new();
+    let (mut left, mut all) = (0, 0);
     for dir in &args.scenes {
         let name = dir
             .file_name()
             .map_or("scene".into(), |n| n.to_string_lossy().into_owned());
+        // With --resume, what the folder holds finished is left out.
+        let scene = args
+            .schedule
+            .resume
+            .then(|| crate::capacity::SweepScene::load(dir, downscale))
+            .transpose()?;
         for job in work {
+            all += 1;
+            if let Some(scene) = &scene {
+                if sweep.is_done(scene, job)? {
+                    continue;
+                }
+            }
+            left += 1;
             let (phase, flop) = match job {
                 Job::Pretrain(s) => (Phase::Pretrain, per_step(&sweep.pretrain_config(s)?)),
                 Job::Dense(s) => {
@@ -290,6 +307,9 @@ fn plan_for_scheduler(args: &CapacityArgs, sweep: &Sweep, work: &[Job]) -> Resul
                 train_flop: flop,
             });
         }
+    }
+    if args.schedule.resume {
+        eprintln!("capacity --plan --resume: {left} of {all} cells left");
     }
     let scenes: Vec<String> = args.scenes.iter().map(|p| p.display().to_string()).collect();
     let whole = format!("experiments capacity --scenes {}{flags}", scenes.join(","));

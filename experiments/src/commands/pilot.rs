@@ -21,6 +21,8 @@ pub struct PilotArgs {
     pub report_only: bool,
     /// Print the runs for a scheduler instead of running them.
     pub plan: Option<crate::cli::SchedulerArgs>,
+    /// `--resume` given without `--plan` (refused).
+    pub resume: bool,
 }
 
 /// Runs the pilot.
@@ -47,6 +49,9 @@ pub fn pilot_cmd(a: &PilotArgs) -> Result<()> {
     items.sort_by(|x, y| y.0.train_flop().total_cmp(&x.0.train_flop()).then(x.1.cmp(&y.1)));
     if let Some(schedule) = a.plan {
         return plan(a, &cands, &items, schedule);
+    }
+    if a.resume {
+        bail!("--resume plans what is left: it goes with --plan");
     }
     if a.list {
         for (c, s) in &items {
@@ -105,8 +110,19 @@ fn plan(
 ) -> Result<()> {
     use crate::runtime::schedule::{format, Phase, Unit};
     let common = format!("--data-root {} --out {}", a.data_root.display(), a.out.display());
-    let mut units: Vec<Unit> = items
+    // With --resume, the runs finished on the tasks' thread count are left out.
+    let left: Vec<&(Candidate, u64)> = items
         .iter()
+        .filter(|(c, s)| {
+            !schedule.resume
+                || run::load_finished_on(&run::run_dir(&a.out, c, *s), c, *s, schedule.task_threads).is_none()
+        })
+        .collect();
+    if schedule.resume {
+        eprintln!("pilot --plan --resume: {} of {} runs left", left.len(), items.len());
+    }
+    let mut units: Vec<Unit> = left
+        .into_iter()
         .map(|(c, s)| Unit {
             phase: Phase::Cell,
             id: format!("{}-seed{s}", c.id()),

@@ -80,7 +80,8 @@ pub fn stability(args: &ReplayArgs, progress: bool) -> Result<()> {
 }
 
 /// `plan`: one shell command per unit of work, pretraining first.
-pub fn plan(args: &ReplayArgs, stability: bool, schedule: crate::cli::SchedulerArgs, resume: bool) -> Result<()> {
+pub fn plan(args: &ReplayArgs, stability: bool, schedule: crate::cli::SchedulerArgs) -> Result<()> {
+    let resume = schedule.resume;
     use crate::runtime::schedule::{Phase, Unit};
     let (cfg, layout) = setup(args)?;
     let s = seeds(args);

@@ -89,9 +89,20 @@ fn save(path: &Path, run: &PilotRun) -> Result<()> {
 
 /// Loads a finished run, if `dir` holds one of this candidate, seed and thread count.
 pub fn load_finished(dir: &Path, c: &Candidate, seed: u64) -> Option<PilotRun> {
+    load_finished_on(dir, c, seed, rayon::current_num_threads())
+}
+
+/// [`load_finished`] for a run made on `threads` threads (`pilot --plan --resume` asks for
+/// the tasks' count, not its own).
+pub fn load_finished_on(dir: &Path, c: &Candidate, seed: u64, threads: usize) -> Option<PilotRun> {
     let text = std::fs::read_to_string(dir.join("result.json")).ok()?;
     let r: PilotRun = serde_json::from_str(&text).ok()?;
-    (r.candidate == *c && r.seed == seed && r.threads == rayon::current_num_threads()).then_some(r)
+    (r.candidate == *c && r.seed == seed && r.threads == threads).then_some(r)
+}
+
+/// The lock a process holds while it runs the candidate on a seed (beside its folder).
+pub fn lock_file(out: &Path, c: &Candidate, seed: u64) -> PathBuf {
+    out.join("runs").join(format!("{}-seed{seed}.lock", c.id()))
 }
 
 /// Runs (or resumes, or loads) candidate `c` on `seed`, its scene read from `data_root`.
@@ -112,6 +123,14 @@ pub fn run(
         return Ok(r);
     }
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    // Two processes given one run (two tasks of a plan, a task beside a whole run): one runs
+    // it, the other errs naming the holder.
+    let what = format!("pilot run {} seed {seed}", c.id());
+    let _lock = crate::runtime::lock::acquire(&lock_file(out, c, seed), &what)?;
+    // Finished while this process waited to start it.
+    if let Some(r) = load_finished(&dir, c, seed) {
+        return Ok(r);
+    }
     let cfg = c.config(seed);
     let data = data_root.join(&c.scene);
     let train = Scene::load(&data, "train", cfg.downscale)?;
