@@ -11,10 +11,11 @@
 # Then checks that the killed cells' logs show them resumed from their saves, that no lock or partial
 # save is left, and that `tidy.csv` equals a local `replay --preset smoke` on one thread
 # column by column (wall seconds aside). Then plans again with `--resume` and checks that
-# only merge is left to submit. Then a capacity sweep of three sizes through its Slurm plan,
-# its capacity.csv compared with a local run's (timings aside), and a pilot of one candidate
-# on two seeds the same way (pilot.csv). BIN defaults to target/release/experiments (built if
-# missing). Exits non-zero on any difference.
+# only merge is left to submit. Then a capacity sweep of three sizes and a pilot of one
+# candidate on two seeds the same way, one cell of each killed (scancel) and requeued:
+# capacity.csv and pilot.csv compared with a local run's (timings aside), `--resume` left
+# with nothing to submit. BIN defaults to target/release/experiments (built if missing).
+# Exits non-zero on any difference.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${1:-target/release/experiments}
@@ -31,7 +32,6 @@ WORK=$(mktemp -d)
 mkdir -p "$WORK/bin"
 ln -s "$BIN" "$WORK/bin/experiments"
 export PATH="$WORK/bin:$PATH"
-OUT="$WORK/slurm"
 LOCAL="$WORK/local"
 fail() { echo "slurm_trial: FAIL: $*" >&2; squeue >&2 || true; [ -z "${KEEP:-}" ] || echo "slurm_trial: kept $WORK" >&2; exit 1; }
 say() { echo "slurm_trial: $*" >&2; }
@@ -60,29 +60,36 @@ same_but() {
     say "$4: $(($(wc -l < "$WORK/a.csv") - 1)) rows, equal to the local run's in every column but $3"
 }
 
-t0=$(date +%s)
-experiments plan --preset smoke --data data/lego_100 --out "$OUT" --scheduler slurm --task-threads 1 > "$WORK/submit.sh"
-bash "$WORK/submit.sh" > "$WORK/submitted.txt"
-cells_txt=$(ls "$OUT"/cells-*.txt)
-n_cells=$(wc -l < "$cells_txt")
-array=$(squeue -h -n cfp-cells -o %F | head -n1)
-[ -n "$array" ] || fail "no cfp-cells array in the queue after submitting"
-say "submitted: pretraining, an array of $n_cells cells (job $array), merge"
+# The study being checked: its out folder, its cell list, its array's job id, where a cell's
+# save appears (@ID@ for the cell's id) and the line its log shows when it resumes from one.
+STUDY_OUT= CELLS_TXT= ARRAY= SAVED= RESUMED= victims=""
 
-# Waits for a running cell (not $1) that has saved at least one checkpoint; prints its task.
+# Submits the plan in file $1 for the study in $2; sets CELLS_TXT and ARRAY.
+submit() {
+    STUDY_OUT=$2 victims=""
+    bash "$1" > "$WORK/submitted.txt"
+    CELLS_TXT=$(ls "$STUDY_OUT"/cells-*.txt)
+    ARRAY=$(squeue -h -n cfp-cells -o %F | head -n1)
+    [ -n "$ARRAY" ] || fail "no cfp-cells array in the queue after submitting $2"
+    say "submitted $2: an array of $(wc -l < "$CELLS_TXT") cells (job $ARRAY) and what it depends on"
+}
+
+cell_of() { sed -n "${1}p" "$CELLS_TXT" | cut -d' ' -f1; }
+
+# Waits for a running cell (not task $1) that has saved at least once; prints its task.
 running_saved() {
     local task id
     for _ in $(seq 1 3000); do
-        for task in $(squeue -h -j "$array" -t RUNNING -o %K 2>/dev/null); do
-            id=$(sed -n "${task}p" "$cells_txt" | cut -d' ' -f1)
-            if [ "$task" != "$1" ] && [ -f "$OUT/cells/$id.partial/progress.json" ]; then
+        for task in $(squeue -h -j "$ARRAY" -t RUNNING -o %K 2>/dev/null); do
+            id=$(cell_of "$task")
+            if [ "$task" != "$1" ] && [ -f "${SAVED//@ID@/$id}" ]; then
                 echo "$task"
                 return
             fi
         done
         sleep 0.1
     done
-    fail "no running cell saved a checkpoint"
+    fail "no running cell of $STUDY_OUT saved a checkpoint"
 }
 
 # Kills task $1 by way $2 (scancel: Slurm's SIGTERM then SIGKILL, as a preemption or
@@ -90,47 +97,54 @@ running_saved() {
 # then requeues it once it has left the node.
 kill_and_requeue() {
     local task=$1 id state
-    id=$(sed -n "${task}p" "$cells_txt" | cut -d' ' -f1)
+    id=$(cell_of "$task")
     case $2 in
-        scancel) scancel --signal=KILL "${array}_$task" ;;
+        scancel) scancel --signal=KILL "${ARRAY}_$task" ;;
         kill9) pkill -KILL -f "run-cell $id " ;;
     esac
     # A job started again within the second of its kill is refused by slurmd (its credential
     # was revoked then): requeued once it has left the node, and a little after.
     for _ in $(seq 1 300); do
-        state=$(squeue -h -t all -j "${array}_$task" -o %T 2>/dev/null || true)
+        state=$(squeue -h -t all -j "${ARRAY}_$task" -o %T 2>/dev/null || true)
         case $state in RUNNING | COMPLETING) sleep 0.1 ;; *) break ;; esac
     done
-    [ -f "$OUT/cells/$id.json" ] && fail "the killed cell $id finished anyway (killed too late)"
-    say "task ${array}_$task (cell $id) killed by $2 after its first save: $state; requeued"
+    say "task ${ARRAY}_$task (cell $id) killed by $2 after its first save: $state; requeued"
     sleep 2
-    scontrol requeue "${array}_$task"
+    scontrol requeue "${ARRAY}_$task"
     # A requeued job waits two minutes before it may start again; it may start now.
-    scontrol update jobid="${array}_$task" StartTime=now
+    scontrol update jobid="${ARRAY}_$task" StartTime=now
     victims="$victims $id"
 }
 
-victims=""
+# After the queue has emptied: each killed cell's log shows two attempts and the resumption,
+# and no lock or partial save is left.
+check_victims() {
+    local id log leftover
+    for id in $victims; do
+        log="$STUDY_OUT/logs/$id.log"
+        [ "$(grep -c '^== ' "$log")" -ge 2 ] || fail "$log does not show two attempts"
+        grep -- "${RESUMED//@ID@/$id}" "$log" >&2 || fail "$log does not show the cell resuming from its save"
+    done
+    leftover=$(find "$STUDY_OUT" -name '*.lock' -o -name '*.partial' -o -name '*.partial.json' | head -n3)
+    [ -z "$leftover" ] || fail "left behind: $leftover"
+}
+
+t0=$(date +%s)
+OUT="$WORK/slurm"
+experiments plan --preset smoke --data data/lego_100 --out "$OUT" --scheduler slurm --task-threads 1 > "$WORK/submit.sh"
+SAVED="$OUT/cells/@ID@.partial/progress.json" RESUMED="cell @ID@: resumed at retraining step"
+submit "$WORK/submit.sh" "$OUT"
 first=$(running_saved 0)
 kill_and_requeue "$first" scancel
 kill_and_requeue "$(running_saved "$first")" kill9
-
 wait_queue 3600
 say "the array and merge ended after $(( $(date +%s) - t0 )) s"
-
-for id in $victims; do
-    log="$OUT/logs/$id.log"
-    [ "$(grep -c '^== ' "$log")" -ge 2 ] || fail "$log does not show two attempts"
-    grep "cell $id: resumed at retraining step" "$log" >&2 || fail "$log does not show the cell resuming from its save"
-done
 [ -f "$OUT/tidy.csv" ] || { cat "$OUT/logs/merge.log" >&2; fail "merge wrote no tidy.csv"; }
-leftover=$(find "$OUT" -name '*.lock' -o -name '*.partial' | head -n3)
-[ -z "$leftover" ] || fail "left behind: $leftover"
+check_victims
 
 say "the same replay locally on one thread"
 experiments --threads 1 --quiet replay --preset smoke --data data/lego_100 --out "$LOCAL" --jobs 1 > /dev/null 2>&1 \
     || fail "the local replay failed"
-
 same_but "$OUT/tidy.csv" "$LOCAL/tidy.csv" "wall_s" tidy.csv
 
 experiments plan --preset smoke --data data/lego_100 --out "$OUT" --scheduler slurm --task-threads 1 --resume \
@@ -139,25 +153,40 @@ grep -q -- "--array" "$WORK/resume.sh" && fail "plan --resume still submits cell
 grep -q "cfp-pretrain" "$WORK/resume.sh" && fail "plan --resume still submits pretraining"
 grep -q "cfp-merge" "$WORK/resume.sh" || fail "plan --resume does not submit merge"
 say "$(cat "$WORK/resume.err")"
-# A small capacity sweep the same way: the array, the closing run and --retime after it.
+
+# Another study the same way: plan it (the command in "$@", --out $1 added), submit it, kill one
+# running cell after its first save (scancel) and requeue it, wait, check the killed cell's
+# log, run the same study locally on one thread, and compare CSV $2 with the columns $3 left out.
+# Then `--plan --resume` must leave no cell to submit.
+study() {
+    local out=$1 csv=$2 timings=$3 name
+    shift 3
+    name=$(basename "$out")
+    experiments "$@" --out "$out" --plan --scheduler slurm --task-threads 1 > "$WORK/$name.sh"
+    submit "$WORK/$name.sh" "$out"
+    kill_and_requeue "$(running_saved 0)" scancel
+    wait_queue 1800
+    [ -f "$out/$csv" ] || { cat "$out/logs/merge.log" >&2; fail "$name's closing run wrote no $csv"; }
+    check_victims
+    experiments --threads 1 --quiet "$@" --out "$WORK/$name-local" --jobs 1 > /dev/null 2>&1 || fail "the local $name failed"
+    same_but "$out/$csv" "$WORK/$name-local/$csv" "$timings" "$name's $csv"
+    experiments "$@" --out "$out" --plan --scheduler slurm --task-threads 1 --resume > "$WORK/$name-resume.sh" 2> "$WORK/$name-resume.err"
+    grep -q -- "--array" "$WORK/$name-resume.sh" && fail "$name --plan --resume still submits cells"
+    say "$(cat "$WORK/$name-resume.err")"
+}
+
+# A small capacity sweep: three sizes, long enough (1,000 steps; saves every 400) for a kill
+# between a cell's first save and its end; the closing run and --retime after the array.
 say "a capacity sweep of three sizes through the Slurm plan"
 SCENE="$WORK/sphere_64"
 experiments --quiet scene sphere --size 64 --out "$SCENE" > /dev/null
-cap=(capacity --scenes "$SCENE" --preset smoke --steps 60 --eval-views 2 --grid 2x16-16+32,2x32-16+32,4x32-16+32)
-experiments "${cap[@]}" --out "$WORK/cap-slurm" --plan --scheduler slurm --task-threads 1 > "$WORK/cap.sh"
-bash "$WORK/cap.sh" > /dev/null
-wait_queue 1800
-[ -f "$WORK/cap-slurm/capacity.csv" ] || { cat "$WORK/cap-slurm/logs/merge.log" >&2; fail "the capacity merge wrote no capacity.csv"; }
-experiments --threads 1 --quiet "${cap[@]}" --out "$WORK/cap-local" --jobs 1 > /dev/null 2>&1 || fail "the local capacity sweep failed"
-same_but "$WORK/cap-slurm/capacity.csv" "$WORK/cap-local/capacity.csv" "train_s render_ms" capacity.csv
-# The pilot the same way: a tiny candidate on two seeds, a task each, the report after.
+SAVED="$WORK/cap-slurm/models/@ID@.partial.json" RESUMED="cell @ID@: resuming at step"
+study "$WORK/cap-slurm" capacity.csv "train_s render_ms" \
+    capacity --scenes "$SCENE" --preset smoke --steps 1000 --eval-views 2 --grid 2x16-16+32,2x32-16+32,4x32-16+32
+# The pilot: a tiny candidate on two seeds, a task each (its curve saved at each of 16
+# points), the report after. replay_h is read from s_per_step: a timing too.
 say "a pilot of one candidate on two seeds through the Slurm plan"
-pil=(pilot --data-root data --candidate lego_100:2x16:8+8:64:160 --seeds 0,1)
-experiments "${pil[@]}" --out "$WORK/pilot-slurm" --plan --scheduler slurm --task-threads 1 > "$WORK/pilot.sh"
-bash "$WORK/pilot.sh" > /dev/null
-wait_queue 1800
-[ -f "$WORK/pilot-slurm/pilot.csv" ] || { cat "$WORK/pilot-slurm/logs/merge.log" >&2; fail "the pilot's report wrote no pilot.csv"; }
-experiments --threads 1 --quiet "${pil[@]}" --out "$WORK/pilot-local" --jobs 1 > /dev/null 2>&1 || fail "the local pilot failed"
-# replay_h is read from s_per_step: a timing too.
-same_but "$WORK/pilot-slurm/pilot.csv" "$WORK/pilot-local/pilot.csv" "train_s s_per_step replay_h" pilot.csv
+SAVED="$WORK/pilot-slurm/runs/@ID@/curve.json" RESUMED="@ID@: resuming at step"
+study "$WORK/pilot-slurm" pilot.csv "train_s s_per_step replay_h" \
+    pilot --data-root data --candidate lego_100:2x16:8+8:64:320 --seeds 0,1
 say "PASS in $(( $(date +%s) - t0 )) s"
