@@ -5,7 +5,8 @@ mod common;
 
 use experiments::replay::preset::ReplayConfig;
 use experiments::replay::record::{Method, Network, Row, Table};
-use experiments::replay::runner::{load_cells, load_scenes, replay_cells, run_cells, Layout};
+use experiments::replay::runner::{load_cells, load_scenes, run_cells, Layout};
+use experiments::replay::study::replay_cells;
 use experiments::runtime::stop::Stop;
 use nerf::Preset;
 
@@ -361,7 +362,7 @@ fn an_erring_cell_is_reported_not_saved_and_the_others_finish() {
         root: dir.path().to_path_buf(),
     };
     use experiments::replay::record::{Method, Network};
-    use experiments::replay::runner::cell;
+    use experiments::replay::study::cell;
     // A sparsity of 1.5 makes pruning fail: a bug of the caller, not a property of the model.
     let bad = cell(Table::A2, Network::Fine, Method::OneShot, 0.0, 1.5, 0);
     let good = cell(Table::A2, Network::Fine, Method::OneShot, 0.0, 0.5, 0);

@@ -219,7 +219,7 @@ mod tests {
 
     #[test]
     fn a_failed_cells_render_is_captioned_as_not_counted() {
-        let spec = crate::replay::runner::cell(Table::A2, Network::Fine, Method::OneShot, 0.0, 0.9, 0);
+        let spec = crate::replay::study::cell(Table::A2, Network::Fine, Method::OneShot, 0.0, 0.9, 0);
         let mut cell = CellResult {
             spec,
             config_hash: String::new(),

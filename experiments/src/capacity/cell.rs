@@ -270,7 +270,7 @@ impl Sweep {
                 // Only the retrained model is scored (below, on the sweep's test views);
                 // no trajectory is kept, and no views are rendered twice.
                 rc.no_eval = true;
-                let spec = crate::replay::runner::cell(
+                let spec = crate::replay::study::cell(
                     crate::replay::record::Table::Capacity,
                     Network::Both,
                     p.method,

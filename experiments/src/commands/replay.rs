@@ -9,7 +9,8 @@ use crate::cli::ReplayArgs;
 use crate::replay::cell::run_cell;
 use crate::replay::preset::ReplayConfig;
 use crate::replay::record::{Method, Network, Table};
-use crate::replay::runner::{self, load_scenes, pretrain, replay_cells, run_cells, stability_cells, Layout};
+use crate::replay::runner::{self, load_scenes, pretrain, run_cells, Layout};
+use crate::replay::study::{self, replay_cells, stability_cells};
 use crate::runtime::stop::Stop;
 
 /// The config and output layout of a replay's arguments.
@@ -323,7 +324,7 @@ pub fn prune_cmd(
         (false, true) => Network::Fine,
         _ => Network::Both,
     };
-    let spec = runner::cell(Table::Manual, network, method, coarse, fine, pre.config.train.seed);
+    let spec = study::cell(Table::Manual, network, method, coarse, fine, pre.config.train.seed);
     let res = run_cell(&spec, &cfg, &pre, &scenes, &nerf::progress::multi(progress), None)?.result;
     crate::analysis::tables::write_tidy(&out.join("rows.csv"), &res.rows)?;
     nerf::write_atomic(&out.join("cell.json"), serde_json::to_string_pretty(&res)?.as_bytes())?;

@@ -65,7 +65,7 @@ pub fn replay_steps(c: &Candidate) -> usize {
     let mut cfg = crate::replay::preset::ReplayConfig::for_preset(nerf::Preset::Testable);
     cfg.nerf = c.config(0);
     cfg.time_scale = c.steps as f64 / crate::replay::preset::PAPER_PRETRAIN_STEPS as f64;
-    let cells = crate::replay::runner::replay_cells(&cfg, &[0], None).unwrap_or_default();
+    let cells = crate::replay::study::replay_cells(&cfg, &[0], None).unwrap_or_default();
     let retrain: usize = cells
         .iter()
         .map(|cell| {

@@ -9,3 +9,4 @@ pub mod partial;
 pub mod preset;
 pub mod record;
 pub mod runner;
+pub mod study;

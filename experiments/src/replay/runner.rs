@@ -1,5 +1,5 @@
-//! The replay as a sweep: the list of cells, the cached pretraining, running cells with
-//! resume (one atomic file per finished cell), and loading them back for `merge`.
+//! The replay as a sweep: the cached pretraining, running cells with resume (one atomic file
+//! per finished cell), and loading them back for `merge` (the list of cells is `study.rs`).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -10,145 +10,9 @@ use nerf::{write_atomic, Checkpoint, NoHook, Scene, Trainer};
 use crate::replay::cell::{run_cell, save_renders, CellOutput, Persist, Scenes};
 use crate::replay::partial::Partial;
 use crate::replay::preset::ReplayConfig;
-use crate::replay::record::{CellResult, CellSpec, Method, Network, Table};
+use crate::replay::record::{CellResult, CellSpec};
 use crate::runtime::hash::fnv;
 use crate::runtime::stop::{Stop, Stopped};
-
-/// The tables a cell can belong to, in run order.
-pub const TABLES: [Table; 7] = [
-    Table::Dense,
-    Table::A1,
-    Table::A2,
-    Table::A3,
-    Table::A4,
-    Table::Cfp,
-    Table::Structured,
-];
-
-/// Tables run only when `--only` names them (beyond the paper, and not in a replay's
-/// default set, so that adding them changes no earlier record): R, random pruning.
-pub const OPT_IN: [Table; 1] = [Table::Random];
-
-/// Table S (beyond the paper): structured one-shot pruning of both networks, removing these
-/// fractions of the neurons of every hidden layer (about 1 - (1 - s)^2 of the weights).
-pub const STRUCTURED_LEVELS: [f64; 2] = [0.25, 0.5];
-
-fn pct(s: f64) -> String {
-    format!("{}", (s * 100.0).round() as i64)
-}
-
-/// A cell's spec; its id names the table, network, method, target(s) and seed.
-pub fn cell(table: Table, network: Network, method: Method, coarse: f64, fine: f64, seed: u64) -> CellSpec {
-    let target = match network {
-        Network::Coarse => pct(coarse),
-        Network::Fine => pct(fine),
-        Network::Both => format!("{}-{}", pct(coarse), pct(fine)),
-    };
-    let id = format!("{table}-{}-{}-{target}-s{seed}", network.name(), method.name());
-    CellSpec {
-        id,
-        table,
-        network,
-        method,
-        coarse,
-        fine,
-        seed,
-    }
-}
-
-/// Every cell of the paper's study for each seed: the dense control (retrained as long as
-/// the iterative cells), Tables A1-A4, CFP and S. `only` keeps the named tables (`table1`
-/// stands for A1-A4) and may add the [`OPT_IN`] ones.
-pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) -> Result<Vec<CellSpec>> {
-    let names = || {
-        TABLES
-            .iter()
-            .chain(&OPT_IN)
-            .map(|t| t.name())
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
-    let wanted: Vec<Table> = match only {
-        None => TABLES.to_vec(),
-        Some(list) => {
-            let mut w = Vec::new();
-            for name in list {
-                match name.as_str() {
-                    "table1" => w.extend(Table::SINGLE),
-                    t => match t.parse::<Table>() {
-                        Ok(t) if TABLES.contains(&t) || OPT_IN.contains(&t) => w.push(t),
-                        _ => bail!("unknown table '{t}' in --only (expected one of {}, table1)", names()),
-                    },
-                }
-            }
-            w
-        }
-    };
-    let mut cells = Vec::new();
-    for &seed in seeds {
-        for t in TABLES.into_iter().chain(OPT_IN).filter(|t| wanted.contains(t)) {
-            let (net, method) = match t {
-                Table::A1 => (Network::Coarse, Method::OneShot),
-                Table::A2 => (Network::Fine, Method::OneShot),
-                Table::A3 => (Network::Coarse, Method::Iterative),
-                Table::A4 => (Network::Fine, Method::Iterative),
-                Table::Structured => {
-                    for &s in &STRUCTURED_LEVELS {
-                        cells.push(cell(Table::Structured, Network::Both, Method::OneShot, s, s, seed));
-                    }
-                    continue;
-                }
-                Table::Cfp => {
-                    cells.push(cfp_cell(cfg, seed));
-                    continue;
-                }
-                Table::Random => {
-                    // A1's and A2's twins: each network one-shot at every sparsity.
-                    for net in [Network::Coarse, Network::Fine] {
-                        for &s in &cfg.sparsities {
-                            cells.push(cell(Table::Random, net, Method::OneShot, s, s, seed));
-                        }
-                    }
-                    continue;
-                }
-                Table::Dense | Table::Capacity | Table::Manual => {
-                    cells.push(dense_cell(seed));
-                    continue;
-                }
-            };
-            for &s in &cfg.sparsities {
-                cells.push(cell(t, net, method, s, s, seed));
-            }
-        }
-    }
-    Ok(cells)
-}
-
-/// The stability study: where the paper sees failure (the fine network at 70% and up, both
-/// methods), CFP, and the dense control, for every seed.
-pub fn stability_cells(cfg: &ReplayConfig, seeds: &[u64]) -> Vec<CellSpec> {
-    let mut cells = Vec::new();
-    for &seed in seeds {
-        cells.push(dense_cell(seed));
-        for (t, method) in [(Table::A2, Method::OneShot), (Table::A4, Method::Iterative)] {
-            for &s in cfg.sparsities.iter().filter(|s| **s >= 0.7 - 1e-9) {
-                cells.push(cell(t, Network::Fine, method, s, s, seed));
-            }
-        }
-        cells.push(cfp_cell(cfg, seed));
-    }
-    cells
-}
-
-/// CFP: both networks pruned iteratively, the coarse and fine sparsities of the preset.
-fn cfp_cell(cfg: &ReplayConfig, seed: u64) -> CellSpec {
-    cell(Table::Cfp, Network::Both, Method::Iterative, cfg.cfp.0, cfg.cfp.1, seed)
-}
-
-/// The dense control: retrained as the pruned cells are, nothing pruned.
-fn dense_cell(seed: u64) -> CellSpec {
-    cell(Table::Dense, Network::Both, Method::Iterative, 0.0, 0.0, seed)
-}
 
 /// Where a replay keeps its files.
 pub struct Layout {
