@@ -9,17 +9,17 @@
 //! how many of them there were and how many rest on one seed. Every threshold is derived from the paper's own
 //! numbers, and the paper's own tables pass every rule (`experiments/tests/claims.rs`).
 
+mod curve;
 mod paired;
 mod specs;
 mod stability;
 mod summary;
 
 pub use crate::replay::convergence::{Noise, Rule, Trend, MATERIAL_DB, SIGNIFICANCE};
+pub use curve::{curves, percent, select, CellKey, Curve, CurvePoint, Protocol, SPARSITY_TOL};
 pub use paired::{judge, Converge, Criteria, Excluded, Judged, Outcome, Test};
 pub use stability::{per_seed_values, spread, stability, Spread, Stability};
-pub use summary::{
-    curves, percent, select, CellKey, Curve, CurvePoint, DenseSource, Protocol, Side, Summary, SPARSITY_TOL,
-};
+pub use summary::{DenseSource, Side, Summary};
 
 use std::collections::BTreeMap;
 
