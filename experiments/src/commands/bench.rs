@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use nerf::{write_atomic, Checkpoint, Scene};
 
-use crate::engine::timing::{break_even_density, kernel_row, model_row, KernelRow, ModelRow};
+use crate::engine::kernel_bench::{break_even_density, kernel_row, KernelRow};
+use crate::engine::timing::{model_row, ModelRow};
 use crate::plots::{self, Chart, Series};
 use crate::replay::preset::ReplayConfig;
 use crate::replay::runner::{load_cells, Layout};

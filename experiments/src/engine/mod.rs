@@ -6,6 +6,7 @@
 pub mod calibrate;
 pub mod export;
 pub mod infer;
+pub mod kernel_bench;
 pub mod roofline;
 pub mod timing;
 pub mod train_cost;
