@@ -1,6 +1,6 @@
 //! One capacity cell run: a dense size trained (resuming from its partial checkpoint), or a
 //! large model pruned with the replay's own cell; then scored, counted, timed and written
-//! atomically. Also the later passes over finished cells: filling in training work, retiming.
+//! atomically (the later passes over finished cells are `passes.rs`).
 
 use crate::capacity::{Kind, Outcome};
 use std::path::PathBuf;
@@ -23,7 +23,7 @@ fn train_macs(steps: usize, rays: usize, cost: &crate::bridge::pruning::Cost) ->
 }
 
 /// Sets a dense row's `train_macs` from its model's checkpoint, which knows the steps trained.
-fn set_train_macs(row: &mut CapacityRow, ck: &nerf::Checkpoint) {
+pub(super) fn set_train_macs(row: &mut CapacityRow, ck: &nerf::Checkpoint) {
     let c = crate::bridge::pruning::cost(&ck.model, ck.config.render.n_coarse, ck.config.render.n_fine);
     row.train_macs = train_macs(ck.step, ck.config.train.rays_per_step, &c);
 }
@@ -339,7 +339,7 @@ impl Sweep {
     }
 
     /// Writes `row` as the cell file of `job` on `scene`, atomically.
-    fn write_cell(&self, scene: &SweepScene, job: &Job, row: &CapacityRow) -> Result<()> {
+    pub(super) fn write_cell(&self, scene: &SweepScene, job: &Job, row: &CapacityRow) -> Result<()> {
         let file = CellFile {
             config_hash: self.hash(job, &scene.name)?,
             scene_fingerprint: Some(scene.fingerprint.clone()),
@@ -350,57 +350,5 @@ impl Sweep {
             serde_json::to_string_pretty(&file)?.as_bytes(),
         )?;
         Ok(())
-    }
-
-    /// A finished cell's row, with a dense cell's missing `train_macs` (a file from before the
-    /// field) filled from its kept checkpoint and written back. None when unfinished.
-    ///
-    /// # Errors
-    /// A model file that cannot be read, or a cell file that cannot be written.
-    pub fn fill_train_macs(&self, scene: &SweepScene, job: &Job) -> Result<Option<CapacityRow>> {
-        let Some(mut row) = self.finished(scene, job)? else {
-            return Ok(None);
-        };
-        let path = self.model_file(&row.cell);
-        if row.kind == Kind::Dense && row.train_macs == 0 && path.is_file() {
-            set_train_macs(&mut row, &nerf::Checkpoint::load(&path)?);
-            self.write_cell(scene, job, &row)?;
-        }
-        Ok(Some(row))
-    }
-
-    /// Renders a finished cell's model again on every thread of the current pool (alone, not
-    /// beside other lanes) and rewrites its `render_ms` (and fills a dense cell's missing
-    /// `train_macs` from its checkpoint); PSNR and SSIM are scored again and
-    /// must agree with the recorded ones. None when the cell is unfinished or its model was
-    /// not kept.
-    ///
-    /// # Errors
-    /// A model file that cannot be read, a re-score that disagrees, or a cell file that
-    /// cannot be written.
-    pub fn retime(&self, scene: &SweepScene, job: &Job) -> Result<Option<CapacityRow>> {
-        let Some(mut row) = self.finished(scene, job)? else {
-            return Ok(None);
-        };
-        let path = self.model_file(&row.cell);
-        if !row.status.is_ok() || !path.is_file() {
-            return Ok(None);
-        }
-        let ck = nerf::Checkpoint::load(&path)?;
-        let (psnr, _, ms) = self.score(&ck.model, &ck.config.render, &scene.scenes.test);
-        if (psnr - row.psnr_test).abs() > 1e-3 {
-            bail!(
-                "cell {}: the kept model scores {psnr:.4} dB, the cell recorded {:.4} dB",
-                row.cell,
-                row.psnr_test
-            );
-        }
-        row.render_ms = ms;
-        row.render_threads = rayon::current_num_threads();
-        if row.kind == Kind::Dense && row.train_macs == 0 {
-            set_train_macs(&mut row, &ck);
-        }
-        self.write_cell(scene, job, &row)?;
-        Ok(Some(row))
     }
 }

@@ -7,6 +7,7 @@ mod cell;
 pub mod choice;
 pub mod descend;
 mod grid;
+mod passes;
 pub mod report;
 mod row;
 mod sweep;
