@@ -21,7 +21,7 @@ const PACK_REUSE: usize = 4;
 
 /// Whether packing a tile's activations pays for `w` ([`PACK_REUSE`]).
 fn w_reuses_columns(w: &super::Csr) -> bool {
-    w.nnz() >= PACK_REUSE * w.cols
+    w.nnz() >= PACK_REUSE * w.cols()
 }
 
 /// Where one tile's operands lie: its activations `x` (row `c` at `x + c * xs`) and its
@@ -61,7 +61,7 @@ macro_rules! kernel {
         /// As [`super::dispatch`], and the CPU has every feature in `$feature`.
         #[target_feature(enable = $feature)]
         pub(super) unsafe fn $range(o: Operands, s0: usize, s1: usize) {
-            let (cols, n, t) = (o.w.cols, o.n, $lanes * R);
+            let (cols, n, t) = (o.w.cols(), o.n, $lanes * R);
             let mut s = s0;
             if s + t <= s1 && w_reuses_columns(o.w) {
                 let mut packed = PACKED.take();
@@ -112,7 +112,7 @@ macro_rules! kernel {
         unsafe fn $rows<const T: usize>(o: Operands, tile: Tile) {
             let w = o.w;
             let zero = $zero();
-            for r in 0..w.rows {
+            for r in 0..w.rows() {
                 // SAFETY: r < rows, so y's row r holds T * lanes samples at tile.y + r *
                 // tile.ys; a valid Csr's offsets of row r are at most nnz and its indices
                 // below cols, so x's row c holds T * lanes samples at tile.x + c * tile.xs;
@@ -126,12 +126,12 @@ macro_rules! kernel {
                         }
                     }
                     let (lo, hi) = (
-                        *w.indptr.get_unchecked(r) as usize,
-                        *w.indptr.get_unchecked(r + 1) as usize,
+                        *w.indptr().get_unchecked(r) as usize,
+                        *w.indptr().get_unchecked(r + 1) as usize,
                     );
                     for k in lo..hi {
-                        let v = $set1(*w.values.get_unchecked(k));
-                        let xp = tile.x.add(*w.indices.get_unchecked(k) as usize * tile.xs);
+                        let v = $set1(*w.values().get_unchecked(k));
+                        let xp = tile.x.add(*w.indices().get_unchecked(k) as usize * tile.xs);
                         for (j, a) in a.iter_mut().enumerate() {
                             *a = $fmadd(v, $load(xp.add($lanes * j)), *a);
                         }
