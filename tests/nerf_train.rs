@@ -261,3 +261,62 @@ fn names_in(dir: &std::path::Path) -> Vec<String> {
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .collect()
 }
+
+/// A step hook sees the gradients Adam applies: at the first step Adam moves each weight by
+/// `lr * g / (|g| + eps)` (its moments hold only this gradient), so every weight with a
+/// clear gradient moves by about the learning rate against the gradient's sign. Both engines.
+#[test]
+fn a_step_hook_sees_the_gradients_adam_applies() {
+    #[derive(Default)]
+    struct Seen {
+        before: Vec<Vec<f32>>,
+        grads: Vec<Vec<f32>>,
+        after: Vec<Vec<f32>>,
+    }
+    impl nerf::StepHook for Seen {
+        fn before_step(&mut self, _: usize, m: &mut nerf::Model) {
+            self.before = m.fine.params.params.iter().map(|p| p.data.clone()).collect();
+        }
+        fn after_backward(&mut self, _: usize, _: &nerf::Model, _coarse: &[Vec<f32>], fine: &[Vec<f32>]) {
+            self.grads = fine.to_vec();
+        }
+        fn after_update(&mut self, _: usize, m: &mut nerf::Model) {
+            self.after = m.fine.params.params.iter().map(|p| p.data.clone()).collect();
+        }
+    }
+    for engine in [
+        nerf::train::fused_step::Engine::Fused,
+        nerf::train::fused_step::Engine::Dfdx,
+    ] {
+        let mut cfg = Preset::Smoke.config();
+        cfg.train.engine = engine;
+        let train = Scene::load(&lego(), "train", cfg.downscale).unwrap();
+        let mut t = Trainer::new(cfg, &train).unwrap();
+        let lr = t.lr(0);
+        let mut seen = Seen::default();
+        t.step(&mut seen).unwrap();
+        assert_eq!(
+            seen.grads.len(),
+            seen.before.len(),
+            "{engine:?}: one gradient per parameter"
+        );
+        let mut checked = 0;
+        for ((b, a), g) in seen.before.iter().zip(&seen.after).zip(&seen.grads) {
+            assert_eq!((b.len(), a.len()), (g.len(), g.len()), "{engine:?}");
+            for ((&b, &a), &g) in b.iter().zip(a).zip(g) {
+                if g.abs() > 1e-5 {
+                    let moved = b - a;
+                    assert!(
+                        (moved - lr * g.signum()).abs() < 0.01 * lr,
+                        "{engine:?}: gradient {g:e} but the weight moved {moved:e} (lr {lr:e})"
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert!(
+            checked > 1000,
+            "{engine:?}: only {checked} weights with a clear gradient"
+        );
+    }
+}

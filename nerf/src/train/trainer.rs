@@ -22,6 +22,10 @@ use std::time::Instant;
 pub trait StepHook {
     /// Before the batch of step `step` (0-based) is drawn; may change the model (e.g. prune).
     fn before_step(&mut self, _step: usize, _model: &mut Model) {}
+    /// The gradients of step `step`, after they are computed and before Adam applies them:
+    /// one per parameter of each network, in its `ParamStore` order (what a criterion that
+    /// reads training, such as movement pruning's `-w * g`, accumulates).
+    fn after_backward(&mut self, _step: usize, _model: &Model, _coarse: &[Vec<f32>], _fine: &[Vec<f32>]) {}
     /// Right after Adam updated the model at step `step` (e.g. re-apply masks).
     fn after_update(&mut self, _step: usize, _model: &mut Model) {}
 }
@@ -226,6 +230,7 @@ impl<'a> Trainer<'a> {
         if !g.loss.is_finite() {
             return Err(NerfError::Diverged { step, loss: g.loss });
         }
+        hook.after_backward(step, &self.model, &g.coarse, &g.fine);
         let lr = self.lr(step);
         adam_update(
             &self.adam_cfg,
