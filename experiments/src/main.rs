@@ -2,7 +2,6 @@
 
 use clap::error::ErrorKind;
 use clap::Parser;
-use experiments::cli::ReplayArgs;
 use experiments::cli::{Cli, Command};
 use experiments::commands::{model as commands, replay as sweep};
 
@@ -21,19 +20,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     let progress = !cli.quiet;
     match cli.command {
         None => {
-            let args = ReplayArgs {
-                preset: nerf::Preset::Reduced,
-                data: None,
-                out: None,
-                seeds: 1,
-                only: None,
-                jobs: None,
-                engine: nerf::train::fused_step::Engine::Fused,
-                precision: nerf::train::fused_step::Precision::Fp32,
-                retrain_steps: None,
-                until_converged: None,
-                noise_db: experiments::replay::preset::UntilConverged::DEFAULT_NOISE_DB,
-                eval_views: None,
+            // No command is `replay` with every default, as clap defines them.
+            let Some(Command::Replay { replay: args }) = Cli::try_parse_from(["experiments", "replay"])?.command else {
+                unreachable!("`experiments replay` parses as the replay command")
             };
             sweep::replay(&args, progress)
         }
