@@ -2,6 +2,7 @@
 
 use clap::error::ErrorKind;
 use clap::Parser;
+use experiments::cli::capacity::CapacityArgs;
 use experiments::cli::{Cli, Command};
 use experiments::commands::{model as commands, replay as sweep};
 
@@ -22,7 +23,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         None => {
             // No command is `replay` with every default, as clap defines them.
             let Some(Command::Replay { replay: args }) = Cli::try_parse_from(["experiments", "replay"])?.command else {
-                unreachable!("`experiments replay` parses as the replay command")
+                anyhow::bail!("`experiments replay` did not parse as the replay command");
             };
             sweep::replay(&args, progress)
         }
@@ -34,33 +35,18 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             reps,
             kernels_only,
             only,
-        }) => {
-            let cfg = experiments::replay::preset::ReplayConfig::for_preset(preset);
-            let root = models.unwrap_or_else(|| std::path::PathBuf::from("results").join(cfg.preset.name()));
-            let out = out.unwrap_or_else(|| root.clone());
-            let named: Vec<(String, std::path::PathBuf)> = scenes
-                .iter()
-                .map(|p| {
-                    (
-                        p.file_name()
-                            .map_or("scene".into(), |n| n.to_string_lossy().into_owned()),
-                        p.clone(),
-                    )
-                })
-                .collect();
-            experiments::commands::bench::bench(
-                &cfg,
-                &experiments::replay::runner::Layout { root },
-                &named,
-                &out,
-                experiments::commands::bench::BenchOpts {
-                    reps,
-                    kernels_only,
-                    only,
-                },
-                progress,
-            )
-        }
+        }) => experiments::commands::bench::bench_cmd(
+            preset,
+            models,
+            out,
+            &scenes,
+            experiments::commands::bench::BenchOpts {
+                reps,
+                kernels_only,
+                only,
+            },
+            progress,
+        ),
         Some(Command::Replay { replay }) => sweep::replay(&replay, progress),
         Some(Command::Plan {
             replay,
@@ -123,11 +109,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             report,
             target_db,
         }) => {
-            let out = sweep
-                .out
-                .clone()
-                .unwrap_or_else(|| format!("results/capacity-{}", sweep.config.preset.name()).into());
-            let mut args = sweep_args(&sweep, scenes, out, plan, cell)?;
+            let mut args = CapacityArgs::from_sweep(&sweep, scenes, plan, cell);
             args.large_sparse = large_sparse;
             args.schedule = schedule;
             args.retime = retime;
@@ -143,25 +125,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             tolerance_db,
             target_db,
             sweep,
-        }) => {
-            let name = data
-                .file_name()
-                .map_or("scene".into(), |n| n.to_string_lossy().into_owned());
-            let out = sweep
-                .out
-                .clone()
-                .unwrap_or_else(|| format!("results/size-{name}").into());
-            experiments::commands::capacity::size_cmd(
-                &sweep_args(&sweep, vec![data], out, false, None)?,
-                match target_db {
-                    Some(t) => experiments::capacity::choice::Rule::AtLeast(t),
-                    None => experiments::capacity::choice::Rule::Within(tolerance_db),
-                },
-                progress,
-            )
-        }
+        }) => experiments::commands::capacity::size_cmd(
+            &CapacityArgs::for_size(&sweep, data),
+            match target_db {
+                Some(t) => experiments::capacity::choice::Rule::AtLeast(t),
+                None => experiments::capacity::choice::Rule::Within(tolerance_db),
+            },
+            progress,
+        ),
         Some(Command::Export { checkpoint, out, dense }) => {
-            experiments::engine::export::export_cmd(&checkpoint, &out, dense)
+            experiments::commands::model::export(&checkpoint, &out, dense)
         }
         Some(Command::Scene { name, size, out }) => experiments::commands::scene::scene_cmd(&name, size, &out),
         Some(Command::CapacityReport { sweeps, out, target_db }) => {
@@ -171,17 +144,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 .collect::<anyhow::Result<Vec<_>>>()?;
             experiments::commands::capacity::capacity_report_cmd(&sweeps, &out, &targets)
         }
-        Some(Command::Budget { sweeps, out }) => experiments::capacity::budget::budget_cmd(&sweeps, &out),
-        Some(Command::Scales { replay, out }) => {
-            let scales = replay
-                .iter()
-                .map(|d| experiments::analysis::scales::Scale::load(d))
-                .collect::<anyhow::Result<Vec<_>>>()?;
-            let md = experiments::analysis::scales::markdown(&scales);
-            nerf::write_atomic(&out, md.as_bytes())?;
-            print!("{md}");
-            Ok(())
-        }
+        Some(Command::Budget { sweeps, out }) => experiments::commands::capacity::budget_cmd(&sweeps, &out),
+        Some(Command::Scales { replay, out }) => experiments::commands::scales::scales_cmd(&replay, &out),
         Some(Command::Pilot {
             data_root,
             out,
@@ -213,33 +177,6 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             block_samples,
         }) => commands::bench_train(&data, experiments::cli::config_from(&config)?, timed, block_samples),
     }
-}
-
-fn sweep_args(
-    s: &experiments::cli::SweepArgs,
-    scenes: Vec<std::path::PathBuf>,
-    out: std::path::PathBuf,
-    plan: bool,
-    cell: Option<String>,
-) -> anyhow::Result<experiments::cli::capacity::CapacityArgs> {
-    Ok(experiments::cli::capacity::CapacityArgs {
-        config: s.config.clone(),
-        scenes,
-        out,
-        grid: s.grid.clone(),
-        eval_views: s.eval_views,
-        jobs: s.jobs.unwrap_or_else(rayon::current_num_threads),
-        plan,
-        schedule: experiments::cli::SchedulerArgs::default(),
-        cell,
-        large_sparse: false,
-        retime: false,
-        report: false,
-        targets_db: Vec::new(),
-        work_macs: s.work,
-        descend: s.descend,
-        min_steps: s.min_steps,
-    })
 }
 
 /// The command line, parsed. A value clap refuses (an unknown preset, a sparsity that is not

@@ -4,7 +4,7 @@
 //! training work a narrower field can take more steps, and this says which wins.
 
 use crate::capacity::Kind;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
@@ -110,7 +110,7 @@ pub fn points(rows: &[CapacityRow]) -> Result<Vec<BudgetPoint>> {
 }
 
 /// Scenes in the order they first appear.
-fn scene_order(pts: &[BudgetPoint]) -> Vec<String> {
+pub fn scene_order(pts: &[BudgetPoint]) -> Vec<String> {
     crate::analysis::tables::first_seen(pts.iter().map(|p| p.scene.clone()))
 }
 
@@ -248,29 +248,6 @@ pub fn list(sweeps: &[PathBuf]) -> String {
         .map(|d| d.display().to_string())
         .collect::<Vec<_>>()
         .join(", ")
-}
-
-/// `experiments budget`: writes `budget.md`, `budget.csv` and one chart per scene to `out`,
-/// and prints the report.
-///
-/// # Errors
-/// See [`read_sweeps`] and [`points`]; no dense model that trained; a file that cannot be
-/// written.
-pub fn budget_cmd(sweeps: &[PathBuf], out: &Path) -> Result<()> {
-    let pts = points(&read_sweeps(sweeps)?)?;
-    if pts.is_empty() {
-        bail!("no dense model that trained in {}", list(sweeps));
-    }
-    let plots_dir = out.join("plots");
-    std::fs::create_dir_all(&plots_dir).with_context(|| format!("cannot create {}", plots_dir.display()))?;
-    crate::analysis::tables::write_rows(&out.join("budget.csv"), &pts)?;
-    let md = markdown(&pts);
-    nerf::write_atomic(&out.join("budget.md"), md.as_bytes())?;
-    for s in scene_order(&pts) {
-        plots::save(&chart(&s, &pts), &plots_dir, &format!("budget_{s}"))?;
-    }
-    print!("{md}");
-    Ok(())
 }
 
 #[cfg(test)]

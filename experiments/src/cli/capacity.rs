@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Result};
 
 use crate::capacity::{grid, pruned_grid, steps_under, Grid, Job, Size};
-use crate::cli::ConfigArgs;
+use crate::cli::{ConfigArgs, SweepArgs};
 
 /// Arguments of `capacity` and `size`.
 pub struct CapacityArgs {
@@ -42,6 +42,46 @@ pub struct CapacityArgs {
 }
 
 impl CapacityArgs {
+    /// `capacity`'s arguments from its flags: the output folder defaults to
+    /// `results/capacity-<preset>`; the other options are set by the caller.
+    pub fn from_sweep(s: &SweepArgs, scenes: Vec<PathBuf>, plan: bool, cell: Option<String>) -> Self {
+        let out = s
+            .out
+            .clone()
+            .unwrap_or_else(|| format!("results/capacity-{}", s.config.preset.name()).into());
+        Self::with_out(s, scenes, out, plan, cell)
+    }
+
+    /// `size`'s arguments: one scene, the output folder defaulting to `results/size-<scene>`.
+    pub fn for_size(s: &SweepArgs, data: PathBuf) -> Self {
+        let name = data
+            .file_name()
+            .map_or("scene".into(), |n| n.to_string_lossy().into_owned());
+        let out = s.out.clone().unwrap_or_else(|| format!("results/size-{name}").into());
+        Self::with_out(s, vec![data], out, false, None)
+    }
+
+    fn with_out(s: &SweepArgs, scenes: Vec<PathBuf>, out: PathBuf, plan: bool, cell: Option<String>) -> Self {
+        Self {
+            config: s.config.clone(),
+            scenes,
+            out,
+            grid: s.grid.clone(),
+            eval_views: s.eval_views,
+            jobs: s.jobs.unwrap_or_else(rayon::current_num_threads),
+            plan,
+            schedule: crate::cli::SchedulerArgs::default(),
+            cell,
+            large_sparse: false,
+            retime: false,
+            report: false,
+            targets_db: Vec::new(),
+            work_macs: s.work,
+            descend: s.descend,
+            min_steps: s.min_steps,
+        }
+    }
+
     /// The command-line flags that make a cell what this sweep's cell is (preset, budget,
     /// grid, scored views, large-sparse, output folder), each with a leading space: `--plan`
     /// prints them so that a scheduled cell hashes like the cell a whole run would make.

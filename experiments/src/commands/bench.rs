@@ -39,6 +39,35 @@ pub struct BenchOpts {
 /// Runs the benchmark. `models`: the replay folder whose pretrained and cell models are
 /// timed; `scenes`: (name, folder) pairs rendered at the preset's downscale; `reps` timed
 /// repetitions of everything.
+/// `bench` from its flags: the models of `results/<preset>` unless `--models` names another
+/// replay folder, the outputs beside them unless `--out` is given, each scene named by its
+/// folder.
+///
+/// # Errors
+/// As [`bench`].
+pub fn bench_cmd(
+    preset: nerf::Preset,
+    models: Option<PathBuf>,
+    out: Option<PathBuf>,
+    scenes: &[PathBuf],
+    opts: BenchOpts,
+    progress: bool,
+) -> Result<()> {
+    let cfg = ReplayConfig::for_preset(preset);
+    let root = models.unwrap_or_else(|| PathBuf::from("results").join(cfg.preset.name()));
+    let out = out.unwrap_or_else(|| root.clone());
+    let named: Vec<(String, PathBuf)> = scenes
+        .iter()
+        .map(|p| {
+            let name = p
+                .file_name()
+                .map_or("scene".into(), |n| n.to_string_lossy().into_owned());
+            (name, p.clone())
+        })
+        .collect();
+    bench(&cfg, &Layout { root }, &named, &out, opts, progress)
+}
+
 pub fn bench(
     cfg: &ReplayConfig,
     models: &Layout,

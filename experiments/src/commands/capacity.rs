@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 
+use crate::capacity::budget;
 use crate::capacity::choice::{check_target, recommendation, Rule};
 use crate::capacity::descend::descend;
 use crate::capacity::report::{merge_rows, write_outputs};
@@ -328,5 +329,28 @@ fn plan_for_scheduler(args: &CapacityArgs, sweep: &Sweep, work: &[Job], downscal
         args.jobs,
     );
     crate::runtime::print::print_lines(text.lines())?;
+    Ok(())
+}
+
+/// `experiments budget`: writes `budget.md`, `budget.csv` and one chart per scene to `out`,
+/// and prints the report.
+///
+/// # Errors
+/// See [`budget::read_sweeps`] and [`budget::points`]; no dense model that trained; a file that cannot be
+/// written.
+pub fn budget_cmd(sweeps: &[PathBuf], out: &Path) -> Result<()> {
+    let pts = budget::points(&budget::read_sweeps(sweeps)?)?;
+    if pts.is_empty() {
+        bail!("no dense model that trained in {}", budget::list(sweeps));
+    }
+    let plots_dir = out.join("plots");
+    std::fs::create_dir_all(&plots_dir).with_context(|| format!("cannot create {}", plots_dir.display()))?;
+    crate::analysis::tables::write_rows(&out.join("budget.csv"), &pts)?;
+    let md = budget::markdown(&pts);
+    nerf::write_atomic(&out.join("budget.md"), md.as_bytes())?;
+    for s in budget::scene_order(&pts) {
+        crate::plots::save(&budget::chart(&s, &pts), &plots_dir, &format!("budget_{s}"))?;
+    }
+    print!("{md}");
     Ok(())
 }

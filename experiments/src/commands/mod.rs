@@ -6,4 +6,5 @@ pub mod capacity;
 pub mod model;
 pub mod pilot;
 pub mod replay;
+pub mod scales;
 pub mod scene;

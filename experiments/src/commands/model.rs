@@ -158,3 +158,23 @@ pub fn bench_train(data: &Path, mut cfg: NerfConfig, steps: usize, block_samples
     );
     Ok(())
 }
+
+/// `export`: a checkpoint's model, sparse (or dense), without the optimizer state.
+pub fn export(checkpoint: &Path, out: &Path, dense: bool) -> Result<()> {
+    let ck = nerf::Checkpoint::load(checkpoint)?;
+    let bytes = if dense {
+        crate::engine::export::save_dense(&ck.model, out)?
+    } else {
+        crate::engine::export::save_sparse(&ck.model, &ck.config, out)?
+    };
+    let c = crate::bridge::pruning::cost(&ck.model, ck.config.render.n_coarse, ck.config.render.n_fine);
+    println!(
+        "{}",
+        serde_json::json!({
+            "out": out.display().to_string(), "bytes": bytes,
+            "checkpoint_bytes": std::fs::metadata(checkpoint)?.len(),
+            "nonzero_params": c.nonzero_params, "removed_frac": c.removed_frac,
+        })
+    );
+    Ok(())
+}

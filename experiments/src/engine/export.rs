@@ -114,23 +114,3 @@ pub fn load_sparse(path: &Path) -> Result<(NerfConfig, Model)> {
     };
     Ok((config, model))
 }
-
-/// `export`: a checkpoint's model, sparse (or dense), without the optimizer state.
-pub fn export_cmd(checkpoint: &Path, out: &Path, dense: bool) -> Result<()> {
-    let ck = nerf::Checkpoint::load(checkpoint)?;
-    let bytes = if dense {
-        save_dense(&ck.model, out)?
-    } else {
-        save_sparse(&ck.model, &ck.config, out)?
-    };
-    let c = crate::bridge::pruning::cost(&ck.model, ck.config.render.n_coarse, ck.config.render.n_fine);
-    println!(
-        "{}",
-        serde_json::json!({
-            "out": out.display().to_string(), "bytes": bytes,
-            "checkpoint_bytes": std::fs::metadata(checkpoint)?.len(),
-            "nonzero_params": c.nonzero_params, "removed_frac": c.removed_frac,
-        })
-    );
-    Ok(())
-}
