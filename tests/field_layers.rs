@@ -148,3 +148,68 @@ fn the_fused_step_gives_dfdx_gradients_on_every_shape() {
         }
     }
 }
+
+/// `field_scope` ranks a layer stored as several blocks (the skip layer's `h` and `x`, the
+/// view layer's `h` and `d`) as the one matrix nerf-pytorch stores: with one block's weights
+/// far larger than the others', a sparsity that prunes fewer weights than the small blocks
+/// hold prunes only small ones, the count exact over the whole layer. Ranked block by block
+/// instead, each block would lose its share, the large one too.
+#[test]
+fn split_layers_are_pruned_as_one_matrix() {
+    for cfg in shapes() {
+        let layers = FieldLayers::of(&cfg);
+        let mut m = Model::new(cfg, 1).unwrap();
+        let split: Vec<_> = layers.layers.iter().filter(|l| l.blocks.len() > 1).collect();
+        assert!(!split.is_empty(), "{cfg:?}: the view layer at least is split");
+        for l in &split {
+            let (big, small) = l.blocks.split_first().unwrap();
+            for (k, v) in m
+                .coarse
+                .params
+                .get_mut(&big.weight)
+                .unwrap()
+                .data
+                .iter_mut()
+                .enumerate()
+            {
+                *v = 10.0 + k as f32 * 1e-3;
+            }
+            for b in small {
+                for (k, v) in m.coarse.params.get_mut(&b.weight).unwrap().data.iter_mut().enumerate() {
+                    *v = 1e-3 + k as f32 * 1e-6;
+                }
+            }
+        }
+        // The sparsity that prunes half of the smallest share of small weights any split layer has.
+        let sizes: Vec<(String, usize)> = m
+            .coarse
+            .params
+            .params
+            .iter()
+            .map(|p| (p.name.clone(), p.data.len()))
+            .collect();
+        let size = |name: &str| sizes.iter().find(|p| p.0 == name).unwrap().1;
+        let share = split
+            .iter()
+            .map(|l| {
+                let all: usize = l.blocks.iter().map(|b| size(&b.weight)).sum();
+                (all - size(&l.blocks[0].weight)) as f64 / all as f64
+            })
+            .fold(f64::INFINITY, f64::min);
+        let s = share / 2.0;
+        let mut masks = MaskSet::new();
+        prune_field(&mut m.coarse, s, &mut masks).unwrap();
+        for l in &split {
+            let pruned = |name: &str| masks.get(name).map_or(0, |mk| mk.pruned_count());
+            let all: usize = l.blocks.iter().map(|b| size(&b.weight)).sum();
+            assert_eq!(
+                pruned(&l.blocks[0].weight),
+                0,
+                "{cfg:?} {}: the large block lost weights",
+                l.name
+            );
+            let total: usize = l.blocks.iter().map(|b| pruned(&b.weight)).sum();
+            assert_eq!(total, (s * all as f64).round() as usize, "{cfg:?} {}", l.name);
+        }
+    }
+}
