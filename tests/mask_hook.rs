@@ -87,3 +87,43 @@ fn without_the_hook_retraining_moves_pruned_weights() {
         );
     }
 }
+
+/// With movement scores kept for the fine network, the hook adds `-w * g` of every weight
+/// matrix at every step: after three steps its scores are what a hook recording the weights
+/// and gradients of an identical run sums (and the coarse network, not kept, has none).
+#[test]
+fn the_hook_accumulates_movement_scores_from_every_step() {
+    #[derive(Default)]
+    struct Record(std::collections::BTreeMap<String, Vec<f32>>);
+    impl StepHook for Record {
+        fn after_backward(&mut self, _: usize, m: &nerf::Model, _: &[Vec<f32>], fine: &[Vec<f32>]) {
+            for (p, g) in m.fine.params.params.iter().zip(fine) {
+                if p.name.ends_with("weight") {
+                    let s = self.0.entry(p.name.clone()).or_insert_with(|| vec![0.0; g.len()]);
+                    for ((s, w), g) in s.iter_mut().zip(&p.data).zip(g) {
+                        *s -= w * g;
+                    }
+                }
+            }
+        }
+    }
+    let cfg = Preset::Smoke.config();
+    let train = Scene::load(&common::lego(), "train", cfg.downscale).unwrap();
+    let mut hook = MaskHook {
+        movement: [None, Some(prune::Movement::new())],
+        ..MaskHook::default()
+    };
+    let mut record = Record::default();
+    let (mut a, mut b) = (Trainer::new(cfg, &train).unwrap(), Trainer::new(cfg, &train).unwrap());
+    for _ in 0..3 {
+        a.step(&mut hook).unwrap();
+        b.step(&mut record).unwrap();
+    }
+    assert!(hook.movement[0].is_none());
+    let kept = hook.movement[1].as_ref().unwrap();
+    assert!(!record.0.is_empty());
+    for (name, want) in &record.0 {
+        assert_eq!(kept.get(name), Some(want.as_slice()), "{name}");
+        assert!(want.iter().any(|s| *s != 0.0), "{name}: no movement at all");
+    }
+}

@@ -256,6 +256,72 @@ fn random_pruning_cells_mirror_the_magnitude_ones_and_lose_to_them() {
     assert!(report.contains("## Table R (beyond the paper)"), "{report}");
 }
 
+/// Table M's cells prune by movement scores accumulated through retraining: stopped mid-cell
+/// and resumed, they carry their scores through the save and end with an uninterrupted run's
+/// rows; and their choice is not magnitude's (the twin A4 cell scores otherwise once pruned).
+#[test]
+fn movement_cells_resume_with_their_scores_and_are_not_magnitude() {
+    let cfg = ReplayConfig::for_preset(Preset::Smoke);
+    let scenes = load_scenes(&common::lego(), &cfg).unwrap();
+    let only = vec!["A4".to_string(), "M".to_string()];
+    let cells: Vec<_> = replay_cells(&cfg, &[0], Some(&only))
+        .unwrap()
+        .into_iter()
+        .filter(|c| c.network == Network::Fine && (c.fine - 0.5).abs() < 1e-9)
+        .collect();
+    assert_eq!(
+        cells.iter().map(|c| c.table).collect::<Vec<_>>(),
+        [Table::A4, Table::Movement]
+    );
+    let whole_dir = tempfile::tempdir().unwrap();
+    let whole = Layout {
+        root: whole_dir.path().to_path_buf(),
+    };
+    run_cells(&cfg, &whole, &scenes, &cells, false, 1, &Stop::default()).unwrap();
+    let stopped_dir = tempfile::tempdir().unwrap();
+    let stopped = Layout {
+        root: stopped_dir.path().to_path_buf(),
+    };
+    experiments::replay::runner::pretrain(&cfg, &stopped, &scenes, 0, false, &Stop::default()).unwrap();
+    // One lane: the A4 cell runs first, the movement cell is stopped between its pruning rounds.
+    let e = run_cells(&cfg, &stopped, &scenes, &cells, false, 1, &Stop::after(140)).unwrap_err();
+    assert!(e.is::<experiments::runtime::stop::Stopped>(), "{e:#}");
+    let saved = stopped.partial_dir(&cells[1].id);
+    assert!(
+        experiments::replay::partial::exists(&saved),
+        "the movement cell saved no progress"
+    );
+    assert!(
+        std::fs::read_dir(&saved)
+            .unwrap()
+            .any(|e| e.unwrap().file_name().to_string_lossy().starts_with("movement-")),
+        "its save holds no movement scores"
+    );
+    let progress: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(saved.join("progress.json")).unwrap()).unwrap();
+    let step = progress["progress"]["step"].as_u64().unwrap() as usize;
+    let (first, last) = (cfg.scaled(1_000), cfg.scaled(10_000));
+    assert!(
+        first < step && step < last,
+        "stopped at step {step}, not between rounds {first} and {last}"
+    );
+    run_cells(&cfg, &stopped, &scenes, &cells, false, 1, &Stop::default()).unwrap();
+    let rows = rows_without_time(&whole, &cfg);
+    assert_eq!(rows_without_time(&stopped, &cfg), rows);
+    let at = |t: Table, paper_step: usize| {
+        rows.iter()
+            .find(|r| r.table == t && r.paper_step == paper_step)
+            .map(|r| (r.sparsity_fine, r.psnr_test))
+            .unwrap()
+    };
+    let (m, a) = (at(Table::Movement, 10_000), at(Table::A4, 10_000));
+    assert!((m.0 - 0.5).abs() < 1e-3 && (a.0 - 0.5).abs() < 1e-3, "{m:?} {a:?}");
+    assert!(
+        (m.1 - a.1).abs() > 0.05,
+        "movement chose what magnitude chose: {m:?} {a:?}"
+    );
+}
+
 #[test]
 fn resumed_and_separately_run_cells_equal_one_run() {
     let cfg = ReplayConfig::for_preset(Preset::Smoke);

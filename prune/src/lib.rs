@@ -34,7 +34,7 @@ mod sparse_file;
 mod structured;
 mod tensor;
 
-pub use criterion::{Criterion, Magnitude, Random};
+pub use criterion::{Criterion, Magnitude, Movement, Random};
 pub use error::{check_sparsity, PruneError};
 pub use mask::{apply_keep, Mask, MaskSet};
 pub use report::{weights_once, Report, TensorReport};

@@ -265,7 +265,8 @@ impl Scope {
                 }
             }
             let target = prune_count(sparsity, values.len())?;
-            grow_pruned(&criterion.scores(&unit.name, &values), &mut pruned, target);
+            let names: Vec<&str> = members.iter().map(|t| t.name()).collect();
+            grow_pruned(&criterion.scores(&unit.name, &names, &values), &mut pruned, target);
             let mut offset = 0;
             for t in members {
                 let part = &pruned[offset..offset + t.numel()];

@@ -110,9 +110,11 @@ pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
         &tables::table1(&rows, Protocol::ValSelected),
     )?;
     tables::write_summaries(&root.join("summary.csv"), &rows)?;
-    let random = crate::analysis::random::random_vs_magnitude(&rows);
-    if !random.is_empty() {
-        crate::analysis::random::write_random(&root.join("tableR.csv"), &random)?;
+    for (t, ..) in crate::analysis::criteria::CRITERIA {
+        let table = crate::analysis::criteria::vs_magnitude(&rows, t);
+        if !table.is_empty() {
+            crate::analysis::criteria::write_table(&root.join(format!("table{t}.csv")), &table)?;
+        }
     }
     if let Some(u) = cfg.until_converged {
         tables::write_converged(&root.join("converged.csv"), &tables::converged(&rows, u.rule()))?;

@@ -3,9 +3,9 @@
 //! writes them all (with the figures) from the cells' files.
 
 pub mod claims;
+pub mod criteria;
 pub mod figures;
 pub mod merge;
-pub mod random;
 pub mod renders;
 pub mod report;
 pub mod scales;

@@ -176,9 +176,12 @@ pub fn report(cfg: &ReplayConfig, cells: &[CellResult], rows: &[Row], ctx: &Cont
     }
 
     o.push_str(&structured_section(rows));
-    o.push_str(&crate::analysis::random::section(
-        &crate::analysis::random::random_vs_magnitude(rows),
-    ));
+    for (t, ..) in crate::analysis::criteria::CRITERIA {
+        o.push_str(&crate::analysis::criteria::section(
+            t,
+            &crate::analysis::criteria::vs_magnitude(rows, t),
+        ));
+    }
     o.push_str(&converged_section(cfg, rows));
 
     o.push_str(&details(all, ctx));

@@ -69,16 +69,36 @@ pub fn apply_masks(field: &mut Field, masks: &MaskSet) -> Result<(), PruneError>
 }
 
 /// The masks of both networks; re-applied after every optimizer step, since Adam's moments
-/// move zeroed weights otherwise.
+/// move zeroed weights otherwise. For movement pruning, also the scores of the networks it
+/// prunes, accumulated from every step's gradients.
 #[derive(Clone, Debug, Default)]
 pub struct MaskHook {
     pub coarse: MaskSet,
     pub fine: MaskSet,
+    /// Movement scores of the coarse and the fine network's weight matrices, where kept.
+    pub movement: [Option<prune::Movement>; 2],
     /// The first error met while applying (a mask that no longer fits its tensor).
     pub error: Option<String>,
 }
 
 impl StepHook for MaskHook {
+    fn after_backward(&mut self, _step: usize, model: &Model, coarse: &[Vec<f32>], fine: &[Vec<f32>]) {
+        for ((scores, field), grads) in self
+            .movement
+            .iter_mut()
+            .zip([&model.coarse, &model.fine])
+            .zip([coarse, fine])
+        {
+            if let Some(s) = scores {
+                for (p, g) in field.params.params.iter().zip(grads) {
+                    if p.name.ends_with("weight") {
+                        s.accumulate(&p.name, &p.data, g);
+                    }
+                }
+            }
+        }
+    }
+
     fn after_update(&mut self, _step: usize, model: &mut Model) {
         for (masks, field) in [(&self.coarse, &mut model.coarse), (&self.fine, &mut model.fine)] {
             if let Err(e) = apply_masks(field, masks) {

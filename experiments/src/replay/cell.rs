@@ -141,6 +141,14 @@ pub fn run_cell(
     let mut trainer = Trainer::resume(pre.clone(), &scenes.train);
     trainer.config.train.seed = spec.seed;
     let mut hook = MaskHook::default();
+    if spec.table == Table::Movement {
+        // The networks it prunes keep movement scores from the first retraining step.
+        for (kept, net) in hook.movement.iter_mut().zip([Network::Coarse, Network::Fine]) {
+            if spec.network == net || spec.network == Network::Both {
+                *kept = Some(prune::Movement::new());
+            }
+        }
+    }
     let mut evals: Vec<(usize, usize)> = paper_checkpoints(spec.method)
         .into_iter()
         .map(|p| (cfg.scaled(p), p))
@@ -153,7 +161,7 @@ pub fn run_cell(
     let (mut rows, mut step, mut wall0) = (Vec::new(), 0, 0.0);
     if let Some(r) = persist.map(|p| p.partial.load(&hash, threads)).transpose()?.flatten() {
         trainer = Trainer::resume(r.checkpoint, &scenes.train);
-        (hook.coarse, hook.fine) = (r.coarse, r.fine);
+        (hook.coarse, hook.fine, hook.movement) = (r.coarse, r.fine, r.movement);
         let p = r.progress;
         (evals, total, rows, step, wall0) = (p.evals, p.total, p.rows, p.step, p.wall_s);
         bars.suspend(|| eprintln!("cell {}: resumed at retraining step {step} of {total}", spec.id));
@@ -187,6 +195,12 @@ pub fn run_cell(
                             let seed = 2 * spec.seed + u64::from(net == Network::Fine);
                             crate::bridge::pruning::prune_field_by(field, &prune::Random { seed }, s, masks)
                         }
+                        Table::Movement => match &hook.movement[usize::from(net == Network::Fine)] {
+                            Some(by) => crate::bridge::pruning::prune_field_by(field, by, s, masks),
+                            None => {
+                                anyhow::bail!("cell {}: no movement scores for the {} network", spec.id, net.name())
+                            }
+                        },
                         _ => prune_field(field, s, masks),
                     };
                     if let Err(e) = pruned {
@@ -282,8 +296,13 @@ pub fn run_cell(
                 };
                 save_renders(&p.renders_dir, &renders, &scenes.test)?;
                 renders.clear();
-                p.partial
-                    .save(&progress, &trainer.checkpoint(), &hook.coarse, &hook.fine)?;
+                p.partial.save(
+                    &progress,
+                    &trainer.checkpoint(),
+                    &hook.coarse,
+                    &hook.fine,
+                    &hook.movement,
+                )?;
             }
             if stopping {
                 bar.abandon();

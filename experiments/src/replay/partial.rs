@@ -4,7 +4,7 @@
 //! only on the seed and the step; Adam's state and the masks are saved with the weights).
 //!
 //! A save is three files named by its step (the retraining checkpoint, the coarse and the
-//! fine masks), then `progress.json`, written last, which names them: an interruption
+//! fine masks; a fourth with the movement scores of a movement-pruning cell), then `progress.json`, written last, which names them: an interruption
 //! between any two writes leaves the previous save whole. The files of older saves are
 //! removed after the new `progress.json` is in place; the folder goes when the cell's file
 //! is written.
@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use nerf::{write_atomic, Checkpoint};
-use prune::MaskSet;
+use prune::{MaskSet, Movement, NamedTensor};
 use serde::{Deserialize, Serialize};
 
 use crate::replay::record::Row;
@@ -43,6 +43,37 @@ pub struct Resumed {
     pub checkpoint: Checkpoint,
     pub coarse: MaskSet,
     pub fine: MaskSet,
+    /// Movement scores of the coarse and fine networks, where the cell keeps them.
+    pub movement: [Option<Movement>; 2],
+}
+
+/// Tensor-name prefixes of the two networks' movement scores in one file.
+const NETWORKS: [&str; 2] = ["coarse:", "fine:"];
+
+fn movement_tensors(movement: &[Option<Movement>; 2]) -> Vec<NamedTensor> {
+    let mut out = Vec::new();
+    for (m, prefix) in movement.iter().zip(NETWORKS) {
+        for mut t in m.iter().flat_map(Movement::to_tensors) {
+            t.name = format!("{prefix}{}", t.name);
+            out.push(t);
+        }
+    }
+    out
+}
+
+fn movement_from(tensors: Vec<NamedTensor>, kept: [bool; 2]) -> [Option<Movement>; 2] {
+    let mut by: [Vec<NamedTensor>; 2] = [Vec::new(), Vec::new()];
+    for mut t in tensors {
+        if let Some(i) = NETWORKS.iter().position(|p| t.name.starts_with(p)) {
+            t.name = t.name[NETWORKS[i].len()..].to_string();
+            by[i].push(t);
+        }
+    }
+    let [c, f] = by;
+    [
+        kept[0].then(|| Movement::from_tensors(c)),
+        kept[1].then(|| Movement::from_tensors(f)),
+    ]
 }
 
 /// The folder of one cell's saves.
@@ -57,6 +88,9 @@ struct Index {
     checkpoint: String,
     coarse_masks: String,
     fine_masks: String,
+    /// The movement scores' file and which networks have them (absent: no movement cell).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    movement: Option<(String, [bool; 2])>,
 }
 
 impl Partial {
@@ -86,11 +120,16 @@ impl Partial {
             let checkpoint = Checkpoint::load(&self.dir.join(&ix.checkpoint))?;
             let coarse = prune::load_masks(&self.dir.join(&ix.coarse_masks))?;
             let fine = prune::load_masks(&self.dir.join(&ix.fine_masks))?;
+            let movement = match &ix.movement {
+                Some((file, kept)) => movement_from(prune::load_tensors(&self.dir.join(file))?, *kept),
+                None => [None, None],
+            };
             Ok(Resumed {
                 progress: ix.progress,
                 checkpoint,
                 coarse,
                 fine,
+                movement,
             })
         };
         let r = match read() {
@@ -113,11 +152,18 @@ impl Partial {
         Ok(Some(r))
     }
 
-    /// Saves `progress` with the retraining state and the masks.
+    /// Saves `progress` with the retraining state, the masks and the movement scores.
     ///
     /// # Errors
     /// A file cannot be written.
-    pub fn save(&self, progress: &Progress, checkpoint: &Checkpoint, coarse: &MaskSet, fine: &MaskSet) -> Result<()> {
+    pub fn save(
+        &self,
+        progress: &Progress,
+        checkpoint: &Checkpoint,
+        coarse: &MaskSet,
+        fine: &MaskSet,
+        movement: &[Option<Movement>; 2],
+    ) -> Result<()> {
         std::fs::create_dir_all(&self.dir).with_context(|| format!("creating {}", self.dir.display()))?;
         let tag = format!("{:08}", progress.step);
         let ix = Index {
@@ -125,13 +171,26 @@ impl Partial {
             checkpoint: format!("checkpoint-{tag}.safetensors"),
             coarse_masks: format!("coarse-masks-{tag}.safetensors"),
             fine_masks: format!("fine-masks-{tag}.safetensors"),
+            movement: movement.iter().any(Option::is_some).then(|| {
+                (
+                    format!("movement-{tag}.safetensors"),
+                    movement.each_ref().map(Option::is_some),
+                )
+            }),
         };
         checkpoint.save(&self.dir.join(&ix.checkpoint))?;
         prune::save_masks(&self.dir.join(&ix.coarse_masks), coarse)?;
         prune::save_masks(&self.dir.join(&ix.fine_masks), fine)?;
+        if let Some((file, _)) = &ix.movement {
+            prune::save_tensors(&self.dir.join(file), &movement_tensors(movement))?;
+        }
         write_atomic(&self.index(), serde_json::to_string(&ix)?.as_bytes())?;
         // Older saves' files (and temp files of writes cut off) are no longer named.
-        let keep = [&ix.checkpoint, &ix.coarse_masks, &ix.fine_masks];
+        let moves = ix.movement.as_ref().map(|m| &m.0);
+        let keep: Vec<&String> = [&ix.checkpoint, &ix.coarse_masks, &ix.fine_masks]
+            .into_iter()
+            .chain(moves)
+            .collect();
         for e in std::fs::read_dir(&self.dir).with_context(|| format!("listing {}", self.dir.display()))? {
             let e = e?;
             let name = e.file_name().to_string_lossy().into_owned();

@@ -35,6 +35,10 @@ pub enum Table {
     /// Coarse-Fine-Pruning: both networks, iteratively (Table 1's last line).
     #[serde(rename = "CFP")]
     Cfp,
+    /// Movement pruning of one network, iteratively (beyond the paper: pruning by what
+    /// retraining does to each weight; [`prune::Movement`]).
+    #[serde(rename = "M")]
+    Movement,
     /// Random pruning of one network at equal sparsity, one-shot (beyond the paper: the
     /// control for magnitude's choice; [`prune::Random`]).
     #[serde(rename = "R")]
@@ -55,12 +59,13 @@ pub enum Table {
 
 impl Table {
     /// Every table, in the order of their names.
-    pub const ALL: [Table; 10] = [
+    pub const ALL: [Table; 11] = [
         Table::A1,
         Table::A2,
         Table::A3,
         Table::A4,
         Table::Cfp,
+        Table::Movement,
         Table::Random,
         Table::Structured,
         Table::Capacity,
@@ -79,6 +84,7 @@ impl Table {
             Self::A3 => "A3",
             Self::A4 => "A4",
             Self::Cfp => "CFP",
+            Self::Movement => "M",
             Self::Random => "R",
             Self::Structured => "S",
             Self::Capacity => "capacity",
@@ -103,7 +109,7 @@ impl std::str::FromStr for Table {
     type Err = anyhow::Error;
     fn from_str(s: &str) -> anyhow::Result<Self> {
         Self::ALL.into_iter().find(|t| t.name() == s).ok_or_else(|| {
-            anyhow::anyhow!("unknown table '{s}' (expected A1, A2, A3, A4, CFP, R, S, capacity, dense or manual)")
+            anyhow::anyhow!("unknown table '{s}' (expected A1, A2, A3, A4, CFP, M, R, S, capacity, dense or manual)")
         })
     }
 }
@@ -236,11 +242,25 @@ mod tests {
             assert_eq!(t.name().parse::<Table>().unwrap(), t);
         }
         // Sorted as their names were (upper case first).
-        let mut names: Vec<&str> = [Table::Dense, Table::Structured, Table::A2, Table::Random, Table::Cfp]
-            .map(Table::name)
-            .to_vec();
+        let mut names: Vec<&str> = [
+            Table::Dense,
+            Table::Structured,
+            Table::A2,
+            Table::Random,
+            Table::Movement,
+            Table::Cfp,
+        ]
+        .map(Table::name)
+        .to_vec();
         names.sort();
-        let mut tables = [Table::Dense, Table::Structured, Table::A2, Table::Random, Table::Cfp];
+        let mut tables = [
+            Table::Dense,
+            Table::Structured,
+            Table::A2,
+            Table::Random,
+            Table::Movement,
+            Table::Cfp,
+        ];
         tables.sort();
         assert_eq!(tables.map(Table::name).to_vec(), names);
         assert!("table1".parse::<Table>().is_err());

@@ -18,8 +18,9 @@ pub const TABLES: [Table; 7] = [
 ];
 
 /// Tables run only when `--only` names them (beyond the paper, and not in a replay's
-/// default set, so that adding them changes no earlier record): R, random pruning.
-pub const OPT_IN: [Table; 1] = [Table::Random];
+/// default set, so that adding them changes no earlier record): R, random pruning (one-shot,
+/// A1's and A2's twins), and M, movement pruning (iterative, A3's and A4's).
+pub const OPT_IN: [Table; 2] = [Table::Random, Table::Movement];
 
 /// Table S (beyond the paper): structured one-shot pruning of both networks, removing these
 /// fractions of the neurons of every hidden layer (about 1 - (1 - s)^2 of the weights).
@@ -94,11 +95,17 @@ pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) 
                     cells.push(cfp_cell(cfg, seed));
                     continue;
                 }
-                Table::Random => {
-                    // A1's and A2's twins: each network one-shot at every sparsity.
+                Table::Random | Table::Movement => {
+                    // Twins of A1/A2 (random, one-shot) and A3/A4 (movement, iterative): each
+                    // network at every sparsity.
+                    let method = if t == Table::Random {
+                        Method::OneShot
+                    } else {
+                        Method::Iterative
+                    };
                     for net in [Network::Coarse, Network::Fine] {
                         for &s in &cfg.sparsities {
-                            cells.push(cell(Table::Random, net, Method::OneShot, s, s, seed));
+                            cells.push(cell(t, net, method, s, s, seed));
                         }
                     }
                     continue;
