@@ -831,3 +831,44 @@ fn capacity_and_pilot_plans_resume_with_what_is_left() {
     );
     fails_with(&exp(&[&pil[..], &["--resume"]].concat()), "--resume");
 }
+
+/// A plan of the opt-in tables (R, M) writes `run-cell` commands that run: `run-cell` finds
+/// every cell a plan can name, whatever `--only` the plan had.
+#[test]
+fn run_cell_runs_the_opt_in_tables_cells_a_plan_names() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_string_lossy().into_owned();
+    let lego = lego();
+    let o = exp(&[
+        "plan", "--preset", "smoke", "--data", &lego, "--out", &out, "--only", "R,M",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    let ids: Vec<&str> = text
+        .lines()
+        .filter_map(|l| l.split("run-cell ").nth(1))
+        .filter_map(|rest| rest.split_whitespace().next())
+        .collect();
+    assert_eq!(ids.len(), 2 * 2 * 6, "{text}");
+    for id in [ids[0], ids[ids.len() - 1]] {
+        assert!(id.starts_with('R') || id.starts_with('M'), "{id}");
+        let o = exp(&[
+            "--threads",
+            "1",
+            "run-cell",
+            id,
+            "--preset",
+            "smoke",
+            "--data",
+            &lego,
+            "--out",
+            &out,
+        ]);
+        assert!(
+            o.status.success(),
+            "run-cell {id}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(dir.path().join(format!("cells/{id}.json")).is_file(), "{id}");
+    }
+}

@@ -204,9 +204,7 @@ pub fn run_one(id: &str, args: &ReplayArgs, progress: bool) -> Result<()> {
         .and_then(|(_, s)| s.parse().ok())
         .with_context(|| format!("cell id '{id}' does not end in -s<seed>"))?;
     let all: Vec<u64> = (0..=seed).collect();
-    let mut cells = replay_cells(&cfg, &all, None)?;
-    cells.extend(stability_cells(&cfg, &all));
-    let Some(spec) = cells.into_iter().find(|c| c.id == id) else {
+    let Some(spec) = study::every_cell(&cfg, &all).into_iter().find(|c| c.id == id) else {
         bail!(
             "no cell '{id}' in the {} replay (see `experiments plan`)",
             args.preset.name()

@@ -123,6 +123,15 @@ pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) 
     Ok(cells)
 }
 
+/// Every cell a study of these seeds can have: the replay's tables, the opt-in ones and the
+/// stability study's (what `run-cell` looks an id up in, whatever `--only` the plan had).
+pub fn every_cell(cfg: &ReplayConfig, seeds: &[u64]) -> Vec<CellSpec> {
+    let all: Vec<String> = TABLES.iter().chain(&OPT_IN).map(|t| t.name().to_string()).collect();
+    let mut cells = replay_cells(cfg, seeds, Some(&all)).expect("every table's name is known");
+    cells.extend(stability_cells(cfg, seeds));
+    cells
+}
+
 /// The stability study: where the paper sees failure (the fine network at 70% and up, both
 /// methods), CFP, and the dense control, for every seed.
 pub fn stability_cells(cfg: &ReplayConfig, seeds: &[u64]) -> Vec<CellSpec> {
