@@ -11,10 +11,10 @@
 # Then checks that the killed cells' logs show them resumed from their saves, that no lock or partial
 # save is left, and that `tidy.csv` equals a local `replay --preset smoke` on one thread
 # column by column (wall seconds aside). Then plans again with `--resume` and checks that
-# only merge is left to submit. Then a capacity sweep of three sizes and a pilot of one
-# candidate on two seeds the same way, one cell of each killed (scancel) and requeued:
-# capacity.csv and pilot.csv compared with a local run's (timings aside), `--resume` left
-# with nothing to submit. BIN defaults to target/release/experiments (built if missing).
+# only merge is left to submit. Then the stability study on three seeds, a capacity sweep of
+# three sizes and a pilot of one candidate on two seeds the same way, one cell of each killed
+# (scancel) and requeued: tidy.csv, capacity.csv and pilot.csv compared with a local run's
+# (timings aside), `--resume` left with nothing to submit. BIN defaults to target/release/experiments (built if missing).
 # Exits non-zero on any difference.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -154,15 +154,24 @@ grep -q "cfp-pretrain" "$WORK/resume.sh" && fail "plan --resume still submits pr
 grep -q "cfp-merge" "$WORK/resume.sh" || fail "plan --resume does not submit merge"
 say "$(cat "$WORK/resume.err")"
 
-# Another study the same way: plan it (the command in "$@", --out $1 added), submit it, kill one
-# running cell after its first save (scancel) and requeue it, wait, check the killed cell's
-# log, run the same study locally on one thread, and compare CSV $2 with the columns $3 left out.
-# Then `--plan --resume` must leave no cell to submit.
+# Another study the same way: plan it (the command in "$@", --out $1 added; `stability` is
+# planned by `plan --stability`, the others by their own --plan), submit it, kill one running
+# cell after its first save (scancel) and requeue it, wait, check the killed cell's log, run the
+# same study locally on one thread, and compare CSV $2 with the columns $3 left out. Then
+# `--resume` must leave no cell to submit.
+plan_of() {
+    if [ "$1" = stability ]; then
+        shift
+        experiments plan --stability "$@" --scheduler slurm --task-threads 1
+    else
+        experiments "$@" --plan --scheduler slurm --task-threads 1
+    fi
+}
 study() {
     local out=$1 csv=$2 timings=$3 name
     shift 3
     name=$(basename "$out")
-    experiments "$@" --out "$out" --plan --scheduler slurm --task-threads 1 > "$WORK/$name.sh"
+    plan_of "$@" --out "$out" > "$WORK/$name.sh"
     submit "$WORK/$name.sh" "$out"
     kill_and_requeue "$(running_saved 0)" scancel
     wait_queue 1800
@@ -170,11 +179,15 @@ study() {
     check_victims
     experiments --threads 1 --quiet "$@" --out "$WORK/$name-local" --jobs 1 > /dev/null 2>&1 || fail "the local $name failed"
     same_but "$out/$csv" "$WORK/$name-local/$csv" "$timings" "$name's $csv"
-    experiments "$@" --out "$out" --plan --scheduler slurm --task-threads 1 --resume > "$WORK/$name-resume.sh" 2> "$WORK/$name-resume.err"
-    grep -q -- "--array" "$WORK/$name-resume.sh" && fail "$name --plan --resume still submits cells"
+    plan_of "$@" --out "$out" --resume > "$WORK/$name-resume.sh" 2> "$WORK/$name-resume.err"
+    grep -q -- "--array" "$WORK/$name-resume.sh" && fail "$name's plan --resume still submits cells"
     say "$(cat "$WORK/$name-resume.err")"
 }
 
+# The stability study (the failure cells and CFP on three seeds) the same way.
+say "the stability study on three seeds through the Slurm plan"
+SAVED="$WORK/stab-slurm/cells/@ID@.partial/progress.json" RESUMED="cell @ID@: resumed at retraining step"
+study "$WORK/stab-slurm" tidy.csv wall_s stability --preset smoke --data data/lego_100 --seeds 3
 # A small capacity sweep: three sizes, long enough (1,000 steps; saves every 400) for a kill
 # between a cell's first save and its end; the closing run and --retime after the array.
 say "a capacity sweep of three sizes through the Slurm plan"
