@@ -13,8 +13,6 @@ use std::time::Instant;
 use nerf::kernels::{Epilogue, Kernel};
 use prune::{spmm_bias_act, Csr};
 
-use super::infer::BLOCK;
-
 /// How an engine stores each weight matrix.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Storage {
@@ -34,30 +32,30 @@ impl From<f64> for Storage {
 /// interference).
 const REPS: usize = 7;
 
-/// (kernel, rows, cols, nonzeros) -> sparse was faster.
-type Cache = Mutex<HashMap<(&'static str, usize, usize, usize), bool>>;
+/// (kernel, rows, cols, nonzeros, samples per block) -> sparse was faster.
+type Cache = Mutex<HashMap<(&'static str, usize, usize, usize, usize), bool>>;
 
 fn cache() -> &'static Cache {
     static CACHE: OnceLock<Cache> = OnceLock::new();
     CACHE.get_or_init(|| Mutex::new(HashMap::new()))
 }
 
-/// Whether `csr` (whose dense form is `dense`, rows x cols) multiplies one block of
-/// [`BLOCK`] samples faster through the CSR kernel than through `kernel`'s dense product,
-/// both with a bias and ReLU as the engine runs them. Measured once per (kernel, shape,
-/// nonzeros) and cached.
-pub fn sparse_pays(kernel: Kernel, csr: &Csr, dense: &[f32]) -> bool {
-    let key = (kernel.name(), csr.rows(), csr.cols(), csr.nnz());
+/// Whether `csr` (whose dense form is `dense`, rows x cols) multiplies one block of `block`
+/// samples (the engine's [`super::infer::BLOCK`]) faster through the CSR kernel than through
+/// `kernel`'s dense product, both with a bias and ReLU as the engine runs them. Measured once
+/// per (kernel, shape, nonzeros, block) and cached.
+pub fn sparse_pays(kernel: Kernel, csr: &Csr, dense: &[f32], block: usize) -> bool {
+    let key = (kernel.name(), csr.rows(), csr.cols(), csr.nnz(), block);
     if let Some(&hit) = cache().lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
         return hit;
     }
-    let pays = measure(kernel, csr, dense);
+    let pays = measure(kernel, csr, dense, block);
     cache().lock().unwrap_or_else(|e| e.into_inner()).insert(key, pays);
     pays
 }
 
-fn measure(kernel: Kernel, csr: &Csr, dense: &[f32]) -> bool {
-    let (rows, cols, n) = (csr.rows(), csr.cols(), BLOCK);
+fn measure(kernel: Kernel, csr: &Csr, dense: &[f32], block: usize) -> bool {
+    let (rows, cols, n) = (csr.rows(), csr.cols(), block);
     // Any values do: the time of either product does not depend on them.
     let x: Vec<f32> = (0..cols * n).map(|i| ((i * 7 % 13) as f32 - 6.0) / 6.0).collect();
     let bias = vec![0.1f32; rows];
@@ -101,11 +99,11 @@ mod tests {
         let k = Kernel::detect();
         let (rows, cols) = (128, 128);
         let full: Vec<f32> = (0..rows * cols).map(|i| (i % 7) as f32 + 1.0).collect();
-        assert!(!sparse_pays(k, &Csr::from_dense(rows, cols, &full), &full));
+        assert!(!sparse_pays(k, &Csr::from_dense(rows, cols, &full), &full, 256));
         let mut empty = vec![0.0f32; rows * cols];
         empty[0] = 1.0;
-        assert!(sparse_pays(k, &Csr::from_dense(rows, cols, &empty), &empty));
-        let key = (k.name(), rows, cols, 1);
+        assert!(sparse_pays(k, &Csr::from_dense(rows, cols, &empty), &empty, 256));
+        let key = (k.name(), rows, cols, 1, 256);
         assert_eq!(cache().lock().unwrap().get(&key), Some(&true));
     }
 }

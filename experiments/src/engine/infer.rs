@@ -40,7 +40,7 @@ impl Weight {
         let csr = Csr::from_dense(out, cols, w);
         let sparse = match storage {
             Storage::Below(max_density) => csr.density() <= max_density,
-            Storage::Measured => calibrate::sparse_pays(kernel, &csr, w),
+            Storage::Measured => calibrate::sparse_pays(kernel, &csr, w, BLOCK),
         };
         if sparse {
             Self::Sparse(csr)

@@ -3,7 +3,7 @@
 
 use nerf::FieldConfig;
 
-use super::guidance::Guidance;
+use super::guidance::{Guidance, HIGH_SPARSITY};
 use serde::Serialize;
 
 /// Plateau: at most this many dB gained over the last quarter of training.
@@ -22,8 +22,6 @@ pub const COARSE95_DB: f64 = 3.0;
 /// Pruning at [`HIGH_SPARSITY`] per layer leaves at least this many weights per output row
 /// on average over the layers.
 pub const ROW_WEIGHTS: f64 = 6.0;
-/// The paper's highest sparsity.
-pub const HIGH_SPARSITY: f64 = 0.95;
 
 /// A value against its bar: `None` where the run gives no value (it collapsed, say).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]

@@ -8,10 +8,12 @@ use anyhow::{Context, Result};
 use nerf::{Model, RenderConfig, Scene};
 use serde::{Deserialize, Serialize};
 
-use super::criteria::HIGH_SPARSITY;
 use crate::bridge::pruning::prune_field;
 use crate::engine::infer::{Engine, EVAL_SPARSE_BELOW};
 use crate::replay::controls::controls;
+
+/// The paper's highest sparsity, the coarse control's.
+pub const HIGH_SPARSITY: f64 = 0.95;
 
 /// The three PSNRs (dB, mean over the views measured), beside the model's own on the same views.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

@@ -7,6 +7,7 @@ use anyhow::{Context, Result};
 use serde::Serialize;
 
 use super::criteria::{self, judge, Judgement};
+use super::guidance::HIGH_SPARSITY;
 use super::run::PilotRun;
 use super::Candidate;
 use crate::plots::{self, Chart, Series};
@@ -118,7 +119,7 @@ pub fn row(r: &PilotRun) -> Row {
         even_db: r.controls.map(|k| k.even_db),
         untrained_coarse_db: r.controls.map(|k| k.untrained_coarse_db),
         control_cost_db: j.control.value,
-        row_weights_95: criteria::row_weights(&cfg.field, criteria::HIGH_SPARSITY).0,
+        row_weights_95: criteria::row_weights(&cfg.field, HIGH_SPARSITY).0,
         guidance_cost_db: j.guidance.value,
         coarse95_db: g.map(|g| g.coarse95_db),
         coarse95_drop_db: j.coarse95.value,
@@ -164,10 +165,10 @@ pub fn markdown(rows: &[Row]) -> String {
         criteria::PLATEAU_DB,
         criteria::ABOVE_WHITE_DB,
         criteria::CONTROL_DB,
-        criteria::HIGH_SPARSITY * 100.0,
+        HIGH_SPARSITY * 100.0,
         criteria::ROW_WEIGHTS,
         criteria::GUIDANCE_DB,
-        criteria::HIGH_SPARSITY * 100.0,
+        HIGH_SPARSITY * 100.0,
         criteria::COARSE95_DB,
     ));
     s.push_str("| candidate | seed | TFLOP | train s | s/step | replay h | val dB | above white | last-quarter gain | even / untrained / c95 dB | guidance removed | untrained | c95 drop | rows @95% | plateau | white | coarse | rows | guided | c95 | old | all |\n");
