@@ -61,12 +61,13 @@ same_but() {
 }
 
 # The study being checked: its out folder, its cell list, its array's job id, where a cell's
-# save appears (@ID@ for the cell's id) and the line its log shows when it resumes from one.
-STUDY_OUT= CELLS_TXT= ARRAY= SAVED= RESUMED= victims=""
+# save and its result appear (@ID@ for the cell's id) and the line its log shows when it
+# resumes from a save; the cells killed mid-way (victims) and the tasks killed so far.
+STUDY_OUT= CELLS_TXT= ARRAY= SAVED= DONE= RESUMED= victims="" killed=""
 
 # Submits the plan in file $1 for the study in $2; sets CELLS_TXT and ARRAY.
 submit() {
-    STUDY_OUT=$2 victims=""
+    STUDY_OUT=$2 victims="" killed=""
     bash "$1" > "$WORK/submitted.txt"
     CELLS_TXT=$(ls "$STUDY_OUT"/cells-*.txt)
     ARRAY=$(squeue -h -n cfp-cells -o %F | head -n1)
@@ -76,13 +77,15 @@ submit() {
 
 cell_of() { sed -n "${1}p" "$CELLS_TXT" | cut -d' ' -f1; }
 
-# Waits for a running cell (not task $1) that has saved at least once; prints its task.
+# Waits for a running cell (not one of the tasks killed so far) that has saved at least
+# once; prints its task.
 running_saved() {
     local task id
     for _ in $(seq 1 3000); do
         for task in $(squeue -h -j "$ARRAY" -t RUNNING -o %K 2>/dev/null); do
             id=$(cell_of "$task")
-            if [ "$task" != "$1" ] && [ -f "${SAVED//@ID@/$id}" ]; then
+            case " $killed " in *" $task "*) continue ;; esac
+            if [ -f "${SAVED//@ID@/$id}" ]; then
                 echo "$task"
                 return
             fi
@@ -113,7 +116,25 @@ kill_and_requeue() {
     scontrol requeue "${ARRAY}_$task"
     # A requeued job waits two minutes before it may start again; it may start now.
     scontrol update jobid="${ARRAY}_$task" StartTime=now
-    victims="$victims $id"
+    killed="$killed $task"
+}
+
+# Kills (by way $1) and requeues a running cell that has saved. A kill can land after the
+# cell wrote its result, before it exited (a short smoke cell, a loaded machine): that cell is
+# requeued too, must leave no lock or save behind, and another is killed, up to five times.
+kill_one() {
+    local task id
+    for _ in 1 2 3 4 5; do
+        task=$(running_saved)
+        kill_and_requeue "$task" "$1"
+        id=$(cell_of "$task")
+        if [ ! -f "${DONE//@ID@/$id}" ]; then
+            victims="$victims $id"
+            return
+        fi
+        say "cell $id had written its result before the kill: requeued, another killed"
+    done
+    fail "five kills in a row landed after their cell's end"
 }
 
 # After the queue has emptied: each killed cell's log shows two attempts and the resumption,
@@ -132,11 +153,10 @@ check_victims() {
 t0=$(date +%s)
 OUT="$WORK/slurm"
 experiments plan --preset smoke --data data/lego_100 --out "$OUT" --scheduler slurm --task-threads 1 > "$WORK/submit.sh"
-SAVED="$OUT/cells/@ID@.partial/progress.json" RESUMED="cell @ID@: resumed at retraining step"
+SAVED="$OUT/cells/@ID@.partial/progress.json" DONE="$OUT/cells/@ID@.json" RESUMED="cell @ID@: resumed at retraining step"
 submit "$WORK/submit.sh" "$OUT"
-first=$(running_saved 0)
-kill_and_requeue "$first" scancel
-kill_and_requeue "$(running_saved "$first")" kill9
+kill_one scancel
+kill_one kill9
 wait_queue 3600
 say "the array and merge ended after $(( $(date +%s) - t0 )) s"
 [ -f "$OUT/tidy.csv" ] || { cat "$OUT/logs/merge.log" >&2; fail "merge wrote no tidy.csv"; }
@@ -173,7 +193,7 @@ study() {
     name=$(basename "$out")
     plan_of "$@" --out "$out" > "$WORK/$name.sh"
     submit "$WORK/$name.sh" "$out"
-    kill_and_requeue "$(running_saved 0)" scancel
+    kill_one scancel
     wait_queue 1800
     [ -f "$out/$csv" ] || { cat "$out/logs/merge.log" >&2; fail "$name's closing run wrote no $csv"; }
     check_victims
@@ -186,20 +206,20 @@ study() {
 
 # The stability study (the failure cells and CFP on three seeds) the same way.
 say "the stability study on three seeds through the Slurm plan"
-SAVED="$WORK/stab-slurm/cells/@ID@.partial/progress.json" RESUMED="cell @ID@: resumed at retraining step"
+SAVED="$WORK/stab-slurm/cells/@ID@.partial/progress.json" DONE="$WORK/stab-slurm/cells/@ID@.json" RESUMED="cell @ID@: resumed at retraining step"
 study "$WORK/stab-slurm" tidy.csv wall_s stability --preset smoke --data data/lego_100 --seeds 3
 # A small capacity sweep: three sizes, long enough (1,000 steps; saves every 400) for a kill
 # between a cell's first save and its end; the closing run and --retime after the array.
 say "a capacity sweep of three sizes through the Slurm plan"
 SCENE="$WORK/sphere_64"
 experiments --quiet scene sphere --size 64 --out "$SCENE" > /dev/null
-SAVED="$WORK/cap-slurm/models/@ID@.partial.json" RESUMED="cell @ID@: resuming at step"
+SAVED="$WORK/cap-slurm/models/@ID@.partial.json" DONE="$WORK/cap-slurm/cells/@ID@.json" RESUMED="cell @ID@: resuming at step"
 study "$WORK/cap-slurm" capacity.csv "train_s render_ms" \
     capacity --scenes "$SCENE" --preset smoke --steps 1000 --eval-views 2 --grid 2x16-16+32,2x32-16+32,4x32-16+32
 # The pilot: a tiny candidate on two seeds, a task each (its curve saved at each of 16
 # points), the report after. replay_h is read from s_per_step: a timing too.
 say "a pilot of one candidate on two seeds through the Slurm plan"
-SAVED="$WORK/pilot-slurm/runs/@ID@/curve.json" RESUMED="@ID@: resuming at step"
+SAVED="$WORK/pilot-slurm/runs/@ID@/curve.json" DONE="$WORK/pilot-slurm/runs/@ID@/result.json" RESUMED="@ID@: resuming at step"
 study "$WORK/pilot-slurm" pilot.csv "train_s s_per_step replay_h" \
     pilot --data-root data --candidate lego_100:2x16:8+8:64:320 --seeds 0,1
 say "PASS in $(( $(date +%s) - t0 )) s"

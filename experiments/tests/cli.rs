@@ -660,7 +660,8 @@ fn tidy_without_wall(dir: &Path) -> Vec<String> {
 /// A replay killed as `kill -9` would (`CFP_KILL_AT`: the process aborts, no handler runs) at
 /// exact points, one after another in the same folder: the pretraining's checkpoint half
 /// written, right after a cell's second save, mid-way through a cell's third save (its
-/// checkpoint written, its index not), and a finished cell's file half written. Each time the
+/// checkpoint written, its index not), a finished cell's file half written, and right after a
+/// cell's file was written (its lock and save not yet removed). Each time the
 /// same command goes on from what was saved, and the last run's `tidy.csv` equals an
 /// uninterrupted run's in every column but the wall seconds. Not timed: each kill lands
 /// where it is named.
@@ -703,6 +704,8 @@ fn a_replay_killed_at_any_save_resumes_to_the_uninterrupted_result() {
         "progress.json:2:after",
         "progress.json:3:before",
         "A2-fine-one-shot-70-s0.json:1:before",
+        // Its result written, then killed before its lock and save were removed.
+        "A2-fine-one-shot-80-s0.json:1:after",
     ] {
         let o = run(&killed, Some(kill));
         let err = String::from_utf8_lossy(&o.stderr);
@@ -716,6 +719,18 @@ fn a_replay_killed_at_any_save_resumes_to_the_uninterrupted_result() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     resumed += err.matches("resumed at retraining step").count();
+    // The cell killed after its result was written is not run again, and what its holder
+    // left (its lock, its save) is gone.
+    assert!(
+        err.contains("cell A2-fine-one-shot-80-s0 is finished; its stale lock"),
+        "{err}"
+    );
+    let left: Vec<String> = std::fs::read_dir(killed.join("cells"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".lock") || n.ends_with(".partial"))
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
     // The kills after and mid-way through a save each left a cell to resume from a save.
     assert!(resumed >= 2, "{resumed} resumptions");
     let (got, want) = (tidy_without_wall(&killed), tidy_without_wall(&whole));

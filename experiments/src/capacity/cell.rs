@@ -82,7 +82,7 @@ impl Sweep {
         )
     }
 
-    fn remove_partial(&self, id: &str) {
+    pub(super) fn remove_partial(&self, id: &str) {
         let (ck, secs) = self.partial_files(id);
         // Best effort: a leftover partial file is ignored once the cell has finished.
         let _ = std::fs::remove_file(ck);

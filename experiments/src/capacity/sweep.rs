@@ -267,6 +267,10 @@ impl Sweep {
                     todo.push((*i, *job));
                 } else {
                     done += 1;
+                    let id = Self::cell_id(&scenes[*i].name, job);
+                    if crate::runtime::lock::clear_stale(&self.lock_file(&id), &format!("cell {id}")) {
+                        self.remove_partial(&id);
+                    }
                 }
             }
             todo.sort_by_key(|(_, j)| std::cmp::Reverse(j.cost()));

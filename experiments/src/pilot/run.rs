@@ -120,6 +120,7 @@ pub fn run(
 ) -> Result<PilotRun> {
     let dir = run_dir(out, c, seed);
     if let Some(r) = load_finished(&dir, c, seed) {
+        crate::runtime::lock::clear_stale(&lock_file(out, c, seed), &format!("pilot run {} seed {seed}", c.id()));
         return Ok(r);
     }
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;

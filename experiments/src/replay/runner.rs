@@ -179,7 +179,14 @@ pub fn run_cells(
     }
     let todo: Vec<&CellSpec> = cells
         .iter()
-        .filter(|c| !matches!(finished(layout, cfg, &c.id), Ok(Some(_))))
+        .filter(|c| {
+            let done = matches!(finished(layout, cfg, &c.id), Ok(Some(_)));
+            if done && crate::runtime::lock::clear_stale(&layout.lock_file(&c.id), &format!("cell {}", c.id)) {
+                // Its holder died after writing the result: its save is left over too.
+                let _ = Partial::new(layout.partial_dir(&c.id)).remove();
+            }
+            !done
+        })
         .collect();
     if todo.len() < cells.len() {
         eprintln!(

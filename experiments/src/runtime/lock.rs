@@ -136,6 +136,31 @@ pub fn acquire(path: &Path, what: &str) -> anyhow::Result<Guard> {
     anyhow::bail!("cannot take the lock {}: it keeps reappearing", path.display())
 }
 
+/// Whether no live process holds the lock at `path` now: a stale lock is removed (said on one
+/// line), a live holder's is kept (false). For work found finished: a holder killed after its
+/// result was written, before it dropped its guard, leaves its lock (and its partial save)
+/// behind, and nobody takes a finished cell's lock again.
+pub fn clear_stale(path: &Path, what: &str) -> bool {
+    let Ok(content) = std::fs::read_to_string(path) else {
+        return !path.exists();
+    };
+    let age = std::fs::metadata(path)
+        .and_then(|m| m.modified())
+        .ok()
+        .and_then(|t| SystemTime::now().duration_since(t).ok())
+        .unwrap_or_default();
+    if !stale(&content, age) {
+        return false;
+    }
+    eprintln!(
+        "note: {what} is finished; its stale lock {} (holder {:?}) and leftovers removed",
+        path.display(),
+        content.trim()
+    );
+    let _ = std::fs::remove_file(path);
+    true
+}
+
 fn start_heartbeat(path: &Path) -> Guard {
     let done = Arc::new(AtomicBool::new(false));
     let (d, p) = (Arc::clone(&done), path.to_path_buf());
@@ -174,6 +199,20 @@ mod tests {
         drop(g);
         assert!(!p.exists());
         drop(acquire(&p, "cell c").unwrap());
+    }
+
+    #[test]
+    fn a_finished_units_stale_lock_is_cleared_and_a_live_one_kept() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("c.lock");
+        assert!(clear_stale(&p, "cell c"), "no lock: nothing holds it");
+        std::fs::write(&p, format!("{} 4194999 123", host())).unwrap();
+        assert!(clear_stale(&p, "cell c"));
+        assert!(!p.exists());
+        let g = acquire(&p, "cell c").unwrap();
+        assert!(!clear_stale(&p, "cell c"), "a live holder's lock stays");
+        assert!(p.exists());
+        drop(g);
     }
 
     #[test]
