@@ -19,6 +19,7 @@ CONF=$STATE/slurm.conf
 NODE=$(hostname -s)
 
 log() { echo "slurm_cluster: $*" >&2; }
+T0=$(date +%s)
 
 install() {
     if command -v slurmctld >/dev/null && command -v slurmd >/dev/null && command -v sbatch >/dev/null \
@@ -97,7 +98,7 @@ start() {
     local i
     for i in $(seq 1 60); do
         if sinfo -h -N -o '%T' 2>/dev/null | grep -qx idle; then
-            log "node $NODE idle ($(nproc) CPUs); SLURM_CONF=$CONF"
+            log "node $NODE idle ($(nproc) CPUs) $(( $(date +%s) - T0 )) s after this script began (install included); SLURM_CONF=$CONF"
             return
         fi
         sleep 1

@@ -162,9 +162,10 @@ say "the array and merge ended after $(( $(date +%s) - t0 )) s"
 [ -f "$OUT/tidy.csv" ] || { cat "$OUT/logs/merge.log" >&2; fail "merge wrote no tidy.csv"; }
 check_victims
 
-say "the same replay locally on one thread"
+t1=$(date +%s)
 experiments --threads 1 --quiet replay --preset smoke --data data/lego_100 --out "$LOCAL" --jobs 1 > /dev/null 2>&1 \
     || fail "the local replay failed"
+say "the same replay locally on one thread: $(( $(date +%s) - t1 )) s"
 same_but "$OUT/tidy.csv" "$LOCAL/tidy.csv" "wall_s" tidy.csv
 
 experiments plan --preset smoke --data data/lego_100 --out "$OUT" --scheduler slurm --task-threads 1 --resume \
