@@ -256,6 +256,55 @@ fn random_pruning_cells_mirror_the_magnitude_ones_and_lose_to_them() {
     assert!(report.contains("## Table R (beyond the paper)"), "{report}");
 }
 
+/// Table G's cells prune each network to its target as a whole (one threshold over its
+/// layers), retrained as their A1/A2 twins, and are paired with them in `tableG.csv` and the
+/// report; their choice is not the per-layer one (the step-0 scores differ).
+#[test]
+fn global_pruning_cells_reach_their_target_and_differ_from_per_layer() {
+    let cfg = ReplayConfig::for_preset(Preset::Smoke);
+    assert!(replay_cells(&cfg, &[0], None)
+        .unwrap()
+        .iter()
+        .all(|c| c.table != Table::Global));
+    let only = vec!["A2".to_string(), "G".to_string()];
+    let cells: Vec<_> = replay_cells(&cfg, &[0], Some(&only))
+        .unwrap()
+        .into_iter()
+        .filter(|c| c.network == Network::Fine && (c.fine - 0.7).abs() < 1e-9)
+        .collect();
+    assert_eq!(
+        cells.iter().map(|c| c.table).collect::<Vec<_>>(),
+        [Table::A2, Table::Global]
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let layout = Layout {
+        root: dir.path().to_path_buf(),
+    };
+    let scenes = load_scenes(&common::lego(), &cfg).unwrap();
+    run_cells(&cfg, &layout, &scenes, &cells, false, 2, &Stop::default()).unwrap();
+    experiments::analysis::merge::merge(&cfg, &layout, &common::lego()).unwrap();
+    let rows = rows_without_time(&layout, &cfg);
+    for r in rows.iter().filter(|r| r.table == Table::Global) {
+        assert!(
+            (r.sparsity_fine - 0.7).abs() < 1e-3 && r.sparsity_coarse == 0.0,
+            "{r:?}"
+        );
+    }
+    let table = std::fs::read_to_string(dir.path().join("tableG.csv")).unwrap();
+    let lines: Vec<&str> = table.lines().skip(1).collect();
+    assert_eq!(lines.len(), 1, "{table}");
+    let fields: Vec<f64> = lines[0].split(',').skip(3).map(|x| x.parse().unwrap()).collect();
+    assert!(
+        (fields[0] - fields[1]).abs() > 0.01,
+        "global scored as per-layer at step 0: {table}"
+    );
+    let report = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
+    assert!(
+        report.contains("## Table G (beyond the paper): global magnitude pruning"),
+        "{report}"
+    );
+}
+
 /// Table M's cells prune by movement scores accumulated through retraining: stopped mid-cell
 /// and resumed, they carry their scores through the save and end with an uninterrupted run's
 /// rows; and their choice is not magnitude's (the twin A4 cell scores otherwise once pruned).

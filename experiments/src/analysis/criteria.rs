@@ -1,6 +1,8 @@
-//! Tables R and M (beyond the paper): other criteria than magnitude at equal sparsity, schedule
-//! and retraining. R, random pruning ([`prune::Random`]), one-shot as A1 (coarse) and A2 (fine):
-//! what choosing weights by magnitude buys over chance. M, movement pruning
+//! Tables R, G and M (beyond the paper): other ways of choosing the weights than the paper's at
+//! equal sparsity, schedule and retraining. R, random pruning ([`prune::Random`]), one-shot as
+//! A1 (coarse) and A2 (fine): what choosing weights by magnitude buys over chance. G, global
+//! magnitude pruning, one-shot as A1 and A2: one threshold per network against the paper's one
+//! per layer. M, movement pruning
 //! ([`prune::Movement`]), iterative as A3 and A4: what choosing them by how retraining moves
 //! them buys over magnitude. Only the criterion differs from the twin cell. The comparison is
 //! paired by seed: a seed counts where both cells have the checkpoints.
@@ -15,12 +17,9 @@ use crate::analysis::tables::{fmt, mean_std, write_csv};
 use crate::replay::cell::{last_pruning_step, within_paper};
 use crate::replay::record::{Method, Network, Row, Table};
 
-/// The tables beyond the paper that change the criterion, with the schedule they share with
-/// their magnitude twins (coarse, fine).
-pub const CRITERIA: [(Table, Method, Table, Table); 2] = [
-    (Table::Random, Method::OneShot, Table::A1, Table::A2),
-    (Table::Movement, Method::Iterative, Table::A3, Table::A4),
-];
+/// The tables beyond the paper that change how weights are chosen, with the schedule they
+/// share with their magnitude twins (coarse, fine).
+pub use crate::replay::study::TWINS as CRITERIA;
 
 /// One network and sparsity: magnitude (the paper's twin cell) against another criterion,
 /// means over the paired seeds, when pruning has ended (step 0 one-shot; the paper's 10k
@@ -137,32 +136,46 @@ pub fn write_table(path: &Path, rows: &[CriterionRow]) -> Result<()> {
     write_csv(path, w)
 }
 
-/// The report's section on Table R or M (empty without its cells).
+/// The report's section on Table R, G or M (empty without its cells).
 pub fn section(table: Table, rows: &[CriterionRow]) -> String {
     if rows.is_empty() {
         return String::new();
     }
-    let (title, how, twins, when) = match table {
+    // (title, how the other cell prunes, its twins, when pruning has ended, the paper's
+    // criterion's name, the other's).
+    let (title, how, twins, when, ours, other) = match table {
         Table::Random => (
             "random pruning at equal sparsity",
             "one-shot at random (a fixed random order per seed and layer)",
             "A1 coarse, A2 fine",
             "step 0",
+            "magnitude",
+            "random",
+        ),
+        Table::Global => (
+            "global magnitude pruning at equal sparsity",
+            "one-shot by magnitude under one threshold for all its weight matrices (the paper's: \
+             one per layer), so layers end at different sparsities",
+            "A1 coarse, A2 fine",
+            "step 0",
+            "per-layer",
+            "global",
         ),
         _ => (
             "movement pruning at equal sparsity",
             "iteratively by movement (the weights retraining pulls towards zero first)",
             "A3 coarse, A4 fine",
             "after pruning (10k)",
+            "magnitude",
+            "movement",
         ),
     };
-    let other = if table == Table::Random { "random" } else { "movement" };
     let mut o = format!(
         "## Table {table} (beyond the paper): {title}\n\n\
          Each network pruned {how} and retrained exactly as its magnitude cell ({twins}). PSNR \
-         means over the seeds that have both cells; the last column is what magnitude buys over \
+         means over the seeds that have both cells; the last column is what {ours} buys over \
          {other} after retraining (negative: {other} is better).\n\n\
-         | network | pruned | seeds | {when} magnitude / {other} | final magnitude / {other} | magnitude gain (dB) |\n\
+         | network | pruned | seeds | {when} {ours} / {other} | final {ours} / {other} | {ours} gain (dB) |\n\
          |---|---|---|---|---|---|\n",
     );
     for r in rows {

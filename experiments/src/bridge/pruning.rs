@@ -57,6 +57,13 @@ pub fn prune_field_by(
     scope.prune_by(criterion, &mut tensors_mut(field), sparsity, masks)
 }
 
+/// Grows `masks` so `field`'s weight matrices together are pruned to `sparsity` by one
+/// magnitude threshold over all of them (global pruning: each layer loses what falls under
+/// it, so layers end at different sparsities), and zeroes those weights.
+pub fn prune_field_global(field: &mut Field, sparsity: f64, masks: &mut MaskSet) -> Result<(), PruneError> {
+    Scope::global().prune(&mut tensors_mut(field), sparsity, masks)
+}
+
 /// Zeroes the pruned weights of `field` again.
 pub fn apply_masks(field: &mut Field, masks: &MaskSet) -> Result<(), PruneError> {
     if masks.is_empty() {
@@ -212,5 +219,45 @@ mod tests {
         assert_eq!(zeros(&names[0]), small, "{} all pruned", names[0]);
         let rest: usize = names[1..].iter().map(|n| zeros(n)).sum();
         assert_eq!(rest, total / 2 - small, "the rest of the half from the large blocks");
+    }
+
+    /// Global pruning cuts the network's weight matrices together to the count the sparsity
+    /// asks of all of them, by one threshold: no kept weight is smaller than a pruned one,
+    /// anywhere in the network, and so the layers end at different sparsities (per-layer
+    /// pruning would leave every one at the target).
+    #[test]
+    fn global_pruning_draws_one_threshold_over_the_whole_network() {
+        let cfg = nerf::FieldConfig::sized(4, 16);
+        let mut field = Field::new(cfg, 3).unwrap();
+        let before: Vec<(String, Vec<f32>)> = field
+            .params
+            .params
+            .iter()
+            .filter(|p| p.name.ends_with("weight"))
+            .map(|p| (p.name.clone(), p.data.clone()))
+            .collect();
+        prune_field_global(&mut field, 0.7, &mut MaskSet::new()).unwrap();
+        let (mut kept_min, mut pruned_max, mut total, mut pruned) = (f32::INFINITY, 0.0f32, 0, 0);
+        let mut layer_sparsity = Vec::new();
+        for (name, w0) in &before {
+            let now = &field.params.params.iter().find(|p| &p.name == name).unwrap().data;
+            let zeros = now.iter().filter(|w| **w == 0.0).count();
+            layer_sparsity.push(zeros as f64 / now.len() as f64);
+            for (a, b) in w0.iter().zip(now) {
+                if *b == 0.0 {
+                    pruned_max = pruned_max.max(a.abs());
+                } else {
+                    kept_min = kept_min.min(a.abs());
+                }
+            }
+            total += now.len();
+            pruned += zeros;
+        }
+        assert_eq!(pruned, (0.7 * total as f64).round() as usize);
+        assert!(pruned_max <= kept_min, "pruned {pruned_max} above kept {kept_min}");
+        let (lo, hi) = layer_sparsity
+            .iter()
+            .fold((1.0f64, 0.0f64), |(lo, hi), s| (lo.min(*s), hi.max(*s)));
+        assert!(hi - lo > 0.05, "every layer near 70%: {layer_sparsity:?}");
     }
 }

@@ -103,9 +103,9 @@ pub struct ReplayArgs {
     #[arg(long, default_value_t = 1)]
     pub seeds: u64,
     /// Only these tables, comma-separated: dense, A1, A2, A3, A4, CFP, S (structured, beyond
-    /// the paper), table1 (= A1-A4); R (random pruning at equal sparsity, one-shot) and M
-    /// (movement pruning, iterative), beyond the paper, run only when named here (e.g.
-    /// `--only table1,R,M`).
+    /// the paper), table1 (= A1-A4); R (random pruning at equal sparsity, one-shot), G (global
+    /// magnitude pruning, one threshold per network, one-shot) and M (movement pruning,
+    /// iterative), beyond the paper, run only when named here (e.g. `--only table1,R,G,M`).
     #[arg(long, value_delimiter = ',')]
     pub only: Option<Vec<String>>,
     /// Cells run at once, each on threads / jobs worker threads (default: one cell per

@@ -195,6 +195,7 @@ pub fn run_cell(
                             let seed = 2 * spec.seed + u64::from(net == Network::Fine);
                             crate::bridge::pruning::prune_field_by(field, &prune::Random { seed }, s, masks)
                         }
+                        Table::Global => crate::bridge::pruning::prune_field_global(field, s, masks),
                         Table::Movement => match &hook.movement[usize::from(net == Network::Fine)] {
                             Some(by) => crate::bridge::pruning::prune_field_by(field, by, s, masks),
                             None => {

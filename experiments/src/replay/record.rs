@@ -35,6 +35,11 @@ pub enum Table {
     /// Coarse-Fine-Pruning: both networks, iteratively (Table 1's last line).
     #[serde(rename = "CFP")]
     Cfp,
+    /// Global magnitude pruning of one network, one-shot (beyond the paper: one threshold over
+    /// all the network's weight matrices instead of one per layer, as
+    /// `torch.nn.utils.prune.global_unstructured`; [`prune::Scope::global`]).
+    #[serde(rename = "G")]
+    Global,
     /// Movement pruning of one network, iteratively (beyond the paper: pruning by what
     /// retraining does to each weight; [`prune::Movement`]).
     #[serde(rename = "M")]
@@ -59,12 +64,13 @@ pub enum Table {
 
 impl Table {
     /// Every table, in the order of their names.
-    pub const ALL: [Table; 11] = [
+    pub const ALL: [Table; 12] = [
         Table::A1,
         Table::A2,
         Table::A3,
         Table::A4,
         Table::Cfp,
+        Table::Global,
         Table::Movement,
         Table::Random,
         Table::Structured,
@@ -84,6 +90,7 @@ impl Table {
             Self::A3 => "A3",
             Self::A4 => "A4",
             Self::Cfp => "CFP",
+            Self::Global => "G",
             Self::Movement => "M",
             Self::Random => "R",
             Self::Structured => "S",
@@ -109,7 +116,8 @@ impl std::str::FromStr for Table {
     type Err = anyhow::Error;
     fn from_str(s: &str) -> anyhow::Result<Self> {
         Self::ALL.into_iter().find(|t| t.name() == s).ok_or_else(|| {
-            anyhow::anyhow!("unknown table '{s}' (expected A1, A2, A3, A4, CFP, M, R, S, capacity, dense or manual)")
+            let names: Vec<&str> = Self::ALL.map(Table::name).to_vec();
+            anyhow::anyhow!("unknown table '{s}' (expected one of {})", names.join(", "))
         })
     }
 }
@@ -248,6 +256,7 @@ mod tests {
             Table::A2,
             Table::Random,
             Table::Movement,
+            Table::Global,
             Table::Cfp,
         ]
         .map(Table::name)
@@ -259,6 +268,7 @@ mod tests {
             Table::A2,
             Table::Random,
             Table::Movement,
+            Table::Global,
             Table::Cfp,
         ];
         tables.sort();

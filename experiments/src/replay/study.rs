@@ -17,10 +17,19 @@ pub const TABLES: [Table; 7] = [
     Table::Structured,
 ];
 
-/// Tables run only when `--only` names them (beyond the paper, and not in a replay's
-/// default set, so that adding them changes no earlier record): R, random pruning (one-shot,
-/// A1's and A2's twins), and M, movement pruning (iterative, A3's and A4's).
-pub const OPT_IN: [Table; 2] = [Table::Random, Table::Movement];
+/// The tables run only when `--only` names them (beyond the paper, and not in a replay's
+/// default set, so that adding them changes no earlier record), each the twin of the paper's
+/// magnitude tables with one thing changed, and the method they share with their twins
+/// (coarse, fine): R, random pruning, and G, global magnitude pruning (one-shot, A1's and
+/// A2's twins); M, movement pruning (iterative, A3's and A4's).
+pub const TWINS: [(Table, Method, Table, Table); 3] = [
+    (Table::Random, Method::OneShot, Table::A1, Table::A2),
+    (Table::Global, Method::OneShot, Table::A1, Table::A2),
+    (Table::Movement, Method::Iterative, Table::A3, Table::A4),
+];
+
+/// The opt-in tables ([`TWINS`]).
+pub const OPT_IN: [Table; 3] = [TWINS[0].0, TWINS[1].0, TWINS[2].0];
 
 /// Table S (beyond the paper): structured one-shot pruning of both networks, removing these
 /// fractions of the neurons of every hidden layer (about 1 - (1 - s)^2 of the weights).
@@ -95,14 +104,10 @@ pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) 
                     cells.push(cfp_cell(cfg, seed));
                     continue;
                 }
-                Table::Random | Table::Movement => {
-                    // Twins of A1/A2 (random, one-shot) and A3/A4 (movement, iterative): each
-                    // network at every sparsity.
-                    let method = if t == Table::Random {
-                        Method::OneShot
-                    } else {
-                        Method::Iterative
-                    };
+                Table::Random | Table::Global | Table::Movement => {
+                    // Twins of the magnitude tables ([`TWINS`]): each network at every
+                    // sparsity, by the twins' method.
+                    let method = TWINS.iter().find(|o| o.0 == t).map_or(Method::OneShot, |o| o.1);
                     for net in [Network::Coarse, Network::Fine] {
                         for &s in &cfg.sparsities {
                             cells.push(cell(t, net, method, s, s, seed));
