@@ -159,7 +159,11 @@ pub fn markdown(scales: &[Scale]) -> String {
     line(
         &mut o,
         "retraining steps (one-shot / iterative)",
-        "20000 / 30000".into(),
+        format!(
+            "{} / {}",
+            crate::replay::paper::PAPER_ONE_SHOT_STEPS,
+            crate::replay::paper::PAPER_ITERATIVE_STEPS
+        ),
         &|s| {
             format!(
                 "{} / {}",

@@ -20,10 +20,7 @@ pub fn setup(args: &ReplayArgs) -> Result<(ReplayConfig, Layout)> {
     cfg.nerf.train.engine = args.engine;
     cfg.nerf.train.precision = args.precision;
     if let Some(n) = args.retrain_steps {
-        if n < 20 {
-            bail!("--retrain-steps must be at least 20 (4 checkpoints of 5 steps), not {n}");
-        }
-        cfg.retrain_scale = Some(n as f64 / crate::replay::paper::PAPER_ONE_SHOT_STEPS as f64);
+        cfg = cfg.with_retrain_steps(n)?;
     }
     if let Some(cap) = args.until_converged {
         cfg.until_converged = Some(crate::replay::preset::UntilConverged::new(cap, args.noise_db)?);

@@ -53,6 +53,8 @@ pub enum ConvergeError {
     Cap(f64),
     #[error("--noise-db must be a finite number of dB from 0 to 5, not {0}")]
     Noise(f64),
+    #[error("--retrain-steps must be at least 20 (4 checkpoints of 5 steps), not {0}")]
+    RetrainSteps(usize),
 }
 
 impl UntilConverged {
@@ -110,6 +112,20 @@ impl ReplayConfig {
         }
     }
 
+    /// The replay with `n` steps for the paper's one-shot retraining (its 20k): every length
+    /// of the paper's retraining schedule (30k iterative, 5k between checkpoints, rounds of
+    /// 1k) follows by the same ratio, which is what the config keeps (`retrain_scale`).
+    ///
+    /// # Errors
+    /// Fewer than 20 steps (the paper's four checkpoint intervals need 5 steps each).
+    pub fn with_retrain_steps(mut self, n: usize) -> Result<Self, ConvergeError> {
+        if n < 20 {
+            return Err(ConvergeError::RetrainSteps(n));
+        }
+        self.retrain_scale = Some(n as f64 / crate::replay::paper::PAPER_ONE_SHOT_STEPS as f64);
+        Ok(self)
+    }
+
     /// Preset steps per paper step of retraining: `retrain_scale`, else `time_scale`.
     pub fn retrain_scale(&self) -> f64 {
         self.retrain_scale.unwrap_or(self.time_scale)
@@ -132,6 +148,23 @@ impl ReplayConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `--retrain-steps` names the one-shot retraining in steps; the rest of the paper's
+    /// schedule follows by the same ratio, and too short a schedule is refused.
+    #[test]
+    fn retraining_in_steps_scales_the_whole_schedule() {
+        let cfg = ReplayConfig::for_preset(Preset::Testable)
+            .with_retrain_steps(1600)
+            .unwrap();
+        assert_eq!(cfg.scaled(20_000), 1600);
+        assert_eq!(cfg.scaled(30_000), 2400);
+        assert_eq!(cfg.scaled(5_000), 400);
+        assert_eq!(cfg.scaled(1_000), 80);
+        let e = ReplayConfig::for_preset(Preset::Smoke)
+            .with_retrain_steps(19)
+            .unwrap_err();
+        assert_eq!(e, ConvergeError::RetrainSteps(19));
+    }
 
     #[test]
     fn retraining_until_converged_is_checked_and_keeps_old_hashes() {
