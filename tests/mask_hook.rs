@@ -5,7 +5,7 @@
 mod common;
 
 use experiments::bridge::pruning::{prune_field, MaskHook};
-use nerf::train::fused_step::Engine;
+use nerf::TrainEngine;
 use nerf::{Field, NoHook, Preset, Scene, StepHook, Trainer};
 use prune::MaskSet;
 
@@ -35,7 +35,7 @@ fn split(field: &Field, masks: &MaskSet) -> (Vec<f32>, Vec<f32>) {
 
 /// Pretrains, prunes both networks by `SPARSITY`, retrains with `hook` (or none): the pruned
 /// and kept weights of both networks before and after retraining, and the hook's error.
-fn retrain(engine: Engine, hold: bool) -> [(Vec<f32>, Vec<f32>, Vec<f32>); 2] {
+fn retrain(engine: TrainEngine, hold: bool) -> [(Vec<f32>, Vec<f32>, Vec<f32>); 2] {
     let mut cfg = Preset::Smoke.config();
     cfg.train.engine = engine;
     let scene = Scene::load(&common::lego(), "train", cfg.downscale).unwrap();
@@ -57,7 +57,7 @@ fn retrain(engine: Engine, hold: bool) -> [(Vec<f32>, Vec<f32>, Vec<f32>); 2] {
 
 #[test]
 fn the_hook_holds_pruned_weights_at_zero_while_kept_ones_learn() {
-    for engine in [Engine::Fused, Engine::Dfdx] {
+    for engine in [TrainEngine::Fused, TrainEngine::Dfdx] {
         for (net, (pruned, kept0, kept)) in ["coarse", "fine"].iter().zip(retrain(engine, true)) {
             assert!(!pruned.is_empty(), "{engine:?} {net}: nothing pruned");
             assert!(
@@ -78,7 +78,7 @@ fn the_hook_holds_pruned_weights_at_zero_while_kept_ones_learn() {
 fn without_the_hook_retraining_moves_pruned_weights() {
     // The check above could fail: Adam's moments, accumulated before pruning, move zeroed
     // weights on the next updates unless the masks are applied again after each.
-    for (net, (pruned, _, _)) in ["coarse", "fine"].iter().zip(retrain(Engine::Fused, false)) {
+    for (net, (pruned, _, _)) in ["coarse", "fine"].iter().zip(retrain(TrainEngine::Fused, false)) {
         let moved = pruned.iter().filter(|&&v| v != 0.0).count();
         assert!(
             moved * 2 > pruned.len(),

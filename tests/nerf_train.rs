@@ -284,10 +284,7 @@ fn a_step_hook_sees_the_gradients_adam_applies() {
             self.after = m.fine.params.params.iter().map(|p| p.data.clone()).collect();
         }
     }
-    for engine in [
-        nerf::train::fused_step::Engine::Fused,
-        nerf::train::fused_step::Engine::Dfdx,
-    ] {
+    for engine in [nerf::TrainEngine::Fused, nerf::TrainEngine::Dfdx] {
         let mut cfg = Preset::Smoke.config();
         cfg.train.engine = engine;
         let train = Scene::load(&lego(), "train", cfg.downscale).unwrap();

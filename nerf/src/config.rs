@@ -46,8 +46,8 @@ pub struct TrainConfig {
     /// What computes a step's gradients: the fused step (the default) or dfdx (the
     /// reference). A config without the field was trained by dfdx, and dfdx is not written,
     /// so the hashes naming its finished cells are unchanged.
-    #[serde(default = "Engine::legacy", skip_serializing_if = "Engine::is_legacy")]
-    pub engine: Engine,
+    #[serde(default = "TrainEngine::legacy", skip_serializing_if = "TrainEngine::is_legacy")]
+    pub engine: TrainEngine,
     /// The precision of the products' operands (bf16 needs the fused engine). fp32 is not
     /// written.
     #[serde(default, skip_serializing_if = "Precision::is_fp32")]
@@ -60,7 +60,7 @@ impl TrainConfig {
     /// # Errors
     /// [`NerfError::Config`] naming both.
     pub fn check_engine(&self) -> Result<()> {
-        if self.engine == Engine::Dfdx && self.precision != Precision::Fp32 {
+        if self.engine == TrainEngine::Dfdx && self.precision != Precision::Fp32 {
             return Err(NerfError::Config(format!(
                 "precision {} needs the fused engine (dfdx computes in fp32)",
                 self.precision.name()
@@ -84,7 +84,7 @@ impl Default for TrainConfig {
             collapse_margin_db: 1.5,
             checkpoint_every: 10_000,
             sigma_bias_init: None,
-            engine: Engine::Fused,
+            engine: TrainEngine::Fused,
             precision: Precision::Fp32,
         }
     }
@@ -271,7 +271,7 @@ impl Preset {
 /// Which implementation computes a training step's gradients.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum Engine {
+pub enum TrainEngine {
     /// The fields on dfdx's tape, one fused layer at a time ([`crate::render::renderer::train_grads`]),
     /// the reference.
     Dfdx,
@@ -280,7 +280,7 @@ pub enum Engine {
     Fused,
 }
 
-impl Engine {
+impl TrainEngine {
     /// The name used on the command line and in result files.
     pub fn name(self) -> &'static str {
         match self {
@@ -294,7 +294,7 @@ impl Engine {
         Self::Dfdx
     }
 
-    /// True for [`Engine::legacy`] (not written into configs, so their hashes are unchanged).
+    /// True for [`TrainEngine::legacy`] (not written into configs, so their hashes are unchanged).
     pub fn is_legacy(&self) -> bool {
         *self == Self::legacy()
     }
@@ -313,7 +313,7 @@ impl std::str::FromStr for Precision {
     }
 }
 
-impl std::str::FromStr for Engine {
+impl std::str::FromStr for TrainEngine {
     type Err = crate::NerfError;
     fn from_str(s: &str) -> crate::Result<Self> {
         match s {

@@ -22,7 +22,7 @@ pub mod render;
 pub mod train;
 
 pub use atomic::write_atomic;
-pub use config::{Engine, NerfConfig, Precision, Preset, TrainConfig};
+pub use config::{NerfConfig, Precision, Preset, TrainConfig, TrainEngine};
 pub use data::image::save_png;
 pub use data::ray::{Camera, Pose};
 pub use data::scene::Scene;

@@ -1,6 +1,6 @@
 //! A preset's config with a user's changes: the one place flags become a [`NerfConfig`].
 
-use crate::config::{Engine, NerfConfig, Precision, Preset};
+use crate::config::{NerfConfig, Precision, Preset, TrainEngine};
 use crate::error::{NerfError, Result};
 use crate::field::FieldConfig;
 
@@ -26,7 +26,7 @@ pub struct Overrides {
     /// How far above the all-white image's PSNR a run must be at its collapse check (dB, >= 0).
     pub collapse_margin_db: Option<f32>,
     /// What computes the training steps' gradients.
-    pub engine: Engine,
+    pub engine: TrainEngine,
     /// Operands of the fused step's products.
     pub precision: Precision,
 }

@@ -80,11 +80,11 @@ pub struct ConfigArgs {
     /// What computes a step's gradients: fused (the whole step block by block) or dfdx (the
     /// reference, one layer at a time on dfdx's tape).
     #[arg(long, default_value = "fused")]
-    pub engine: nerf::train::fused_step::Engine,
+    pub engine: nerf::TrainEngine,
     /// Operands of the fused step's products: fp32, or bf16 (fp32 sums, master weights and
     /// optimizer state).
     #[arg(long, default_value = "fp32")]
-    pub precision: nerf::train::fused_step::Precision,
+    pub precision: nerf::Precision,
 }
 
 /// Where a replay runs and what it covers.
@@ -114,10 +114,10 @@ pub struct ReplayArgs {
     pub jobs: Option<usize>,
     /// What computes the training steps' gradients (as `train --engine`).
     #[arg(long, default_value = "fused")]
-    pub engine: nerf::train::fused_step::Engine,
+    pub engine: nerf::TrainEngine,
     /// Operands of the fused step's products (as `train --precision`).
     #[arg(long, default_value = "fp32")]
-    pub precision: nerf::train::fused_step::Precision,
+    pub precision: nerf::Precision,
     /// Steps of one-shot retraining, the paper's 20,000 (iterative cells take 1.5x, their
     /// first third pruning; checkpoints every quarter). Default: scaled with pretraining.
     #[arg(long)]

@@ -10,9 +10,9 @@ use nerf::{save_png, Checkpoint, EvalResult, NerfConfig, NoHook, Scene, Trainer}
 /// The products' kernel a config's training runs on here.
 fn kernel_of(cfg: &NerfConfig) -> String {
     match cfg.train.engine {
-        nerf::train::fused_step::Engine::Fused => cfg.train.precision.kernel().name().into(),
+        nerf::TrainEngine::Fused => cfg.train.precision.kernel().name().into(),
         // The dfdx reference's layers run on the CPU's fastest fp32 kernel.
-        nerf::train::fused_step::Engine::Dfdx => {
+        nerf::TrainEngine::Dfdx => {
             format!("dfdx on {}", nerf::field::reference_layer::reference_kernel().name())
         }
     }

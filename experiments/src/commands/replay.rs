@@ -164,10 +164,10 @@ pub fn plan(args: &ReplayArgs, stability: bool, schedule: crate::cli::SchedulerA
 /// every command it writes (a cell run without them hashes differently and is another cell).
 fn config_flags(args: &ReplayArgs) -> String {
     let mut f = String::new();
-    if args.engine != nerf::train::fused_step::Engine::Fused {
+    if args.engine != nerf::TrainEngine::Fused {
         f.push_str(" --engine dfdx");
     }
-    if args.precision != nerf::train::fused_step::Precision::Fp32 {
+    if args.precision != nerf::Precision::Fp32 {
         f.push_str(" --precision bf16");
     }
     if let Some(n) = args.retrain_steps {

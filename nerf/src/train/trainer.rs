@@ -15,7 +15,7 @@ use crate::model::Model;
 use crate::render::renderer::{train_grads, Rays};
 use crate::train::adam::{adam_update, AdamConfig, AdamState};
 use crate::train::checkpoint::Checkpoint;
-use crate::train::fused_step::{train_grads_fused, Engine, FusedOptions, StepSplit};
+use crate::train::fused_step::{train_grads_fused, FusedOptions, StepSplit, TrainEngine};
 use std::time::Instant;
 
 /// Called around every optimizer step; `experiments` uses it to hold pruning masks.
@@ -211,11 +211,11 @@ impl<'a> Trainer<'a> {
         tc.check_engine()?;
         let (g, split) = match (tc.engine, tc.precision) {
             // fp32: check_engine refuses dfdx in any other precision.
-            (Engine::Dfdx, _) => (
+            (TrainEngine::Dfdx, _) => (
                 train_grads(&self.dev, &self.model, rc, &rays, &target, near, far, &mut rng),
                 None,
             ),
-            (Engine::Fused, precision) => {
+            (TrainEngine::Fused, precision) => {
                 let opts = FusedOptions {
                     kernel: precision.kernel(),
                     precision,

@@ -28,7 +28,7 @@ mod slots;
 mod step;
 mod workspace;
 
-pub use crate::config::{Engine, Precision};
+pub use crate::config::{Precision, TrainEngine};
 pub use clock::StepSplit;
 pub use field::Packed;
 pub use precision::round_bf16;
