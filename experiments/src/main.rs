@@ -4,7 +4,7 @@ use clap::error::ErrorKind;
 use clap::Parser;
 use experiments::cli::capacity::CapacityArgs;
 use experiments::cli::{Cli, Command};
-use experiments::commands::{model as commands, replay as sweep};
+use experiments::commands::{self, model, replay};
 
 #[cfg(feature = "mimalloc")]
 #[global_allocator]
@@ -25,7 +25,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let Some(Command::Replay { replay: args }) = Cli::try_parse_from(["experiments", "replay"])?.command else {
                 anyhow::bail!("`experiments replay` did not parse as the replay command");
             };
-            sweep::replay(&args, progress)
+            replay::replay(&args, progress)
         }
         Some(Command::Bench {
             preset,
@@ -35,35 +35,35 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             reps,
             kernels_only,
             only,
-        }) => experiments::commands::bench::bench_cmd(
+        }) => commands::bench::bench_cmd(
             preset,
             models,
             out,
             &scenes,
-            experiments::commands::bench::BenchOpts {
+            commands::bench::BenchOpts {
                 reps,
                 kernels_only,
                 only,
             },
             progress,
         ),
-        Some(Command::Replay { replay }) => sweep::replay(&replay, progress),
+        Some(Command::Replay { replay }) => replay::replay(&replay, progress),
         Some(Command::Plan {
             replay,
             stability,
             schedule,
-        }) => sweep::plan(&replay, stability, schedule),
-        Some(Command::Pretrain { replay, seed }) => sweep::pretrain_cmd(&replay, seed, progress),
-        Some(Command::RunCell { id, replay }) => sweep::run_one(&id, &replay, progress),
-        Some(Command::Merge { replay }) => sweep::merge(&replay),
+        }) => replay::plan(&replay, stability, schedule),
+        Some(Command::Pretrain { replay, seed }) => replay::pretrain_cmd(&replay, seed, progress),
+        Some(Command::RunCell { id, replay }) => replay::run_one(&id, &replay, progress),
+        Some(Command::Merge { replay }) => replay::merge(&replay),
         Some(Command::Report {
             tidy,
             preset,
             data,
             pretrained,
             out,
-        }) => sweep::report_cmd(&tidy, preset, &data, &pretrained, &out),
-        Some(Command::Stability { replay }) => sweep::stability(&replay, progress),
+        }) => replay::report_cmd(&tidy, preset, &data, &pretrained, &out),
+        Some(Command::Stability { replay }) => replay::stability(&replay, progress),
         Some(Command::Prune {
             checkpoint,
             data,
@@ -72,7 +72,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             method,
             preset,
             out,
-        }) => sweep::prune_cmd(&checkpoint, &data, coarse, fine, method, preset, &out, progress),
+        }) => replay::prune_cmd(&checkpoint, &data, coarse, fine, method, preset, &out, progress),
         Some(Command::Train {
             data,
             out,
@@ -85,19 +85,19 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if no_collapse_check {
                 cfg.train.collapse_check_step = 0;
             }
-            commands::train(&data, cfg, &out, eval, log_every, progress)
+            model::train(&data, cfg, &out, eval, log_every, progress)
         }
         Some(Command::Eval {
             checkpoint,
             data,
             split,
-        }) => commands::eval(&checkpoint, &data, &split, progress),
+        }) => model::eval(&checkpoint, &data, &split, progress),
         Some(Command::Render {
             checkpoint,
             data,
             split,
             out,
-        }) => commands::render(&checkpoint, &data, &split, &out, progress),
+        }) => model::render(&checkpoint, &data, &split, &out, progress),
         Some(Command::Capacity {
             sweep,
             scenes,
@@ -118,14 +118,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 .into_iter()
                 .map(experiments::capacity::choice::check_target)
                 .collect::<anyhow::Result<_>>()?;
-            experiments::commands::capacity::capacity_cmd(&args, progress)
+            commands::capacity::capacity_cmd(&args, progress)
         }
         Some(Command::Size {
             data,
             tolerance_db,
             target_db,
             sweep,
-        }) => experiments::commands::capacity::size_cmd(
+        }) => commands::capacity::size_cmd(
             &CapacityArgs::for_size(&sweep, data),
             match target_db {
                 Some(t) => experiments::capacity::choice::Rule::AtLeast(t),
@@ -133,19 +133,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             },
             progress,
         ),
-        Some(Command::Export { checkpoint, out, dense }) => {
-            experiments::commands::model::export(&checkpoint, &out, dense)
-        }
-        Some(Command::Scene { name, size, out }) => experiments::commands::scene::scene_cmd(&name, size, &out),
+        Some(Command::Export { checkpoint, out, dense }) => model::export(&checkpoint, &out, dense),
+        Some(Command::Scene { name, size, out }) => commands::scene::scene_cmd(&name, size, &out),
         Some(Command::CapacityReport { sweeps, out, target_db }) => {
             let targets = target_db
                 .into_iter()
                 .map(experiments::capacity::choice::check_target)
                 .collect::<anyhow::Result<Vec<_>>>()?;
-            experiments::commands::capacity::capacity_report_cmd(&sweeps, &out, &targets)
+            commands::capacity::capacity_report_cmd(&sweeps, &out, &targets)
         }
-        Some(Command::Budget { sweeps, out }) => experiments::commands::capacity::budget_cmd(&sweeps, &out),
-        Some(Command::Scales { replay, out }) => experiments::commands::scales::scales_cmd(&replay, &out),
+        Some(Command::Budget { sweeps, out }) => commands::capacity::budget_cmd(&sweeps, &out),
+        Some(Command::Scales { replay, out }) => commands::scales::scales_cmd(&replay, &out),
         Some(Command::Pilot {
             data_root,
             out,
@@ -157,7 +155,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             plan,
             schedule,
         }) => {
-            let args = experiments::commands::pilot::PilotArgs {
+            let args = commands::pilot::PilotArgs {
                 data_root,
                 out,
                 candidates: candidate,
@@ -168,14 +166,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 plan: plan.then_some(schedule),
                 resume: schedule.resume,
             };
-            experiments::commands::pilot::pilot_cmd(&args)
+            commands::pilot::pilot_cmd(&args)
         }
         Some(Command::BenchTrain {
             data,
             config,
             timed,
             block_samples,
-        }) => commands::bench_train(&data, experiments::cli::config_from(&config)?, timed, block_samples),
+        }) => model::bench_train(&data, experiments::cli::config_from(&config)?, timed, block_samples),
     }
 }
 
