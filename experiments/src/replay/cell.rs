@@ -6,7 +6,7 @@ use std::time::Instant;
 use nerf::eval::evaluate_with;
 use nerf::{Checkpoint, Scene, Trainer};
 
-use crate::bridge::pruning::{cost, prune_field, MaskHook};
+use crate::bridge::pruning::{cost, MaskHook};
 use crate::engine::infer::{Engine, EVAL_SPARSE_BELOW};
 use crate::replay::convergence::{Rule, Trend};
 use crate::replay::paper::{
@@ -188,24 +188,9 @@ pub fn run_cell(
                     _ => (&mut trainer.model.fine, &mut hook.fine),
                 };
                 if s > 0.0 {
-                    let pruned = match spec.table {
-                        Table::Structured => crate::bridge::structured::prune_neurons(field, s, masks),
-                        // The two networks' layers share names: each gets its own order.
-                        Table::Random => {
-                            let seed = 2 * spec.seed + u64::from(net == Network::Fine);
-                            crate::bridge::pruning::prune_field_by(field, &prune::Random { seed }, s, masks)
-                        }
-                        Table::Global => crate::bridge::pruning::prune_field_global(field, s, masks),
-                        Table::Movement => match &hook.movement[usize::from(net == Network::Fine)] {
-                            Some(by) => crate::bridge::pruning::prune_field_by(field, by, s, masks),
-                            None => {
-                                anyhow::bail!("cell {}: no movement scores for the {} network", spec.id, net.name())
-                            }
-                        },
-                        _ => prune_field(field, s, masks),
-                    };
-                    if let Err(e) = pruned {
-                        anyhow::bail!("cell {}: pruning at step {step}: {e}", spec.id);
+                    let scores = hook.movement[usize::from(net == Network::Fine)].as_ref();
+                    if let Err(e) = crate::replay::choice::prune_for(spec, net, field, s, masks, scores) {
+                        anyhow::bail!("cell {}: pruning at step {step}: {e:#}", spec.id);
                     }
                 }
             }

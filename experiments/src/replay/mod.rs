@@ -2,6 +2,7 @@
 //! record, one cell's prune-retrain-evaluate (retrained until the convergence rule is met, where asked), the resumable runner, and the paper's numbers.
 
 pub mod cell;
+pub mod choice;
 pub mod controls;
 pub mod convergence;
 pub mod paper;
