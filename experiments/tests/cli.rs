@@ -628,6 +628,40 @@ fn merge_names_the_planned_cells_that_did_not_finish() {
     );
 }
 
+/// `merge --only` merges the finished tables of a study whose other planned cells are still
+/// to run, and checks only its own tables' cells; without `--only` the plan's unfinished
+/// cells are named.
+#[test]
+fn merge_only_merges_the_finished_tables_of_a_study_still_running() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_string_lossy().into_owned();
+    let data = lego();
+    let base = ["--preset", "smoke", "--data", &data, "--out", &out];
+    let plan = exp(&[&["plan", "--only", "CFP,S"][..], &base].concat());
+    assert!(plan.status.success(), "{}", String::from_utf8_lossy(&plan.stderr));
+    let run = exp(&[
+        &["--threads", "1", "run-cell", "CFP-both-iterative-90-50-s0"][..],
+        &base,
+    ]
+    .concat());
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    fails_with(&exp(&[&["merge"][..], &base].concat()), "2 of the 3 cells planned in");
+    fails_with(
+        &exp(&[&["merge", "--only", "S"][..], &base].concat()),
+        "2 of the 2 cells planned in",
+    );
+    let only = exp(&[&["merge", "--only", "CFP"][..], &base].concat());
+    assert!(only.status.success(), "{}", String::from_utf8_lossy(&only.stderr));
+    let tidy = std::fs::read_to_string(dir.path().join("tidy.csv")).unwrap();
+    assert!(tidy.lines().count() > 1, "{tidy}");
+    assert!(
+        tidy.lines()
+            .skip(1)
+            .all(|l| l.starts_with("CFP-both-iterative-90-50-s0,")),
+        "{tidy}"
+    );
+}
+
 /// A merge given other flags than the replay's finds none of its cells: refused in one line,
 /// and the last merge's tables are not overwritten with empty ones.
 #[test]

@@ -72,9 +72,29 @@ fn refuse_if_cells_of_another_config(layout: &Layout) -> Result<()> {
 
 /// Writes the tables, tidy CSV, config and manifest under `layout.root`.
 pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
-    let cells = load_cells(layout, cfg)?;
+    merge_tables(cfg, layout, data, None)
+}
+
+/// [`merge`] of the cells of `tables` only (all when `None`): the finished tables of a replay
+/// still running, say.
+///
+/// # Errors
+/// Those of [`merge`]; no finished cell in `tables`.
+pub fn merge_tables(
+    cfg: &ReplayConfig,
+    layout: &Layout,
+    data: &Path,
+    tables: Option<&[crate::replay::record::Table]>,
+) -> Result<()> {
+    let mut cells = load_cells(layout, cfg)?;
     if cells.is_empty() {
         refuse_if_cells_of_another_config(layout)?;
+    }
+    if let Some(t) = tables {
+        cells.retain(|c| t.contains(&c.spec.table));
+        if cells.is_empty() {
+            anyhow::bail!("no finished cell of the tables --only names; nothing written");
+        }
     }
     // Every row carries its cell's ending; only the `ok` ones feed tables, means and plots.
     let mut all = Vec::new();

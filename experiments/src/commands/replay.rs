@@ -211,11 +211,13 @@ pub fn run_one(id: &str, args: &ReplayArgs, progress: bool) -> Result<()> {
     run_cells(&cfg, &layout, &scenes, &[spec], progress, jobs(args), &stop)
 }
 
-/// `merge`: tables, plots and report from the cells' files.
+/// `merge`: tables, plots and report from the cells' files; with `--only`, of those tables'
+/// cells alone (the planned cells of other tables may still be running).
 pub fn merge(args: &ReplayArgs) -> Result<()> {
     let (cfg, layout) = setup(args)?;
-    check_planned_cells_done(&cfg, &layout)?;
-    crate::analysis::merge::merge(&cfg, &layout, &args.data())
+    let tables = args.only.as_deref().map(|o| study::tables(Some(o))).transpose()?;
+    check_planned_cells_done(&cfg, &layout, tables.as_deref())?;
+    crate::analysis::merge::merge_tables(&cfg, &layout, &args.data(), tables.as_deref())
 }
 
 /// Where `plan` records the cells it planned, for `merge` to check.
@@ -223,14 +225,24 @@ fn plan_file(layout: &Layout) -> std::path::PathBuf {
     layout.root.join("plan.json")
 }
 
-/// The cells `plan` recorded that are not finished under this config, named in the error
-/// (the first ten); no plan recorded, nothing to check.
-fn check_planned_cells_done(cfg: &ReplayConfig, layout: &Layout) -> Result<()> {
+/// The cells `plan` recorded (of `tables`, when given) that are not finished under this
+/// config, named in the error (the first ten); no plan recorded, nothing to check.
+fn check_planned_cells_done(cfg: &ReplayConfig, layout: &Layout, tables: Option<&[Table]>) -> Result<()> {
     let path = plan_file(layout);
     let Ok(text) = std::fs::read_to_string(&path) else {
         return Ok(());
     };
-    let planned: Vec<String> = serde_json::from_str(&text).with_context(|| format!("malformed {}", path.display()))?;
+    let mut planned: Vec<String> =
+        serde_json::from_str(&text).with_context(|| format!("malformed {}", path.display()))?;
+    if let Some(t) = tables {
+        // A cell id starts with its table's name (`A1-coarse-one-shot-50-s0`).
+        planned.retain(|id| {
+            id.split('-')
+                .next()
+                .and_then(|p| p.parse::<Table>().ok())
+                .is_some_and(|x| t.contains(&x))
+        });
+    }
     let mut missing = Vec::new();
     for id in &planned {
         if crate::replay::runner::finished(layout, cfg, id)?.is_none() {

@@ -58,10 +58,15 @@ pub fn cell(table: Table, network: Network, method: Method, coarse: f64, fine: f
     }
 }
 
-/// Every cell of the paper's study for each seed: the dense control (retrained as long as
-/// the iterative cells), Tables A1-A4, CFP and S. `only` keeps the named tables (`table1`
-/// stands for A1-A4) and may add the [`OPT_IN`] ones.
-pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) -> Result<Vec<CellSpec>> {
+/// The tables `only` names (`table1` stands for A1-A4; the [`OPT_IN`] ones only when named),
+/// or the paper's study ([`TABLES`]) without it.
+///
+/// # Errors
+/// A name that is no table of the replay.
+pub fn tables(only: Option<&[String]>) -> Result<Vec<Table>> {
+    let Some(list) = only else {
+        return Ok(TABLES.to_vec());
+    };
     let names = || {
         TABLES
             .iter()
@@ -70,22 +75,24 @@ pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) 
             .collect::<Vec<_>>()
             .join(", ")
     };
-    let wanted: Vec<Table> = match only {
-        None => TABLES.to_vec(),
-        Some(list) => {
-            let mut w = Vec::new();
-            for name in list {
-                match name.as_str() {
-                    "table1" => w.extend(Table::SINGLE),
-                    t => match t.parse::<Table>() {
-                        Ok(t) if TABLES.contains(&t) || OPT_IN.contains(&t) => w.push(t),
-                        _ => bail!("unknown table '{t}' in --only (expected one of {}, table1)", names()),
-                    },
-                }
-            }
-            w
+    let mut w = Vec::new();
+    for name in list {
+        match name.as_str() {
+            "table1" => w.extend(Table::SINGLE),
+            t => match t.parse::<Table>() {
+                Ok(t) if TABLES.contains(&t) || OPT_IN.contains(&t) => w.push(t),
+                _ => bail!("unknown table '{t}' in --only (expected one of {}, table1)", names()),
+            },
         }
-    };
+    }
+    Ok(w)
+}
+
+/// Every cell of the paper's study for each seed: the dense control (retrained as long as
+/// the iterative cells), Tables A1-A4, CFP and S. `only` keeps the named tables (`table1`
+/// stands for A1-A4) and may add the [`OPT_IN`] ones.
+pub fn replay_cells(cfg: &ReplayConfig, seeds: &[u64], only: Option<&[String]>) -> Result<Vec<CellSpec>> {
+    let wanted = tables(only)?;
     let mut cells = Vec::new();
     for &seed in seeds {
         for t in TABLES.into_iter().chain(OPT_IN).filter(|t| wanted.contains(t)) {
