@@ -250,18 +250,6 @@ mod tests {
             assert_eq!(t.name().parse::<Table>().unwrap(), t);
         }
         // Sorted as their names were (upper case first).
-        let mut names: Vec<&str> = [
-            Table::Dense,
-            Table::Structured,
-            Table::A2,
-            Table::Random,
-            Table::Movement,
-            Table::Global,
-            Table::Cfp,
-        ]
-        .map(Table::name)
-        .to_vec();
-        names.sort();
         let mut tables = [
             Table::Dense,
             Table::Structured,
@@ -271,6 +259,8 @@ mod tests {
             Table::Global,
             Table::Cfp,
         ];
+        let mut names: Vec<&str> = tables.map(Table::name).to_vec();
+        names.sort();
         tables.sort();
         assert_eq!(tables.map(Table::name).to_vec(), names);
         assert!("table1".parse::<Table>().is_err());

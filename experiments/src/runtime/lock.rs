@@ -54,6 +54,15 @@ fn start_time(pid: u32) -> Option<String> {
     rest.nth(18).map(str::to_string)
 }
 
+/// How long ago the file at `path` was last touched (zero when that cannot be read).
+fn age_of(path: &Path) -> Duration {
+    std::fs::metadata(path)
+        .and_then(|m| m.modified())
+        .ok()
+        .and_then(|t| SystemTime::now().duration_since(t).ok())
+        .unwrap_or_default()
+}
+
 /// Whether the lock with `content`, last touched `age` ago, no longer has a live holder.
 fn stale(content: &str, age: Duration) -> bool {
     if age.as_secs() >= STALE_AFTER_S {
@@ -110,11 +119,7 @@ pub fn acquire(path: &Path, what: &str) -> anyhow::Result<Guard> {
             }
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
                 let content = std::fs::read_to_string(path).unwrap_or_default();
-                let age = std::fs::metadata(path)
-                    .and_then(|m| m.modified())
-                    .ok()
-                    .and_then(|t| SystemTime::now().duration_since(t).ok())
-                    .unwrap_or_default();
+                let age = age_of(path);
                 if !stale(&content, age) {
                     anyhow::bail!(Held {
                         what: what.into(),
@@ -144,11 +149,7 @@ pub fn clear_stale(path: &Path, what: &str) -> bool {
     let Ok(content) = std::fs::read_to_string(path) else {
         return !path.exists();
     };
-    let age = std::fs::metadata(path)
-        .and_then(|m| m.modified())
-        .ok()
-        .and_then(|t| SystemTime::now().duration_since(t).ok())
-        .unwrap_or_default();
+    let age = age_of(path);
     if !stale(&content, age) {
         return false;
     }
