@@ -574,6 +574,96 @@ fn cells_retrained_until_converged_keep_the_papers_checkpoints_and_stop_by_the_r
     }
 }
 
+/// The cell files' rows of `layout` as they are on disk (every row, wall times kept).
+fn stored_rows(layout: &Layout, ids: &[String]) -> Vec<Vec<Row>> {
+    ids.iter()
+        .map(|id| {
+            let text = std::fs::read_to_string(layout.cell_file(id)).unwrap();
+            serde_json::from_str::<experiments::replay::record::CellResult>(&text)
+                .unwrap()
+                .rows
+        })
+        .collect()
+}
+
+#[test]
+fn a_longer_cap_continues_finished_cells_and_a_shorter_one_reads_them_cut_short() {
+    use experiments::replay::preset::UntilConverged;
+    // Retrained briefly, the sparsest fine cells go on rising past the paper's length.
+    let plain = ReplayConfig::for_preset(Preset::Smoke).with_retrain_steps(20).unwrap();
+    let at = |cap: f64| {
+        let mut c = plain.clone();
+        c.until_converged = Some(UntilConverged::new(cap, 0.0).unwrap());
+        c
+    };
+    let (short_cap, long_cap) = (at(1.25), at(2.0));
+    let scenes = load_scenes(&common::lego(), &plain).unwrap();
+    let only = vec!["A2".to_string(), "A4".to_string()];
+    let all = replay_cells(&plain, &[0], Some(&only)).unwrap();
+    let cells = vec![all[5].clone(), all[11].clone()];
+    let ids: Vec<String> = cells.iter().map(|c| c.id.clone()).collect();
+    let dir = || {
+        let d = tempfile::tempdir().unwrap();
+        let l = Layout {
+            root: d.path().to_path_buf(),
+        };
+        (d, l)
+    };
+    // Straight to twice the paper's length (`three`), and to 1.25 times (`two`).
+    let (_d, direct) = dir();
+    run_cells(&long_cap, &direct, &scenes, &cells, false, 2, &Stop::default()).unwrap();
+    let long = rows_without_time(&direct, &long_cap);
+    let (_d2, shorter) = dir();
+    run_cells(&short_cap, &shorter, &scenes, &cells, false, 2, &Stop::default()).unwrap();
+    let short = rows_without_time(&shorter, &short_cap);
+    let steps = |rows: &[Row]| rows.iter().map(|r| r.paper_step).collect::<Vec<_>>();
+    eprintln!("direct: {:?}; short: {:?}", steps(&long), steps(&short));
+    assert!(
+        long.len() > short.len(),
+        "nothing went on past 1.25 times the length: the test shows nothing"
+    );
+    // The long cells read under the shorter cap are the short run's, row for row.
+    assert_eq!(rows_without_time(&direct, &short_cap), short);
+    assert_eq!(rows_without_time(&direct, &plain), rows_without_time(&shorter, &plain));
+
+    // The paper's length, then 1.25 times, then twice: continued, not redone (the first
+    // rows keep their wall times), to the direct run's rows.
+    let (_d3, staged) = dir();
+    run_cells(&plain, &staged, &scenes, &cells, false, 2, &Stop::default()).unwrap();
+    let first = stored_rows(&staged, &ids);
+    run_cells(&short_cap, &staged, &scenes, &cells, false, 2, &Stop::default()).unwrap();
+    assert_eq!(rows_without_time(&staged, &short_cap), short);
+    run_cells(&long_cap, &staged, &scenes, &cells, false, 2, &Stop::default()).unwrap();
+    assert_eq!(rows_without_time(&staged, &long_cap), long);
+    for (before, after) in first.iter().zip(stored_rows(&staged, &ids)) {
+        assert_eq!(before[..], after[..before.len()], "a finished cell was redone");
+    }
+
+    // A cell finished before masks were kept, under a hash with its stop setting in: its
+    // masks come back from the model's zeros, and it goes on to the same rows.
+    let (_d4, legacy) = dir();
+    run_cells(&short_cap, &legacy, &scenes, &cells, false, 2, &Stop::default()).unwrap();
+    let mut old = plain.clone();
+    old.until_converged = Some(UntilConverged::new(1.5, UntilConverged::DEFAULT_NOISE_DB).unwrap());
+    let old_hash = experiments::runtime::hash::fnv(&serde_json::to_string(&old).unwrap());
+    for id in &ids {
+        for m in experiments::replay::extend::MASK_FILES {
+            std::fs::remove_file(legacy.renders(id).join(m)).unwrap();
+        }
+        let p = legacy.cell_file(id);
+        let mut r: experiments::replay::record::CellResult =
+            serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        r.config_hash.clone_from(&old_hash);
+        std::fs::write(&p, serde_json::to_string(&r).unwrap()).unwrap();
+    }
+    let first = stored_rows(&legacy, &ids);
+    run_cells(&long_cap, &legacy, &scenes, &cells, false, 2, &Stop::default()).unwrap();
+    assert_eq!(rows_without_time(&legacy, &long_cap), long);
+    for (before, after) in first.iter().zip(stored_rows(&legacy, &ids)) {
+        assert_eq!(before[..], after[..before.len()], "a legacy cell was redone");
+    }
+}
+
 #[test]
 fn a_damaged_pretrained_cache_is_set_aside_and_redone() {
     use experiments::replay::runner::pretrain;

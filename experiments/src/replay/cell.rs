@@ -53,6 +53,12 @@ pub fn last_pruning_step(method: Method) -> usize {
 /// length goes on by this much at a time.
 pub const CHECKPOINT_EVERY: usize = PAPER_CHECKPOINT_EVERY;
 
+/// The last paper step a cell whose paper length ends at `paper_end` may reach under
+/// `--until-converged cap`: `cap` times that length, down to a whole checkpoint interval.
+pub fn cap_paper_step(paper_end: usize, cap: f64) -> usize {
+    ((paper_end as f64 * cap) as usize / CHECKPOINT_EVERY) * CHECKPOINT_EVERY
+}
+
 /// Whether a cell's checkpoints so far (its rows, by step) are still rising by `rule`, on
 /// test or on val: the trend over the last half of those at its final sparsity. `false`
 /// where there are too few to draw a trend.
@@ -84,6 +90,9 @@ pub fn pruning_event(method: Method, target: f64, cfg: &ReplayConfig, step: usiz
 /// Where a resumable cell saves its progress, and the stop it listens to.
 pub struct Persist<'a> {
     pub partial: Partial,
+    /// A finished cell to go on from (a longer cap or a lower noise asks more of it), used
+    /// where there is no save of a later point.
+    pub continues: Option<crate::replay::extend::Continuation>,
     /// Where the renders of the checkpoints before a save are written at the save (the
     /// names the finished cell's are written under).
     pub renders_dir: std::path::PathBuf,
@@ -111,6 +120,9 @@ pub struct CellOutput {
     pub renders: Vec<(usize, f32, Vec<f32>)>,
     /// The retrained model at the cell's end (where it stopped, for a diverged cell).
     pub checkpoint: Checkpoint,
+    /// The coarse and the fine network's masks at the end (kept beside the model, so a
+    /// longer cap can continue the cell).
+    pub masks: [prune::MaskSet; 2],
 }
 
 /// Runs one cell from the pretrained checkpoint `pre`: to the paper's length, then (with
@@ -121,8 +133,10 @@ pub struct CellOutput {
 /// all-white image with [`Status::Collapsed`], each with a message naming the step: results,
 /// saved like any other.
 ///
-/// With `persist`, the cell resumes from its last save and saves after every evaluated
-/// checkpoint and when a stop is asked for (then returns [`crate::runtime::stop::Stopped`]).
+/// With `persist`, the cell resumes from its last save (or else goes on from the finished
+/// cell it continues) and saves after every evaluated checkpoint and when a stop is asked
+/// for (then returns [`crate::runtime::stop::Stopped`]). A checkpoint already scored is not
+/// scored again.
 ///
 /// # Errors
 /// Pruning or holding the masks fails, or training fails otherwise (a bug or a stop, not a
@@ -159,18 +173,27 @@ pub fn run_cell(
     }
     let mut total = cfg.scaled(paper_end);
     let (mut rows, mut step, mut wall0) = (Vec::new(), 0, 0.0);
-    if let Some(r) = persist.map(|p| p.partial.load(&hash, threads)).transpose()?.flatten() {
+    if let Some(r) = persist.map(|p| p.partial.load(cfg, threads)).transpose()?.flatten() {
         trainer = Trainer::resume(r.checkpoint, &scenes.train);
         (hook.coarse, hook.fine, hook.movement) = (r.coarse, r.fine, r.movement);
         let p = r.progress;
         (evals, total, rows, step, wall0) = (p.evals, p.total, p.rows, p.step, p.wall_s);
         bars.suspend(|| eprintln!("cell {}: resumed at retraining step {step} of {total}", spec.id));
+    } else if let Some(c) = persist.and_then(|p| p.continues.as_ref()) {
+        trainer = Trainer::resume(c.checkpoint.clone(), &scenes.train);
+        (hook.coarse, hook.fine) = (c.coarse.clone(), c.fine.clone());
+        // Scores past the last pruning event are kept but no longer used.
+        rows = c.result.rows.clone();
+        evals = rows.iter().map(|r| (r.step, r.paper_step)).collect();
+        let last = rows.last().expect("a continued cell has checkpoints");
+        (total, step, wall0) = (last.step, last.step, last.wall_s);
+        bars.suspend(|| eprintln!("cell {}: continued from retraining step {step}", spec.id));
     }
     // Past the paper's length (until converged): the last paper step it may reach.
     let cap = cfg
         .until_converged
         .filter(|_| !cfg.no_eval)
-        .map(|u| ((paper_end as f64 * u.cap) as usize / CHECKPOINT_EVERY) * CHECKPOINT_EVERY);
+        .map(|u| cap_paper_step(paper_end, u.cap));
     let bar = nerf::progress::bar_in(bars, total as u64, &spec.id);
     bar.set_position(step as u64);
     // A resumed cell's rate and ETA count from here, not from a jump to `step`.
@@ -195,7 +218,8 @@ pub fn run_cell(
                 }
             }
         }
-        if let Some(&(_, paper_step)) = evals.iter().find(|e| e.0 == step) {
+        let scored = rows.last().is_some_and(|r| r.step == step);
+        if let Some(&(_, paper_step)) = evals.iter().find(|e| e.0 == step).filter(|_| !scored) {
             // The inference engine renders what the training-time forward pass does (tested
             // to 1e-4), faster.
             let coarse = Engine::from_field(&trainer.model.coarse, EVAL_SPARSE_BELOW);
@@ -308,6 +332,7 @@ pub fn run_cell(
         },
         renders,
         checkpoint: trainer.checkpoint(),
+        masks: [hook.coarse, hook.fine],
     })
 }
 

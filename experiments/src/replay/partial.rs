@@ -102,7 +102,8 @@ impl Partial {
         self.dir.join("progress.json")
     }
 
-    /// The last save, when there is one made under `config_hash` on `threads` threads.
+    /// The last save, when there is one made under `cfg` ([`ReplayConfig::names`] its hash)
+    /// on `threads` threads.
     ///
     /// A save under another config or thread count is named on stderr and removed (the cell
     /// starts again); a damaged one (unreadable, or naming files that do not load) is set
@@ -110,7 +111,7 @@ impl Partial {
     ///
     /// # Errors
     /// The folder cannot be read or cleared.
-    pub fn load(&self, config_hash: &str, threads: usize) -> Result<Option<Resumed>> {
+    pub fn load(&self, cfg: &crate::replay::preset::ReplayConfig, threads: usize) -> Result<Option<Resumed>> {
         let path = self.index();
         let Ok(text) = std::fs::read(&path) else {
             return Ok(None);
@@ -140,7 +141,7 @@ impl Partial {
             }
         };
         let p = &r.progress;
-        if p.config_hash != config_hash || p.threads != threads {
+        if !cfg.names(&p.config_hash) || p.threads != threads {
             eprintln!(
                 "note: the partial cell in {} was saved under another config or on {} threads (this run: {threads}); it starts again",
                 self.dir.display(),

@@ -139,9 +139,37 @@ impl ReplayConfig {
         ((paper_steps as f64 * self.retrain_scale()).round() as usize).max(1)
     }
 
-    /// A stable hash of the config (FNV-1a over its JSON), naming caches.
+    /// A stable hash of what a cell's numbers depend on (FNV-1a over the config's JSON),
+    /// naming caches. The stop setting ([`Self::until_converged`]) is left out: it decides
+    /// how far a cell retrains, not what any of its checkpoints is, so a cell run under one
+    /// setting is read (cut short, [`crate::replay::extend::view`]) or continued
+    /// ([`crate::replay::extend::continuable`]) under another.
     pub fn hash(&self) -> String {
-        fnv(&serde_json::to_string(self).expect("config serialises"))
+        let mut c = self.clone();
+        c.until_converged = None;
+        fnv(&serde_json::to_string(&c).expect("config serialises"))
+    }
+
+    /// Whether `hash` names this config's cells: its [`Self::hash`], or the hash a cell made
+    /// before the stop setting left the identity carries (the config with the stop setting
+    /// in: the current one, or any cap `--until-converged` takes in half steps at the default
+    /// noise, the only noise those cells were run at).
+    pub fn names(&self, hash: &str) -> bool {
+        if hash == self.hash() {
+            return true;
+        }
+        let with = |u: UntilConverged| {
+            let mut c = self.clone();
+            c.until_converged = Some(u);
+            fnv(&serde_json::to_string(&c).expect("config serialises")) == hash
+        };
+        self.until_converged.is_some_and(with)
+            || (2..=40).any(|half| {
+                with(UntilConverged {
+                    cap: f64::from(half) / 2.0,
+                    noise_sd_db: UntilConverged::DEFAULT_NOISE_DB,
+                })
+            })
     }
 }
 
@@ -178,7 +206,33 @@ mod tests {
         let mut cfg = ReplayConfig::for_preset(Preset::Smoke);
         assert!(!serde_json::to_string(&cfg).unwrap().contains("until_converged"));
         let before = cfg.hash();
+        // Set, it is still not part of the cells' identity.
         cfg.until_converged = Some(UntilConverged::new(2.0, 0.1).unwrap());
-        assert_ne!(cfg.hash(), before);
+        assert_eq!(cfg.hash(), before);
+        assert!(cfg.names(&before));
+    }
+
+    /// A cell file written while the stop setting was in the hash is still this config's,
+    /// under any setting now; another config's is not.
+    #[test]
+    fn cells_hashed_with_their_stop_setting_are_still_named() {
+        let mut old = ReplayConfig::for_preset(Preset::Smoke);
+        old.until_converged = Some(UntilConverged::new(2.0, 0.1).unwrap());
+        let legacy = fnv(&serde_json::to_string(&old).unwrap());
+        assert_ne!(legacy, old.hash());
+        let mut now = ReplayConfig::for_preset(Preset::Smoke);
+        assert!(now.names(&legacy), "unset now");
+        now.until_converged = Some(UntilConverged::new(6.0, 0.05).unwrap());
+        assert!(now.names(&legacy), "another setting now");
+        old.until_converged = Some(UntilConverged::new(2.0, 0.05).unwrap());
+        let own = fnv(&serde_json::to_string(&old).unwrap());
+        assert!(
+            !ReplayConfig::for_preset(Preset::Smoke).names(&own),
+            "a noise it was never run at by default"
+        );
+        assert!(old.names(&own), "the current setting");
+        let other = ReplayConfig::for_preset(Preset::Reduced);
+        assert!(!other.names(&legacy));
+        assert!(!other.names(&now.hash()));
     }
 }

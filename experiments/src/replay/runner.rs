@@ -8,6 +8,7 @@ use anyhow::{bail, Context, Result};
 use nerf::{write_atomic, Checkpoint, NoHook, Scene, Trainer};
 
 use crate::replay::cell::{run_cell, save_renders, CellOutput, Persist, Scenes};
+use crate::replay::extend;
 use crate::replay::partial::Partial;
 use crate::replay::preset::ReplayConfig;
 use crate::replay::record::{CellResult, CellSpec};
@@ -144,15 +145,25 @@ pub fn pretrained(cfg: &ReplayConfig, layout: &Layout, seed: u64) -> bool {
     dir.join("checkpoint.safetensors").is_file() && dir.join("summary.json").is_file()
 }
 
-/// A finished cell, if its file exists and was made under this config.
+/// A finished cell, if its file exists, was made under this config and retrained as far as
+/// its stop setting asks: as a run under that setting leaves it ([`extend::view`]).
 pub fn finished(layout: &Layout, cfg: &ReplayConfig, id: &str) -> Result<Option<CellResult>> {
+    Ok(match stored(layout, cfg, id)? {
+        Some(extend::Reading::Done(r)) => Some(r),
+        _ => None,
+    })
+}
+
+/// A cell's file read under this config: `None` where there is none or it was made under
+/// another config.
+fn stored(layout: &Layout, cfg: &ReplayConfig, id: &str) -> Result<Option<extend::Reading>> {
     let p = layout.cell_file(id);
     if !p.is_file() {
         return Ok(None);
     }
     let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
     let r: CellResult = serde_json::from_str(&text).with_context(|| format!("malformed cell file {}", p.display()))?;
-    Ok((r.config_hash == cfg.hash()).then_some(r))
+    Ok(cfg.names(&r.config_hash).then(|| extend::view(r, cfg)))
 }
 
 /// Runs every cell not yet finished, writing each atomically as it ends; an overall bar
@@ -232,7 +243,22 @@ pub fn run_cells(
             overall.inc(1);
             return Ok(());
         }
+        // A finished cell the stop setting retrains further goes on from where it stopped.
+        let continues = match stored(layout, cfg, &spec.id) {
+            Ok(Some(extend::Reading::Continue(r))) => {
+                let threads = rayon::current_num_threads();
+                match extend::continuation(&layout.renders(&spec.id), r, pre, threads) {
+                    Ok(c) => c,
+                    Err(e) => {
+                        fail(e);
+                        return Ok(());
+                    }
+                }
+            }
+            _ => None,
+        };
         let persist = Persist {
+            continues,
             partial: Partial::new(layout.partial_dir(&spec.id)),
             renders_dir: layout.renders(&spec.id),
             stop,
@@ -275,8 +301,12 @@ pub fn run_cells(
 fn save_cell(layout: &Layout, scenes: &Scenes, spec: &CellSpec, out: &CellOutput) -> Result<()> {
     let dir = layout.renders(&spec.id);
     save_renders(&dir, &out.renders, &scenes.test)?;
-    // The retrained model, for `eval`, `render` and `bench`.
+    // The retrained model, for `eval`, `render` and `bench`, and its masks, so that a longer
+    // cap can continue it.
     out.checkpoint.save(&dir.join("model.safetensors"))?;
+    for (masks, file) in out.masks.iter().zip(extend::MASK_FILES) {
+        prune::save_masks(&dir.join(file), masks)?;
+    }
     write_atomic(
         &layout.cell_file(&spec.id),
         serde_json::to_string_pretty(&out.result)?.as_bytes(),
