@@ -214,34 +214,43 @@ fn converged_section(cfg: &ReplayConfig, rows: &[Row]) -> String {
     let past = all.iter().filter(|c| c.last_paper_step > c.paper_end).count();
     let _ = writeln!(
         o,
-        "\n## Retrained until converged\n\nEach cell went on past the paper's length a checkpoint interval at a time while its test or val trend over the last half was still rising (more than {:.2} dB and twice its standard error at {:.2} dB of checkpoint noise), up to {}x the paper's length. Of {} cell-seeds, {} went past the paper's length and {} stopped at the cap still rising (`converged.csv`). The tables above keep the paper's checkpoints; Table 1 and the claims use every checkpoint.\n",
+        "\n## Retrained until converged\n\nEach cell went on past the paper's length a checkpoint interval at a time while its test or val trend over the last half was still rising (more than {:.2} dB and twice its standard error at {:.2} dB of checkpoint noise), up to {}x the paper's length. Of {} cell-seeds, {} went past the paper's length and {} stopped at the cap still rising (`converged.csv`). The tables above keep the paper's checkpoints; Table 1 and the claims use every checkpoint. Each half is one doubling of the retraining since the last pruning event, so a curve rising like the log of its steps gains the same across every half and is called converged only once its gain per doubling is under {:.2} dB; for a cell still rising, *projected* is where that would happen if each further doubling gained the last one's share of the one before (an extrapolation for sizing a longer cap, not a result; — where the gains are not shrinking).\n",
         u.rule().material_db,
         u.noise_sd_db,
         u.cap,
         all.len(),
         past,
-        at_cap
+        at_cap,
+        u.rule().material_db,
     );
     let _ = writeln!(
         o,
-        "| cell | seed | paper end | PSNR there | last paper step | PSNR | trend, last half (dB) | |"
+        "| cell | seed | paper end | PSNR there | last paper step | PSNR | trend, half before (dB) | trend, last half (dB) | | projected |"
     );
-    let _ = writeln!(o, "|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(o, "|---|---|---|---|---|---|---|---|---|---|");
     for c in all.iter().filter(|c| c.last_paper_step > c.paper_end || c.rising) {
         let _ = writeln!(
             o,
-            "| {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             c.cell,
             c.seed,
             c.paper_end,
             f(c.paper_end_db),
             c.last_paper_step,
             f(c.last_db),
+            c.prev_trend_db.map_or("—".into(), |t| format!("{t:+.2}")),
             c.trend_db.map_or("—".into(), |t| format!("{t:+.2}")),
             if c.rising {
                 "at the cap, still rising"
             } else {
                 "converged"
+            },
+            match (c.rising, c.projected_paper_step) {
+                // Past the largest cap `--until-converged` takes, only that it is beyond.
+                (true, Some(s)) if s > 20 * c.paper_end => "beyond 20x".into(),
+                (true, Some(s)) => format!("{:.1}x ({s})", s as f64 / c.paper_end as f64),
+                (true, None) => "—".into(),
+                _ => String::new(),
             }
         );
     }

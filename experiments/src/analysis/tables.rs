@@ -98,8 +98,34 @@ pub struct Converged {
     pub last_db: f64,
     /// The trend of the last half at its final sparsity (test PSNR, dB across the half).
     pub trend_db: Option<f64>,
+    /// The same over the half before it (the last half of the first half). Each half is one
+    /// doubling of the retraining since the last pruning event, so a curve that rises like
+    /// the log of its steps gains the same across every half, and passes the rule only once
+    /// its gain per doubling falls under [`crate::replay::convergence::MATERIAL_DB`].
+    pub prev_trend_db: Option<f64>,
     /// Still rising at its last checkpoint by the rule it was retrained under.
     pub rising: bool,
+    /// For a cell still rising: the paper step at which its gain per doubling would fall
+    /// under the rule's material gain if every further doubling gained the last one's share
+    /// of the one before (`trend / prev_trend`); `None` where that share is not below 1. An
+    /// extrapolation, for sizing a longer cap, not a result.
+    pub projected_paper_step: Option<usize>,
+}
+
+/// Where a curve rising by `last` dB per doubling of its retraining (`prev` the doubling
+/// before), `t` paper steps after its last pruning event at `from`, would gain under
+/// `material` per doubling, if each doubling gains `last / prev` of the one before: a paper
+/// step, or `None` where the gains do not shrink.
+pub fn projected_convergence(from: usize, t: usize, last: f64, prev: f64, material: f64) -> Option<usize> {
+    if last <= material {
+        return Some(from + t);
+    }
+    let r = last / prev;
+    if !(prev > 0.0 && r > 0.0 && r < 1.0) {
+        return None;
+    }
+    let doublings = ((material / last).ln() / r.ln()).ceil();
+    (doublings < 30.0).then(|| from + (t as f64 * doublings.exp2()) as usize)
 }
 
 /// Per cell and seed, where a replay retrained until converged stopped (empty for a replay
@@ -124,6 +150,24 @@ pub fn converged(rows: &[Row], rule: crate::replay::convergence::Rule) -> Vec<Co
                 .filter(|r| r.paper_step >= from)
                 .map(|r| (r.step as f64, r.psnr_test))
                 .collect();
+            let trend = crate::replay::convergence::Trend::of(&pts).map(|t| t.gain_db);
+            let mid = pts
+                .first()
+                .zip(pts.last())
+                .map_or(0.0, |(a, b)| a.0 + (b.0 - a.0) / 2.0);
+            let first_half: Vec<(f64, f64)> = pts.iter().copied().filter(|p| p.0 <= mid).collect();
+            let prev_trend = crate::replay::convergence::Trend::of(&first_half).map(|t| t.gain_db);
+            let rising = crate::replay::cell::still_rising(&rs, rule);
+            let projected = match (rising, trend, prev_trend) {
+                (true, Some(l), Some(p)) => projected_convergence(
+                    from,
+                    last.paper_step - from,
+                    l,
+                    p,
+                    crate::replay::convergence::MATERIAL_DB,
+                ),
+                _ => None,
+            };
             Some(Converged {
                 cell,
                 seed,
@@ -132,8 +176,10 @@ pub fn converged(rows: &[Row], rule: crate::replay::convergence::Rule) -> Vec<Co
                 last_paper_step: last.paper_step,
                 last_step: last.step,
                 last_db: last.psnr_test,
-                trend_db: crate::replay::convergence::Trend::of(&pts).map(|t| t.gain_db),
-                rising: crate::replay::cell::still_rising(&rs, rule),
+                trend_db: trend,
+                prev_trend_db: prev_trend,
+                rising,
+                projected_paper_step: projected,
             })
         })
         .collect()
@@ -152,6 +198,8 @@ pub fn write_converged(path: &Path, rows: &[Converged]) -> Result<()> {
         "psnr_last",
         "trend_last_half_db",
         "still_rising",
+        "trend_previous_half_db",
+        "projected_converged_paper_step",
     ])?;
     for c in rows {
         w.write_record([
@@ -164,6 +212,8 @@ pub fn write_converged(path: &Path, rows: &[Converged]) -> Result<()> {
             fmt(c.last_db),
             c.trend_db.map_or(String::new(), fmt),
             c.rising.to_string(),
+            c.prev_trend_db.map_or(String::new(), fmt),
+            c.projected_paper_step.map_or(String::new(), |s| s.to_string()),
         ])?;
     }
     write_csv(path, w)
@@ -317,7 +367,25 @@ pub(crate) fn write_csv(path: &Path, w: csv::Writer<Vec<u8>>) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::first_seen;
+    use super::{first_seen, projected_convergence};
+
+    /// Gains that halve every doubling fall under the material gain after as many doublings
+    /// as it takes; gains that do not shrink project nothing.
+    #[test]
+    fn a_rising_curve_projects_where_its_gain_per_doubling_falls_under_the_bar() {
+        // One-shot, 40k steps in: +1.0 dB over its last doubling, +2.0 over the one before:
+        // +0.5 at 80k, +0.25 at 160k.
+        assert_eq!(projected_convergence(0, 40_000, 1.0, 2.0, 0.25), Some(160_000));
+        // Iterative (last pruning at 10k), 50k steps after it, gains shrinking by 0.8 a
+        // doubling: 0.32, 0.256, then 0.205 after three doublings.
+        assert_eq!(
+            projected_convergence(10_000, 50_000, 0.4, 0.5, 0.25),
+            Some(10_000 + 50_000 * 8)
+        );
+        assert_eq!(projected_convergence(0, 40_000, 1.2, 0.9, 0.25), None);
+        assert_eq!(projected_convergence(0, 40_000, 1.2, -0.1, 0.25), None);
+        assert_eq!(projected_convergence(0, 40_000, 0.2, 0.9, 0.25), Some(40_000));
+    }
 
     #[test]
     fn first_seen_keeps_each_value_once_where_it_first_appears() {
