@@ -59,6 +59,16 @@ pub fn cap_paper_step(paper_end: usize, cap: f64) -> usize {
     ((paper_end as f64 * cap) as usize / CHECKPOINT_EVERY) * CHECKPOINT_EVERY
 }
 
+/// Whether a cell retrained until converged under `u` goes on past its checkpoints so far
+/// (`rows`, the last at the current end), its paper length ending at `paper_end`: another
+/// interval fits under the cap and [`still_rising`] says so. The one decision a run makes
+/// and [`crate::replay::extend::view`] replays.
+pub fn extends(rows: &[Row], u: crate::replay::preset::UntilConverged, paper_end: usize) -> bool {
+    rows.last()
+        .is_some_and(|last| last.paper_step + CHECKPOINT_EVERY <= cap_paper_step(paper_end, u.cap))
+        && still_rising(rows, u.rule())
+}
+
 /// Whether a cell's checkpoints so far (its rows, by step) are still rising by `rule`, on
 /// test or on val: the trend over the last half of those at its final sparsity. `false`
 /// where there are too few to draw a trend.
@@ -189,11 +199,6 @@ pub fn run_cell(
         (total, step, wall0) = (last.step, last.step, last.wall_s);
         bars.suspend(|| eprintln!("cell {}: continued from retraining step {step}", spec.id));
     }
-    // Past the paper's length (until converged): the last paper step it may reach.
-    let cap = cfg
-        .until_converged
-        .filter(|_| !cfg.no_eval)
-        .map(|u| cap_paper_step(paper_end, u.cap));
     let bar = nerf::progress::bar_in(bars, total as u64, &spec.id);
     bar.set_position(step as u64);
     // A resumed cell's rate and ETA count from here, not from a jump to `step`.
@@ -259,14 +264,13 @@ pub fn run_cell(
         }
         if step == total {
             // Retrain another checkpoint interval while the rule says it is still rising.
-            let (Some(cap), Some(u)) = (cap, cfg.until_converged) else {
+            let Some(u) = cfg.until_converged.filter(|_| !cfg.no_eval) else {
                 break;
             };
-            let last_paper = evals.last().map_or(0, |e| e.1);
-            if last_paper + CHECKPOINT_EVERY > cap || !still_rising(&rows, u.rule()) {
+            if !extends(&rows, u, paper_end) {
                 break;
             }
-            let next = last_paper + CHECKPOINT_EVERY;
+            let next = evals.last().map_or(0, |e| e.1) + CHECKPOINT_EVERY;
             total = cfg.scaled(next);
             evals.push((total, next));
             bar.set_length(total as u64);

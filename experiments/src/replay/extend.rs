@@ -14,7 +14,7 @@ use anyhow::{Context, Result};
 use nerf::Checkpoint;
 use prune::{Mask, MaskSet};
 
-use crate::replay::cell::{cap_paper_step, paper_checkpoints, still_rising, CHECKPOINT_EVERY};
+use crate::replay::cell::{extends, paper_checkpoints};
 use crate::replay::preset::ReplayConfig;
 use crate::replay::record::{CellResult, Network, Status, Table};
 
@@ -45,11 +45,7 @@ pub fn view(mut result: CellResult, cfg: &ReplayConfig) -> Reading {
     let rows = &result.rows;
     let mut n = rows.iter().take_while(|r| r.paper_step <= paper_end).count();
     loop {
-        let extends = cfg.until_converged.is_some_and(|u| {
-            rows[n - 1].paper_step + CHECKPOINT_EVERY <= cap_paper_step(paper_end, u.cap)
-                && still_rising(&rows[..n], u.rule())
-        });
-        if !extends {
+        if !cfg.until_converged.is_some_and(|u| extends(&rows[..n], u, paper_end)) {
             result.rows.truncate(n);
             return Reading::Done(result);
         }
