@@ -110,8 +110,17 @@ pub fn plan(args: &ReplayArgs, stability: bool, schedule: crate::cli::SchedulerA
         .filter(|&seed| !resume || (todo.iter().any(|c| c.seed == seed) && !runner::pretrained(&cfg, &layout, seed)))
         .collect();
     if resume {
+        let mut going_on = 0;
+        for c in &todo {
+            going_on += usize::from(runner::continues(&layout, &cfg, &c.id)?);
+        }
+        let on = if going_on > 0 {
+            format!(" ({going_on} of them finished and retrained further from where they stopped)")
+        } else {
+            String::new()
+        };
         eprintln!(
-            "plan --resume: {} of {} cells and {} of {} pretrainings left",
+            "plan --resume: {} of {} cells{on} and {} of {} pretrainings left",
             todo.len(),
             cells.len(),
             pretrain_seeds.len(),

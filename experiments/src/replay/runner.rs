@@ -154,6 +154,12 @@ pub fn finished(layout: &Layout, cfg: &ReplayConfig, id: &str) -> Result<Option<
     })
 }
 
+/// Whether a cell has finished under another stop setting and goes on under this config's
+/// from where it stopped (rather than from the start).
+pub fn continues(layout: &Layout, cfg: &ReplayConfig, id: &str) -> Result<bool> {
+    Ok(matches!(stored(layout, cfg, id)?, Some(extend::Reading::Continue(_))))
+}
+
 /// A cell's file read under this config: `None` where there is none or it was made under
 /// another config.
 fn stored(layout: &Layout, cfg: &ReplayConfig, id: &str) -> Result<Option<extend::Reading>> {
