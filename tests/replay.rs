@@ -662,6 +662,27 @@ fn a_longer_cap_continues_finished_cells_and_a_shorter_one_reads_them_cut_short(
     for (before, after) in first.iter().zip(stored_rows(&legacy, &ids)) {
         assert_eq!(before[..], after[..before.len()], "a legacy cell was redone");
     }
+
+    // Damaged masks beside a finished cell are not trusted: it starts again (its first row
+    // is timed anew), with no error, to the same rows.
+    let (_d5, damaged) = dir();
+    run_cells(&short_cap, &damaged, &scenes, &cells, false, 2, &Stop::default()).unwrap();
+    let first = stored_rows(&damaged, &ids);
+    std::fs::write(
+        damaged
+            .renders(&ids[1])
+            .join(experiments::replay::extend::MASK_FILES[1]),
+        b"not masks",
+    )
+    .unwrap();
+    run_cells(&long_cap, &damaged, &scenes, &cells, false, 2, &Stop::default()).unwrap();
+    assert_eq!(rows_without_time(&damaged, &long_cap), long);
+    let after = stored_rows(&damaged, &ids);
+    assert_eq!(first[0][..], after[0][..first[0].len()]);
+    assert_ne!(
+        first[1][0].wall_s, after[1][0].wall_s,
+        "a cell with damaged masks was continued"
+    );
 }
 
 #[test]

@@ -10,7 +10,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::Context;
 use nerf::Checkpoint;
 use prune::{Mask, MaskSet};
 
@@ -66,55 +66,67 @@ pub struct Continuation {
 }
 
 /// The state to continue `result` from, read from its folder `dir`; `None` (said on stderr)
-/// where it cannot be continued exactly: a model at another step than the cell's last
-/// checkpoint (`pre` is the pretrained model it started from), another thread count, or
-/// masks neither kept nor recoverable.
+/// where it cannot be continued exactly: a model missing, damaged or at another step than the
+/// cell's last checkpoint (`pre` is the pretrained model it started from), another thread
+/// count, or masks damaged or neither kept nor recoverable. The cell then starts again, and
+/// its finish writes every one of those files anew.
 ///
 /// Cells finished before their masks were kept beside the model have them recovered from
 /// the model's zeros, for the tables whose masks are exactly their weight matrices' zeros
 /// (the paper's magnitude tables and CFP); the recovered sparsity must be the cell's target.
 ///
-/// # Errors
-/// The folder's files exist and cannot be read.
-pub fn continuation(dir: &Path, result: CellResult, pre: &Checkpoint, threads: usize) -> Result<Option<Continuation>> {
+pub fn continuation(dir: &Path, result: CellResult, pre: &Checkpoint, threads: usize) -> Option<Continuation> {
     let id = &result.spec.id;
     let say = |why: &str| eprintln!("note: cell {id} cannot be continued ({why}); it starts again");
     if result.threads != threads {
         say(&format!("it ran on {} threads, this run on {threads}", result.threads));
-        return Ok(None);
+        return None;
     }
     let model = dir.join("model.safetensors");
     if !model.is_file() {
         say("its retrained model is missing");
-        return Ok(None);
+        return None;
     }
-    let checkpoint = Checkpoint::load(&model).with_context(|| format!("cell {id}"))?;
+    let checkpoint = match Checkpoint::load(&model) {
+        Ok(c) if c.config == pre.config => c,
+        Ok(_) => {
+            say("its retrained model is of another configuration than its pretrained one");
+            return None;
+        }
+        Err(e) => {
+            say(&format!("its retrained model does not load: {e}"));
+            return None;
+        }
+    };
     let last = result.rows.last().map_or(0, |r| r.step);
     if checkpoint.step != pre.step + last {
         say(&format!(
             "its model is at retraining step {}, its last checkpoint at {last}",
             checkpoint.step.saturating_sub(pre.step)
         ));
-        return Ok(None);
+        return None;
     }
     let [c, f] = MASK_FILES.map(|m| dir.join(m));
-    let (coarse, fine) = if c.is_file() && f.is_file() {
-        (prune::load_masks(&c)?, prune::load_masks(&f)?)
+    let masks = if c.is_file() && f.is_file() {
+        let load = |p: &Path| prune::load_masks(p).with_context(|| format!("{}", p.display()));
+        load(&c)
+            .and_then(|c| Ok((c, load(&f)?)))
+            .map_err(|e| format!("its masks do not load: {e:#}"))
     } else {
-        match recovered(&result, &checkpoint) {
-            Ok(m) => m,
-            Err(why) => {
-                say(&why);
-                return Ok(None);
-            }
-        }
+        recovered(&result, &checkpoint)
     };
-    Ok(Some(Continuation {
-        result,
-        checkpoint,
-        coarse,
-        fine,
-    }))
+    match masks {
+        Ok((coarse, fine)) => Some(Continuation {
+            result,
+            checkpoint,
+            coarse,
+            fine,
+        }),
+        Err(why) => {
+            say(&why);
+            None
+        }
+    }
 }
 
 /// The masks of a magnitude-table cell from its model's zeros: every weight matrix of each

@@ -252,14 +252,7 @@ pub fn run_cells(
         // A finished cell the stop setting retrains further goes on from where it stopped.
         let continues = match stored(layout, cfg, &spec.id) {
             Ok(Some(extend::Reading::Continue(r))) => {
-                let threads = rayon::current_num_threads();
-                match extend::continuation(&layout.renders(&spec.id), r, pre, threads) {
-                    Ok(c) => c,
-                    Err(e) => {
-                        fail(e);
-                        return Ok(());
-                    }
-                }
+                extend::continuation(&layout.renders(&spec.id), r, pre, rayon::current_num_threads())
             }
             _ => None,
         };
