@@ -194,6 +194,12 @@ fn why_of(judged: &[Judged]) -> String {
     if ex.vacuous > 0 {
         w.push(format!("{} seed-comparisons where the rule says nothing", ex.vacuous));
     }
+    let outside = judged.iter().filter(|j| out_of_scope(j)).count();
+    if outside > 0 {
+        w.push(format!(
+            "{outside} comparison(s) outside the rule's scope on every seed, not counted against the share testable"
+        ));
+    }
     if disagree > 0 {
         w.push(format!("{disagree} where seeds disagree"));
     }
