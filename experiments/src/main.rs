@@ -55,7 +55,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }) => replay::plan(&replay, stability, schedule),
         Some(Command::Pretrain { replay, seed }) => replay::pretrain_cmd(&replay, seed, progress),
         Some(Command::RunCell { id, replay }) => replay::run_one(&id, &replay, progress),
-        Some(Command::Merge { replay }) => replay::merge(&replay),
+        Some(Command::Merge { replay, only_seeds }) => replay::merge(&replay, only_seeds.as_deref()),
         Some(Command::Report {
             tidy,
             preset,

@@ -628,16 +628,16 @@ fn merge_names_the_planned_cells_that_did_not_finish() {
     );
 }
 
-/// `merge --only` merges the finished tables of a study whose other planned cells are still
-/// to run, and checks only its own tables' cells; without `--only` the plan's unfinished
-/// cells are named.
+/// `merge --only` (tables) and `--only-seeds` merge the finished part of a study whose other
+/// planned cells are still to run, and check only their own cells; without them the plan's
+/// unfinished cells are named.
 #[test]
 fn merge_only_merges_the_finished_tables_of_a_study_still_running() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().to_string_lossy().into_owned();
     let data = lego();
     let base = ["--preset", "smoke", "--data", &data, "--out", &out];
-    let plan = exp(&[&["plan", "--only", "CFP,S"][..], &base].concat());
+    let plan = exp(&[&["plan", "--only", "CFP,S", "--seeds", "2"][..], &base].concat());
     assert!(plan.status.success(), "{}", String::from_utf8_lossy(&plan.stderr));
     let run = exp(&[
         &["--threads", "1", "run-cell", "CFP-both-iterative-90-50-s0"][..],
@@ -645,12 +645,20 @@ fn merge_only_merges_the_finished_tables_of_a_study_still_running() {
     ]
     .concat());
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    fails_with(&exp(&[&["merge"][..], &base].concat()), "2 of the 3 cells planned in");
+    fails_with(&exp(&[&["merge"][..], &base].concat()), "5 of the 6 cells planned in");
     fails_with(
         &exp(&[&["merge", "--only", "S"][..], &base].concat()),
-        "2 of the 2 cells planned in",
+        "4 of the 4 cells planned in",
     );
-    let only = exp(&[&["merge", "--only", "CFP"][..], &base].concat());
+    fails_with(
+        &exp(&[&["merge", "--only", "CFP"][..], &base].concat()),
+        "1 of the 2 cells planned in",
+    );
+    fails_with(
+        &exp(&[&["merge", "--only", "CFP", "--only-seeds", "1"][..], &base].concat()),
+        "1 of the 1 cells planned in",
+    );
+    let only = exp(&[&["merge", "--only", "CFP", "--only-seeds", "0"][..], &base].concat());
     assert!(only.status.success(), "{}", String::from_utf8_lossy(&only.stderr));
     let tidy = std::fs::read_to_string(dir.path().join("tidy.csv")).unwrap();
     assert!(tidy.lines().count() > 1, "{tidy}");

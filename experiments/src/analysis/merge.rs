@@ -72,28 +72,40 @@ fn refuse_if_cells_of_another_config(layout: &Layout) -> Result<()> {
 
 /// Writes the tables, tidy CSV, config and manifest under `layout.root`.
 pub fn merge(cfg: &ReplayConfig, layout: &Layout, data: &Path) -> Result<()> {
-    merge_tables(cfg, layout, data, None)
+    merge_tables(cfg, layout, data, &Subset::default())
 }
 
-/// [`merge`] of the cells of `tables` only (all when `None`): the finished tables of a replay
-/// still running, say.
+/// The part of a replay's cells a merge takes: of these tables, of these seeds (all where
+/// `None`): the finished part of a replay still running, say.
+#[derive(Clone, Debug, Default)]
+pub struct Subset {
+    pub tables: Option<Vec<crate::replay::record::Table>>,
+    pub seeds: Option<Vec<u64>>,
+}
+
+impl Subset {
+    /// Whether the cell `spec` is in it.
+    pub fn holds(&self, spec: &crate::replay::record::CellSpec) -> bool {
+        self.tables.as_ref().is_none_or(|t| t.contains(&spec.table))
+            && self.seeds.as_ref().is_none_or(|s| s.contains(&spec.seed))
+    }
+}
+
+/// [`merge`] of the cells in `subset` only.
 ///
 /// # Errors
-/// Those of [`merge`]; no finished cell in `tables`.
-pub fn merge_tables(
-    cfg: &ReplayConfig,
-    layout: &Layout,
-    data: &Path,
-    tables: Option<&[crate::replay::record::Table]>,
-) -> Result<()> {
+/// Those of [`merge`]; no finished cell in `subset`.
+pub fn merge_tables(cfg: &ReplayConfig, layout: &Layout, data: &Path, subset: &Subset) -> Result<()> {
     let mut cells = load_cells(layout, cfg)?;
     if cells.is_empty() {
         refuse_if_cells_of_another_config(layout)?;
     }
-    if let Some(t) = tables {
-        cells.retain(|c| t.contains(&c.spec.table));
+    if subset.tables.is_some() || subset.seeds.is_some() {
+        cells.retain(|c| subset.holds(&c.spec));
         if cells.is_empty() {
-            anyhow::bail!("no finished cell of the tables --only names; nothing written");
+            anyhow::bail!(
+                "no finished cell of the tables --only names and the seeds --only-seeds names; nothing written"
+            );
         }
     }
     // Every row carries its cell's ending; only the `ok` ones feed tables, means and plots.

@@ -88,6 +88,10 @@ pub enum Command {
     Merge {
         #[command(flatten)]
         replay: ReplayArgs,
+        /// Only the cells of these seeds, comma-separated (e.g. `0` for seed 0 of a 3-seed
+        /// replay still running; the planned cells of other seeds are not waited for).
+        #[arg(long, value_delimiter = ',')]
+        only_seeds: Option<Vec<u64>>,
     },
     /// Repeat the cells where the paper sees failure (fine >= 70%, both methods) and CFP
     /// over several seeds.

@@ -220,13 +220,17 @@ pub fn run_one(id: &str, args: &ReplayArgs, progress: bool) -> Result<()> {
     run_cells(&cfg, &layout, &scenes, &[spec], progress, jobs(args), &stop)
 }
 
-/// `merge`: tables, plots and report from the cells' files; with `--only`, of those tables'
-/// cells alone (the planned cells of other tables may still be running).
-pub fn merge(args: &ReplayArgs) -> Result<()> {
+/// `merge`: tables, plots and report from the cells' files; with `--only` (tables) and
+/// `only_seeds`, of those cells alone (the planned cells of other tables or seeds may still
+/// be running).
+pub fn merge(args: &ReplayArgs, only_seeds: Option<&[u64]>) -> Result<()> {
     let (cfg, layout) = setup(args)?;
-    let tables = args.only.as_deref().map(|o| study::tables(Some(o))).transpose()?;
-    check_planned_cells_done(&cfg, &layout, tables.as_deref())?;
-    crate::analysis::merge::merge_tables(&cfg, &layout, &args.data(), tables.as_deref())
+    let subset = crate::analysis::merge::Subset {
+        tables: args.only.as_deref().map(|o| study::tables(Some(o))).transpose()?,
+        seeds: only_seeds.map(<[u64]>::to_vec),
+    };
+    check_planned_cells_done(&cfg, &layout, &subset)?;
+    crate::analysis::merge::merge_tables(&cfg, &layout, &args.data(), &subset)
 }
 
 /// Where `plan` records the cells it planned, for `merge` to check.
@@ -234,22 +238,34 @@ fn plan_file(layout: &Layout) -> std::path::PathBuf {
     layout.root.join("plan.json")
 }
 
-/// The cells `plan` recorded (of `tables`, when given) that are not finished under this
-/// config, named in the error (the first ten); no plan recorded, nothing to check.
-fn check_planned_cells_done(cfg: &ReplayConfig, layout: &Layout, tables: Option<&[Table]>) -> Result<()> {
+/// The cells `plan` recorded (of `subset`) that are not finished under this config, named
+/// in the error (the first ten); no plan recorded, nothing to check.
+fn check_planned_cells_done(
+    cfg: &ReplayConfig,
+    layout: &Layout,
+    subset: &crate::analysis::merge::Subset,
+) -> Result<()> {
     let path = plan_file(layout);
     let Ok(text) = std::fs::read_to_string(&path) else {
         return Ok(());
     };
     let mut planned: Vec<String> =
         serde_json::from_str(&text).with_context(|| format!("malformed {}", path.display()))?;
-    if let Some(t) = tables {
+    if let Some(t) = &subset.tables {
         // A cell id starts with its table's name (`A1-coarse-one-shot-50-s0`).
         planned.retain(|id| {
             id.split('-')
                 .next()
                 .and_then(|p| p.parse::<Table>().ok())
                 .is_some_and(|x| t.contains(&x))
+        });
+    }
+    if let Some(s) = &subset.seeds {
+        // ... and ends with its seed's.
+        planned.retain(|id| {
+            id.rsplit_once("-s")
+                .and_then(|(_, n)| n.parse::<u64>().ok())
+                .is_some_and(|n| s.contains(&n))
         });
     }
     let mut missing = Vec::new();
