@@ -210,17 +210,23 @@ fn converged_section(cfg: &ReplayConfig, rows: &[Row]) -> String {
     };
     let all = crate::analysis::tables::converged(rows, u.rule());
     let mut o = String::new();
-    let at_cap = all.iter().filter(|c| c.rising).count();
+    let at_cap_of = |c: &crate::analysis::tables::Converged| {
+        c.last_paper_step + crate::replay::cell::CHECKPOINT_EVERY
+            > crate::replay::cell::cap_paper_step(c.paper_end, u.cap)
+    };
+    let at_cap = all.iter().filter(|c| c.rising && at_cap_of(c)).count();
+    let given_up = all.iter().filter(|c| c.rising && !at_cap_of(c)).count();
     let past = all.iter().filter(|c| c.last_paper_step > c.paper_end).count();
     let _ = writeln!(
         o,
-        "\n## Retrained until converged\n\nEach cell went on past the paper's length a checkpoint interval at a time while its test or val trend over the last half was still rising (more than {:.2} dB and twice its standard error at {:.2} dB of checkpoint noise), up to {}x the paper's length. Of {} cell-seeds, {} went past the paper's length and {} stopped at the cap still rising (`converged.csv`). The tables above keep the paper's checkpoints; Table 1 and the claims use every checkpoint. Each half is one doubling of the retraining since the last pruning event, so a curve rising like the log of its steps gains the same across every half and is called converged only once its gain per doubling is under {:.2} dB; for a cell still rising, *projected* is where that would happen if each further doubling gained the last one's share of the one before (an extrapolation for sizing a longer cap, not a result; — where the gains are not shrinking).\n",
+        "\n## Retrained until converged\n\nEach cell went on past the paper's length a checkpoint interval at a time while its test or val trend over the last half was still rising (more than {:.2} dB and twice its standard error at {:.2} dB of checkpoint noise), up to {}x the paper's length. Of {} cell-seeds, {} went past the paper's length {} stopped at the cap still rising and {} stopped still rising before it, from twice the paper's length on, where the projection below did not put their convergence within the cap (`converged.csv`). The tables above keep the paper's checkpoints; Table 1 and the claims use every checkpoint. Each half is one doubling of the retraining since the last pruning event, so a curve rising like the log of its steps gains the same across every half and is called converged only once its gain per doubling is under {:.2} dB; for a cell still rising, *projected* is where that would happen if each further doubling gained the last one's share of the one before, for every score still rising (test's trends are shown; val's may project later; an extrapolation for sizing a longer cap, not a result; — where the gains are not shrinking).\n",
         u.rule().material_db,
         u.noise_sd_db,
         u.cap,
         all.len(),
         past,
         at_cap,
+        given_up,
         u.rule().material_db,
     );
     let _ = writeln!(
@@ -241,7 +247,11 @@ fn converged_section(cfg: &ReplayConfig, rows: &[Row]) -> String {
             c.prev_trend_db.map_or("—".into(), |t| format!("{t:+.2}")),
             c.trend_db.map_or("—".into(), |t| format!("{t:+.2}")),
             if c.rising {
-                "at the cap, still rising"
+                if at_cap_of(c) {
+                    "at the cap, still rising"
+                } else {
+                    "still rising, not converging within the cap"
+                }
             } else {
                 "converged"
             },

@@ -105,27 +105,9 @@ pub struct Converged {
     pub prev_trend_db: Option<f64>,
     /// Still rising at its last checkpoint by the rule it was retrained under.
     pub rising: bool,
-    /// For a cell still rising: the paper step at which its gain per doubling would fall
-    /// under the rule's material gain if every further doubling gained the last one's share
-    /// of the one before (`trend / prev_trend`); `None` where that share is not below 1. An
-    /// extrapolation, for sizing a longer cap, not a result.
+    /// For a cell still rising: [`crate::replay::cell::projected_end`]. An extrapolation, for
+    /// sizing a longer cap, not a result.
     pub projected_paper_step: Option<usize>,
-}
-
-/// Where a curve rising by `last` dB per doubling of its retraining (`prev` the doubling
-/// before), `t` paper steps after its last pruning event at `from`, would gain under
-/// `material` per doubling, if each doubling gains `last / prev` of the one before: a paper
-/// step, or `None` where the gains do not shrink.
-pub fn projected_convergence(from: usize, t: usize, last: f64, prev: f64, material: f64) -> Option<usize> {
-    if last <= material {
-        return Some(from + t);
-    }
-    let r = last / prev;
-    if !(prev > 0.0 && r > 0.0 && r < 1.0) {
-        return None;
-    }
-    let doublings = ((material / last).ln() / r.ln()).ceil();
-    (doublings < 30.0).then(|| from + (t as f64 * doublings.exp2()) as usize)
 }
 
 /// Per cell and seed, where a replay retrained until converged stopped (empty for a replay
@@ -144,29 +126,12 @@ pub fn converged(rows: &[Row], rule: crate::replay::convergence::Rule) -> Vec<Co
             let end = *paper_checkpoints(rs[0].method).last()?;
             let at_end = rs.iter().rfind(|r| r.paper_step <= end)?;
             let last = rs.last()?;
-            let from = crate::replay::cell::last_pruning_step(last.method);
-            let pts: Vec<(f64, f64)> = rs
-                .iter()
-                .filter(|r| r.paper_step >= from)
-                .map(|r| (r.step as f64, r.psnr_test))
-                .collect();
-            let trend = crate::replay::convergence::Trend::of(&pts).map(|t| t.gain_db);
-            let mid = pts
-                .first()
-                .zip(pts.last())
-                .map_or(0.0, |(a, b)| a.0 + (b.0 - a.0) / 2.0);
-            let first_half: Vec<(f64, f64)> = pts.iter().copied().filter(|p| p.0 <= mid).collect();
-            let prev_trend = crate::replay::convergence::Trend::of(&first_half).map(|t| t.gain_db);
+            let (prev_trend, trend) = crate::replay::cell::halves(&rs, |r| r.psnr_test);
             let rising = crate::replay::cell::still_rising(&rs, rule);
-            let projected = match (rising, trend, prev_trend) {
-                (true, Some(l), Some(p)) => projected_convergence(
-                    from,
-                    last.paper_step - from,
-                    l,
-                    p,
-                    crate::replay::convergence::MATERIAL_DB,
-                ),
-                _ => None,
+            let projected = if rising {
+                crate::replay::cell::projected_end(&rs, rule)
+            } else {
+                None
             };
             Some(Converged {
                 cell,
@@ -176,8 +141,8 @@ pub fn converged(rows: &[Row], rule: crate::replay::convergence::Rule) -> Vec<Co
                 last_paper_step: last.paper_step,
                 last_step: last.step,
                 last_db: last.psnr_test,
-                trend_db: trend,
-                prev_trend_db: prev_trend,
+                trend_db: trend.map(|t| t.gain_db),
+                prev_trend_db: prev_trend.map(|t| t.gain_db),
                 rising,
                 projected_paper_step: projected,
             })
@@ -367,25 +332,7 @@ pub(crate) fn write_csv(path: &Path, w: csv::Writer<Vec<u8>>) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::{first_seen, projected_convergence};
-
-    /// Gains that halve every doubling fall under the material gain after as many doublings
-    /// as it takes; gains that do not shrink project nothing.
-    #[test]
-    fn a_rising_curve_projects_where_its_gain_per_doubling_falls_under_the_bar() {
-        // One-shot, 40k steps in: +1.0 dB over its last doubling, +2.0 over the one before:
-        // +0.5 at 80k, +0.25 at 160k.
-        assert_eq!(projected_convergence(0, 40_000, 1.0, 2.0, 0.25), Some(160_000));
-        // Iterative (last pruning at 10k), 50k steps after it, gains shrinking by 0.8 a
-        // doubling: 0.32, 0.256, then 0.205 after three doublings.
-        assert_eq!(
-            projected_convergence(10_000, 50_000, 0.4, 0.5, 0.25),
-            Some(10_000 + 50_000 * 8)
-        );
-        assert_eq!(projected_convergence(0, 40_000, 1.2, 0.9, 0.25), None);
-        assert_eq!(projected_convergence(0, 40_000, 1.2, -0.1, 0.25), None);
-        assert_eq!(projected_convergence(0, 40_000, 0.2, 0.9, 0.25), Some(40_000));
-    }
+    use super::first_seen;
 
     #[test]
     fn first_seen_keeps_each_value_once_where_it_first_appears() {

@@ -61,12 +61,67 @@ pub fn cap_paper_step(paper_end: usize, cap: f64) -> usize {
 
 /// Whether a cell retrained until converged under `u` goes on past its checkpoints so far
 /// (`rows`, the last at the current end), its paper length ending at `paper_end`: another
-/// interval fits under the cap and [`still_rising`] says so. The one decision a run makes
-/// and [`crate::replay::extend::view`] replays.
+/// interval fits under the cap, [`still_rising`] says so and, from twice the paper's length
+/// on, [`projected_end`] puts its convergence within the cap (a cell whose gain per doubling
+/// does not shrink fast enough stops there, still rising, rather than spend the cap on
+/// checkpoints that cannot decide anything). The one decision a run makes and
+/// [`crate::replay::extend::view`] replays; at a cap of 2 or less the projection never
+/// decides (the cap comes first).
 pub fn extends(rows: &[Row], u: crate::replay::preset::UntilConverged, paper_end: usize) -> bool {
-    rows.last()
-        .is_some_and(|last| last.paper_step + CHECKPOINT_EVERY <= cap_paper_step(paper_end, u.cap))
+    let cap = cap_paper_step(paper_end, u.cap);
+    let Some(last) = rows.last() else {
+        return false;
+    };
+    last.paper_step + CHECKPOINT_EVERY <= cap
         && still_rising(rows, u.rule())
+        && (last.paper_step < 2 * paper_end || projected_end(rows, u.rule()).is_some_and(|end| end <= cap))
+}
+
+/// The trends of a cell's score `f` (by step, from its last pruning event on): over the half
+/// before the last and over the last half. Each half is one doubling of the retraining since
+/// that event, so a curve rising like the log of its steps gains the same across both.
+pub fn halves(rows: &[Row], f: fn(&Row) -> f64) -> (Option<Trend>, Option<Trend>) {
+    let Some(first) = rows.first() else {
+        return (None, None);
+    };
+    let from = last_pruning_step(first.method);
+    let pts: Vec<(f64, f64)> = rows
+        .iter()
+        .filter(|r| r.paper_step >= from)
+        .map(|r| (r.step as f64, f(r)))
+        .collect();
+    let mid = pts
+        .first()
+        .zip(pts.last())
+        .map_or(0.0, |(a, b)| a.0 + (b.0 - a.0) / 2.0);
+    let first_half: Vec<(f64, f64)> = pts.iter().copied().filter(|p| p.0 <= mid).collect();
+    (Trend::of(&first_half), Trend::of(&pts))
+}
+
+/// For a cell whose test or val score is still rising by `rule`: the paper step by which
+/// every rising score's gain per doubling would fall under the rule's material gain, if each
+/// further doubling gained the last one's share of the one before
+/// ([`crate::replay::convergence::projected_convergence`]); `None` where a rising score's
+/// gains are not shrinking, or nothing is rising.
+pub fn projected_end(rows: &[Row], rule: Rule) -> Option<usize> {
+    let last = rows.last()?;
+    let from = last_pruning_step(last.method);
+    let mut end = None;
+    for f in [|r: &Row| r.psnr_test, |r: &Row| r.psnr_val] {
+        let (prev, now) = halves(rows, f);
+        let Some(now) = now.filter(|t| rule.rising(t)) else {
+            continue;
+        };
+        let at = crate::replay::convergence::projected_convergence(
+            from,
+            last.paper_step - from,
+            now.gain_db,
+            prev?.gain_db,
+            rule.material_db,
+        )?;
+        end = Some(end.map_or(at, |e: usize| e.max(at)));
+    }
+    end
 }
 
 /// Whether a cell's checkpoints so far (its rows, by step) are still rising by `rule`, on
@@ -374,6 +429,33 @@ mod tests {
             .enumerate()
             .map(|(i, (&t, &v))| row(method, i * CHECKPOINT_EVERY, t, v))
             .collect()
+    }
+
+    /// From twice the paper's length on, a cell goes on only where its gains per doubling
+    /// shrink fast enough to converge within the cap.
+    #[test]
+    fn a_cell_past_twice_its_length_goes_on_only_when_projected_to_converge_within_the_cap() {
+        use crate::replay::preset::UntilConverged;
+        let upto = |n: usize, f: &dyn Fn(f64) -> f64| {
+            let v: Vec<f64> = (0..n).map(|i| f((i * CHECKPOINT_EVERY) as f64)).collect();
+            curve(Method::OneShot, &v, &v)
+        };
+        let at = |cap| UntilConverged::new(cap, 0.0).unwrap();
+        // Rising linearly: each doubling gains twice the one before; never converges.
+        let linear = |t: f64| 10.0 + t / 10_000.0;
+        assert!(
+            extends(&upto(8, &linear), at(4.0), 20_000),
+            "35k: under twice the length"
+        );
+        assert!(!extends(&upto(9, &linear), at(4.0), 20_000), "40k: not converging");
+        // 20 - 5 e^(-t/10k): +1.16 over 10k..20k, +0.59 over 20k..40k, so +0.25 by 160k.
+        let saturating = |t: f64| 20.0 - 5.0 * (-t / 10_000.0).exp();
+        let rows = upto(9, &saturating);
+        assert_eq!(projected_end(&rows, Rule::at(0.0)), Some(160_000));
+        assert!(!extends(&rows, at(4.0), 20_000), "projected past 4x");
+        assert!(extends(&rows, at(8.0), 20_000), "projected within 8x");
+        // At a cap of 2 the cap decides first: unchanged runs.
+        assert!(!extends(&rows, at(2.0), 20_000));
     }
 
     #[test]

@@ -138,10 +138,44 @@ impl Rule {
     }
 }
 
+/// Where a curve rising by `last` dB per doubling of its retraining (`prev` the doubling
+/// before), `t` paper steps after its last pruning event at `from`, would gain under
+/// `material` per doubling, if each doubling gains `last / prev` of the one before: a paper
+/// step, or `None` where the gains do not shrink.
+pub fn projected_convergence(from: usize, t: usize, last: f64, prev: f64, material: f64) -> Option<usize> {
+    if last <= material {
+        return Some(from + t);
+    }
+    let r = last / prev;
+    if !(prev > 0.0 && r > 0.0 && r < 1.0) {
+        return None;
+    }
+    let doublings = ((material / last).ln() / r.ln()).ceil();
+    (doublings < 30.0).then(|| from + (t as f64 * doublings.exp2()) as usize)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+
+    /// Gains that halve every doubling fall under the material gain after as many doublings
+    /// as it takes; gains that do not shrink project nothing.
+    #[test]
+    fn a_rising_curve_projects_where_its_gain_per_doubling_falls_under_the_bar() {
+        // One-shot, 40k steps in: +1.0 dB over its last doubling, +2.0 over the one before:
+        // +0.5 at 80k, +0.25 at 160k.
+        assert_eq!(projected_convergence(0, 40_000, 1.0, 2.0, 0.25), Some(160_000));
+        // Iterative (last pruning at 10k), 50k steps after it, gains shrinking by 0.8 a
+        // doubling: 0.32, 0.256, then 0.205 after three doublings.
+        assert_eq!(
+            projected_convergence(10_000, 50_000, 0.4, 0.5, 0.25),
+            Some(10_000 + 50_000 * 8)
+        );
+        assert_eq!(projected_convergence(0, 40_000, 1.2, 0.9, 0.25), None);
+        assert_eq!(projected_convergence(0, 40_000, 1.2, -0.1, 0.25), None);
+        assert_eq!(projected_convergence(0, 40_000, 0.2, 0.9, 0.25), Some(40_000));
+    }
 
     #[test]
     fn the_trend_is_the_least_squares_line_over_the_last_half() {
