@@ -12,7 +12,7 @@ use crate::replay::convergence::{Rule, Trend};
 use crate::replay::paper::{
     PAPER_CHECKPOINT_EVERY, PAPER_ITERATIVE_PRUNING_END, PAPER_ITERATIVE_STEPS, PAPER_ONE_SHOT_STEPS, PAPER_ROUND_EVERY,
 };
-use crate::replay::partial::{Partial, Progress};
+use crate::replay::partial::{Partial, Progress, Resumed};
 use crate::replay::preset::ReplayConfig;
 use crate::replay::record::{CellResult, CellSpec, Method, Network, Row, Status, Table};
 
@@ -65,7 +65,7 @@ pub fn cap_paper_step(paper_end: usize, cap: f64) -> usize {
 /// on, [`projected_end`] puts its convergence within the cap (a cell whose gain per doubling
 /// does not shrink fast enough stops there, still rising, rather than spend the cap on
 /// checkpoints that cannot decide anything). The one decision a run makes and
-/// [`crate::replay::extend::view`] replays; at a cap of 2 or less the projection never
+/// `extend.rs`'s view of a finished cell replays; at a cap of 2 or less the projection never
 /// decides (the cap comes first).
 pub fn extends(rows: &[Row], u: crate::replay::preset::UntilConverged, paper_end: usize) -> bool {
     let cap = cap_paper_step(paper_end, u.cap);
@@ -155,9 +155,10 @@ pub fn pruning_event(method: Method, target: f64, cfg: &ReplayConfig, step: usiz
 /// Where a resumable cell saves its progress, and the stop it listens to.
 pub struct Persist<'a> {
     pub partial: Partial,
-    /// A finished cell to go on from (a longer cap or a lower noise asks more of it), used
-    /// where there is no save of a later point.
-    pub continues: Option<crate::replay::extend::Continuation>,
+    /// A finished cell to go on from (a longer cap or a lower noise asks more of it), as a
+    /// save at its last checkpoint (that checkpoint already scored), used where there is no
+    /// save of a later point.
+    pub continues: Option<Resumed>,
     /// Where the renders of the checkpoints before a save are written at the save (the
     /// names the finished cell's are written under).
     pub renders_dir: std::path::PathBuf,
@@ -238,21 +239,24 @@ pub fn run_cell(
     }
     let mut total = cfg.scaled(paper_end);
     let (mut rows, mut step, mut wall0) = (Vec::new(), 0, 0.0);
-    if let Some(r) = persist.map(|p| p.partial.load(cfg, threads)).transpose()?.flatten() {
+    let saved = persist.map(|p| p.partial.load(cfg, threads)).transpose()?.flatten();
+    let continued = saved.is_none();
+    if let Some(r) = saved.or_else(|| persist.and_then(|p| p.continues.clone())) {
         trainer = Trainer::resume(r.checkpoint, &scenes.train);
-        (hook.coarse, hook.fine, hook.movement) = (r.coarse, r.fine, r.movement);
+        (hook.coarse, hook.fine) = (r.coarse, r.fine);
+        // A continued cell is past its last pruning event: movement scores no longer matter.
+        if r.movement.iter().any(Option::is_some) {
+            hook.movement = r.movement;
+        }
         let p = r.progress;
         (evals, total, rows, step, wall0) = (p.evals, p.total, p.rows, p.step, p.wall_s);
-        bars.suspend(|| eprintln!("cell {}: resumed at retraining step {step} of {total}", spec.id));
-    } else if let Some(c) = persist.and_then(|p| p.continues.as_ref()) {
-        trainer = Trainer::resume(c.checkpoint.clone(), &scenes.train);
-        (hook.coarse, hook.fine) = (c.coarse.clone(), c.fine.clone());
-        // Scores past the last pruning event are kept but no longer used.
-        rows = c.result.rows.clone();
-        evals = rows.iter().map(|r| (r.step, r.paper_step)).collect();
-        let last = rows.last().expect("a continued cell has checkpoints");
-        (total, step, wall0) = (last.step, last.step, last.wall_s);
-        bars.suspend(|| eprintln!("cell {}: continued from retraining step {step}", spec.id));
+        bars.suspend(|| {
+            if continued {
+                eprintln!("cell {}: continued from retraining step {step}", spec.id);
+            } else {
+                eprintln!("cell {}: resumed at retraining step {step} of {total}", spec.id);
+            }
+        });
     }
     let bar = nerf::progress::bar_in(bars, total as u64, &spec.id);
     bar.set_position(step as u64);

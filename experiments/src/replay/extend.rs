@@ -15,6 +15,7 @@ use nerf::Checkpoint;
 use prune::{Mask, MaskSet};
 
 use crate::replay::cell::{extends, paper_checkpoints};
+use crate::replay::partial::{Progress, Resumed};
 use crate::replay::preset::ReplayConfig;
 use crate::replay::record::{CellResult, Network, Status, Table};
 
@@ -56,16 +57,9 @@ pub fn view(mut result: CellResult, cfg: &ReplayConfig) -> Reading {
     }
 }
 
-/// Where a finished cell goes on from: its retrained model and masks.
-pub struct Continuation {
-    /// The cell as it finished (its rows are kept, more are added).
-    pub result: CellResult,
-    pub checkpoint: Checkpoint,
-    pub coarse: MaskSet,
-    pub fine: MaskSet,
-}
-
-/// The state to continue `result` from, read from its folder `dir`; `None` (said on stderr)
+/// The state to continue `result` from, read from its folder `dir`, as a save at its last
+/// checkpoint (already scored, so not scored again; its rows kept, more added); `None` (said
+/// on stderr)
 /// where it cannot be continued exactly: a model missing, damaged or at another step than the
 /// cell's last checkpoint (`pre` is the pretrained model it started from), another thread
 /// count, or masks damaged or neither kept nor recoverable. The cell then starts again, and
@@ -75,7 +69,7 @@ pub struct Continuation {
 /// the model's zeros, for the tables whose masks are exactly their weight matrices' zeros
 /// (the paper's magnitude tables and CFP); the recovered sparsity must be the cell's target.
 ///
-pub fn continuation(dir: &Path, result: CellResult, pre: &Checkpoint, threads: usize) -> Option<Continuation> {
+pub fn continuation(dir: &Path, result: CellResult, pre: &Checkpoint, threads: usize) -> Option<Resumed> {
     let id = &result.spec.id;
     let say = |why: &str| eprintln!("note: cell {id} cannot be continued ({why}); it starts again");
     if result.threads != threads {
@@ -116,12 +110,26 @@ pub fn continuation(dir: &Path, result: CellResult, pre: &Checkpoint, threads: u
         recovered(&result, &checkpoint)
     };
     match masks {
-        Ok((coarse, fine)) => Some(Continuation {
-            result,
-            checkpoint,
-            coarse,
-            fine,
-        }),
+        Ok((coarse, fine)) => {
+            let rows = result.rows;
+            let last = rows.last()?;
+            let progress = Progress {
+                config_hash: result.config_hash,
+                threads,
+                step: last.step,
+                total: last.step,
+                evals: rows.iter().map(|r| (r.step, r.paper_step)).collect(),
+                wall_s: last.wall_s,
+                rows,
+            };
+            Some(Resumed {
+                progress,
+                checkpoint,
+                coarse,
+                fine,
+                movement: [None, None],
+            })
+        }
         Err(why) => {
             say(&why);
             None

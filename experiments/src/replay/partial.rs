@@ -37,7 +37,8 @@ pub struct Progress {
     pub wall_s: f64,
 }
 
-/// A save read back.
+/// A save read back (or a finished cell to go on from, as a save at its last checkpoint).
+#[derive(Clone)]
 pub struct Resumed {
     pub progress: Progress,
     pub checkpoint: Checkpoint,
