@@ -27,6 +27,7 @@ for c in sorted(cells,key=key):
     else:
         sp=s['coarse'] if s['network']=='coarse' else s['fine']
         label='%s %d%%'%(names[t],round(sp*100))
+    if s['seed']: label+=', seed %d'%s['seed']
     if rows[-1]['paper_step']>=2*end: out[-1]+=' (cap)'
     wall=max(r['wall_s'] for r in rows)
     st=c['status']+(' '+c['message'] if c['message'] else '')
