@@ -574,6 +574,14 @@ fn cells_retrained_until_converged_keep_the_papers_checkpoints_and_stop_by_the_r
     }
 }
 
+/// Every cell of `before` (rows as stored) kept its rows, wall times included, in `layout`:
+/// continued, not redone.
+fn assert_kept(before: &[Vec<Row>], layout: &Layout, ids: &[String], what: &str) {
+    for (b, a) in before.iter().zip(stored_rows(layout, ids)) {
+        assert_eq!(b[..], a[..b.len()], "{what}");
+    }
+}
+
 /// The cell files' rows of `layout` as they are on disk (every row, wall times kept).
 fn stored_rows(layout: &Layout, ids: &[String]) -> Vec<Vec<Row>> {
     ids.iter()
@@ -635,9 +643,7 @@ fn a_longer_cap_continues_finished_cells_and_a_shorter_one_reads_them_cut_short(
     assert_eq!(rows_without_time(&staged, &short_cap), short);
     run_cells(&long_cap, &staged, &scenes, &cells, false, 2, &Stop::default()).unwrap();
     assert_eq!(rows_without_time(&staged, &long_cap), long);
-    for (before, after) in first.iter().zip(stored_rows(&staged, &ids)) {
-        assert_eq!(before[..], after[..before.len()], "a finished cell was redone");
-    }
+    assert_kept(&first, &staged, &ids, "a finished cell was redone");
 
     // A cell finished before masks were kept, under a hash with its stop setting in: its
     // masks come back from the model's zeros, and it goes on to the same rows.
@@ -659,9 +665,7 @@ fn a_longer_cap_continues_finished_cells_and_a_shorter_one_reads_them_cut_short(
     let first = stored_rows(&legacy, &ids);
     run_cells(&long_cap, &legacy, &scenes, &cells, false, 2, &Stop::default()).unwrap();
     assert_eq!(rows_without_time(&legacy, &long_cap), long);
-    for (before, after) in first.iter().zip(stored_rows(&legacy, &ids)) {
-        assert_eq!(before[..], after[..before.len()], "a legacy cell was redone");
-    }
+    assert_kept(&first, &legacy, &ids, "a legacy cell was redone");
 
     // Damaged masks beside a finished cell are not trusted: it starts again (its first row
     // is timed anew), with no error, to the same rows.

@@ -243,11 +243,9 @@ pub fn run_cell(
     let continued = saved.is_none();
     if let Some(r) = saved.or_else(|| persist.and_then(|p| p.continues.clone())) {
         trainer = Trainer::resume(r.checkpoint, &scenes.train);
-        (hook.coarse, hook.fine) = (r.coarse, r.fine);
-        // A continued cell is past its last pruning event: movement scores no longer matter.
-        if r.movement.iter().any(Option::is_some) {
-            hook.movement = r.movement;
-        }
+        // A continued cell comes without movement scores: past its last pruning event they
+        // are no longer used.
+        (hook.coarse, hook.fine, hook.movement) = (r.coarse, r.fine, r.movement);
         let p = r.progress;
         (evals, total, rows, step, wall0) = (p.evals, p.total, p.rows, p.step, p.wall_s);
         bars.suspend(|| {

@@ -58,17 +58,15 @@ pub fn view(mut result: CellResult, cfg: &ReplayConfig) -> Reading {
 }
 
 /// The state to continue `result` from, read from its folder `dir`, as a save at its last
-/// checkpoint (already scored, so not scored again; its rows kept, more added); `None` (said
-/// on stderr)
-/// where it cannot be continued exactly: a model missing, damaged or at another step than the
-/// cell's last checkpoint (`pre` is the pretrained model it started from), another thread
-/// count, or masks damaged or neither kept nor recoverable. The cell then starts again, and
-/// its finish writes every one of those files anew.
+/// checkpoint (already scored, so not scored again; its rows kept, more added). `None`, said
+/// on stderr, where it cannot be continued exactly: a model missing, damaged or at another
+/// step than the cell's last checkpoint (`pre` is the pretrained model it started from),
+/// another thread count, or masks damaged or neither kept nor recoverable. The cell then
+/// starts again, and its finish writes every one of those files anew.
 ///
 /// Cells finished before their masks were kept beside the model have them recovered from
 /// the model's zeros, for the tables whose masks are exactly their weight matrices' zeros
 /// (the paper's magnitude tables and CFP); the recovered sparsity must be the cell's target.
-///
 pub fn continuation(dir: &Path, result: CellResult, pre: &Checkpoint, threads: usize) -> Option<Resumed> {
     let id = &result.spec.id;
     let say = |why: &str| eprintln!("note: cell {id} cannot be continued ({why}); it starts again");

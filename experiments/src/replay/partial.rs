@@ -103,7 +103,7 @@ impl Partial {
         self.dir.join("progress.json")
     }
 
-    /// The last save, when there is one made under `cfg` ([`ReplayConfig::names`] its hash)
+    /// The last save, when there is one made under `cfg` ([`crate::replay::preset::ReplayConfig::names`] its hash)
     /// on `threads` threads.
     ///
     /// A save under another config or thread count is named on stderr and removed (the cell

@@ -143,10 +143,15 @@ impl ReplayConfig {
     /// naming caches. The stop setting ([`Self::until_converged`]) is left out: it decides
     /// how far a cell retrains, not what any of its checkpoints is, so a cell run under one
     /// setting is read (cut short, [`crate::replay::extend::view`]) or continued
-    /// ([`crate::replay::extend::continuable`]) under another.
+    /// ([`crate::replay::extend::continuation`]) under another.
     pub fn hash(&self) -> String {
+        self.hash_with(None)
+    }
+
+    /// The hash of this config with the stop setting `until` in its place.
+    fn hash_with(&self, until: Option<UntilConverged>) -> String {
         let mut c = self.clone();
-        c.until_converged = None;
+        c.until_converged = until;
         fnv(&serde_json::to_string(&c).expect("config serialises"))
     }
 
@@ -158,11 +163,7 @@ impl ReplayConfig {
         if hash == self.hash() {
             return true;
         }
-        let with = |u: UntilConverged| {
-            let mut c = self.clone();
-            c.until_converged = Some(u);
-            fnv(&serde_json::to_string(&c).expect("config serialises")) == hash
-        };
+        let with = |u: UntilConverged| self.hash_with(Some(u)) == hash;
         self.until_converged.is_some_and(with)
             || (2..=40).any(|half| {
                 with(UntilConverged {
