@@ -126,6 +126,18 @@ pub fn plan(args: &ReplayArgs, stability: bool, schedule: crate::cli::SchedulerA
             pretrain_seeds.len(),
             s.len()
         );
+        let partly = todo
+            .iter()
+            .filter(|c| crate::replay::partial::exists(&layout.partial_dir(&c.id)))
+            .count();
+        if let Some(e) = crate::replay::estimate::estimate(&runner::load_cells(&layout, &cfg)?, &todo) {
+            let partly = if partly > 0 {
+                format!(" (at most: {partly} of them partly done)")
+            } else {
+                String::new()
+            };
+            eprintln!("{}{partly}", e.line(jobs(args)));
+        }
     }
     let mut units: Vec<Unit> = pretrain_seeds
         .iter()

@@ -5,6 +5,7 @@ pub mod cell;
 pub mod choice;
 pub mod controls;
 pub mod convergence;
+pub mod estimate;
 pub mod extend;
 pub mod paper;
 pub mod partial;

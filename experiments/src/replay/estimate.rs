@@ -1,0 +1,204 @@
+//! What is left of a replay, in time, for `plan --resume`: each cell not yet finished is
+//! priced by what the same cell (same table, network, method and sparsities) took on the
+//! seeds that finished it, the median of them, and a cell no seed has finished yet by the
+//! median finished cell. Pure: the finished cells' wall seconds come in, a price goes out.
+
+use super::record::{CellResult, CellSpec};
+
+/// A replay's time, spent and left, in cell-seconds (one cell on its own threads).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Estimate {
+    /// Finished cells and the wall seconds they took, summed.
+    pub finished: usize,
+    pub finished_s: f64,
+    /// The thread counts the finished cells ran at, sorted, each once.
+    pub threads: Vec<usize>,
+    /// The cells left, priced: how many by the same cell on another seed, how many by the
+    /// median finished cell.
+    pub left_s: f64,
+    pub by_twin: usize,
+    pub by_median: usize,
+}
+
+/// The same cell on every seed: its id without the seed.
+fn twin(spec: &CellSpec) -> &str {
+    let suffix = format!("-s{}", spec.seed);
+    spec.id.strip_suffix(&suffix).unwrap_or(&spec.id)
+}
+
+/// A finished cell's wall seconds: those of its last checkpoint, counted from its start
+/// (across any resume).
+fn wall(r: &CellResult) -> f64 {
+    r.rows.iter().map(|row| row.wall_s).fold(0.0, f64::max)
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    })
+}
+
+/// The price of `left` from `finished`; `None` where nothing has finished to price it by.
+pub fn estimate(finished: &[CellResult], left: &[&CellSpec]) -> Option<Estimate> {
+    let all = median(finished.iter().map(wall).collect())?;
+    let mut threads: Vec<usize> = finished.iter().map(|r| r.threads).collect();
+    threads.sort_unstable();
+    threads.dedup();
+    let (mut left_s, mut by_twin, mut by_median) = (0.0, 0, 0);
+    for spec in left {
+        let same: Vec<f64> = finished
+            .iter()
+            .filter(|r| twin(&r.spec) == twin(spec))
+            .map(wall)
+            .collect();
+        match median(same) {
+            Some(s) => {
+                left_s += s;
+                by_twin += 1;
+            }
+            None => {
+                left_s += all;
+                by_median += 1;
+            }
+        }
+    }
+    Some(Estimate {
+        finished: finished.len(),
+        finished_s: finished.iter().map(wall).sum(),
+        threads,
+        left_s,
+        by_twin,
+        by_median,
+    })
+}
+
+/// Hours with one decimal.
+fn hours(s: f64) -> String {
+    format!("{:.1} h", s / 3600.0)
+}
+
+impl Estimate {
+    /// One line for `plan --resume`, with the time over `jobs` cells at once.
+    pub fn line(&self, jobs: usize) -> String {
+        let threads: Vec<String> = self.threads.iter().map(|t| t.to_string()).collect();
+        let mut s = format!(
+            "time: the {} finished cell(s) took {} of cell time ({} thread(s) each, beside whatever else ran); the cells left about {}",
+            self.finished,
+            hours(self.finished_s),
+            threads.join(" or "),
+            hours(self.left_s),
+        );
+        if jobs > 1 {
+            s.push_str(&format!(" ({} at {jobs} at once)", hours(self.left_s / jobs as f64)));
+        }
+        s.push_str(&format!(
+            ": {} priced by the same cell on another seed, {} by the median finished cell",
+            self.by_twin, self.by_median
+        ));
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::replay::record::{Method, Network, Row, Status, Table};
+
+    fn spec(id: &str, seed: u64) -> CellSpec {
+        CellSpec {
+            id: format!("{id}-s{seed}"),
+            table: Table::A1,
+            network: Network::Coarse,
+            method: Method::OneShot,
+            coarse: 0.5,
+            fine: 0.0,
+            seed,
+        }
+    }
+
+    fn done(id: &str, seed: u64, walls: &[f64]) -> CellResult {
+        let s = spec(id, seed);
+        let rows = walls
+            .iter()
+            .map(|&wall_s| Row {
+                cell: s.id.clone(),
+                table: s.table,
+                network: s.network,
+                method: s.method,
+                target_coarse: s.coarse,
+                target_fine: s.fine,
+                seed,
+                step: 0,
+                paper_step: 0,
+                sparsity_coarse: 0.0,
+                sparsity_fine: 0.0,
+                nonzero_params: 0,
+                removed_frac: 0.0,
+                nonzero_macs_per_ray: 0,
+                psnr_test: 0.0,
+                psnr_val: 0.0,
+                ssim_test: 0.0,
+                status: Status::Ok,
+                wall_s,
+            })
+            .collect();
+        CellResult {
+            spec: s,
+            config_hash: String::new(),
+            status: Status::Ok,
+            message: String::new(),
+            rows,
+            threads: 1,
+        }
+    }
+
+    #[test]
+    fn a_cell_is_priced_by_its_twins_median_else_by_the_median_cell() {
+        // A-x took 100 and 300 s on seeds 0 and 1 (its last checkpoint's wall, not the sum);
+        // B-y 1000 s on seed 0.
+        let finished = vec![
+            done("A-x", 0, &[10.0, 100.0]),
+            done("A-x", 1, &[300.0]),
+            done("B-y", 0, &[1000.0]),
+        ];
+        let (ax, by, cz) = (spec("A-x", 2), spec("B-y", 1), spec("C-z", 0));
+        let e = estimate(&finished, &[&ax, &by, &cz]).unwrap();
+        // A-x: median of 100 and 300; B-y: 1000; C-z: the median of 100, 300, 1000.
+        assert_eq!(e.left_s, 200.0 + 1000.0 + 300.0);
+        assert_eq!((e.by_twin, e.by_median), (2, 1));
+        assert_eq!((e.finished, e.finished_s, e.threads.clone()), (3, 1400.0, vec![1]));
+        let line = e.line(2);
+        assert!(
+            line.contains("the cells left about 0.4 h (0.2 h at 2 at once)"),
+            "{line}"
+        );
+        assert!(
+            line.contains("2 priced by the same cell on another seed, 1 by the median"),
+            "{line}"
+        );
+    }
+
+    #[test]
+    fn nothing_finished_prices_nothing() {
+        assert_eq!(estimate(&[], &[&spec("A-x", 0)]), None);
+        // Nothing left costs nothing.
+        let e = estimate(&[done("A-x", 0, &[5.0])], &[]).unwrap();
+        assert_eq!((e.left_s, e.by_twin, e.by_median), (0.0, 0, 0));
+    }
+
+    #[test]
+    fn the_twin_is_the_id_without_its_own_seed() {
+        // A seed of 1 does not strip the "-s1" out of "-s11"'s id, nor a seed-like tail.
+        assert_eq!(twin(&spec("A1-coarse-one-shot-90", 11)), "A1-coarse-one-shot-90");
+        let mut odd = spec("X", 3);
+        odd.id = "X-s30".into();
+        assert_eq!(twin(&odd), "X-s30");
+    }
+}
