@@ -7,25 +7,12 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return;
-    };
-    for e in entries.flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            rust_files(&p, out);
-        } else if p.extension().is_some_and(|x| x == "rs") {
-            out.push(p);
-        }
-    }
-}
+mod common;
 
 /// Module path of each non-test source file of `src`: `a/b.rs` and `a/b/mod.rs` are `a/b`;
 /// the crate roots and test-only files (`tests.rs`, a `tests/` folder) are left out.
 fn modules(src: &Path) -> BTreeMap<String, PathBuf> {
-    let mut files = Vec::new();
-    rust_files(src, &mut files);
+    let files = common::rust_files_under(src);
     let mut out = BTreeMap::new();
     for f in files {
         let rel = f.strip_prefix(src).unwrap().to_string_lossy().replace('\\', "/");

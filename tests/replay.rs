@@ -164,7 +164,7 @@ fn smoke_replay_end_to_end() {
     }
     assert!(report.contains("| seed | views | model | even samples | untrained coarse | all-white |"));
     assert!(report.contains("has collapsed"));
-    let controls: Vec<_> = walk(&dir.path().join("pretrain"))
+    let controls: Vec<_> = common::files_under(&dir.path().join("pretrain"))
         .into_iter()
         .filter(|p| p.ends_with("controls.json"))
         .collect();
@@ -452,20 +452,6 @@ fn resumed_and_separately_run_cells_equal_one_run() {
         let b = std::fs::read_to_string(whole.root.join(f)).unwrap();
         assert_eq!(a, b, "{f} differs");
     }
-}
-
-/// Every file under `dir`, recursively.
-fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir(dir).unwrap().flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            out.extend(walk(&p));
-        } else {
-            out.push(p);
-        }
-    }
-    out
 }
 
 #[test]

@@ -5,26 +5,14 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return;
-    };
-    for e in entries.flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            rust_files(&p, out);
-        } else if p.extension().is_some_and(|x| x == "rs") {
-            out.push(p);
-        }
-    }
-}
+mod common;
 
 /// `unsafe {` on lines that are not comments, per file (relative to the workspace root).
 fn blocks_in_code(root: &Path) -> BTreeMap<String, usize> {
-    let mut files = Vec::new();
-    for d in ["nerf", "prune", "experiments", "tests"] {
-        rust_files(&root.join(d), &mut files);
-    }
+    let files: Vec<PathBuf> = ["nerf", "prune", "experiments", "tests"]
+        .iter()
+        .flat_map(|d| common::rust_files_under(&root.join(d)))
+        .collect();
     let mut counts = BTreeMap::new();
     for f in files {
         let text = std::fs::read_to_string(&f).unwrap();
