@@ -1,6 +1,6 @@
 //! The paper's claims, in its words, judged PASS / FAIL / NO DATA from measured data.
 //!
-//! Each claim is a conjunction of comparisons, each judged seed by seed ([`paired`]): a
+//! Each claim is a conjunction of comparisons, each judged seed by seed (`paired`): a
 //! comparison is testable only on seeds where no compared value has collapsed or is still
 //! rising, and then holds or fails by a paired rule. A claim fails as soon as one testable
 //! comparison fails; it has no data when a comparison's cells are missing or when no

@@ -130,7 +130,7 @@ impl Sweep {
     }
 
     /// The config of the pretraining a large size's pruned cells start from: the preset's
-    /// dense cell, or under a work budget the steps that leave [`RETRAIN_FRACTION`] of them
+    /// dense cell, or under a work budget the steps that leave `RETRAIN_FRACTION` of them
     /// for retraining within the budget.
     pub fn pretrain_config(&self, size: &Size) -> Result<NerfConfig> {
         self.config_for(size, self.work_macs.map(|w| w / (1.0 + RETRAIN_FRACTION)))

@@ -96,7 +96,7 @@ pub struct ReplayArgs {
     /// The scene (default: the preset's, `data/lego_200` for regime, else `data/lego_100`).
     #[arg(long)]
     pub data: Option<PathBuf>,
-    /// Output folder (default: results/<preset>).
+    /// Output folder (default: results/PRESET).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Repeat every cell with seeds 0..N.
@@ -149,7 +149,7 @@ pub struct SweepArgs {
     /// Test views scored per model.
     #[arg(long, default_value_t = 5)]
     pub eval_views: usize,
-    /// Output folder (default: results/capacity-<preset>, or results/size-<scene> for `size`).
+    /// Output folder (default: results/capacity-PRESET, or results/size-SCENE for `size`).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Models trained at once, each on threads / jobs threads (default: one per thread).

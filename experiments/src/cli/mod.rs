@@ -306,7 +306,7 @@ pub enum Command {
         /// smoke, reduced, testable, regime or paper: whose replay's models are timed.
         #[arg(long, default_value = "reduced")]
         preset: nerf::Preset,
-        /// The replay folder holding the models (default: results/<preset>).
+        /// The replay folder holding the models (default: results/PRESET).
         #[arg(long)]
         models: Option<PathBuf>,
         /// Output folder (default: the models' folder, so `merge` adds speed.md to report.md).

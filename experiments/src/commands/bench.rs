@@ -44,7 +44,7 @@ pub struct BenchOpts {
 /// folder.
 ///
 /// # Errors
-/// As [`bench`].
+/// As [`bench()`].
 pub fn bench_cmd(
     preset: nerf::Preset,
     models: Option<PathBuf>,

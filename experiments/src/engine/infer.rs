@@ -329,7 +329,7 @@ impl Engine {
     }
 }
 
-/// y (rows, n) <- act(y + bias[row]): the pass after a product that could not carry its
+/// y (rows, n) <- act(y + bias\[row\]): the pass after a product that could not carry its
 /// bias and activation itself (a sparse one, or a sigmoid head).
 pub fn bias_act(y: &mut [f32], n: usize, bias: &[f32], act: Act) {
     for (row, b) in y.chunks_exact_mut(n).zip(bias) {

@@ -1,7 +1,7 @@
 //! Charts: line and scatter series on linear or log axes, with error bars, as SVG or PNG.
 //!
 //! A [`Chart`] is plain data; [`Frame`] lays it out (plot area, nice ticks, a legend column
-//! beside the plot) and plotters draws it ([`draw`]), into an SVG document ([`to_svg`]) or
+//! beside the plot) and plotters draws it (`draw`), into an SVG document ([`to_svg`]) or
 //! a bitmap encoded as PNG ([`to_png`]), with text in a bundled font ([`font`]).
 
 mod draw;

@@ -247,7 +247,7 @@ impl Kernel {
         self.product(m, n, k, a, a_layout, b, ldb, c, ldc, epi);
     }
 
-    /// C (m x n, `ldc`) = [C +] A^T B [+ bias] [relu], with A stored (k x m, row stride
+    /// C (m x n, `ldc`) = \[C +\] A^T B \[+ bias\] \[relu\], with A stored (k x m, row stride
     /// `lda`) and B (k x n, `ldb`).
     ///
     /// # Panics

@@ -46,7 +46,7 @@ pub fn coarse_depths_from(n_rays: usize, n: usize, near: f32, far: f32, u: Optio
 
 /// Draws `n` depths from the piecewise-constant density given by `weights` over `bins`.
 ///
-/// bins: (m + 1) edges, sorted; weights: (m); returns (n) depths in [bins[0], bins[m]].
+/// bins: (m + 1) edges, sorted; weights: (m); returns (n) depths in `[bins[0], bins[m]]`.
 /// As nerf-pytorch's `sample_pdf`: 1e-5 is added to every weight; `u` is
 /// `linspace(0, 1, n)` when `rng` is `None` (deterministic, for evaluation), else uniform.
 pub fn sample_pdf<R: Rng>(bins: &[f32], weights: &[f32], n: usize, rng: Option<&mut R>, out: &mut Vec<f32>) {
