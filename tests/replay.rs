@@ -425,14 +425,21 @@ fn resumed_and_separately_run_cells_equal_one_run() {
         assert!(!stopped.partial_dir(&c.id).exists() && !stopped.lock_file(&c.id).exists());
     }
 
-    // A cell whose lock a live process holds is not run here: an error names the holder.
+    // A cell whose lock a live process holds is not run here, and is not a failure: it is
+    // left to its holder, named, and the run does not count itself finished.
     let locked_dir = tempfile::tempdir().unwrap();
     let locked = Layout {
         root: locked_dir.path().to_path_buf(),
     };
     let guard = experiments::runtime::lock::acquire(&locked.lock_file(&cells[0].id), "a test").unwrap();
     let e = run_cells(&cfg, &locked, &scenes, &cells[..1], false, 2, &Stop::default()).unwrap_err();
-    assert!(format!("{e:#}").contains("is being run by"), "{e:#}");
+    assert!(e.is::<experiments::replay::runner::LeftToOthers>(), "{e:#}");
+    let text = format!("{e:#}");
+    assert!(
+        text.contains("1 cell(s) left to the process(es) running them") && text.contains(&cells[0].id),
+        "{text}"
+    );
+    assert!(!text.contains("failed"), "{text}");
     assert!(!locked.cell_file(&cells[0].id).exists());
     drop(guard);
 

@@ -222,6 +222,9 @@ pub fn run_cells(
     let bars = nerf::progress::multi(progress);
     let overall = nerf::progress::bar_in(&bars, todo.len() as u64, "cells");
     let errors = std::sync::Mutex::new(Vec::new());
+    // Cells another process holds: not failures, left to it (two replays on one folder share
+    // the cells this way).
+    let held = std::sync::Mutex::new(Vec::new());
     let done = crate::runtime::lanes::run_in_lanes(&todo, jobs, |&spec| {
         let pre = &pretrained
             .iter()
@@ -238,6 +241,17 @@ pub fn run_cells(
         };
         let _lock = match crate::runtime::lock::acquire(&layout.lock_file(&spec.id), &format!("cell {}", spec.id)) {
             Ok(l) => l,
+            Err(e) if e.is::<crate::runtime::lock::Held>() => {
+                bars.suspend(|| eprintln!("left to its holder: {e:#}"));
+                let by = e
+                    .downcast_ref::<crate::runtime::lock::Held>()
+                    .map_or("", |h| h.holder.as_str());
+                held.lock()
+                    .expect("no panic holds the lock")
+                    .push(format!("{} (by {by})", spec.id));
+                overall.inc(1);
+                return Ok(());
+            }
             Err(e) => {
                 fail(e);
                 return Ok(());
@@ -285,15 +299,39 @@ pub fn run_cells(
         return Err(Stopped.into());
     }
     let errors = errors.into_inner().expect("no panic holds the lock");
+    let held = held.into_inner().expect("no panic holds the lock");
+    let left = if held.is_empty() {
+        String::new()
+    } else {
+        format!(
+            "{} cell(s) left to the process(es) running them (a rerun or `merge` once they finish): {}",
+            held.len(),
+            held.join(", ")
+        )
+    };
     if !errors.is_empty() {
+        let also = if left.is_empty() {
+            String::new()
+        } else {
+            format!("; {left}")
+        };
         bail!(
-            "{} cell(s) failed with an error and were not saved (a rerun retries them): {}",
+            "{} cell(s) failed with an error and were not saved (a rerun retries them): {}{also}",
             errors.len(),
             errors.join("; ")
         );
     }
+    if !held.is_empty() {
+        bail!(LeftToOthers(left));
+    }
     Ok(())
 }
+
+/// Cells that another process was running when this run reached them: this run has not
+/// failed, but it cannot merge a study still in another's hands.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct LeftToOthers(pub String);
 
 /// Writes a cell's renders, its retrained model and, last, its file (whose existence marks
 /// the cell finished), each atomically.
