@@ -10,6 +10,29 @@ use experiments::replay::study::replay_cells;
 use experiments::runtime::stop::Stop;
 use nerf::Preset;
 
+/// A study folder in a fresh temporary directory, removed when dropped.
+struct TempLayout {
+    layout: Layout,
+    _dir: tempfile::TempDir,
+}
+
+impl std::ops::Deref for TempLayout {
+    type Target = Layout;
+    fn deref(&self) -> &Layout {
+        &self.layout
+    }
+}
+
+fn temp_layout() -> TempLayout {
+    let dir = tempfile::tempdir().unwrap();
+    TempLayout {
+        layout: Layout {
+            root: dir.path().to_path_buf(),
+        },
+        _dir: dir,
+    }
+}
+
 fn rows_without_time(layout: &Layout, cfg: &ReplayConfig) -> Vec<Row> {
     let mut rows: Vec<Row> = load_cells(layout, cfg)
         .unwrap()
@@ -107,10 +130,7 @@ fn check_the_papers_orderings(rows: &[Row]) {
 #[test]
 fn smoke_replay_end_to_end() {
     let cfg = ReplayConfig::for_preset(Preset::Smoke);
-    let dir = tempfile::tempdir().unwrap();
-    let layout = Layout {
-        root: dir.path().to_path_buf(),
-    };
+    let layout = temp_layout();
     let scenes = load_scenes(&common::lego(), &cfg).unwrap();
     let cells = replay_cells(&cfg, &[0], None).unwrap();
     // dense control + 4 tables x 6 sparsities + CFP + 2 structured cells.
@@ -121,7 +141,7 @@ fn smoke_replay_end_to_end() {
     let rows = rows_without_time(&layout, &cfg);
     check_sparsity_on_every_row(&rows);
     check_the_papers_orderings(&rows);
-    let read = |f: &str| std::fs::read_to_string(dir.path().join(f)).unwrap();
+    let read = |f: &str| std::fs::read_to_string(layout.root.join(f)).unwrap();
     // Off the recorded arithmetic: the coarse tables moved by up to 0.10 dB and the fine
     // ones (and Table 1, which holds fine cells) by up to 1.03 dB between the avx2 and the
     // portable kernel (one thread, `replay --preset smoke`, 2026-12-22); twice that, rounded.
@@ -164,21 +184,21 @@ fn smoke_replay_end_to_end() {
     }
     assert!(report.contains("| seed | views | model | even samples | untrained coarse | all-white |"));
     assert!(report.contains("has collapsed"));
-    let controls: Vec<_> = common::files_under(&dir.path().join("pretrain"))
+    let controls: Vec<_> = common::files_under(&layout.root.join("pretrain"))
         .into_iter()
         .filter(|p| p.ends_with("controls.json"))
         .collect();
     assert_eq!(controls.len(), 1, "one seed's controls cached");
     // Figs. 7-9 as labelled images: Fig. 7 has four rows (coarse and fine, 60% and 95%) of
     // three checkpoints and the ground truth, each tile enlarged to at least 192 px.
-    let fig7 = image::open(dir.path().join("figures/fig7.png")).unwrap();
+    let fig7 = image::open(layout.root.join("figures/fig7.png")).unwrap();
     assert!(
         fig7.width() >= 4 * 192 && fig7.height() >= 4 * 192,
         "{:?}",
         (fig7.width(), fig7.height())
     );
     for f in ["fig8", "fig9"] {
-        image::open(dir.path().join(format!("figures/{f}.png"))).unwrap();
+        image::open(layout.root.join(format!("figures/{f}.png"))).unwrap();
     }
     for f in [
         "tidy.csv",
@@ -188,7 +208,7 @@ fn smoke_replay_end_to_end() {
         "table1_final.csv",
         "table1_val_selected.csv",
     ] {
-        assert!(dir.path().join(f).is_file(), "{f} missing");
+        assert!(layout.root.join(f).is_file(), "{f} missing");
     }
 
     // A cell that ended diverged enters no table: its file marked so, merge leaves its value
@@ -204,7 +224,7 @@ fn smoke_replay_end_to_end() {
     let line = t1.lines().find(|l| l.starts_with("50,")).unwrap();
     let fine = line.split(',').nth(2).unwrap();
     assert!(fine.is_empty() || fine.eq_ignore_ascii_case("nan"), "{line}");
-    let tidy = experiments::analysis::tables::read_tidy(&dir.path().join("tidy.csv")).unwrap();
+    let tidy = experiments::analysis::tables::read_tidy(&layout.root.join("tidy.csv")).unwrap();
     assert!(tidy
         .iter()
         .filter(|r| r.cell == id)
@@ -225,10 +245,7 @@ fn random_pruning_cells_mirror_the_magnitude_ones_and_lose_to_them() {
     let only = vec!["A2".to_string(), "R".to_string()];
     let cells = replay_cells(&cfg, &[0], Some(&only)).unwrap();
     assert_eq!(cells.len(), 6 + 2 * 6);
-    let dir = tempfile::tempdir().unwrap();
-    let layout = Layout {
-        root: dir.path().to_path_buf(),
-    };
+    let layout = temp_layout();
     let scenes = load_scenes(&common::lego(), &cfg).unwrap();
     run_cells(&cfg, &layout, &scenes, &cells, false, 2, &Stop::default()).unwrap();
     experiments::analysis::merge::merge(&cfg, &layout, &common::lego()).unwrap();
@@ -245,14 +262,14 @@ fn random_pruning_cells_mirror_the_magnitude_ones_and_lose_to_them() {
     // Paired with A2 only (A1 not run): one line per fine sparsity. Chance costs the fine
     // network far more than magnitude right after pruning at 50% (about 7 dB at smoke); a
     // random criterion that fell back to magnitude would show no gap.
-    let table = std::fs::read_to_string(dir.path().join("tableR.csv")).unwrap();
+    let table = std::fs::read_to_string(layout.root.join("tableR.csv")).unwrap();
     let lines: Vec<&str> = table.lines().skip(1).collect();
     assert_eq!(lines.len(), 6, "{table}");
     assert!(lines.iter().all(|l| l.starts_with("fine,")), "{table}");
     let fields: Vec<f64> = lines[0].split(',').skip(3).map(|x| x.parse().unwrap()).collect();
     let (magnitude_step0, random_step0) = (fields[0], fields[1]);
     assert!(magnitude_step0 > random_step0 + 2.0, "{table}");
-    let report = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
+    let report = std::fs::read_to_string(layout.root.join("report.md")).unwrap();
     assert!(report.contains("## Table R (beyond the paper)"), "{report}");
 }
 
@@ -276,10 +293,7 @@ fn global_pruning_cells_reach_their_target_and_differ_from_per_layer() {
         cells.iter().map(|c| c.table).collect::<Vec<_>>(),
         [Table::A2, Table::Global]
     );
-    let dir = tempfile::tempdir().unwrap();
-    let layout = Layout {
-        root: dir.path().to_path_buf(),
-    };
+    let layout = temp_layout();
     let scenes = load_scenes(&common::lego(), &cfg).unwrap();
     run_cells(&cfg, &layout, &scenes, &cells, false, 2, &Stop::default()).unwrap();
     experiments::analysis::merge::merge(&cfg, &layout, &common::lego()).unwrap();
@@ -290,7 +304,7 @@ fn global_pruning_cells_reach_their_target_and_differ_from_per_layer() {
             "{r:?}"
         );
     }
-    let table = std::fs::read_to_string(dir.path().join("tableG.csv")).unwrap();
+    let table = std::fs::read_to_string(layout.root.join("tableG.csv")).unwrap();
     let lines: Vec<&str> = table.lines().skip(1).collect();
     assert_eq!(lines.len(), 1, "{table}");
     let fields: Vec<f64> = lines[0].split(',').skip(3).map(|x| x.parse().unwrap()).collect();
@@ -298,7 +312,7 @@ fn global_pruning_cells_reach_their_target_and_differ_from_per_layer() {
         (fields[0] - fields[1]).abs() > 0.01,
         "global scored as per-layer at step 0: {table}"
     );
-    let report = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
+    let report = std::fs::read_to_string(layout.root.join("report.md")).unwrap();
     assert!(
         report.contains("## Table G (beyond the paper): global magnitude pruning"),
         "{report}"
@@ -322,15 +336,9 @@ fn movement_cells_resume_with_their_scores_and_are_not_magnitude() {
         cells.iter().map(|c| c.table).collect::<Vec<_>>(),
         [Table::A4, Table::Movement]
     );
-    let whole_dir = tempfile::tempdir().unwrap();
-    let whole = Layout {
-        root: whole_dir.path().to_path_buf(),
-    };
+    let whole = temp_layout();
     run_cells(&cfg, &whole, &scenes, &cells, false, 1, &Stop::default()).unwrap();
-    let stopped_dir = tempfile::tempdir().unwrap();
-    let stopped = Layout {
-        root: stopped_dir.path().to_path_buf(),
-    };
+    let stopped = temp_layout();
     experiments::replay::runner::pretrain(&cfg, &stopped, &scenes, 0, false, &Stop::default()).unwrap();
     // One lane: the A4 cell runs first, the movement cell is stopped between its pruning rounds.
     let e = run_cells(&cfg, &stopped, &scenes, &cells, false, 1, &Stop::after(140)).unwrap_err();
@@ -379,17 +387,11 @@ fn resumed_and_separately_run_cells_equal_one_run() {
     let cells = replay_cells(&cfg, &[0], Some(&only)).unwrap();
     assert_eq!(cells.len(), 7);
 
-    let whole = tempfile::tempdir().unwrap();
-    let whole = Layout {
-        root: whole.path().to_path_buf(),
-    };
+    let whole = temp_layout();
     run_cells(&cfg, &whole, &scenes, &cells, false, 2, &Stop::default()).unwrap();
 
     // Interrupted after three cells (a fourth left half-written), then rerun.
-    let resumed_dir = tempfile::tempdir().unwrap();
-    let resumed = Layout {
-        root: resumed_dir.path().to_path_buf(),
-    };
+    let resumed = temp_layout();
     run_cells(&cfg, &resumed, &scenes, &cells[..3], false, 2, &Stop::default()).unwrap();
     std::fs::write(resumed.cells().join(format!("{}.json.tmp", cells[3].id)), b"{ half").unwrap();
     let before = std::fs::metadata(resumed.cell_file(&cells[0].id))
@@ -406,10 +408,7 @@ fn resumed_and_separately_run_cells_equal_one_run() {
 
     // Stopped mid-cell (as by SIGTERM): the running cells save and the run says Stopped; the
     // rerun resumes them from their saves, to the same rows.
-    let stopped_dir = tempfile::tempdir().unwrap();
-    let stopped = Layout {
-        root: stopped_dir.path().to_path_buf(),
-    };
+    let stopped = temp_layout();
     experiments::replay::runner::pretrain(&cfg, &stopped, &scenes, 0, false, &Stop::default()).unwrap();
     let e = run_cells(&cfg, &stopped, &scenes, &cells, false, 2, &Stop::after(40)).unwrap_err();
     assert!(e.is::<experiments::runtime::stop::Stopped>(), "{e:#}");
@@ -427,10 +426,7 @@ fn resumed_and_separately_run_cells_equal_one_run() {
 
     // A cell whose lock a live process holds is not run here, and is not a failure: it is
     // left to its holder, named, and the run does not count itself finished.
-    let locked_dir = tempfile::tempdir().unwrap();
-    let locked = Layout {
-        root: locked_dir.path().to_path_buf(),
-    };
+    let locked = temp_layout();
     let guard = experiments::runtime::lock::acquire(&locked.lock_file(&cells[0].id), "a test").unwrap();
     let e = run_cells(&cfg, &locked, &scenes, &cells[..1], false, 2, &Stop::default()).unwrap_err();
     assert!(e.is::<experiments::replay::runner::LeftToOthers>(), "{e:#}");
@@ -444,10 +440,7 @@ fn resumed_and_separately_run_cells_equal_one_run() {
     drop(guard);
 
     // Each cell run on its own (as `run-cell` from a job array), then merged.
-    let sep_dir = tempfile::tempdir().unwrap();
-    let sep = Layout {
-        root: sep_dir.path().to_path_buf(),
-    };
+    let sep = temp_layout();
     for c in cells.iter().rev() {
         run_cells(&cfg, &sep, &scenes, std::slice::from_ref(c), false, 2, &Stop::default()).unwrap();
     }
@@ -465,10 +458,7 @@ fn resumed_and_separately_run_cells_equal_one_run() {
 fn an_erring_cell_is_reported_not_saved_and_the_others_finish() {
     let cfg = ReplayConfig::for_preset(Preset::Smoke);
     let scenes = load_scenes(&common::lego(), &cfg).unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let layout = Layout {
-        root: dir.path().to_path_buf(),
-    };
+    let layout = temp_layout();
     use experiments::replay::record::{Method, Network};
     use experiments::replay::study::cell;
     // A sparsity of 1.5 makes pruning fail: a bug of the caller, not a property of the model.
@@ -510,15 +500,7 @@ fn cells_retrained_until_converged_keep_the_papers_checkpoints_and_stop_by_the_r
     let cells: Vec<_> = replay_cells(&cfg, &[0], Some(&only)).unwrap();
     // The sparsest one-shot and iterative coarse cells: the likeliest to go on rising.
     let cells = vec![cells[5].clone(), cells[11].clone()];
-    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
-    let (la, lb) = (
-        Layout {
-            root: a.path().to_path_buf(),
-        },
-        Layout {
-            root: b.path().to_path_buf(),
-        },
-    );
+    let (la, lb) = (temp_layout(), temp_layout());
     run_cells(&plain, &la, &scenes, &cells, false, 2, &Stop::default()).unwrap();
     run_cells(&cfg, &lb, &scenes, &cells, false, 2, &Stop::default()).unwrap();
     let (short, long) = (rows_without_time(&la, &plain), rows_without_time(&lb, &cfg));
@@ -603,18 +585,11 @@ fn a_longer_cap_continues_finished_cells_and_a_shorter_one_reads_them_cut_short(
     let all = replay_cells(&plain, &[0], Some(&only)).unwrap();
     let cells = vec![all[5].clone(), all[11].clone()];
     let ids: Vec<String> = cells.iter().map(|c| c.id.clone()).collect();
-    let dir = || {
-        let d = tempfile::tempdir().unwrap();
-        let l = Layout {
-            root: d.path().to_path_buf(),
-        };
-        (d, l)
-    };
     // Straight to twice the paper's length (`three`), and to 1.25 times (`two`).
-    let (_d, direct) = dir();
+    let direct = temp_layout();
     run_cells(&long_cap, &direct, &scenes, &cells, false, 2, &Stop::default()).unwrap();
     let long = rows_without_time(&direct, &long_cap);
-    let (_d2, shorter) = dir();
+    let shorter = temp_layout();
     run_cells(&short_cap, &shorter, &scenes, &cells, false, 2, &Stop::default()).unwrap();
     let short = rows_without_time(&shorter, &short_cap);
     let steps = |rows: &[Row]| rows.iter().map(|r| r.paper_step).collect::<Vec<_>>();
@@ -629,7 +604,7 @@ fn a_longer_cap_continues_finished_cells_and_a_shorter_one_reads_them_cut_short(
 
     // The paper's length, then 1.25 times, then twice: continued, not redone (the first
     // rows keep their wall times), to the direct run's rows.
-    let (_d3, staged) = dir();
+    let staged = temp_layout();
     run_cells(&plain, &staged, &scenes, &cells, false, 2, &Stop::default()).unwrap();
     let first = stored_rows(&staged, &ids);
     run_cells(&short_cap, &staged, &scenes, &cells, false, 2, &Stop::default()).unwrap();
@@ -640,7 +615,7 @@ fn a_longer_cap_continues_finished_cells_and_a_shorter_one_reads_them_cut_short(
 
     // A cell finished before masks were kept, under a hash with its stop setting in: its
     // masks come back from the model's zeros, and it goes on to the same rows.
-    let (_d4, legacy) = dir();
+    let legacy = temp_layout();
     run_cells(&short_cap, &legacy, &scenes, &cells, false, 2, &Stop::default()).unwrap();
     let mut old = plain.clone();
     old.until_converged = Some(UntilConverged::new(1.5, UntilConverged::DEFAULT_NOISE_DB).unwrap());
@@ -662,7 +637,7 @@ fn a_longer_cap_continues_finished_cells_and_a_shorter_one_reads_them_cut_short(
 
     // Damaged masks beside a finished cell are not trusted: it starts again (its first row
     // is timed anew), with no error, to the same rows.
-    let (_d5, damaged) = dir();
+    let damaged = temp_layout();
     run_cells(&short_cap, &damaged, &scenes, &cells, false, 2, &Stop::default()).unwrap();
     let first = stored_rows(&damaged, &ids);
     std::fs::write(
@@ -686,10 +661,7 @@ fn a_longer_cap_continues_finished_cells_and_a_shorter_one_reads_them_cut_short(
 fn a_damaged_pretrained_cache_is_set_aside_and_redone() {
     use experiments::replay::runner::pretrain;
     let cfg = ReplayConfig::for_preset(Preset::Smoke);
-    let dir = tempfile::tempdir().unwrap();
-    let layout = Layout {
-        root: dir.path().to_path_buf(),
-    };
+    let layout = temp_layout();
     let scenes = load_scenes(&common::lego(), &cfg).unwrap();
     let first = pretrain(&cfg, &layout, &scenes, 0, false, &Stop::default()).unwrap();
     let pdir = layout.pretrain_dir(&cfg, 0);
