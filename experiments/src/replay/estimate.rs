@@ -79,9 +79,15 @@ pub fn estimate(finished: &[CellResult], left: &[&CellSpec]) -> Option<Estimate>
     })
 }
 
-/// Hours with one decimal.
-fn hours(s: f64) -> String {
-    format!("{:.1} h", s / 3600.0)
+/// A duration in the unit a reader plans by: seconds, minutes or hours.
+fn duration(s: f64) -> String {
+    if s < 120.0 {
+        format!("{s:.0} s")
+    } else if s < 7200.0 {
+        format!("{:.0} min", s / 60.0)
+    } else {
+        format!("{:.1} h", s / 3600.0)
+    }
 }
 
 impl Estimate {
@@ -91,12 +97,12 @@ impl Estimate {
         let mut s = format!(
             "time: the {} finished cell(s) took {} of cell time ({} thread(s) each, beside whatever else ran); the cells left about {}",
             self.finished,
-            hours(self.finished_s),
+            duration(self.finished_s),
             threads.join(" or "),
-            hours(self.left_s),
+            duration(self.left_s),
         );
         if jobs > 1 {
-            s.push_str(&format!(" ({} at {jobs} at once)", hours(self.left_s / jobs as f64)));
+            s.push_str(&format!(" ({} at {jobs} at once)", duration(self.left_s / jobs as f64)));
         }
         s.push_str(&format!(
             ": {} priced by the same cell on another seed, {} by the median finished cell",
@@ -162,21 +168,21 @@ mod tests {
     #[test]
     fn a_cell_is_priced_by_its_twins_median_else_by_the_median_cell() {
         // A-x took 100 and 300 s on seeds 0 and 1 (its last checkpoint's wall, not the sum);
-        // B-y 1000 s on seed 0.
+        // B-y 1200 s on seed 0.
         let finished = vec![
             done("A-x", 0, &[10.0, 100.0]),
             done("A-x", 1, &[300.0]),
-            done("B-y", 0, &[1000.0]),
+            done("B-y", 0, &[1200.0]),
         ];
         let (ax, by, cz) = (spec("A-x", 2), spec("B-y", 1), spec("C-z", 0));
         let e = estimate(&finished, &[&ax, &by, &cz]).unwrap();
-        // A-x: median of 100 and 300; B-y: 1000; C-z: the median of 100, 300, 1000.
-        assert_eq!(e.left_s, 200.0 + 1000.0 + 300.0);
+        // A-x: median of 100 and 300; B-y: 1200; C-z: the median of 100, 300, 1200.
+        assert_eq!(e.left_s, 200.0 + 1200.0 + 300.0);
         assert_eq!((e.by_twin, e.by_median), (2, 1));
-        assert_eq!((e.finished, e.finished_s, e.threads.clone()), (3, 1400.0, vec![1]));
+        assert_eq!((e.finished, e.finished_s, e.threads.clone()), (3, 1600.0, vec![1]));
         let line = e.line(2);
         assert!(
-            line.contains("the cells left about 0.4 h (0.2 h at 2 at once)"),
+            line.contains("the cells left about 28 min (14 min at 2 at once)"),
             "{line}"
         );
         assert!(

@@ -211,6 +211,16 @@ pub fn run_cells(
             cells.len() - todo.len(),
             cells.len()
         );
+        // What the rest will take, priced by the finished cells (a file that cannot be read
+        // back prices nothing; the run itself says what is wrong with it).
+        let done = if todo.is_empty() {
+            None
+        } else {
+            load_cells(layout, cfg).ok()
+        };
+        if let Some(e) = done.and_then(|done| super::estimate::estimate(&done, &todo)) {
+            eprintln!("{}", e.line(jobs));
+        }
     }
     let mut seeds: Vec<u64> = todo.iter().map(|c| c.seed).collect();
     seeds.sort_unstable();
