@@ -130,7 +130,10 @@ pub fn plan(args: &ReplayArgs, stability: bool, schedule: crate::cli::SchedulerA
             .iter()
             .filter(|c| crate::replay::partial::exists(&layout.partial_dir(&c.id)))
             .count();
-        if let Some(e) = crate::replay::estimate::estimate(&runner::load_cells(&layout, &cfg)?, &todo) {
+        if let Some(e) = (!todo.is_empty())
+            .then(|| runner::time_left(&layout, &cfg, &todo))
+            .flatten()
+        {
             let partly = if partly > 0 {
                 format!(" (at most: {partly} of them partly done)")
             } else {

@@ -1,9 +1,22 @@
-//! What is left of a replay, in time, for `plan --resume`: each cell not yet finished is
-//! priced by what the same cell (same table, network, method and sparsities) took on the
-//! seeds that finished it, the median of them, and a cell no seed has finished yet by the
-//! median finished cell. Pure: the finished cells' wall seconds come in, a price goes out.
+//! What is left of a replay, in time, for `plan --resume` and a resumed `replay`: each cell
+//! not yet finished is priced by what the same cell (same table, network, method and
+//! sparsities) took on the seeds that finished it, the median of them, and a cell no seed has
+//! finished yet by the median finished cell. A finished cell that a longer cap retrains
+//! further is priced by its own seconds per paper step, to its cap (the rule may stop it
+//! sooner; one whose kept model is gone starts again and costs more). Pure: the finished
+//! cells' wall seconds come in, a price goes out.
 
 use super::record::{CellResult, CellSpec};
+
+/// A cell left to run.
+#[derive(Clone, Copy, Debug)]
+pub enum Left<'a> {
+    /// Not finished: run from its start (or its save).
+    Fresh(&'a CellSpec),
+    /// Finished under a shorter stop setting, going on from its last checkpoint to at most
+    /// `cap_end` (a paper step).
+    Continues { result: &'a CellResult, cap_end: usize },
+}
 
 /// A replay's time, spent and left, in cell-seconds (one cell on its own threads).
 #[derive(Clone, Debug, PartialEq)]
@@ -14,10 +27,11 @@ pub struct Estimate {
     /// The thread counts the finished cells ran at, sorted, each once.
     pub threads: Vec<usize>,
     /// The cells left, priced: how many by the same cell on another seed, how many by the
-    /// median finished cell.
+    /// median finished cell, how many by their own rate to their cap.
     pub left_s: f64,
     pub by_twin: usize,
     pub by_median: usize,
+    pub by_own_rate: usize,
 }
 
 /// The same cell on every seed: its id without the seed.
@@ -26,8 +40,7 @@ fn twin(spec: &CellSpec) -> &str {
     spec.id.strip_suffix(&suffix).unwrap_or(&spec.id)
 }
 
-/// A finished cell's wall seconds: those of its last checkpoint, counted from its start
-/// (across any resume).
+/// A cell's wall seconds at its last checkpoint, counted from its start (across any resume).
 fn wall(r: &CellResult) -> f64 {
     r.rows.iter().map(|row| row.wall_s).fold(0.0, f64::max)
 }
@@ -45,38 +58,57 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
     })
 }
 
+/// What going on from `result` to `cap_end` costs at the seconds per paper step it has run at
+/// so far (nothing where it has no steps to go by).
+fn continuation(result: &CellResult, cap_end: usize) -> f64 {
+    let last = result.rows.iter().map(|r| r.paper_step).max().unwrap_or(0);
+    if last == 0 {
+        return 0.0;
+    }
+    wall(result) / last as f64 * cap_end.saturating_sub(last) as f64
+}
+
 /// The price of `left` from `finished`; `None` where nothing has finished to price it by.
-pub fn estimate(finished: &[CellResult], left: &[&CellSpec]) -> Option<Estimate> {
+pub fn estimate(finished: &[CellResult], left: &[Left]) -> Option<Estimate> {
     let all = median(finished.iter().map(wall).collect())?;
     let mut threads: Vec<usize> = finished.iter().map(|r| r.threads).collect();
     threads.sort_unstable();
     threads.dedup();
-    let (mut left_s, mut by_twin, mut by_median) = (0.0, 0, 0);
-    for spec in left {
-        let same: Vec<f64> = finished
-            .iter()
-            .filter(|r| twin(&r.spec) == twin(spec))
-            .map(wall)
-            .collect();
-        match median(same) {
-            Some(s) => {
-                left_s += s;
-                by_twin += 1;
-            }
-            None => {
-                left_s += all;
-                by_median += 1;
-            }
-        }
-    }
-    Some(Estimate {
+    let mut e = Estimate {
         finished: finished.len(),
         finished_s: finished.iter().map(wall).sum(),
         threads,
-        left_s,
-        by_twin,
-        by_median,
-    })
+        left_s: 0.0,
+        by_twin: 0,
+        by_median: 0,
+        by_own_rate: 0,
+    };
+    for cell in left {
+        match *cell {
+            Left::Continues { result, cap_end } => {
+                e.left_s += continuation(result, cap_end);
+                e.by_own_rate += 1;
+            }
+            Left::Fresh(spec) => {
+                let same = finished
+                    .iter()
+                    .filter(|r| twin(&r.spec) == twin(spec))
+                    .map(wall)
+                    .collect();
+                match median(same) {
+                    Some(s) => {
+                        e.left_s += s;
+                        e.by_twin += 1;
+                    }
+                    None => {
+                        e.left_s += all;
+                        e.by_median += 1;
+                    }
+                }
+            }
+        }
+    }
+    Some(e)
 }
 
 /// A duration in the unit a reader plans by: seconds, minutes or hours.
@@ -108,6 +140,12 @@ impl Estimate {
             ": {} priced by the same cell on another seed, {} by the median finished cell",
             self.by_twin, self.by_median
         ));
+        if self.by_own_rate > 0 {
+            s.push_str(&format!(
+                ", {} going on to their cap at their own rate (the rule may stop them sooner)",
+                self.by_own_rate
+            ));
+        }
         s
     }
 }
@@ -175,7 +213,7 @@ mod tests {
             done("B-y", 0, &[1200.0]),
         ];
         let (ax, by, cz) = (spec("A-x", 2), spec("B-y", 1), spec("C-z", 0));
-        let e = estimate(&finished, &[&ax, &by, &cz]).unwrap();
+        let e = estimate(&finished, &[Left::Fresh(&ax), Left::Fresh(&by), Left::Fresh(&cz)]).unwrap();
         // A-x: median of 100 and 300; B-y: 1200; C-z: the median of 100, 300, 1200.
         assert_eq!(e.left_s, 200.0 + 1200.0 + 300.0);
         assert_eq!((e.by_twin, e.by_median), (2, 1));
@@ -193,10 +231,36 @@ mod tests {
 
     #[test]
     fn nothing_finished_prices_nothing() {
-        assert_eq!(estimate(&[], &[&spec("A-x", 0)]), None);
+        assert_eq!(estimate(&[], &[Left::Fresh(&spec("A-x", 0))]), None);
         // Nothing left costs nothing.
         let e = estimate(&[done("A-x", 0, &[5.0])], &[]).unwrap();
-        assert_eq!((e.left_s, e.by_twin, e.by_median), (0.0, 0, 0));
+        assert_eq!((e.left_s, e.by_twin, e.by_median, e.by_own_rate), (0.0, 0, 0, 0));
+    }
+
+    #[test]
+    fn a_cell_going_on_is_priced_by_its_own_rate_to_its_cap() {
+        // 400 s to paper step 40k (the rows' paper steps: 0 and 40k), to go on to 160k:
+        // 120k more paper steps at 0.01 s each. Its twin's time does not enter.
+        let mut going = done("A-x", 1, &[0.0, 400.0]);
+        going.rows[1].paper_step = 40_000;
+        let finished = vec![done("A-x", 0, &[5000.0])];
+        let e = estimate(
+            &finished,
+            &[Left::Continues {
+                result: &going,
+                cap_end: 160_000,
+            }],
+        )
+        .unwrap();
+        assert_eq!((e.left_s, e.by_own_rate, e.by_twin), (1200.0, 1, 0));
+        assert!(
+            e.line(1)
+                .ends_with("1 going on to their cap at their own rate (the rule may stop them sooner)"),
+            "{}",
+            e.line(1)
+        );
+        // At its cap already: nothing left.
+        assert_eq!(continuation(&going, 40_000), 0.0);
     }
 
     #[test]

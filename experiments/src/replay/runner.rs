@@ -157,7 +157,42 @@ pub fn finished(layout: &Layout, cfg: &ReplayConfig, id: &str) -> Result<Option<
 /// Whether a cell has finished under another stop setting and goes on under this config's
 /// from where it stopped (rather than from the start).
 pub fn continues(layout: &Layout, cfg: &ReplayConfig, id: &str) -> Result<bool> {
-    Ok(matches!(stored(layout, cfg, id)?, Some(extend::Reading::Continue(_))))
+    Ok(continuing(layout, cfg, id)?.is_some())
+}
+
+/// A cell finished under another stop setting that goes on under this config's: as it is.
+pub fn continuing(layout: &Layout, cfg: &ReplayConfig, id: &str) -> Result<Option<CellResult>> {
+    Ok(match stored(layout, cfg, id)? {
+        Some(extend::Reading::Continue(r)) => Some(r),
+        _ => None,
+    })
+}
+
+/// What is left of `todo`, priced by the finished cells under `layout` (`None` where
+/// nothing has finished, or a file cannot be read back: the run itself says what is wrong).
+pub fn time_left(layout: &Layout, cfg: &ReplayConfig, todo: &[&CellSpec]) -> Option<super::estimate::Estimate> {
+    use super::estimate::Left;
+    let finished = load_cells(layout, cfg).ok()?;
+    let going: Vec<Option<CellResult>> = todo
+        .iter()
+        .map(|c| continuing(layout, cfg, &c.id).ok().flatten())
+        .collect();
+    let cap = cfg.until_converged.map_or(1.0, |u| u.cap);
+    let left: Vec<Left> = todo
+        .iter()
+        .zip(&going)
+        .map(|(c, g)| match g {
+            Some(result) => {
+                let end = super::cell::paper_checkpoints(c.method).last().copied().unwrap_or(0);
+                Left::Continues {
+                    result,
+                    cap_end: (end as f64 * cap).round() as usize,
+                }
+            }
+            None => Left::Fresh(c),
+        })
+        .collect();
+    super::estimate::estimate(&finished, &left)
 }
 
 /// A cell's file read under this config: `None` where there is none or it was made under
@@ -211,14 +246,7 @@ pub fn run_cells(
             cells.len() - todo.len(),
             cells.len()
         );
-        // What the rest will take, priced by the finished cells (a file that cannot be read
-        // back prices nothing; the run itself says what is wrong with it).
-        let done = if todo.is_empty() {
-            None
-        } else {
-            load_cells(layout, cfg).ok()
-        };
-        if let Some(e) = done.and_then(|done| super::estimate::estimate(&done, &todo)) {
+        if let Some(e) = (!todo.is_empty()).then(|| time_left(layout, cfg, &todo)).flatten() {
             eprintln!("{}", e.line(jobs));
         }
     }
