@@ -286,7 +286,7 @@ pub fn run_cells(
                     .map_or("", |h| h.holder.as_str());
                 held.lock()
                     .expect("no panic holds the lock")
-                    .push(format!("{} (by {by})", spec.id));
+                    .push((spec.id.clone(), by.to_string()));
                 overall.inc(1);
                 return Ok(());
             }
@@ -337,14 +337,19 @@ pub fn run_cells(
         return Err(Stopped.into());
     }
     let errors = errors.into_inner().expect("no panic holds the lock");
-    let held = held.into_inner().expect("no panic holds the lock");
+    // The cells others held that they have finished meanwhile are done: a run whose every
+    // cell is finished by the time it ends merges, so of two replays sharing a folder the one
+    // that finishes last merges.
+    let mut held = held.into_inner().expect("no panic holds the lock");
+    held.retain(|(id, _)| !matches!(finished(layout, cfg, id), Ok(Some(_))));
     let left = if held.is_empty() {
         String::new()
     } else {
+        let names: Vec<String> = held.iter().map(|(id, by)| format!("{id} (by {by})")).collect();
         format!(
-            "{} cell(s) left to the process(es) running them (a rerun or `merge` once they finish): {}",
+            "{} cell(s) left to the process(es) running them, not merged here (a `replay` running them merges when it finishes them; else `merge` once they finish): {}",
             held.len(),
-            held.join(", ")
+            names.join(", ")
         )
     };
     if !errors.is_empty() {
@@ -365,8 +370,9 @@ pub fn run_cells(
     Ok(())
 }
 
-/// Cells that another process was running when this run reached them: this run has not
-/// failed, but it cannot merge a study still in another's hands.
+/// Cells that another process was running when this run reached them and had not finished
+/// when it ended: this run has not failed, but it cannot merge a study still in another's
+/// hands.
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
 pub struct LeftToOthers(pub String);
