@@ -440,21 +440,21 @@ fn resumed_and_separately_run_cells_equal_one_run() {
     drop(guard);
     // A held cell its holder finishes before this run ends is done: the run ends well (and
     // its caller merges). The "holder" here finishes the first cell (its file copied from
-    // the whole run) once this run has moved on to the second.
-    let shared = temp_layout();
-    let guard = experiments::runtime::lock::acquire(&shared.lock_file(&cells[0].id), "a test").unwrap();
+    // the whole run) once this run has moved on to the second. The folder is the one above,
+    // pretrained and with neither cell finished.
+    let guard = experiments::runtime::lock::acquire(&locked.lock_file(&cells[0].id), "a test").unwrap();
     std::thread::scope(|s| {
-        let run = s.spawn(|| run_cells(&cfg, &shared, &scenes, &cells[..2], false, 1, &Stop::default()));
+        let run = s.spawn(|| run_cells(&cfg, &locked, &scenes, &cells[..2], false, 1, &Stop::default()));
         let started = std::time::Instant::now();
-        while !shared.lock_file(&cells[1].id).exists() {
+        while !locked.lock_file(&cells[1].id).exists() {
             assert!(started.elapsed().as_secs() < 600, "the second cell never started");
             std::thread::sleep(std::time::Duration::from_millis(5));
         }
-        std::fs::copy(whole.cell_file(&cells[0].id), shared.cell_file(&cells[0].id)).unwrap();
+        std::fs::copy(whole.cell_file(&cells[0].id), locked.cell_file(&cells[0].id)).unwrap();
         drop(guard);
         run.join().unwrap().unwrap();
     });
-    assert!(shared.cell_file(&cells[1].id).exists());
+    assert!(locked.cell_file(&cells[1].id).exists());
 
     // Each cell run on its own (as `run-cell` from a job array), then merged.
     let sep = temp_layout();

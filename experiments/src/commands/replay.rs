@@ -126,20 +126,8 @@ pub fn plan(args: &ReplayArgs, stability: bool, schedule: crate::cli::SchedulerA
             pretrain_seeds.len(),
             s.len()
         );
-        let partly = todo
-            .iter()
-            .filter(|c| crate::replay::partial::exists(&layout.partial_dir(&c.id)))
-            .count();
-        if let Some(e) = (!todo.is_empty())
-            .then(|| runner::time_left(&layout, &cfg, &todo))
-            .flatten()
-        {
-            let partly = if partly > 0 {
-                format!(" (at most: {partly} of them partly done)")
-            } else {
-                String::new()
-            };
-            eprintln!("{}{partly}", e.line(jobs(args)));
+        if let Some(e) = runner::time_left(&layout, &cfg, &todo) {
+            eprintln!("{}", e.line(jobs(args)));
         }
     }
     let mut units: Vec<Unit> = pretrain_seeds

@@ -32,6 +32,9 @@ pub struct Estimate {
     pub by_twin: usize,
     pub by_median: usize,
     pub by_own_rate: usize,
+    /// Of the cells left, those with a save to resume from: priced whole, so the price is an
+    /// upper bound (the caller counts them; 0 here).
+    pub partly: usize,
 }
 
 /// The same cell on every seed: its id without the seed.
@@ -82,6 +85,7 @@ pub fn estimate(finished: &[CellResult], left: &[Left]) -> Option<Estimate> {
         by_twin: 0,
         by_median: 0,
         by_own_rate: 0,
+        partly: 0,
     };
     for cell in left {
         match *cell {
@@ -123,7 +127,8 @@ fn duration(s: f64) -> String {
 }
 
 impl Estimate {
-    /// One line for `plan --resume`, with the time over `jobs` cells at once.
+    /// One line for `plan --resume` and a resumed `replay`, with the time over `jobs` cells
+    /// at once.
     pub fn line(&self, jobs: usize) -> String {
         let threads: Vec<String> = self.threads.iter().map(|t| t.to_string()).collect();
         let mut s = format!(
@@ -145,6 +150,9 @@ impl Estimate {
                 ", {} going on to their cap at their own rate (the rule may stop them sooner)",
                 self.by_own_rate
             ));
+        }
+        if self.partly > 0 {
+            s.push_str(&format!(" (at most: {} of them partly done)", self.partly));
         }
         s
     }
@@ -258,6 +266,13 @@ mod tests {
                 .ends_with("1 going on to their cap at their own rate (the rule may stop them sooner)"),
             "{}",
             e.line(1)
+        );
+        // Cells resumed from a save are priced whole: the line says the price is a bound.
+        let partly = Estimate { partly: 2, ..e };
+        assert!(
+            partly.line(1).ends_with("(at most: 2 of them partly done)"),
+            "{}",
+            partly.line(1)
         );
         // At its cap already: nothing left.
         assert_eq!(continuation(&going, 40_000), 0.0);

@@ -169,9 +169,13 @@ pub fn continuing(layout: &Layout, cfg: &ReplayConfig, id: &str) -> Result<Optio
 }
 
 /// What is left of `todo`, priced by the finished cells under `layout` (`None` where
-/// nothing has finished, or a file cannot be read back: the run itself says what is wrong).
+/// nothing is left, nothing has finished, or a file cannot be read back: the run itself says
+/// what is wrong).
 pub fn time_left(layout: &Layout, cfg: &ReplayConfig, todo: &[&CellSpec]) -> Option<super::estimate::Estimate> {
     use super::estimate::Left;
+    if todo.is_empty() {
+        return None;
+    }
     let finished = load_cells(layout, cfg).ok()?;
     let going: Vec<Option<CellResult>> = todo
         .iter()
@@ -192,7 +196,12 @@ pub fn time_left(layout: &Layout, cfg: &ReplayConfig, todo: &[&CellSpec]) -> Opt
             None => Left::Fresh(c),
         })
         .collect();
-    super::estimate::estimate(&finished, &left)
+    let mut e = super::estimate::estimate(&finished, &left)?;
+    e.partly = todo
+        .iter()
+        .filter(|c| super::partial::exists(&layout.partial_dir(&c.id)))
+        .count();
+    Some(e)
 }
 
 /// A cell's file read under this config: `None` where there is none or it was made under
@@ -246,7 +255,7 @@ pub fn run_cells(
             cells.len() - todo.len(),
             cells.len()
         );
-        if let Some(e) = (!todo.is_empty()).then(|| time_left(layout, cfg, &todo)).flatten() {
+        if let Some(e) = time_left(layout, cfg, &todo) {
             eprintln!("{}", e.line(jobs));
         }
     }
@@ -279,19 +288,17 @@ pub fn run_cells(
         };
         let _lock = match crate::runtime::lock::acquire(&layout.lock_file(&spec.id), &format!("cell {}", spec.id)) {
             Ok(l) => l,
-            Err(e) if e.is::<crate::runtime::lock::Held>() => {
-                bars.suspend(|| eprintln!("left to its holder: {e:#}"));
-                let by = e
-                    .downcast_ref::<crate::runtime::lock::Held>()
-                    .map_or("", |h| h.holder.as_str());
-                held.lock()
-                    .expect("no panic holds the lock")
-                    .push((spec.id.clone(), by.to_string()));
-                overall.inc(1);
-                return Ok(());
-            }
             Err(e) => {
-                fail(e);
+                match e.downcast_ref::<crate::runtime::lock::Held>() {
+                    Some(h) => {
+                        bars.suspend(|| eprintln!("left to its holder: {h}"));
+                        held.lock()
+                            .expect("no panic holds the lock")
+                            .push((spec.id.clone(), h.holder.clone()));
+                        overall.inc(1);
+                    }
+                    None => fail(e),
+                }
                 return Ok(());
             }
         };
