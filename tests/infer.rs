@@ -278,3 +278,88 @@ fn the_bf16_engine_stays_near_the_fp32_one() {
         assert!(dc > 0.0 && dc < 0.01, "rgb: max |diff| {dc}");
     }
 }
+
+/// The bf16 sparse kernel (CSR of bf16 weight pairs) gives the dense bf16 kernel's values on
+/// the same pruned matrix, bit for bit up to the sign of a zero: both sum the same pairs
+/// along the inputs in the same order, the dense one adding exact zeros for the pairs the
+/// sparse one skips. Odd and even widths, sample counts with tails, sparsities from none to
+/// all, with and without accumulation and ReLU. (Checked to fail: with the pairs' order
+/// reversed in `CsrPairs::from_csr`, sums differ in their last bits.)
+#[test]
+fn the_bf16_sparse_kernel_gives_the_dense_bf16_kernels_values() {
+    use nerf::kernels::{Epilogue as KernelEpilogue, Kernel};
+    let Some(&bf16) = Kernel::available_bf16().first() else {
+        return;
+    };
+    for (rows, cols, n) in [(7, 63, 100), (64, 64, 256), (3, 27, 17), (128, 127, 300), (1, 256, 1)] {
+        for sparsity in [0.0, 0.5, 0.9, 0.97, 1.0] {
+            let mut w: Vec<f32> = (0..rows * cols)
+                .map(|i| ((i * 2654435761usize) % 1000) as f32 / 250.0 - 2.0)
+                .collect();
+            let k = prune::prune_count(sparsity, w.len()).unwrap();
+            for i in prune::smallest(&w, k) {
+                w[i] = 0.0;
+            }
+            let pairs = prune::CsrPairs::from_csr(&prune::Csr::from_dense(rows, cols, &w));
+            let x: Vec<f32> = (0..cols * n).map(|i| ((i * 40503) % 977) as f32 / 97.0 - 5.0).collect();
+            let bias: Vec<f32> = (0..rows).map(|r| r as f32 / 7.0 - 0.5).collect();
+            for (accumulate, relu) in [(false, true), (true, false)] {
+                let y0: Vec<f32> = (0..rows * n).map(|i| (i % 9) as f32 - 4.0).collect();
+                let (mut dense, mut sparse) = (y0.clone(), y0.clone());
+                let epi = KernelEpilogue {
+                    accumulate,
+                    bias: None,
+                    row_bias: Some(&bias),
+                    relu,
+                };
+                bf16.gemm_nn(rows, n, cols, &w, cols, &x, n, &mut dense, n, epi);
+                let ep = prune::Epilogue {
+                    bias: Some(&bias),
+                    relu,
+                };
+                prune::spmm_pairs_bias_act(&pairs, &x, n, &mut sparse, accumulate, ep);
+                for (i, (d, s)) in dense.iter().zip(&sparse).enumerate() {
+                    assert!(
+                        d.to_bits() == s.to_bits() || (*d == 0.0 && *s == 0.0),
+                        "{rows}x{cols} n {n} at {sparsity}: entry {i}: dense {d} sparse {s}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// On the bf16 kernel, an engine whose layers are all bf16 pairs (sparse) computes the same
+/// field as one whose layers are all dense bf16, to the bit up to zeros' signs, and stores
+/// what it was asked to.
+#[test]
+fn the_bf16_engine_computes_the_same_field_dense_or_in_pairs() {
+    use experiments::engine::calibrate::Storage;
+    use nerf::kernels::Kernel;
+    use nerf::render::renderer::FieldEval;
+    let Some(&bf16) = Kernel::available_bf16().first() else {
+        return;
+    };
+    let (cfg, _, _) = setup(0);
+    let mut model = Model::new(cfg.field, 4).unwrap();
+    prune_field(model.field_mut("coarse").unwrap(), 0.9, &mut MaskSet::new()).unwrap();
+    let (per_ray, n_rays) = (9, 61);
+    let (pts, view) = common::sample_points(per_ray, n_rays);
+    let dense = Engine::from_field_on(&model.coarse, 0.0, bf16);
+    let pairs = Engine::from_field_on(&model.coarse, Storage::Below(1.0), bf16);
+    assert!(
+        dense.forms().ends_with("dense") && !dense.forms().contains('+'),
+        "{}",
+        dense.forms()
+    );
+    assert!(
+        pairs.forms().ends_with("pairs") && !pairs.forms().contains('+'),
+        "{}",
+        pairs.forms()
+    );
+    let (s0, c0) = dense.eval_points(&pts, &view, per_ray);
+    let (s1, c1) = pairs.eval_points(&pts, &view, per_ray);
+    for (a, b) in s0.iter().chain(&c0).zip(s1.iter().chain(&c1)) {
+        assert!(a.to_bits() == b.to_bits() || (*a == 0.0 && *b == 0.0), "{a} vs {b}");
+    }
+}

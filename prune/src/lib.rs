@@ -42,7 +42,9 @@ pub use schedule::{Event, Schedule};
 pub use scope::{Group, NameFilter, Scope, ScopeKind, Unit};
 pub use select::{grow_pruned, magnitude_order, prune_count, smallest, smallest_among};
 pub use serialize::{bake, load_masks, load_tensors, save_masks, save_tensors, write_atomic, MASK_PREFIX};
-pub use sparse::{spmm, spmm_bias_act, Csr, CsrError, Epilogue};
+pub use sparse::{
+    bf16_bits, bf16_supported, spmm, spmm_bias_act, spmm_pairs_bias_act, Csr, CsrError, CsrPairs, Epilogue,
+};
 pub use sparse_file::{csr_bytes, load_sparse, save_sparse};
 pub use structured::{Block, Layer, NeuronMask, Source, Structure};
 pub use tensor::{views, views_mut, NamedTensor, TensorMut, TensorRef};

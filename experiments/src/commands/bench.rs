@@ -324,6 +324,24 @@ pub fn speed_md(
             r.sparse_gflops,
         );
     }
+    if k.iter().any(|r| r.sparse_bf16_ms.is_finite()) {
+        let _ = writeln!(o, "\n### bf16: the bf16 sparse kernel against the dense bf16 product, one layer\n\nBoth on the CPU's bf16 dot products (`vdpbf16ps`: weights and activations rounded to bf16, fp32 sums), timed in the same interleaved rounds as the fp32 rows. The sparse kernel stores each row's weights in pairs of consecutive inputs (CSR of 1 x 2 blocks, a pair kept where either weight is), so a pair carries *nonzeros per pair* of the kept weights: pruning's bound in bf16 is the dense pairs over the stored pairs.\n\n| width | sparsity | dense bf16 ms | sparse bf16 ms | speedup over dense bf16 | bound (pairs) | nonzeros per pair | over dense fp32 |\n|---|---|---|---|---|---|---|---|");
+        for r in k.iter().filter(|r| r.sparse_bf16_ms.is_finite()) {
+            let dense_pairs = (r.width * r.width.div_ceil(2)) as f64;
+            let _ = writeln!(
+                o,
+                "| {} | {:.0}% | {:.3} | {:.3} | {:.2}x | {:.1}x | {:.2} | {:.2}x |",
+                r.width,
+                r.sparsity * 100.0,
+                r.dense_bf16_ms,
+                r.sparse_bf16_ms,
+                r.speedup_bf16,
+                dense_pairs / r.pairs.max(1) as f64,
+                r.nnz as f64 / r.pairs.max(1) as f64,
+                r.speedup_bf16_vs_fp32,
+            );
+        }
+    }
     let _ = writeln!(o, "\nThe auto path stores each layer of a model dense or sparse by timing both on that layer's own shape and nonzeros (one block of samples, the fastest of 7 interleaved timings each). For {width}-wide layers the table above breaks even at density {sparse_below:.2}.\n");
     let _ = writeln!(o, "Each model renders test view 0 through the all-dense engine (the cost of the dense model: the same shapes) and through the auto path (dead neurons removed, layers sparse where that is faster), after one warm-up render each, their timed renders interleaved; *speedup vs dense* is the ratio of the two medians and *of bound* that speedup over the bound its nonzero multiply-adds allow. Coarse and fine times include encoding the samples; *rest* is ray generation, sample positions, importance sampling and compositing.\n");
     let _ = writeln!(o, "### Rendering one test image\n\n| model | scene | PSNR | nonzero MACs | bound | dfdx ms | dense-path ms | auto ms (min-max) | coarse / fine / rest ms | speedup vs dense | of bound | sparse layers |\n|---|---|---|---|---|---|---|---|---|---|---|---|");
@@ -335,11 +353,11 @@ pub fn speed_md(
         );
     }
     if m.iter().any(|r| r.dense_bf16_ms.is_finite()) {
-        let _ = writeln!(o, "\n### bf16 beside pruning\n\nThe all-dense engine and the auto path again, their dense products on the CPU's bf16 kernel (weights and activations rounded to bf16 in the products, fp32 sums; sparse layers stay on the fp32 CSR kernel), timed in the same interleaved rounds: what a change of precision buys at render time beside what pruning buys, and both together. Speedups are over the fp32 dense path.\n\n| model | scene | dense-path ms | bf16 ms | bf16 speedup | auto speedup | auto + bf16 speedup | PSNR view 0 | bf16 | auto + bf16 |\n|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(o, "\n### bf16 beside pruning\n\nThe all-dense engine and the auto path again on the CPU's bf16 kernel (weights and activations rounded to bf16 in the products, fp32 sums; the auto path's layers each dense bf16, bf16 pairs on the bf16 sparse kernel or fp32 CSR, whichever was fastest), timed in the same interleaved rounds: what a change of precision buys at render time beside what pruning buys, and both together. Speedups are over the fp32 dense path.\n\n| model | scene | dense-path ms | bf16 ms | bf16 speedup | auto speedup | auto + bf16 speedup | auto + bf16 of bound | PSNR view 0 auto | bf16 | auto + bf16 | auto + bf16 layers |\n|---|---|---|---|---|---|---|---|---|---|---|---|");
         for r in m.iter().filter(|r| r.dense_bf16_ms.is_finite()) {
             let _ = writeln!(
                 o,
-                "| {} | {} | {:.1} | {:.1} | {:.2}x | {:.2}x | {:.2}x | {:.3} | {:.3} | {:.3} |",
+                "| {} | {} | {:.1} | {:.1} | {:.2}x | {:.2}x | {:.2}x | {:.0}% | {:.3} | {:.3} | {:.3} | {} |",
                 r.model,
                 r.scene,
                 r.dense_path_ms,
@@ -347,9 +365,11 @@ pub fn speed_md(
                 r.dense_path_ms / r.dense_bf16_ms,
                 r.speedup_vs_dense,
                 r.dense_path_ms / r.auto_bf16_ms,
+                100.0 * (r.dense_bf16_ms / r.auto_bf16_ms) / r.bound_speedup,
                 r.psnr_view0,
                 r.psnr_view0_bf16,
-                r.psnr_view0_auto_bf16
+                r.psnr_view0_auto_bf16,
+                r.layers_auto_bf16
             );
         }
     }

@@ -7,13 +7,13 @@
 
 use nerf::field::layers::Input;
 use nerf::field::reference_layer::Act;
-use nerf::kernels::{Epilogue as KernelEpilogue, Kernel};
+use nerf::kernels::Kernel;
 use nerf::render::renderer::FieldEval;
 use nerf::{EvalResult, Field, FieldConfig, Model, RenderConfig, Scene};
-use prune::{spmm, spmm_bias_act, Csr, Epilogue};
 use rayon::prelude::*;
 
 use super::calibrate::{self, Storage};
+use super::weight::Weight;
 
 /// Where a layer's input comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -24,79 +24,6 @@ pub enum Source {
     D,
     /// The output of an earlier op.
     Op(usize),
-}
-
-/// One weight matrix (out, in), stored dense or sparse.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Weight {
-    Dense { out: usize, cols: usize, w: Vec<f32> },
-    Sparse(Csr),
-}
-
-impl Weight {
-    /// Stores `w` (out, cols) sparse by `storage`: when its density is at most a bound, or
-    /// where the CSR kernel multiplies it faster than `kernel` on this CPU.
-    pub fn choose(out: usize, cols: usize, w: &[f32], storage: Storage, kernel: Kernel) -> Self {
-        let csr = Csr::from_dense(out, cols, w);
-        let sparse = match storage {
-            Storage::Below(max_density) => csr.density() <= max_density,
-            Storage::Measured => calibrate::sparse_pays(kernel, &csr, w, BLOCK),
-        };
-        if sparse {
-            Self::Sparse(csr)
-        } else {
-            Self::Dense {
-                out,
-                cols,
-                w: w.to_vec(),
-            }
-        }
-    }
-    /// Multiply-adds per sample actually performed.
-    pub fn macs(&self) -> usize {
-        match self {
-            Self::Dense { out, cols, .. } => out * cols,
-            Self::Sparse(c) => c.nnz(),
-        }
-    }
-    fn cols(&self) -> usize {
-        match self {
-            Self::Dense { cols, .. } => *cols,
-            Self::Sparse(c) => c.cols(),
-        }
-    }
-    /// y (out, n) [+]= W x (cols, n), both feature-major; with `tail` = (bias, relu), then
-    /// `bias[row]` added and, if `relu`, max(0, .), in registers. Dense weights run on
-    /// `kernel` (one of the training step's, on one thread: the engine runs blocks of samples
-    /// in parallel); sparse ones on the CSR kernel, in fp32 whatever `kernel` is.
-    pub fn apply(
-        &self,
-        kernel: Kernel,
-        x: &[f32],
-        n: usize,
-        y: &mut [f32],
-        accumulate: bool,
-        tail: Option<(&[f32], bool)>,
-    ) {
-        match self {
-            Self::Dense { out, cols, w } => {
-                let epi = KernelEpilogue {
-                    accumulate,
-                    bias: None,
-                    row_bias: tail.map(|t| t.0),
-                    relu: tail.is_some_and(|t| t.1),
-                };
-                kernel.gemm_nn(*out, n, *cols, w, *cols, x, n, y, n, epi)
-            }
-            Self::Sparse(c) => match tail {
-                Some((bias, relu)) => {
-                    let ep = Epilogue { bias: Some(bias), relu };
-                    spmm_bias_act(c, x, n, y, accumulate, ep)
-                }
-                None => spmm(c, x, n, y, accumulate),
-            },
-        }
-    }
 }
 
 /// One layer: `act(sum_k W_k in_k + b)`.
@@ -153,20 +80,38 @@ type Lookup<'a> = dyn Fn(&str) -> (&'a [usize], &'a [f32]) + 'a;
 pub const BLOCK: usize = 256;
 
 impl Engine {
-    /// Builds the engine of a field; each weight matrix is stored sparse by `storage`: a
-    /// density bound (an `f64`; 0 keeps everything dense) or [`Storage::Measured`].
+    /// Builds the engine of a field on this CPU's fastest fp32 kernel; each weight matrix is
+    /// stored sparse by `storage`: a density bound (an `f64`; 0 keeps everything dense) or
+    /// [`Storage::Measured`].
     pub fn from_field(field: &Field, storage: impl Into<Storage>) -> Self {
+        Self::from_field_on(field, storage, Kernel::detect())
+    }
+
+    /// [`Engine::from_field`] on `kernel`, each matrix's storage chosen for it (on the bf16
+    /// kernel, sparse layers are pairs of bf16 weights on the bf16 sparse kernel).
+    ///
+    /// # Panics
+    /// If this CPU does not have `kernel`.
+    pub fn from_field_on(field: &Field, storage: impl Into<Storage>, kernel: Kernel) -> Self {
         let get = |name: &str| -> (&[usize], &[f32]) {
             let t = field.params.get(name).unwrap_or_else(|| panic!("field has no {name}"));
             (&t.shape, &t.data)
         };
-        Self::from_tensors(field.config, &get, storage.into())
+        Self::from_tensors(field.config, &get, storage.into(), kernel)
     }
 
     /// The engine of a field with its dead neurons removed (`structured::compact`): smaller
     /// dense (or sparse) layers that compute the same field. A field without dead neurons
     /// gives the same engine as [`Engine::from_field`].
     pub fn compacted(field: &Field, storage: impl Into<Storage>) -> Self {
+        Self::compacted_on(field, storage, Kernel::detect())
+    }
+
+    /// [`Engine::compacted`] on `kernel`, as [`Engine::from_field_on`].
+    ///
+    /// # Panics
+    /// If this CPU does not have `kernel`.
+    pub fn compacted_on(field: &Field, storage: impl Into<Storage>, kernel: Kernel) -> Self {
         let tensors = crate::bridge::structured::compact(field).expect("a field's own structure fits it");
         let tensors = &tensors;
         let get = |name: &str| -> (&[usize], &[f32]) {
@@ -176,16 +121,20 @@ impl Engine {
                 .unwrap_or_else(|| panic!("no {name}"));
             (&t.shape, &t.data)
         };
-        Self::from_tensors(field.config, &get, storage.into())
+        Self::from_tensors(field.config, &get, storage.into(), kernel)
     }
 
     /// Builds the engine from tensors named as in `FieldConfig::layout`, of any widths that
     /// chain (each layer's width is its bias's length).
-    fn from_tensors<'a>(cfg: FieldConfig, get: &Lookup<'a>, storage: Storage) -> Self {
-        let kernel = Kernel::detect();
+    fn from_tensors<'a>(cfg: FieldConfig, get: &Lookup<'a>, storage: Storage, kernel: Kernel) -> Self {
+        assert!(
+            kernel.supported(),
+            "kernel {} is not supported by this CPU",
+            kernel.name()
+        );
         let w = |name: &str| {
             let (shape, data) = get(name);
-            Weight::choose(shape[0], shape[1], data, storage, kernel)
+            calibrate::choose(shape[0], shape[1], data, storage, kernel, BLOCK)
         };
         let b = |name: &str| get(name).1.to_vec();
         let op = |inputs: Vec<(Source, Weight)>, bias: Vec<f32>, act: Act| Op {
@@ -225,7 +174,8 @@ impl Engine {
 
     /// The same engine with its dense layers on `kernel`: an fp32 one, or the bf16 kernel
     /// ([`Kernel::available_bf16`]), which rounds weights and activations to bf16 in its
-    /// products (fp32 sums, biases and activations).
+    /// products (fp32 sums, biases and activations). Its sparse layers stay as they were
+    /// built; [`Engine::from_field_on`] chooses them for a kernel.
     ///
     /// # Panics
     /// If this CPU does not have `kernel`.
@@ -247,10 +197,31 @@ impl Engine {
             .sum()
     }
 
-    /// How many weight matrices are stored sparse, of how many.
+    /// How many weight matrices are stored sparse (CSR or pairs), of how many.
     pub fn sparse_layers(&self) -> (usize, usize) {
         let all: Vec<&Weight> = self.ops.iter().flat_map(|o| o.inputs.iter().map(|(_, w)| w)).collect();
-        (all.iter().filter(|w| matches!(w, Weight::Sparse(_))).count(), all.len())
+        (
+            all.iter().filter(|w| !matches!(w, Weight::Dense { .. })).count(),
+            all.len(),
+        )
+    }
+
+    /// The forms of its weight matrices, counted: "3 dense + 6 CSR + 1 pairs" (forms it has
+    /// none of left out).
+    pub fn forms(&self) -> String {
+        let all: Vec<&Weight> = self.ops.iter().flat_map(|o| o.inputs.iter().map(|(_, w)| w)).collect();
+        let count = |f: fn(&Weight) -> bool| all.iter().filter(|w| f(w)).count();
+        let counts = [
+            (count(|w| matches!(w, Weight::Dense { .. })), "dense"),
+            (count(|w| matches!(w, Weight::Sparse(_))), "CSR"),
+            (count(|w| matches!(w, Weight::Pairs(_))), "pairs"),
+        ];
+        let parts: Vec<String> = counts
+            .iter()
+            .filter(|(n, _)| *n > 0)
+            .map(|(n, name)| format!("{n} {name}"))
+            .collect();
+        parts.join(" + ")
     }
 
     /// Runs one block of `n` samples into `outs` (one buffer per op, reused across blocks:

@@ -10,8 +10,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::engine::infer::Weight;
 use crate::engine::timing::Timing;
+use crate::engine::weight::Weight;
 
 /// One row of `kernels.csv`: a (width x width) layer at a sparsity, on `samples` samples.
 #[derive(Clone, Debug, Serialize)]
@@ -30,10 +30,22 @@ pub struct KernelRow {
     pub dense_gflops: f64,
     /// The sparse kernel's useful rate (GFLOP/s over the kept weights' multiply-adds).
     pub sparse_gflops: f64,
+    /// The dense product on the bf16 kernel, ms (NaN where the CPU has none).
+    pub dense_bf16_ms: f64,
+    /// The bf16 sparse kernel (CSR of bf16 weight pairs), ms (NaN where the CPU has none).
+    pub sparse_bf16_ms: f64,
+    /// dense_bf16_ms / sparse_bf16_ms: what pruning buys in bf16.
+    pub speedup_bf16: f64,
+    /// dense_ms / sparse_bf16_ms: pruning and bf16 together against the dense fp32 product.
+    pub speedup_bf16_vs_fp32: f64,
+    /// Stored weight pairs of the bf16 sparse kernel (each one `vdpbf16ps` per register of
+    /// samples; nnz / pairs nonzeros per instruction).
+    pub pairs: usize,
 }
 
-/// Times the dense and the sparse kernel on one random layer (weights pruned by magnitude,
-/// exactly round(s * n) of them) as the engine runs it ([`Weight::apply`]): the samples in
+/// Times the dense and the sparse kernel, in fp32 and where the CPU has bf16 dot products in
+/// bf16, on one random layer (weights pruned by magnitude, exactly round(s * n) of them) as
+/// the engine runs it ([`Weight::apply`]): the samples in
 /// blocks of [`crate::engine::infer::BLOCK`], blocks in parallel, each product on one thread
 /// over its worker's reused block buffers, with its bias and ReLU. One warm-up of each, then `reps` interleaved timings of each; the
 /// medians are kept.
@@ -58,34 +70,60 @@ pub fn kernel_row(width: usize, sparsity: f64, samples: usize, reps: usize) -> K
             (x, vec![0.0f32; width * block])
         })
         .collect();
-    let sparse_w = Weight::Sparse(Csr::from_dense(width, width, &w));
-    let dense_w = Weight::Dense {
-        out: width,
-        cols: width,
-        w,
-    };
+    let csr = Csr::from_dense(width, width, &w);
+    let pairs = prune::CsrPairs::from_csr(&csr);
+    let bf16 = crate::engine::timing::bf16_kernel();
+    let fp32 = Kernel::detect();
+    // (weight, kernel) of each timed product: dense and CSR in fp32, and where the CPU has
+    // bf16 dot products the dense bf16 product and the bf16 sparse kernel.
+    let mut timed = vec![
+        (
+            Weight::Dense {
+                out: width,
+                cols: width,
+                w,
+            },
+            fp32,
+        ),
+        (Weight::Sparse(csr), fp32),
+    ];
+    if let Some(k) = bf16 {
+        let Weight::Dense { w, .. } = &timed[0].0 else {
+            unreachable!("pushed dense")
+        };
+        timed.push((
+            Weight::Dense {
+                out: width,
+                cols: width,
+                w: w.clone(),
+            },
+            k,
+        ));
+        timed.push((Weight::Pairs(pairs.clone()), k));
+    }
     // Worker i runs blocks i, i + workers, ...: every block once.
-    let run = |weight: &Weight, bufs: &mut Vec<(Vec<f32>, Vec<f32>)>| {
+    let run = |(weight, kernel): &(Weight, Kernel), bufs: &mut Vec<(Vec<f32>, Vec<f32>)>| {
         bufs.par_iter_mut().enumerate().for_each(|(i, (x, y))| {
             for _ in (i..blocks).step_by(workers) {
-                weight.apply(Kernel::detect(), x, block, y, false, Some((&bias, true)));
+                weight.apply(*kernel, x, block, y, false, Some((&bias, true)));
             }
         })
     };
-    let dense = |b: &mut Vec<(Vec<f32>, Vec<f32>)>| run(&dense_w, b);
-    let sparse = |b: &mut Vec<(Vec<f32>, Vec<f32>)>| run(&sparse_w, b);
-    dense(&mut bufs);
-    sparse(&mut bufs);
-    let (mut d, mut s) = (Vec::new(), Vec::new());
+    timed.iter().for_each(|t| run(t, &mut bufs));
+    let mut secs = vec![Vec::new(); timed.len()];
     for _ in 0..reps {
-        let t = Instant::now();
-        dense(&mut bufs);
-        d.push(t.elapsed().as_secs_f64());
-        let t = Instant::now();
-        sparse(&mut bufs);
-        s.push(t.elapsed().as_secs_f64());
+        for (t, s) in timed.iter().zip(secs.iter_mut()) {
+            let t0 = Instant::now();
+            run(t, &mut bufs);
+            s.push(t0.elapsed().as_secs_f64());
+        }
     }
-    let (d, s) = (Timing::of(d).median_ms, Timing::of(s).median_ms);
+    let ms: Vec<f64> = secs.into_iter().map(|s| Timing::of(s).median_ms).collect();
+    let (d, s) = (ms[0], ms[1]);
+    let (db, sb) = (
+        ms.get(2).copied().unwrap_or(f64::NAN),
+        ms.get(3).copied().unwrap_or(f64::NAN),
+    );
     let n = blocks * block;
     let nnz = width * width - k;
     KernelRow {
@@ -99,6 +137,11 @@ pub fn kernel_row(width: usize, sparsity: f64, samples: usize, reps: usize) -> K
         nnz,
         dense_gflops: super::roofline::Work::dense(width, width, n, block).flop / (d * 1e6),
         sparse_gflops: super::roofline::Work::sparse(width, nnz, n, block).flop / (s * 1e6),
+        dense_bf16_ms: db,
+        sparse_bf16_ms: sb,
+        speedup_bf16: db / sb,
+        speedup_bf16_vs_fp32: d / sb,
+        pairs: pairs.stored_pairs(),
     }
 }
 
@@ -134,6 +177,11 @@ mod tests {
             nnz: 1,
             dense_gflops: 1.0,
             sparse_gflops: 1.0,
+            dense_bf16_ms: f64::NAN,
+            sparse_bf16_ms: f64::NAN,
+            speedup_bf16: f64::NAN,
+            speedup_bf16_vs_fp32: f64::NAN,
+            pairs: 1,
         }
     }
 

@@ -10,3 +10,4 @@ pub mod kernel_bench;
 pub mod roofline;
 pub mod timing;
 pub mod train_cost;
+pub mod weight;

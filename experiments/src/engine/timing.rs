@@ -156,8 +156,9 @@ pub enum Path {
     Auto,
     /// [`Engine`] with every layer dense, on the CPU's bf16 kernel (where it has one).
     DenseBf16,
-    /// [`Path::Auto`]'s engine with its dense layers on the CPU's bf16 kernel (the sparse
-    /// ones stay on the fp32 CSR kernel): pruning and bf16 together.
+    /// [`Path::Auto`]'s engine on the CPU's bf16 kernel, each layer dense bf16, bf16 pairs on
+    /// the bf16 sparse kernel or fp32 CSR, whichever the storage gives (the bench: the fastest
+    /// on this CPU): pruning and bf16 together.
     AutoBf16,
 }
 
@@ -170,16 +171,16 @@ pub fn evaluators(path: Path, ck: &Checkpoint, storage: Storage) -> (Box<dyn Fie
             Box::new(DfField::new(&dev, &ck.model.fine)),
         );
     }
-    let engine = |field| match path {
-        Path::Dense | Path::DenseBf16 => Engine::from_field(field, 0.0),
-        // Dead neurons (structured pruning) removed, then each layer dense or sparse.
-        _ => Engine::compacted(field, storage),
+    let kernel = match path {
+        Path::DenseBf16 | Path::AutoBf16 => bf16_kernel().expect("a bf16 path only where the CPU has a bf16 kernel"),
+        _ => Kernel::detect(),
     };
-    let (mut coarse, mut fine) = (engine(&ck.model.coarse), engine(&ck.model.fine));
-    if matches!(path, Path::DenseBf16 | Path::AutoBf16) {
-        let k = bf16_kernel().expect("a bf16 path only where the CPU has a bf16 kernel");
-        (coarse, fine) = (coarse.with_kernel(k), fine.with_kernel(k));
-    }
+    let engine = |field| match path {
+        Path::Dense | Path::DenseBf16 => Engine::from_field_on(field, 0.0, kernel),
+        // Dead neurons (structured pruning) removed, then each layer dense or sparse.
+        _ => Engine::compacted_on(field, storage, kernel),
+    };
+    let (coarse, fine) = (engine(&ck.model.coarse), engine(&ck.model.fine));
     (Box::new(coarse), Box::new(fine))
 }
 
@@ -227,6 +228,8 @@ pub struct ModelRow {
     pub auto_bf16_ms: f64,
     /// PSNR of that path's image against view 0 (NaN where not timed).
     pub psnr_view0_auto_bf16: f64,
+    /// The forms that path's layers took (empty where not timed).
+    pub layers_auto_bf16: String,
     /// Test PSNR from the replay (mean over its evaluated views).
     pub psnr_test: f64,
     /// PSNR of the benchmarked image against the scene's view 0.
@@ -291,6 +294,13 @@ pub fn model_row(
     );
     let (sc, nc) = engine.0.sparse_layers();
     let (sf, nf) = engine.1.sparse_layers();
+    let layers_auto_bf16 = bf16_kernel().map_or(String::new(), |k| {
+        let e = (
+            Engine::compacted_on(&ck.model.coarse, storage, k),
+            Engine::compacted_on(&ck.model.fine, storage, k),
+        );
+        format!("coarse {}, fine {}", e.0.forms(), e.1.forms())
+    });
     let params = ck.model.coarse.params.len() + ck.model.fine.params.len();
     ModelRow {
         model: name.into(),
@@ -319,6 +329,7 @@ pub fn model_row(
         psnr_view0_bf16,
         auto_bf16_ms,
         psnr_view0_auto_bf16,
+        layers_auto_bf16,
         psnr_test,
         psnr_view0: nerf::metrics::psnr(&img, &scene.images[0]) as f64,
         checkpoint_bytes: 0,

@@ -11,7 +11,9 @@
 use rayon::prelude::*;
 
 mod csr;
+mod pairs;
 pub use csr::{Csr, CsrError};
+pub use pairs::{bf16_bits, CsrPairs};
 
 /// Samples per register tile of the portable kernel.
 const TILE: usize = 64;
@@ -48,25 +50,70 @@ pub fn spmm_bias_act(w: &Csr, x: &[f32], n: usize, y: &mut [f32], accumulate: bo
     if let Some(b) = ep.bias {
         assert_eq!(b.len(), w.rows(), "spmm: one bias per output row");
     }
+    // SAFETY: x is (cols, n) and y (rows, n) (asserted above), w is a valid Csr (its
+    // constructors), and each call writes only its own columns [s0, s1) of y.
+    split(n, y, |y, s0, s1| unsafe {
+        dispatch(w, x, n, y, s0, s1, accumulate, ep)
+    });
+}
+
+/// Whether this CPU runs the bf16 sparse kernel ([`spmm_pairs_bias_act`]): AVX512-BF16.
+pub fn bf16_supported() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        bf16::supported()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// y (rows, n) <- epilogue(W x [+ y]) on the bf16 kernel: W's weights as stored (bf16), x's
+/// values rounded to bf16 as they are packed, every product exact and the sums in fp32; the
+/// same values as the dense bf16 kernel on W's dense form.
+///
+/// # Panics
+/// If this CPU has no AVX512-BF16 ([`bf16_supported`]), x is not (cols, n), y is not
+/// (rows, n), or a bias does not have one value per row.
+pub fn spmm_pairs_bias_act(w: &CsrPairs, x: &[f32], n: usize, y: &mut [f32], accumulate: bool, ep: Epilogue) {
+    assert!(bf16_supported(), "spmm_pairs_bias_act: this CPU has no AVX512-BF16");
+    assert_eq!(Some(x.len()), w.cols().checked_mul(n), "spmm: x must be (cols, n)");
+    assert_eq!(Some(y.len()), w.rows().checked_mul(n), "spmm: y must be (rows, n)");
+    if let Some(b) = ep.bias {
+        assert_eq!(b.len(), w.rows(), "spmm: one bias per output row");
+    }
+    #[cfg(target_arch = "x86_64")]
+    split(n, y, |y, s0, s1| {
+        let o = bf16::Operands {
+            w,
+            x: x.as_ptr(),
+            n,
+            y,
+            accumulate,
+            ep,
+        };
+        // SAFETY: the CPU has AVX512-BF16 (asserted above), x is (cols, n) and y (rows, n)
+        // (asserted), w is a valid CsrPairs (its constructor), and each call writes only its
+        // own columns [s0, s1) of y.
+        unsafe { bf16::range(o, s0, s1) }
+    });
+}
+
+/// Runs `f(y, s0, s1)` over the sample ranges of a product with n samples: the whole of
+/// [0, n) on this thread inside a parallel task (the caller splits the work), else chunks of
+/// [`CHUNK`] samples in parallel, each writing its own columns of every row of y.
+fn split(n: usize, y: &mut [f32], f: impl Fn(*mut f32, usize, usize) + Sync) {
     if n == 0 {
         return;
     }
     if rayon::current_thread_index().is_some() {
-        // Already inside a parallel task: the caller splits the work.
-        // SAFETY: x is (cols, n) and y (rows, n) (asserted above), w is a valid Csr (its
-        // constructors), and this thread alone writes the whole range [0, n) of y.
-        unsafe { dispatch(w, x, n, y.as_mut_ptr(), 0, n, accumulate, ep) };
-        return;
+        return f(y.as_mut_ptr(), 0, n);
     }
-    // Split the sample axis: every task writes its own column range of every output row.
     let tasks: Vec<usize> = (0..n).step_by(CHUNK).collect();
     let yp = SendPtr(y.as_mut_ptr());
-    tasks.par_iter().for_each(|&s0| {
-        let s1 = (s0 + CHUNK).min(n);
-        // SAFETY: as above, and the tasks write disjoint sample ranges [s0, s1) of each row
-        // of y, which outlives them (`for_each` returns after every task).
-        unsafe { dispatch(w, x, n, yp.get(), s0, s1, accumulate, ep) }
-    });
+    // `for_each` returns after every task: y outlives them.
+    tasks.par_iter().for_each(|&s0| f(yp.get(), s0, (s0 + CHUNK).min(n)));
 }
 
 #[derive(Clone, Copy)]
@@ -172,6 +219,10 @@ unsafe fn range(o: Operands, s0: usize, s1: usize) {
 /// Every load and store is a full, unmasked vector inside [s0, s1).
 #[cfg(target_arch = "x86_64")]
 mod simd;
+
+/// The bf16 kernel on AVX512-BF16: [`CsrPairs`] weights, activations packed as bf16 pairs.
+#[cfg(target_arch = "x86_64")]
+mod bf16;
 
 #[cfg(test)]
 mod tests;

@@ -4,8 +4,28 @@ use super::{range, Operands};
 use std::arch::x86_64::*;
 use std::cell::Cell;
 
-/// Registers of samples per full tile.
+/// Registers of samples per full tile, at most.
 const R: usize = 8;
+
+/// Bytes of a packed tile the kernels aim to keep within: well inside a 32-48 KiB L1 data
+/// cache, so that every load of the product's inner loop hits it. At the AVX-512 rate of two
+/// fused multiply-adds a cycle, each reading a 64-byte register of activations, an L2 cannot
+/// keep up (measured on a Zen 5: a 256-wide layer's 128-sample tile, 128 KiB, ran at a quarter
+/// of the dense kernel's rate).
+pub(super) const PACKED_BYTES: usize = 32 << 10;
+
+/// Registers per tile (8, 4, 2 or 1) for `cols` input rows of `row_bytes` bytes per register
+/// of samples: the most whose packed tile fits [`PACKED_BYTES`].
+pub(super) fn regs_for(cols: usize, row_bytes: usize) -> usize {
+    let fit = PACKED_BYTES / (cols * row_bytes).max(1);
+    [8, 4, 2].into_iter().find(|&r| r <= fit).unwrap_or(1)
+}
+
+/// [`R`] registers per tile whatever the shape: the AVX2 kernel's, whose half-width
+/// multiply-adds an L2 keeps fed (measured on a Zen 2, `docs/bench-packed-2026-12-22/`).
+fn all_regs(_cols: usize, _row_bytes: usize) -> usize {
+    R
+}
 
 thread_local! {
     /// A worker's packed tile of activations, reused from call to call (a fresh buffer of a
@@ -47,21 +67,39 @@ impl Tile {
     }
 }
 
-/// One instruction set's kernel: `$range` over samples [s0, s1) in full tiles of R
-/// registers, each tile's activations first copied into one contiguous block where `w`
+/// One instruction set's kernel: `$range` over samples [s0, s1) in full tiles of the
+/// registers `$regs` gives for the shape (`$tiles`), each tile's activations first copied into one contiguous block where `w`
 /// reads each column often enough (rows of a block strided by its sample count share a
 /// few cache sets: a 256-sample block's 64-sample tile uses a quarter of L1, the packed
 /// tile all of it), then single registers,
 /// then the portable kernel; `$rows` does every output row of one tile of `T * $lanes`
 /// samples.
 macro_rules! kernel {
-    ($range:ident, $rows:ident, $feature:literal, $lanes:literal, $zero:ident, $set1:ident,
+    ($range:ident, $tiles:ident, $rows:ident, $regs:ident, $feature:literal, $lanes:literal, $zero:ident, $set1:ident,
      $load:ident, $store:ident, $fmadd:ident, $add:ident, $max:ident) => {
         /// # Safety
         /// As [`super::dispatch`], and the CPU has every feature in `$feature`.
         #[target_feature(enable = $feature)]
         pub(super) unsafe fn $range(o: Operands, s0: usize, s1: usize) {
-            let (cols, n, t) = (o.w.cols(), o.n, $lanes * R);
+            match $regs(o.w.cols(), 4 * $lanes) {
+                // SAFETY: the caller's contract.
+                8 => unsafe { $tiles::<8>(o, s0, s1) },
+                // SAFETY: the caller's contract.
+                4 => unsafe { $tiles::<4>(o, s0, s1) },
+                // SAFETY: the caller's contract.
+                2 => unsafe { $tiles::<2>(o, s0, s1) },
+                // SAFETY: the caller's contract.
+                _ => unsafe { $tiles::<1>(o, s0, s1) },
+            }
+        }
+
+        /// `$range` on tiles of `T` registers.
+        ///
+        /// # Safety
+        /// As `$range`.
+        #[target_feature(enable = $feature)]
+        unsafe fn $tiles<const T: usize>(o: Operands, s0: usize, s1: usize) {
+            let (cols, n, t) = (o.w.cols(), o.n, $lanes * T);
             let mut s = s0;
             if s + t <= s1 && w_reuses_columns(o.w) {
                 let mut packed = PACKED.take();
@@ -80,7 +118,7 @@ macro_rules! kernel {
                     };
                     // SAFETY: the packed tile is (cols, t); y's rows from s hold t samples in
                     // [s0, s1), this call's columns (the caller's contract).
-                    unsafe { $rows::<R>(o, tile) };
+                    unsafe { $rows::<T>(o, tile) };
                     s += t;
                 }
                 PACKED.set(packed);
@@ -88,7 +126,7 @@ macro_rules! kernel {
             while s + t <= s1 {
                 // SAFETY: x and y from sample s, strided by n, hold t samples of every row in
                 // [s0, s1) (s + t <= s1 <= n); the caller's contract.
-                unsafe { $rows::<R>(o, Tile::in_place(&o, s)) };
+                unsafe { $rows::<T>(o, Tile::in_place(&o, s)) };
                 s += t;
             }
             while s + $lanes <= s1 {
@@ -154,7 +192,9 @@ macro_rules! kernel {
 
 kernel!(
     range_avx512,
+    tiles_avx512,
     rows_avx512,
+    regs_for,
     "avx512f",
     16,
     _mm512_setzero_ps,
@@ -167,7 +207,9 @@ kernel!(
 );
 kernel!(
     range_avx2,
+    tiles_avx2,
     rows_avx2,
+    all_regs,
     "avx2,fma",
     8,
     _mm256_setzero_ps,

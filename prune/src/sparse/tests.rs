@@ -272,3 +272,130 @@ fn split_ranges_give_the_whole_range() {
         assert!((g - e).abs() < 1e-4, "{g} vs {e}");
     }
 }
+
+/// The pairs hold each row's nonzeros two columns at a time, rounded to bf16: back to dense
+/// they are the rounded matrix, and a pair whose two weights are both zero is not stored.
+#[test]
+fn pairs_hold_the_rounded_matrix_and_skip_empty_pairs() {
+    // Row 0: columns 0, 1 (one pair), 4 (a pair with its odd half zero); row 1 empty; row 2:
+    // column 3 (the even half zero) and column 4, the last column of an odd width.
+    let w = [
+        1.0, 3.1, 0.0, 0.0, -2.5, //
+        0.0, 0.0, 0.0, 0.0, 0.0, //
+        0.0, 0.0, 0.0, 1.0e-3, 7.0,
+    ];
+    let p = CsrPairs::from_csr(&Csr::from_dense(3, 5, &w));
+    assert_eq!(p.indptr(), &[0, 2, 2, 4]);
+    assert_eq!(p.pairs(), &[0, 2, 1, 2]);
+    assert_eq!((p.nnz(), p.stored_pairs()), (5, 4));
+    let rounded: Vec<f32> = w
+        .iter()
+        .map(|&v| f32::from_bits(u32::from(bf16_bits(v)) << 16))
+        .collect();
+    assert_eq!(p.to_dense(), rounded);
+    assert_ne!(rounded[1], 3.1, "3.1 is not a bf16 value: the test rounds");
+}
+
+/// Rounding to bf16: to nearest, ties to even, NaN quiet, subnormals to signed zero.
+#[test]
+fn bf16_rounding_is_nearest_even_and_flushes_subnormals() {
+    assert_eq!(bf16_bits(1.0), 0x3F80);
+    // 1 + 2^-8 is halfway between 1 and 1 + 2^-7: ties to the even 1.0.
+    assert_eq!(bf16_bits(1.0 + 1.0 / 256.0), 0x3F80);
+    // 1 + 3 * 2^-8 is halfway between 1 + 2^-7 (odd) and 1 + 2^-6: up to the even.
+    assert_eq!(bf16_bits(1.0 + 3.0 / 256.0), 0x3F82);
+    assert_eq!(bf16_bits(-0.0), 0x8000);
+    assert_eq!(bf16_bits(f32::from_bits(0x8000_0001)), 0x8000);
+    assert_eq!(bf16_bits(f32::from_bits(0x007F_FFFF)), 0x0000);
+    assert_eq!(bf16_bits(f32::MAX), 0x7F80, "the largest finite rounds to infinity");
+    assert_eq!(
+        bf16_bits(f32::from_bits(0x7F80_0001)) & 0x7FC0,
+        0x7FC0,
+        "NaN stays NaN, quiet"
+    );
+}
+
+/// The bf16 kernel against a reference on the same rounded operands (exact products, fp32
+/// sums pair by pair), at every tail length, with and without accumulation, bias and ReLU,
+/// split into parallel tasks and called from one; and the CPU's own rounding of the
+/// activations is [`bf16_bits`]'s.
+#[test]
+#[cfg_attr(miri, ignore = "Miri runs no AVX-512")]
+fn bf16_kernel_matches_the_rounded_reference() {
+    if !bf16_supported() {
+        eprintln!("skipped: this CPU has no AVX512-BF16");
+        return;
+    }
+    let (rows, cols) = (9, 23);
+    let w = pruned_matrix(rows, cols, 3);
+    let p = CsrPairs::from_csr(&Csr::from_dense(rows, cols, &w));
+    let wr = p.to_dense();
+    let round = |v: f32| f32::from_bits(u32::from(bf16_bits(v)) << 16);
+    let bias: Vec<f32> = (0..rows).map(|r| r as f32 * 0.25 - 1.0).collect();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    for n in [1, 15, 16, 17, 100, 127, 128, 129, 256, 300, CHUNK + 33] {
+        let x: Vec<f32> = (0..cols * n).map(|i| ((i * 7 % 29) as f32 - 14.0) / 3.7).collect();
+        for (accumulate, relu, inside) in [(false, false, false), (true, true, false), (true, false, true)] {
+            let y0: Vec<f32> = (0..rows * n).map(|i| (i % 5) as f32 - 2.0).collect();
+            let mut y = y0.clone();
+            let ep = Epilogue {
+                bias: Some(&bias),
+                relu,
+            };
+            if inside {
+                pool.install(|| spmm_pairs_bias_act(&p, &x, n, &mut y, accumulate, ep));
+            } else {
+                spmm_pairs_bias_act(&p, &x, n, &mut y, accumulate, ep);
+            }
+            for r in 0..rows {
+                for s in 0..n {
+                    let mut acc = if accumulate { y0[r * n + s] } else { 0.0 };
+                    for c in 0..cols {
+                        acc += wr[r * cols + c] * round(x[c * n + s]);
+                    }
+                    let z = acc + bias[r];
+                    let want = if relu { z.max(0.0) } else { z };
+                    let got = y[r * n + s];
+                    assert!(
+                        (got - want).abs() <= 1e-5 * (1.0 + want.abs()),
+                        "n {n} ({r},{s}): {got} vs {want}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// The kernel's own rounding of activations (the CPU's `vcvtneps2bf16`) is [`bf16_bits`]'s:
+/// a weight of 1 passes each rounded activation through exactly, ties, subnormals and
+/// values next to a power of two included.
+#[test]
+#[cfg_attr(miri, ignore = "Miri runs no AVX-512")]
+fn the_kernel_rounds_activations_as_bf16_bits() {
+    if !bf16_supported() {
+        eprintln!("skipped: this CPU has no AVX512-BF16");
+        return;
+    }
+    let mut x: Vec<f32> = [
+        0x3F80_8000u32,
+        0x3F81_8000,
+        0x3F80_7FFF,
+        0x3F80_8001,
+        0x0000_0001,
+        0x807F_FFFF,
+        0x0080_0000,
+    ]
+    .iter()
+    .map(|&b| f32::from_bits(b))
+    .collect();
+    x.extend((0..4000u32).map(|i| f32::from_bits(0x3E00_0000 + i * 0x1_0F0F)));
+    let n = x.len();
+    let p = CsrPairs::from_csr(&Csr::from_dense(1, 1, &[1.0]));
+    let mut y = vec![0.0; n];
+    spmm_pairs_bias_act(&p, &x, n, &mut y, false, Epilogue::default());
+    for (v, got) in x.iter().zip(&y) {
+        let want = f32::from_bits(u32::from(bf16_bits(*v)) << 16);
+        // (Compared as values: a flushed negative subnormal's -0 added to the zero sum is +0.)
+        assert_eq!(*got, want, "{v:e} ({:#x})", v.to_bits());
+    }
+}
