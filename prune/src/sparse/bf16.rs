@@ -58,26 +58,38 @@ fn mask(len: usize) -> __mmask16 {
 /// call; s0 <= s1 <= n; a bias has w.rows values.
 #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
 pub(super) unsafe fn range(o: Operands, s0: usize, s1: usize) {
-    let stride = 16 * super::simd::regs_for(o.w.cols().div_ceil(2), 64).min(R);
+    let regs = super::simd::regs_for(o.w.cols().div_ceil(2), 64).min(R);
+    let (stride, groups) = (16 * regs, R / regs);
     let mut packed = PACKED.take();
     packed.clear();
     packed.resize(o.w.cols().div_ceil(2) * stride, 0);
     let mut s = s0;
     while s < s1 {
         let len = stride.min(s1 - s);
+        /// `rows::<T, G>` for the tile's registers T (1 to 8) and the group size G.
+        macro_rules! rows_of {
+            ($g:literal) => {
+                match len.div_ceil(16) {
+                    8 => rows::<8, $g>(&o, &packed, stride, s, len),
+                    7 => rows::<7, $g>(&o, &packed, stride, s, len),
+                    6 => rows::<6, $g>(&o, &packed, stride, s, len),
+                    5 => rows::<5, $g>(&o, &packed, stride, s, len),
+                    4 => rows::<4, $g>(&o, &packed, stride, s, len),
+                    3 => rows::<3, $g>(&o, &packed, stride, s, len),
+                    2 => rows::<2, $g>(&o, &packed, stride, s, len),
+                    _ => rows::<1, $g>(&o, &packed, stride, s, len),
+                }
+            };
+        }
         // SAFETY: samples s..s + len lie in [s0, s1) (the caller's contract for x and y), and
         // packed holds pairs x stride values, len <= stride.
         unsafe {
             pack(&o, s, len, stride, &mut packed);
-            match len.div_ceil(16) {
-                8 => rows::<8>(&o, &packed, stride, s, len),
-                7 => rows::<7>(&o, &packed, stride, s, len),
-                6 => rows::<6>(&o, &packed, stride, s, len),
-                5 => rows::<5>(&o, &packed, stride, s, len),
-                4 => rows::<4>(&o, &packed, stride, s, len),
-                3 => rows::<3>(&o, &packed, stride, s, len),
-                2 => rows::<2>(&o, &packed, stride, s, len),
-                _ => rows::<1>(&o, &packed, stride, s, len),
+            match groups {
+                1 => rows_of!(1),
+                2 => rows_of!(2),
+                4 => rows_of!(4),
+                _ => rows_of!(8),
             }
         }
         s += len;
@@ -120,52 +132,95 @@ unsafe fn pack(o: &Operands, s: usize, len: usize, stride: usize, packed: &mut [
     }
 }
 
-/// Every output row of samples s..s + len, in `T` = len.div_ceil(16) registers.
+/// Every output row of samples s..s + len, in `T` = len.div_ceil(16) registers, `G` rows at a
+/// time: the pairs the rows of a group have in common count walked in step (G x T
+/// independent sums, to hide the instruction's latency when T is small), then each row's
+/// rest; each row's sum keeps its order, so `G` never changes a bit.
 ///
 /// # Safety
 /// As [`range`], for samples s..s + len; `packed` holds the tile's pairs at `stride`
 /// ([`pack`]), 16 T <= stride.
 #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
 #[inline]
-unsafe fn rows<const T: usize>(o: &Operands, packed: &[u32], stride: usize, s: usize, len: usize) {
+unsafe fn rows<const T: usize, const G: usize>(o: &Operands, packed: &[u32], stride: usize, s: usize, len: usize) {
+    let rows = o.w.rows();
+    let mut r = 0;
+    while r + G <= rows {
+        // SAFETY: rows r..r + G exist (loop condition); the caller's contract.
+        unsafe { group::<T, G>(o, packed, stride, s, len, r) };
+        r += G;
+    }
+    while r < rows {
+        // SAFETY: row r exists (loop condition); the caller's contract.
+        unsafe { group::<T, 1>(o, packed, stride, s, len, r) };
+        r += 1;
+    }
+}
+
+/// Rows r..r + G of samples s..s + len.
+///
+/// # Safety
+/// As [`rows`], and r + G <= rows.
+#[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
+#[inline]
+unsafe fn group<const T: usize, const G: usize>(
+    o: &Operands,
+    packed: &[u32],
+    stride: usize,
+    s: usize,
+    len: usize,
+    r: usize,
+) {
     let w = o.w;
     let zero = _mm512_setzero_ps();
     let last = mask(len - 16 * (T - 1));
     let lanes = |j: usize| if j + 1 == T { last } else { 0xFFFF };
-    for r in 0..w.rows() {
-        // SAFETY: r < rows, so y's row r holds samples s..s + len (the caller's contract), and
-        // the masks keep every load and store below len; a valid CsrPairs's offsets of row r
-        // are at most its pair count and its pair indices below cols.div_ceil(2), so pair p's
-        // T registers lie in packed; a bias has one value per row. The transmutes reinterpret
-        // 512 bits of integer lanes as 32 bf16 values.
-        unsafe {
-            let yp = o.y.add(r * o.n + s);
-            let mut a = [zero; T];
+    // SAFETY: rows r..r + G exist (the caller's contract), so y's row r + g holds samples
+    // s..s + len, and the masks keep every load and store below len; a valid CsrPairs's
+    // offsets of those rows are at most its pair count and its pair indices below
+    // cols.div_ceil(2), so pair p's T registers lie in packed; a bias has one value per row.
+    // The transmutes reinterpret 512 bits of integer lanes as 32 bf16 values.
+    unsafe {
+        let mut a = [[zero; T]; G];
+        let mut lo = [0usize; G];
+        let mut hi = [0usize; G];
+        for g in 0..G {
+            let yp = o.y.add((r + g) * o.n + s);
             if o.accumulate {
-                for (j, a) in a.iter_mut().enumerate() {
+                for (j, a) in a[g].iter_mut().enumerate() {
                     *a = _mm512_maskz_loadu_ps(lanes(j), yp.add(16 * j));
                 }
             }
-            let (lo, hi) = (
-                *w.indptr().get_unchecked(r) as usize,
-                *w.indptr().get_unchecked(r + 1) as usize,
-            );
-            for k in lo..hi {
-                let v: __m512bh = std::mem::transmute(_mm512_set1_epi32(*w.values().get_unchecked(k) as i32));
-                let xp = packed.as_ptr().add(*w.pairs().get_unchecked(k) as usize * stride);
-                for (j, a) in a.iter_mut().enumerate() {
-                    let b: __m512bh = std::mem::transmute(_mm512_loadu_si512(xp.add(16 * j).cast()));
-                    *a = _mm512_dpbf16_ps(*a, v, b);
-                }
+            lo[g] = *w.indptr().get_unchecked(r + g) as usize;
+            hi[g] = *w.indptr().get_unchecked(r + g + 1) as usize;
+        }
+        let step = |a: &mut [__m512; T], k: usize| {
+            let v: __m512bh = std::mem::transmute(_mm512_set1_epi32(*w.values().get_unchecked(k) as i32));
+            let xp = packed.as_ptr().add(*w.pairs().get_unchecked(k) as usize * stride);
+            for (j, a) in a.iter_mut().enumerate() {
+                let b: __m512bh = std::mem::transmute(_mm512_loadu_si512(xp.add(16 * j).cast()));
+                *a = _mm512_dpbf16_ps(*a, v, b);
+            }
+        };
+        let common = (0..G).map(|g| hi[g] - lo[g]).min().unwrap_or(0);
+        for i in 0..common {
+            for g in 0..G {
+                step(&mut a[g], lo[g] + i);
+            }
+        }
+        for g in 0..G {
+            for k in lo[g] + common..hi[g] {
+                step(&mut a[g], k);
             }
             if let Some(b) = o.ep.bias {
-                let b = _mm512_set1_ps(*b.get_unchecked(r));
-                a.iter_mut().for_each(|a| *a = _mm512_add_ps(*a, b));
+                let b = _mm512_set1_ps(*b.get_unchecked(r + g));
+                a[g].iter_mut().for_each(|a| *a = _mm512_add_ps(*a, b));
             }
             if o.ep.relu {
-                a.iter_mut().for_each(|a| *a = _mm512_max_ps(*a, zero));
+                a[g].iter_mut().for_each(|a| *a = _mm512_max_ps(*a, zero));
             }
-            for (j, a) in a.iter().enumerate() {
+            let yp = o.y.add((r + g) * o.n + s);
+            for (j, a) in a[g].iter().enumerate() {
                 _mm512_mask_storeu_ps(yp.add(16 * j), lanes(j), *a);
             }
         }

@@ -75,7 +75,7 @@ impl Tile {
 /// then the portable kernel; `$rows` does every output row of one tile of `T * $lanes`
 /// samples.
 macro_rules! kernel {
-    ($range:ident, $tiles:ident, $rows:ident, $regs:ident, $feature:literal, $lanes:literal, $zero:ident, $set1:ident,
+    ($range:ident, $tiles:ident, $rows:ident, $group:ident, $regs:ident, $feature:literal, $lanes:literal, $zero:ident, $set1:ident,
      $load:ident, $store:ident, $fmadd:ident, $add:ident, $max:ident) => {
         /// # Safety
         /// As [`super::dispatch`], and the CPU has every feature in `$feature`.
@@ -83,22 +83,22 @@ macro_rules! kernel {
         pub(super) unsafe fn $range(o: Operands, s0: usize, s1: usize) {
             match $regs(o.w.cols(), 4 * $lanes) {
                 // SAFETY: the caller's contract.
-                8 => unsafe { $tiles::<8>(o, s0, s1) },
+                8 => unsafe { $tiles::<8, 1>(o, s0, s1) },
                 // SAFETY: the caller's contract.
-                4 => unsafe { $tiles::<4>(o, s0, s1) },
+                4 => unsafe { $tiles::<4, 2>(o, s0, s1) },
                 // SAFETY: the caller's contract.
-                2 => unsafe { $tiles::<2>(o, s0, s1) },
+                2 => unsafe { $tiles::<2, 4>(o, s0, s1) },
                 // SAFETY: the caller's contract.
-                _ => unsafe { $tiles::<1>(o, s0, s1) },
+                _ => unsafe { $tiles::<1, 8>(o, s0, s1) },
             }
         }
 
-        /// `$range` on tiles of `T` registers.
+        /// `$range` on tiles of `T` registers, `G` rows at a time.
         ///
         /// # Safety
         /// As `$range`.
         #[target_feature(enable = $feature)]
-        unsafe fn $tiles<const T: usize>(o: Operands, s0: usize, s1: usize) {
+        unsafe fn $tiles<const T: usize, const G: usize>(o: Operands, s0: usize, s1: usize) {
             let (cols, n, t) = (o.w.cols(), o.n, $lanes * T);
             let mut s = s0;
             if s + t <= s1 && w_reuses_columns(o.w) {
@@ -118,7 +118,7 @@ macro_rules! kernel {
                     };
                     // SAFETY: the packed tile is (cols, t); y's rows from s hold t samples in
                     // [s0, s1), this call's columns (the caller's contract).
-                    unsafe { $rows::<T>(o, tile) };
+                    unsafe { $rows::<T, G>(o, tile) };
                     s += t;
                 }
                 PACKED.set(packed);
@@ -126,13 +126,13 @@ macro_rules! kernel {
             while s + t <= s1 {
                 // SAFETY: x and y from sample s, strided by n, hold t samples of every row in
                 // [s0, s1) (s + t <= s1 <= n); the caller's contract.
-                unsafe { $rows::<T>(o, Tile::in_place(&o, s)) };
+                unsafe { $rows::<T, G>(o, Tile::in_place(&o, s)) };
                 s += t;
             }
             while s + $lanes <= s1 {
                 // SAFETY: x and y from sample s, strided by n, hold lanes samples of every row
                 // in [s0, s1) (s + lanes <= s1 <= n); the caller's contract.
-                unsafe { $rows::<1>(o, Tile::in_place(&o, s)) };
+                unsafe { $rows::<1, G>(o, Tile::in_place(&o, s)) };
                 s += $lanes;
             }
             if s < s1 {
@@ -141,47 +141,88 @@ macro_rules! kernel {
             }
         }
 
+        /// Every output row of one tile, `G` rows at a time: the nonzeros the rows of a group
+        /// have in common count walked in step (G x T independent sums, enough to hide the
+        /// multiply-add's latency when T is small), then each row's rest; each row's sum keeps
+        /// its order, so `G` never changes a bit.
+        ///
         /// # Safety
         /// `tile.x` holds `o.w.cols` rows and `tile.y` `o.w.rows` rows of `T * lanes`
         /// samples at their strides, y's written by no one else during the call; a bias has
         /// one value per row; the CPU has every feature in `$feature`.
         #[target_feature(enable = $feature)]
         #[inline]
-        unsafe fn $rows<const T: usize>(o: Operands, tile: Tile) {
+        unsafe fn $rows<const T: usize, const G: usize>(o: Operands, tile: Tile) {
+            let w = o.w;
+            let rows = w.rows();
+            let mut r = 0;
+            while r + G <= rows {
+                // SAFETY: rows r..r + G exist (loop condition); the caller's contract.
+                unsafe { $group::<T, G>(o, tile, r) };
+                r += G;
+            }
+            while r < rows {
+                // SAFETY: row r exists (loop condition); the caller's contract.
+                unsafe { $group::<T, 1>(o, tile, r) };
+                r += 1;
+            }
+        }
+
+        /// Rows r..r + G of one tile.
+        ///
+        /// # Safety
+        /// As `$rows`, and r + G <= rows.
+        #[target_feature(enable = $feature)]
+        #[inline]
+        unsafe fn $group<const T: usize, const G: usize>(o: Operands, tile: Tile, r: usize) {
             let w = o.w;
             let zero = $zero();
-            for r in 0..w.rows() {
-                // SAFETY: r < rows, so y's row r holds T * lanes samples at tile.y + r *
-                // tile.ys; a valid Csr's offsets of row r are at most nnz and its indices
-                // below cols, so x's row c holds T * lanes samples at tile.x + c * tile.xs;
-                // a bias has one value per row.
-                unsafe {
-                    let yp = tile.y.add(r * tile.ys);
-                    let mut a = [zero; T];
+            // SAFETY: rows r..r + G exist (the caller's contract), so y's row r + g holds
+            // T * lanes samples at tile.y + (r + g) * tile.ys; a valid Csr's offsets of those
+            // rows are at most nnz and its indices below cols, so x's row c holds T * lanes
+            // samples at tile.x + c * tile.xs; a bias has one value per row.
+            unsafe {
+                let mut a = [[zero; T]; G];
+                let mut lo = [0usize; G];
+                let mut hi = [0usize; G];
+                for g in 0..G {
+                    let yp = tile.y.add((r + g) * tile.ys);
                     if o.accumulate {
-                        for (j, a) in a.iter_mut().enumerate() {
+                        for (j, a) in a[g].iter_mut().enumerate() {
                             *a = $load(yp.add($lanes * j));
                         }
                     }
-                    let (lo, hi) = (
-                        *w.indptr().get_unchecked(r) as usize,
-                        *w.indptr().get_unchecked(r + 1) as usize,
-                    );
-                    for k in lo..hi {
+                    lo[g] = *w.indptr().get_unchecked(r + g) as usize;
+                    hi[g] = *w.indptr().get_unchecked(r + g + 1) as usize;
+                }
+                let common = (0..G).map(|g| hi[g] - lo[g]).min().unwrap_or(0);
+                for i in 0..common {
+                    for g in 0..G {
+                        let k = lo[g] + i;
                         let v = $set1(*w.values().get_unchecked(k));
                         let xp = tile.x.add(*w.indices().get_unchecked(k) as usize * tile.xs);
-                        for (j, a) in a.iter_mut().enumerate() {
+                        for (j, a) in a[g].iter_mut().enumerate() {
+                            *a = $fmadd(v, $load(xp.add($lanes * j)), *a);
+                        }
+                    }
+                }
+                for g in 0..G {
+                    for k in lo[g] + common..hi[g] {
+                        let v = $set1(*w.values().get_unchecked(k));
+                        let xp = tile.x.add(*w.indices().get_unchecked(k) as usize * tile.xs);
+                        for (j, a) in a[g].iter_mut().enumerate() {
                             *a = $fmadd(v, $load(xp.add($lanes * j)), *a);
                         }
                     }
                     if let Some(b) = o.ep.bias {
-                        let b = $set1(*b.get_unchecked(r));
-                        a.iter_mut().for_each(|a| *a = $add(*a, b));
+                        let b = $set1(*b.get_unchecked(r + g));
+                        a[g].iter_mut().for_each(|a| *a = $add(*a, b));
                     }
                     if o.ep.relu {
-                        a.iter_mut().for_each(|a| *a = $max(*a, zero));
+                        a[g].iter_mut().for_each(|a| *a = $max(*a, zero));
                     }
-                    for (j, a) in a.iter().enumerate() {
+                    let yp = tile.y.add((r + g) * tile.ys);
+                    for (j, a) in a[g].iter().enumerate() {
                         $store(yp.add($lanes * j), *a);
                     }
                 }
@@ -194,6 +235,7 @@ kernel!(
     range_avx512,
     tiles_avx512,
     rows_avx512,
+    group_avx512,
     regs_for,
     "avx512f",
     16,
@@ -209,6 +251,7 @@ kernel!(
     range_avx2,
     tiles_avx2,
     rows_avx2,
+    group_avx2,
     all_regs,
     "avx2,fma",
     8,

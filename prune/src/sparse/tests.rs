@@ -399,3 +399,56 @@ fn the_kernel_rounds_activations_as_bf16_bits() {
         assert_eq!(*got, want, "{v:e} ({:#x})", v.to_bits());
     }
 }
+
+/// The AVX-512 kernel takes wide layers on small tiles, several rows in step; the AVX2
+/// kernel one row at a time on 8-register tiles. Both sum each row's nonzeros in the same
+/// order with fused multiply-adds, so on sample counts both cover with vector registers
+/// (multiples of 16) they agree to the bit: 200 columns (2-register tiles, rows in groups of
+/// 4 and one left over), packed (two thirds dense) and in place (a tenth), with accumulation,
+/// bias and ReLU. (Checked to fail: with a group's bias taken from its first row, the values
+/// differ.)
+#[test]
+#[cfg_attr(miri, ignore = "Miri runs no AVX-512")]
+fn row_groups_and_small_tiles_never_change_a_bit() {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if !(std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma"))
+        {
+            eprintln!("skipped: this CPU lacks AVX-512F or AVX2");
+            return;
+        }
+        let (rows, cols) = (9, 200);
+        let bias: Vec<f32> = (0..rows).map(|r| 0.3 - r as f32 * 0.2).collect();
+        let dense = pruned_matrix(rows, cols, 3);
+        let tenth: Vec<f32> = (0..rows * cols)
+            .map(|i| if (i * 7919) % 10 == 0 { ((i % 13) as f32 - 6.0) / 3.0 } else { 0.0 })
+            .collect();
+        for w in [dense, tenth] {
+            let csr = Csr::from_dense(rows, cols, &w);
+            for n in [16, 128, 256, 400] {
+                let x: Vec<f32> = (0..cols * n).map(|i| ((i * 11 % 17) as f32 - 8.0) / 8.0).collect();
+                let run = |kernel: unsafe fn(Operands, usize, usize)| {
+                    let mut y: Vec<f32> = (0..rows * n).map(|i| (i % 5) as f32 * 0.1).collect();
+                    let o = Operands {
+                        w: &csr,
+                        x: x.as_ptr(),
+                        n,
+                        y: y.as_mut_ptr(),
+                        accumulate: true,
+                        ep: Epilogue {
+                            bias: Some(&bias),
+                            relu: true,
+                        },
+                    };
+                    // SAFETY: x and y are (cols, n) and (rows, n); the CPU was checked above.
+                    unsafe { kernel(o, 0, n) };
+                    y
+                };
+                let (a, b) = (run(simd::range_avx512), run(simd::range_avx2));
+                assert!(a.iter().zip(&b).all(|(a, b)| a.to_bits() == b.to_bits()), "n {n}, nnz {}", csr.nnz());
+            }
+        }
+    }
+}
