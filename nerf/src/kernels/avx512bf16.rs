@@ -54,15 +54,24 @@ unsafe fn gemm_buffers(args: &Args, apack: &mut Vec<u32>, panel: &mut Vec<u32>) 
     let kp = args.k.div_ceil(2);
     // SAFETY: the caller's contract.
     let a = unsafe { pack_a(args, kp, apack) };
-    panel.clear();
-    panel.resize(kp * NR, 0);
+    if args.b_panels.is_null() {
+        panel.clear();
+        panel.resize(kp * NR, 0);
+    }
     for j0 in (0..args.n).step_by(NR) {
         let cols = (args.n - j0).min(NR);
         let m0 = mask(cols);
         let m1 = mask(cols.saturating_sub(16));
-        // SAFETY: columns j0..j0 + cols of B's k rows exist (the caller's contract), and the
-        // panel holds kp x NR values.
-        unsafe { pack_b(args, j0, m0, m1, panel) };
+        let panel: &[u32] = if args.b_panels.is_null() {
+            // SAFETY: columns j0..j0 + cols of B's k rows exist (the caller's contract), and
+            // the panel holds kp x NR values.
+            unsafe { pack_b(args, j0, m0, m1, panel) };
+            panel
+        } else {
+            // SAFETY: prepacked panels hold kp x NR values per 32 columns of n (the caller's
+            // contract: a `PackedB` of this k and n), this panel's from (j0 / NR) kp NR.
+            unsafe { std::slice::from_raw_parts(args.b_panels.add(j0 / NR * kp * NR), kp * NR) }
+        };
         let mut i0 = 0;
         while i0 < args.m {
             let rows = (args.m - i0).min(MR);
@@ -88,6 +97,26 @@ unsafe fn gemm_buffers(args: &Args, apack: &mut Vec<u32>, panel: &mut Vec<u32>) 
             i0 += rows;
         }
     }
+}
+
+/// Every 32-column panel of `args`' B packed as bf16 pairs along k, one after another (panel
+/// `q` at `q * kp * NR`), as [`gemm`] packs them one at a time: what a B used by many products
+/// is packed into once.
+///
+/// # Safety
+/// As [`gemm`] for B (its k rows of n columns at stride ldb lie in its slice).
+#[target_feature(enable = "avx512f,avx512bf16")]
+pub(super) unsafe fn pack_panels(args: &Args) -> Vec<u32> {
+    let kp = args.k.div_ceil(2);
+    let mut out = vec![0u32; args.n.div_ceil(NR) * kp * NR];
+    for (q, panel) in out.chunks_exact_mut(kp * NR).enumerate() {
+        let j0 = q * NR;
+        let cols = (args.n - j0).min(NR);
+        // SAFETY: columns j0..j0 + cols of B's k rows exist (the caller's contract); the
+        // panel holds kp x NR values.
+        unsafe { pack_b(args, j0, mask(cols), mask(cols.saturating_sub(16)), panel) };
+    }
+    out
 }
 
 /// Each lane's fp32 value rounded to bf16 (`vcvtneps2bf16`: nearest, ties to even, a NaN

@@ -275,6 +275,170 @@ impl Kernel {
         self.product(m, n, k, a, a_layout, b, ldb, c, ldc, epi);
     }
 
+    /// B (k x n, row stride `ldb`) packed once for many products on this kernel
+    /// ([`Kernel::gemm_nn_packed`], [`Kernel::gemm_tn_packed`]): a step's weights, which each
+    /// block's products would otherwise pack again. `None` on the kernels that read B in place
+    /// (every fp32 one): they gain nothing from it.
+    ///
+    /// # Panics
+    /// If B does not fit its shape and stride, or the kernel is not [`Kernel::supported`].
+    pub fn pack_b(self, k: usize, n: usize, b: &[f32], ldb: usize) -> Option<PackedB> {
+        if self != Self::Avx512Bf16 {
+            return None;
+        }
+        assert!(self.supported(), "kernel {} is not supported by this CPU", self.name());
+        check_matrix("B", b.len(), k, n, ldb);
+        if k == 0 || n == 0 {
+            return Some(PackedB {
+                kernel: self,
+                k,
+                n,
+                panels: Vec::new(),
+            });
+        }
+        let args = Args {
+            m: 0,
+            n,
+            k,
+            a: std::ptr::null(),
+            a_rs: 0,
+            a_cs: 0,
+            b: b.as_ptr(),
+            ldb,
+            c: std::ptr::null_mut(),
+            ldc: 0,
+            b_panels: std::ptr::null(),
+            accumulate: false,
+            bias: std::ptr::null(),
+            row_bias: std::ptr::null(),
+            relu: false,
+        };
+        #[cfg(target_arch = "x86_64")]
+        {
+            // SAFETY: B's k rows of n columns at stride ldb lie in `b` (checked above), the
+            // only operand `pack_panels` reads; the CPU has the kernel's features (asserted).
+            let panels = unsafe { avx512bf16::pack_panels(&args) };
+            Some(PackedB {
+                kernel: self,
+                k,
+                n,
+                panels,
+            })
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = args;
+            unreachable!("no bf16 kernel off x86-64")
+        }
+    }
+
+    /// [`Kernel::gemm_nn`] with B prepacked by [`Kernel::pack_b`] on this kernel: the same
+    /// values as with B itself.
+    ///
+    /// # Panics
+    /// As [`Kernel::gemm_nn`], or if `b` was packed by another kernel or is not (k x n).
+    #[allow(clippy::too_many_arguments)]
+    pub fn gemm_nn_packed(
+        self,
+        m: usize,
+        n: usize,
+        k: usize,
+        a: &[f32],
+        lda: usize,
+        b: &PackedB,
+        c: &mut [f32],
+        ldc: usize,
+        epi: Epilogue,
+    ) {
+        let a_layout = Layout {
+            rows: m,
+            cols: k,
+            ld: lda,
+            strides: (lda, 1),
+        };
+        self.product_packed(m, n, k, a, a_layout, b, c, ldc, epi);
+    }
+
+    /// [`Kernel::gemm_tn`] with B prepacked, as [`Kernel::gemm_nn_packed`].
+    ///
+    /// # Panics
+    /// As [`Kernel::gemm_nn_packed`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn gemm_tn_packed(
+        self,
+        m: usize,
+        n: usize,
+        k: usize,
+        a: &[f32],
+        lda: usize,
+        b: &PackedB,
+        c: &mut [f32],
+        ldc: usize,
+        epi: Epilogue,
+    ) {
+        let a_layout = Layout {
+            rows: k,
+            cols: m,
+            ld: lda,
+            strides: (1, lda),
+        };
+        self.product_packed(m, n, k, a, a_layout, b, c, ldc, epi);
+    }
+
+    /// [`Kernel::product`] on a prepacked B.
+    #[allow(clippy::too_many_arguments)]
+    fn product_packed(
+        self,
+        m: usize,
+        n: usize,
+        k: usize,
+        a: &[f32],
+        a_layout: Layout,
+        b: &PackedB,
+        c: &mut [f32],
+        ldc: usize,
+        epi: Epilogue,
+    ) {
+        assert!(
+            b.kernel == self && (b.k, b.n) == (k, n),
+            "kernel: B packed as {} x {} by {}, used as {k} x {n} by {}",
+            b.k,
+            b.n,
+            b.kernel.name(),
+            self.name()
+        );
+        if m == 0 || n == 0 {
+            return;
+        }
+        check_matrix("C", c.len(), m, n, ldc);
+        check_matrix("A", a.len(), a_layout.rows, a_layout.cols, a_layout.ld);
+        if let Some(bias) = epi.bias {
+            assert_eq!(bias.len(), n, "kernel: one bias per column of C");
+        }
+        if let Some(bias) = epi.row_bias {
+            assert_eq!(bias.len(), m, "kernel: one row bias per row of C");
+        }
+        let args = Args {
+            m,
+            n,
+            k,
+            a: a.as_ptr(),
+            a_rs: a_layout.strides.0,
+            a_cs: a_layout.strides.1,
+            b: std::ptr::null(),
+            ldb: n,
+            c: c.as_mut_ptr(),
+            ldc,
+            // Its panels: n.div_ceil(32) of k.div_ceil(2) x 32 pairs (built so by `pack_b`).
+            b_panels: b.panels.as_ptr(),
+            accumulate: epi.accumulate,
+            bias: epi.bias.map_or(std::ptr::null(), |b| b.as_ptr()),
+            row_bias: epi.row_bias.map_or(std::ptr::null(), |b| b.as_ptr()),
+            relu: epi.relu,
+        };
+        self.run(&args);
+    }
+
     /// Checks every operand, then runs the product on this kernel.
     #[allow(clippy::too_many_arguments)]
     fn product(
@@ -313,6 +477,7 @@ impl Kernel {
             ldb,
             c: c.as_mut_ptr(),
             ldc,
+            b_panels: std::ptr::null(),
             accumulate: epi.accumulate,
             bias: epi.bias.map_or(std::ptr::null(), |b| b.as_ptr()),
             row_bias: epi.row_bias.map_or(std::ptr::null(), |b| b.as_ptr()),
@@ -340,6 +505,17 @@ impl Kernel {
             _ => unreachable!("checked by supported()"),
         }
     }
+}
+
+/// A B operand packed once for many products ([`Kernel::pack_b`]): the bf16 kernel's pairs
+/// along k, 32 columns a panel. Its parts are private: a `PackedB` always holds the panels of
+/// its k and n, which the kernel reads without checks.
+#[derive(Clone, Debug)]
+pub struct PackedB {
+    kernel: Kernel,
+    k: usize,
+    n: usize,
+    panels: Vec<u32>,
 }
 
 /// How A is stored: (rows x cols, row stride `ld`) in memory, and the strides of A's
@@ -385,6 +561,9 @@ struct Args {
     ldb: usize,
     c: *mut f32,
     ldc: usize,
+    /// B prepacked ([`PackedB`]: the bf16 kernel's panels of this k and n), or null: then B is
+    /// read from `b`.
+    b_panels: *const u32,
     accumulate: bool,
     /// n values, or null.
     bias: *const f32,

@@ -16,6 +16,8 @@ pub(super) fn gemm(args: &Args) {
         ldb,
         c,
         ldc,
+        // Only the bf16 kernel takes a prepacked B (`Kernel::product_packed` checks).
+        b_panels: _,
         accumulate,
         bias,
         row_bias,

@@ -203,6 +203,7 @@ fn run_args(
         ldb: n,
         c: c.as_mut_ptr(),
         ldc: n,
+        b_panels: std::ptr::null(),
         accumulate: flags.accumulate,
         bias: if flags.bias { bias.as_ptr() } else { std::ptr::null() },
         row_bias: if flags.row_bias {
@@ -391,4 +392,54 @@ fn names_round_trip() {
     assert!(Kernel::detect_bf16().supported());
     assert!(Kernel::available().iter().all(|k| !k.rounds_to_bf16()));
     assert!(Kernel::available_bf16().iter().all(|k| k.rounds_to_bf16()));
+}
+
+/// B packed once gives every product the bits of B packed per call: gemm_nn and gemm_tn,
+/// widths with a partial last panel, odd k, accumulation and both biases; a B of another
+/// shape is refused; the fp32 kernels pack nothing.
+#[test]
+fn a_prepacked_b_gives_the_same_bits() {
+    for k in Kernel::ALL.into_iter().filter(|k| !k.rounds_to_bf16() && k.supported()) {
+        assert!(k.pack_b(2, 2, &[1.0; 4], 2).is_none(), "{}", k.name());
+    }
+    let Some(&kernel) = Kernel::available_bf16().first() else {
+        return;
+    };
+    let val = |i: usize| ((i * 2654435761usize) % 1009) as f32 / 211.0 - 2.3;
+    for (m, n, k) in [(13, 45, 7), (1, 1, 1), (24, 64, 256), (40, 3, 63), (5, 128, 27)] {
+        let a: Vec<f32> = (0..m * k).map(val).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| val(i + 7)).collect();
+        let bias: Vec<f32> = (0..n).map(|i| val(i + 3)).collect();
+        let row_bias: Vec<f32> = (0..m).map(|i| val(i + 5)).collect();
+        let packed = kernel.pack_b(k, n, &b, n).expect("the bf16 kernel packs");
+        let epi = Epilogue {
+            accumulate: true,
+            bias: Some(&bias),
+            row_bias: Some(&row_bias),
+            relu: true,
+        };
+        let start: Vec<f32> = (0..m * n).map(|i| val(i + 11)).collect();
+        let (mut c0, mut c1) = (start.clone(), start.clone());
+        kernel.gemm_nn(m, n, k, &a, k, &b, n, &mut c0, n, epi);
+        kernel.gemm_nn_packed(m, n, k, &a, k, &packed, &mut c1, n, epi);
+        assert!(
+            c0.iter().zip(&c1).all(|(x, y)| x.to_bits() == y.to_bits()),
+            "nn {m}x{n}x{k}"
+        );
+        // A^T stored (k x m).
+        let at: Vec<f32> = (0..k * m).map(|i| val(i + 13)).collect();
+        let (mut c0, mut c1) = (start.clone(), start);
+        kernel.gemm_tn(m, n, k, &at, m, &b, n, &mut c0, n, epi);
+        kernel.gemm_tn_packed(m, n, k, &at, m, &packed, &mut c1, n, epi);
+        assert!(
+            c0.iter().zip(&c1).all(|(x, y)| x.to_bits() == y.to_bits()),
+            "tn {m}x{n}x{k}"
+        );
+    }
+    let packed = kernel.pack_b(4, 8, &[0.5; 32], 8).unwrap();
+    let wrong = std::panic::catch_unwind(|| {
+        let mut c = [0.0; 8];
+        kernel.gemm_nn_packed(1, 8, 3, &[1.0; 3], 3, &packed, &mut c, 8, Epilogue::STORE);
+    });
+    assert!(wrong.is_err(), "a B packed as 4 x 8 used as 3 x 8");
 }

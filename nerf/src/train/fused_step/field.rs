@@ -16,7 +16,15 @@ use super::workspace::{FieldGrads, Workspace};
 use super::Precision;
 use crate::field::encoding::{encode_columns, encode_into, encoded_dim};
 use crate::field::{Field, FieldConfig};
-use crate::kernels::{Epilogue, Kernel};
+use crate::kernels::{Epilogue, Kernel, PackedB};
+
+/// A weight tensor (by slot) as a product's B operand: as stored (out x in, for the input
+/// gradients) or transposed (in x out, for the forward pass).
+#[derive(Clone, Copy)]
+enum B {
+    W(usize),
+    T(usize),
+}
 
 /// A field's weights prepared for one step: each weight (out x in) as itself, for the input
 /// gradients, and transposed (in x out), for the forward pass. Under [`Precision::Bf16`]
@@ -31,6 +39,10 @@ pub struct Packed {
     wt: Vec<Vec<f32>>,
     /// The tensors' shapes (layout order), for the gradient accumulators.
     shapes: Vec<usize>,
+    /// Per tensor: `w` and `wt` packed once for the step's products where the kernel packs
+    /// its B operand (the bf16 one: `Kernel::pack_b`), else `None` (and for biases).
+    packed_w: Vec<Option<PackedB>>,
+    packed_wt: Vec<Option<PackedB>>,
     /// Whether the step rounds product operands to bf16 itself: bf16 precision on an fp32
     /// kernel (a bf16 kernel rounds as it packs).
     rounds: bool,
@@ -51,6 +63,7 @@ impl Packed {
         let rounds = precision == Precision::Bf16 && !kernel.rounds_to_bf16();
         let mut w = Vec::with_capacity(field.params.params.len());
         let mut wt = Vec::with_capacity(field.params.params.len());
+        let (mut packed_w, mut packed_wt) = (Vec::new(), Vec::new());
         for p in &field.params.params {
             let mut v = p.data.clone();
             if p.shape.len() == 2 {
@@ -64,8 +77,12 @@ impl Packed {
                         t[c * rows + r] = v[r * cols + c];
                     }
                 }
+                packed_w.push(kernel.pack_b(rows, cols, &v, cols));
+                packed_wt.push(kernel.pack_b(cols, rows, &t, rows));
                 wt.push(t);
             } else {
+                packed_w.push(None);
+                packed_wt.push(None);
                 wt.push(Vec::new());
             }
             w.push(v);
@@ -75,9 +92,38 @@ impl Packed {
             slots: Slots::of(field),
             w,
             wt,
+            packed_w,
+            packed_wt,
             shapes: field.params.params.iter().map(|p| p.data.len()).collect(),
             rounds,
             kernel,
+        }
+    }
+
+    /// C (m x n) = [C +] A B [...] with B a weight tensor, as stored or transposed (k x n at
+    /// row stride n): on its once-packed form where the kernel has one.
+    #[allow(clippy::too_many_arguments)]
+    fn nn(&self, m: usize, n: usize, k: usize, a: &[f32], lda: usize, b: B, c: &mut [f32], ldc: usize, epi: Epilogue) {
+        match self.b(b) {
+            (_, Some(p)) => self.kernel.gemm_nn_packed(m, n, k, a, lda, p, c, ldc, epi),
+            (v, None) => self.kernel.gemm_nn(m, n, k, a, lda, v, n, c, ldc, epi),
+        }
+    }
+
+    /// C (m x n) = [C +] A^T B [...] with B a weight tensor, as [`Packed::nn`].
+    #[allow(clippy::too_many_arguments)]
+    fn tn(&self, m: usize, n: usize, k: usize, a: &[f32], lda: usize, b: B, c: &mut [f32], ldc: usize, epi: Epilogue) {
+        match self.b(b) {
+            (_, Some(p)) => self.kernel.gemm_tn_packed(m, n, k, a, lda, p, c, ldc, epi),
+            (v, None) => self.kernel.gemm_tn(m, n, k, a, lda, v, n, c, ldc, epi),
+        }
+    }
+
+    /// A weight tensor as a product's B, and its once-packed form if any.
+    fn b(&self, b: B) -> (&[f32], Option<&PackedB>) {
+        match b {
+            B::W(t) => (&self.w[t], self.packed_w[t].as_ref()),
+            B::T(t) => (&self.wt[t], self.packed_wt[t].as_ref()),
         }
     }
 
@@ -123,7 +169,6 @@ impl Packed {
     /// (n x 3) and each ray's unit view direction `view` (rays x 3). Leaves every activation
     /// the backward pass needs in `ws`, and density and colour in `ws.sigma`, `ws.rgb`.
     pub fn forward(&self, ws: &mut Workspace, pts: &[f32], view: &[f32], per_ray: usize, clock: &mut Clock) {
-        let k = self.kernel;
         let (w, w2, dx, dd) = self.widths();
         let rays = view.len() / 3;
         let n = rays * per_ray;
@@ -153,21 +198,21 @@ impl Packed {
             let out = &mut rest[0][..n * w];
             let xt = &ws.xt[..dx * n];
             if i == 0 {
-                k.gemm_tn(n, w, dx, xt, n, &self.wt[wm], w, out, w, relu);
+                self.tn(n, w, dx, xt, n, B::T(wm), out, w, relu);
             } else {
                 let input = &before[i - 1][..n * w];
                 if let Some(wx) = wx {
                     let first = Epilogue { relu: false, ..relu };
-                    k.gemm_tn(n, w, dx, xt, n, &self.wt[wx], w, out, w, first);
+                    self.tn(n, w, dx, xt, n, B::T(wx), out, w, first);
                     let then = Epilogue {
                         accumulate: true,
                         bias: None,
                         row_bias: None,
                         relu: true,
                     };
-                    k.gemm_nn(n, w, w, input, w, &self.wt[wm], w, out, w, then);
+                    self.nn(n, w, w, input, w, B::T(wm), out, w, then);
                 } else {
-                    k.gemm_nn(n, w, w, input, w, &self.wt[wm], w, out, w, relu);
+                    self.nn(n, w, w, input, w, B::T(wm), out, w, relu);
                 }
             }
             clock.lap(Stage::Products);
@@ -182,7 +227,7 @@ impl Packed {
             row_bias: None,
             relu: true,
         };
-        k.gemm_nn(n, 1, w, last, w, &self.wt[sw], 1, &mut ws.sigma[..n], 1, sig);
+        self.nn(n, 1, w, last, w, B::T(sw), &mut ws.sigma[..n], 1, sig);
         let (fw, fb) = self.slots.feature;
         let feat = Epilogue {
             accumulate: false,
@@ -190,7 +235,7 @@ impl Packed {
             row_bias: None,
             relu: false,
         };
-        k.gemm_nn(n, w, w, last, w, &self.wt[fw], w, &mut ws.feat[..n * w], w, feat);
+        self.nn(n, w, w, last, w, B::T(fw), &mut ws.feat[..n * w], w, feat);
         // The view layer's term on gamma(d), once per ray, carries its bias.
         let dterm = &mut ws.dterm[..rays * w2];
         let per_ray_bias = Epilogue {
@@ -199,14 +244,13 @@ impl Packed {
             row_bias: None,
             relu: false,
         };
-        k.gemm_nn(
+        self.nn(
             rays,
             w2,
             dd,
             &ws.denc,
             dd,
-            &self.wt[self.slots.view_d],
-            w2,
+            B::T(self.slots.view_d),
             dterm,
             w2,
             per_ray_bias,
@@ -223,18 +267,8 @@ impl Packed {
                 relu: true,
             };
             let out = &mut ws.v[rows.start * w2..rows.end * w2];
-            k.gemm_nn(
-                per_ray,
-                w2,
-                w,
-                &ws.feat[rows.start * w..rows.end * w],
-                w,
-                &self.wt[self.slots.view_h],
-                w2,
-                out,
-                w2,
-                epi,
-            );
+            let feat = &ws.feat[rows.start * w..rows.end * w];
+            self.nn(per_ray, w2, w, feat, w, B::T(self.slots.view_h), out, w2, epi);
         }
         let (rw, rb) = self.slots.rgb;
         let rgb = Epilogue {
@@ -244,7 +278,7 @@ impl Packed {
             relu: false,
         };
         self.round(&mut ws.v[..n * w2]);
-        k.gemm_nn(n, 3, w2, &ws.v, w2, &self.wt[rw], 3, &mut ws.rgb[..3 * n], 3, rgb);
+        self.nn(n, 3, w2, &ws.v, w2, B::T(rw), &mut ws.rgb[..3 * n], 3, rgb);
         clock.lap(Stage::Products);
         for c in &mut ws.rgb[..3 * n] {
             *c = 1.0 / (1.0 + (-*c).exp());
@@ -272,7 +306,7 @@ impl Packed {
         let add = Epilogue::ACCUMULATE;
         k.gemm_tn(3, w2, n, g3, 3, &ws.v, w2, &mut grads[rw], w2, add);
         let gv = &mut ws.gv[..n * w2];
-        k.gemm_nn(n, w2, 3, g3, 3, &self.w[rw], w2, gv, w2, Epilogue::STORE);
+        self.nn(n, w2, 3, g3, 3, B::W(rw), gv, w2, Epilogue::STORE);
         clock.lap(Stage::Products);
         // View layer (ReLU); its gamma(d) term's gradient is per ray.
         let gsum = &mut ws.gsum[..rays * w2];
@@ -299,7 +333,7 @@ impl Packed {
         );
         k.gemm_tn(w2, w, n, gv, w2, &ws.feat, w, &mut grads[self.slots.view_h], w, add);
         let gf = &mut ws.ga[..n * w];
-        k.gemm_nn(n, w, w2, gv, w2, &self.w[self.slots.view_h], w, gf, w, Epilogue::STORE);
+        self.nn(n, w, w2, gv, w2, B::W(self.slots.view_h), gf, w, Epilogue::STORE);
         clock.lap(Stage::Products);
         // Feature layer (identity) and density head (ReLU), both on the last trunk layer.
         let (fw, fb) = self.slots.feature;
@@ -317,19 +351,8 @@ impl Packed {
         k.gemm_tn(w, w, n, gf, w, last, w, &mut grads[fw], w, add);
         k.gemm_tn(1, w, n, gsig, 1, last, w, &mut grads[sw], w, add);
         let mut dh = std::mem::take(&mut ws.gb);
-        k.gemm_nn(n, w, w, gf, w, &self.w[fw], w, &mut dh[..n * w], w, Epilogue::STORE);
-        k.gemm_nn(
-            n,
-            w,
-            1,
-            gsig,
-            1,
-            &self.w[sw],
-            w,
-            &mut dh[..n * w],
-            w,
-            Epilogue::ACCUMULATE,
-        );
+        self.nn(n, w, w, gf, w, B::W(fw), &mut dh[..n * w], w, Epilogue::STORE);
+        self.nn(n, w, 1, gsig, 1, B::W(sw), &mut dh[..n * w], w, Epilogue::ACCUMULATE);
         clock.lap(Stage::Products);
         // The trunk, last layer first; `dh` holds dL/dh_i, `spare` receives dL/dh_(i-1).
         let mut spare = std::mem::take(&mut ws.ga);
@@ -348,7 +371,7 @@ impl Packed {
                 if let Some(wx) = wx {
                     k.gemm_nn(dx, w, n, xt, n, g, w, acc.on_x_mut(wx), w, add);
                 }
-                k.gemm_nn(n, w, w, g, w, &self.w[wm], w, &mut spare[..n * w], w, Epilogue::STORE);
+                self.nn(n, w, w, g, w, B::W(wm), &mut spare[..n * w], w, Epilogue::STORE);
                 std::mem::swap(&mut dh, &mut spare);
             }
             clock.lap(Stage::Products);
