@@ -423,7 +423,13 @@ fn row_groups_and_small_tiles_never_change_a_bit() {
         let bias: Vec<f32> = (0..rows).map(|r| 0.3 - r as f32 * 0.2).collect();
         let dense = pruned_matrix(rows, cols, 3);
         let tenth: Vec<f32> = (0..rows * cols)
-            .map(|i| if (i * 7919) % 10 == 0 { ((i % 13) as f32 - 6.0) / 3.0 } else { 0.0 })
+            .map(|i| {
+                if (i * 7919) % 10 == 0 {
+                    ((i % 13) as f32 - 6.0) / 3.0
+                } else {
+                    0.0
+                }
+            })
             .collect();
         for w in [dense, tenth] {
             let csr = Csr::from_dense(rows, cols, &w);
@@ -447,7 +453,11 @@ fn row_groups_and_small_tiles_never_change_a_bit() {
                     y
                 };
                 let (a, b) = (run(simd::range_avx512), run(simd::range_avx2));
-                assert!(a.iter().zip(&b).all(|(a, b)| a.to_bits() == b.to_bits()), "n {n}, nnz {}", csr.nnz());
+                assert!(
+                    a.iter().zip(&b).all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "n {n}, nnz {}",
+                    csr.nnz()
+                );
             }
         }
     }
