@@ -3,8 +3,9 @@
 //! bf16 kernel CSR of bf16 pairs), and the fastest is kept. Cached per kernel and
 //! shape for the life of the process, so an engine built twice chooses once.
 //!
-//! Measured choices can differ from run to run near the break-even; both storages give the
-//! same image to 1e-4, so they serve rendering and benchmarks. Scored evaluation keeps a
+//! Measured choices can differ from run to run near the break-even; the fp32 forms give the
+//! same image to 1e-4 (on the bf16 kernel, dense and pairs give the same values, fp32 CSR the
+//! fp32 ones), so they serve rendering and benchmarks. Scored evaluation keeps a
 //! fixed density rule (the inference engine's `EVAL_SPARSE_BELOW`) so that its numbers repeat.
 
 use std::collections::HashMap;
