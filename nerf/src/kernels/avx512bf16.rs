@@ -150,6 +150,16 @@ unsafe fn load_pairs(lanes: __mmask16, even: *const f32, odd: Option<*const f32>
     _mm512_or_si512(bf16_low(x0), _mm512_slli_epi32::<16>(bf16_low(x1)))
 }
 
+/// Makes `buf` hold at least `len` values, keeping what it holds: the packing writes every
+/// slot of the first `len` before any is read (rows and pairs padded to whole vectors, their
+/// pad written as zeros), so a reused buffer need not be cleared first (a memset of the whole
+/// packed A per product: 3.7% of the samples of a 4x64 bf16 training step's profile).
+fn grow(buf: &mut Vec<u32>, len: usize) {
+    if buf.len() < len {
+        buf.resize(len, 0);
+    }
+}
+
 /// Packs A into bf16 pairs along k in `buf`: row-major rows of pairs when A's rows are
 /// contiguous (`gemm_nn`), pair-major when its columns are (`gemm_tn`). Pairs past k are zero.
 ///
@@ -161,11 +171,10 @@ unsafe fn load_pairs(lanes: __mmask16, even: *const f32, odd: Option<*const f32>
 #[target_feature(enable = "avx512f,avx512bf16")]
 unsafe fn pack_a<'a>(args: &Args, kp: usize, buf: &'a mut Vec<u32>) -> PackedA<'a> {
     let (m, k) = (args.m, args.k);
-    buf.clear();
     if args.a_cs == 1 {
         // Row i's pairs p at i * rs + p, rows padded to a multiple of 8 pairs (16 values).
         let rs = kp.next_multiple_of(8);
-        buf.resize(m * rs, 0);
+        grow(buf, m * rs);
         for i in 0..m {
             let row = args.a.wrapping_add(i * args.a_rs);
             for p0 in (0..kp).step_by(8) {
@@ -182,11 +191,15 @@ unsafe fn pack_a<'a>(args: &Args, kp: usize, buf: &'a mut Vec<u32>) -> PackedA<'
                 }
             }
         }
-        PackedA { pairs: buf, rs, cs: 1 }
+        PackedA {
+            pairs: &buf[..m * rs],
+            rs,
+            cs: 1,
+        }
     } else if args.a_rs == 1 {
         // Pair p's rows i at p * cs + i, padded to a multiple of 16 rows.
         let cs = m.next_multiple_of(16);
-        buf.resize(kp * cs, 0);
+        grow(buf, kp * cs);
         for p in 0..kp {
             let even = args.a.wrapping_add(2 * p * args.a_cs);
             let has_odd = 2 * p + 1 < k;
@@ -204,7 +217,11 @@ unsafe fn pack_a<'a>(args: &Args, kp: usize, buf: &'a mut Vec<u32>) -> PackedA<'
                 }
             }
         }
-        PackedA { pairs: buf, rs: 1, cs }
+        PackedA {
+            pairs: &buf[..kp * cs],
+            rs: 1,
+            cs,
+        }
     } else {
         // The entry points give A a unit stride one way or the other.
         panic!("kernel: A has no unit stride ({}, {})", args.a_rs, args.a_cs)
