@@ -407,36 +407,15 @@ impl Kernel {
             b.kernel.name(),
             self.name()
         );
-        if m == 0 || n == 0 {
+        let Some(args) = checked_args(m, n, k, a, a_layout, c, ldc, epi) else {
             return;
-        }
-        check_matrix("C", c.len(), m, n, ldc);
-        check_matrix("A", a.len(), a_layout.rows, a_layout.cols, a_layout.ld);
-        if let Some(bias) = epi.bias {
-            assert_eq!(bias.len(), n, "kernel: one bias per column of C");
-        }
-        if let Some(bias) = epi.row_bias {
-            assert_eq!(bias.len(), m, "kernel: one row bias per row of C");
-        }
-        let args = Args {
-            m,
-            n,
-            k,
-            a: a.as_ptr(),
-            a_rs: a_layout.strides.0,
-            a_cs: a_layout.strides.1,
-            b: std::ptr::null(),
-            ldb: n,
-            c: c.as_mut_ptr(),
-            ldc,
-            // Its panels: n.div_ceil(32) of k.div_ceil(2) x 32 pairs (built so by `pack_b`).
-            b_panels: b.panels.as_ptr(),
-            accumulate: epi.accumulate,
-            bias: epi.bias.map_or(std::ptr::null(), |b| b.as_ptr()),
-            row_bias: epi.row_bias.map_or(std::ptr::null(), |b| b.as_ptr()),
-            relu: epi.relu,
         };
-        self.run(&args);
+        // Its panels: n.div_ceil(32) of k.div_ceil(2) x 32 pairs (built so by `pack_b`).
+        self.run(&Args {
+            b_panels: b.panels.as_ptr(),
+            ldb: n,
+            ..args
+        });
     }
 
     /// Checks every operand, then runs the product on this kernel.
@@ -454,36 +433,15 @@ impl Kernel {
         ldc: usize,
         epi: Epilogue,
     ) {
-        if m == 0 || n == 0 {
+        let Some(args) = checked_args(m, n, k, a, a_layout, c, ldc, epi) else {
             return;
-        }
-        check_matrix("C", c.len(), m, n, ldc);
-        check_matrix("A", a.len(), a_layout.rows, a_layout.cols, a_layout.ld);
+        };
         check_matrix("B", b.len(), k, n, ldb);
-        if let Some(bias) = epi.bias {
-            assert_eq!(bias.len(), n, "kernel: one bias per column of C");
-        }
-        if let Some(bias) = epi.row_bias {
-            assert_eq!(bias.len(), m, "kernel: one row bias per row of C");
-        }
-        let args = Args {
-            m,
-            n,
-            k,
-            a: a.as_ptr(),
-            a_rs: a_layout.strides.0,
-            a_cs: a_layout.strides.1,
+        self.run(&Args {
             b: b.as_ptr(),
             ldb,
-            c: c.as_mut_ptr(),
-            ldc,
-            b_panels: std::ptr::null(),
-            accumulate: epi.accumulate,
-            bias: epi.bias.map_or(std::ptr::null(), |b| b.as_ptr()),
-            row_bias: epi.row_bias.map_or(std::ptr::null(), |b| b.as_ptr()),
-            relu: epi.relu,
-        };
-        self.run(&args);
+            ..args
+        });
     }
 
     fn run(self, args: &Args) {
@@ -526,6 +484,49 @@ struct Layout {
     cols: usize,
     ld: usize,
     strides: (usize, usize),
+}
+
+/// The `Args` of a product with C, A and the biases checked, B not yet given (null: the caller
+/// checks and sets it, or its prepacked panels); `None` when C is empty (nothing to do).
+#[allow(clippy::too_many_arguments)]
+fn checked_args(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: &[f32],
+    a_layout: Layout,
+    c: &mut [f32],
+    ldc: usize,
+    epi: Epilogue,
+) -> Option<Args> {
+    if m == 0 || n == 0 {
+        return None;
+    }
+    check_matrix("C", c.len(), m, n, ldc);
+    check_matrix("A", a.len(), a_layout.rows, a_layout.cols, a_layout.ld);
+    if let Some(bias) = epi.bias {
+        assert_eq!(bias.len(), n, "kernel: one bias per column of C");
+    }
+    if let Some(bias) = epi.row_bias {
+        assert_eq!(bias.len(), m, "kernel: one row bias per row of C");
+    }
+    Some(Args {
+        m,
+        n,
+        k,
+        a: a.as_ptr(),
+        a_rs: a_layout.strides.0,
+        a_cs: a_layout.strides.1,
+        b: std::ptr::null(),
+        ldb: n,
+        c: c.as_mut_ptr(),
+        ldc,
+        b_panels: std::ptr::null(),
+        accumulate: epi.accumulate,
+        bias: epi.bias.map_or(std::ptr::null(), |b| b.as_ptr()),
+        row_bias: epi.row_bias.map_or(std::ptr::null(), |b| b.as_ptr()),
+        relu: epi.relu,
+    })
 }
 
 /// Panics unless a (rows x cols) matrix with row stride `ld` fits in `len` values.
