@@ -76,29 +76,14 @@ pub fn kernel_row(width: usize, sparsity: f64, samples: usize, reps: usize) -> K
     let fp32 = Kernel::detect();
     // (weight, kernel) of each timed product: dense and CSR in fp32, and where the CPU has
     // bf16 dot products the dense bf16 product and the bf16 sparse kernel.
-    let mut timed = vec![
-        (
-            Weight::Dense {
-                out: width,
-                cols: width,
-                w,
-            },
-            fp32,
-        ),
-        (Weight::Sparse(csr), fp32),
-    ];
+    let dense = |w: Vec<f32>| Weight::Dense {
+        out: width,
+        cols: width,
+        w,
+    };
+    let mut timed = vec![(dense(w.clone()), fp32), (Weight::Sparse(csr), fp32)];
     if let Some(k) = bf16 {
-        let Weight::Dense { w, .. } = &timed[0].0 else {
-            unreachable!("pushed dense")
-        };
-        timed.push((
-            Weight::Dense {
-                out: width,
-                cols: width,
-                w: w.clone(),
-            },
-            k,
-        ));
+        timed.push((dense(w), k));
         timed.push((Weight::Pairs(pairs.clone()), k));
     }
     // Worker i runs blocks i, i + workers, ...: every block once.

@@ -238,12 +238,7 @@ impl Kernel {
         ldc: usize,
         epi: Epilogue,
     ) {
-        let a_layout = Layout {
-            rows: m,
-            cols: k,
-            ld: lda,
-            strides: (lda, 1),
-        };
+        let a_layout = Layout::nn(m, k, lda);
         self.product(m, n, k, a, a_layout, b, ldb, c, ldc, epi);
     }
 
@@ -266,12 +261,7 @@ impl Kernel {
         ldc: usize,
         epi: Epilogue,
     ) {
-        let a_layout = Layout {
-            rows: k,
-            cols: m,
-            ld: lda,
-            strides: (1, lda),
-        };
+        let a_layout = Layout::tn(m, k, lda);
         self.product(m, n, k, a, a_layout, b, ldb, c, ldc, epi);
     }
 
@@ -350,12 +340,7 @@ impl Kernel {
         ldc: usize,
         epi: Epilogue,
     ) {
-        let a_layout = Layout {
-            rows: m,
-            cols: k,
-            ld: lda,
-            strides: (lda, 1),
-        };
+        let a_layout = Layout::nn(m, k, lda);
         self.product_packed(m, n, k, a, a_layout, b, c, ldc, epi);
     }
 
@@ -376,12 +361,7 @@ impl Kernel {
         ldc: usize,
         epi: Epilogue,
     ) {
-        let a_layout = Layout {
-            rows: k,
-            cols: m,
-            ld: lda,
-            strides: (1, lda),
-        };
+        let a_layout = Layout::tn(m, k, lda);
         self.product_packed(m, n, k, a, a_layout, b, c, ldc, epi);
     }
 
@@ -527,6 +507,28 @@ fn checked_args(
         row_bias: epi.row_bias.map_or(std::ptr::null(), |b| b.as_ptr()),
         relu: epi.relu,
     })
+}
+
+impl Layout {
+    /// A stored (m x k, row stride `lda`), as `gemm_nn` reads it.
+    fn nn(m: usize, k: usize, lda: usize) -> Self {
+        Self {
+            rows: m,
+            cols: k,
+            ld: lda,
+            strides: (lda, 1),
+        }
+    }
+
+    /// A stored transposed (k x m, row stride `lda`), as `gemm_tn` reads it.
+    fn tn(m: usize, k: usize, lda: usize) -> Self {
+        Self {
+            rows: k,
+            cols: m,
+            ld: lda,
+            strides: (1, lda),
+        }
+    }
 }
 
 /// Panics unless a (rows x cols) matrix with row stride `ld` fits in `len` values.

@@ -58,7 +58,7 @@ fn mask(len: usize) -> __mmask16 {
 /// call; s0 <= s1 <= n; a bias has w.rows values.
 #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
 pub(super) unsafe fn range(o: Operands, s0: usize, s1: usize) {
-    let regs = super::simd::regs_for(o.w.cols().div_ceil(2), 64).min(R);
+    let regs = super::simd::regs_for(o.w.cols().div_ceil(2), 64);
     let (stride, groups) = (16 * regs, R / regs);
     let mut packed = PACKED.take();
     packed.clear();
