@@ -10,6 +10,7 @@
 //! weight gradient (the sum over a ray's samples of their gradients, times gamma(d)).
 
 use super::clock::{Clock, Stage};
+use super::elementwise::{col_sums, relu_gate, relu_mask_sum, sigmoid_grad};
 use super::precision::round_bf16;
 use super::slots::Slots;
 use super::workspace::{FieldGrads, Workspace};
@@ -296,11 +297,9 @@ impl Packed {
         assert!(gs.len() == n && gr.len() == 3 * n, "backward: one gradient per sample");
         // rgb head: sigmoid' = rgb (1 - rgb).
         let g3 = &mut ws.g3[..3 * n];
-        for ((g, &d), &c) in g3.iter_mut().zip(gr).zip(&ws.rgb[..3 * n]) {
-            *g = d * c * (1.0 - c);
-        }
+        sigmoid_grad(g3, gr, &ws.rgb[..3 * n]);
         let (rw, rb) = self.slots.rgb;
-        col_sums(g3, 3, &mut grads[rb]);
+        col_sums(g3, &mut grads[rb]);
         self.round(g3);
         clock.lap(Stage::Elementwise);
         let add = Epilogue::ACCUMULATE;
@@ -315,7 +314,7 @@ impl Packed {
             let rows = r * per_ray * w2..(r + 1) * per_ray * w2;
             relu_mask_sum(&mut gv[rows.clone()], &ws.v[rows], s);
         }
-        col_sums(gsum, w2, &mut grads[self.slots.view_b]);
+        col_sums(gsum, &mut grads[self.slots.view_b]);
         self.round(gv);
         self.round(gsum);
         clock.lap(Stage::Elementwise);
@@ -337,12 +336,10 @@ impl Packed {
         clock.lap(Stage::Products);
         // Feature layer (identity) and density head (ReLU), both on the last trunk layer.
         let (fw, fb) = self.slots.feature;
-        col_sums(gf, w, &mut grads[fb]);
+        col_sums(gf, &mut grads[fb]);
         self.round(gf);
         let gsig = &mut ws.gsig[..n];
-        for ((g, &d), &s) in gsig.iter_mut().zip(gs).zip(&ws.sigma[..n]) {
-            *g = if s > 0.0 { d } else { 0.0 };
-        }
+        relu_gate(gsig, gs, &ws.sigma[..n]);
         let (sw, sb) = self.slots.sigma;
         grads[sb][0] += gsig.iter().sum::<f32>();
         self.round(gsig);
@@ -378,25 +375,5 @@ impl Packed {
         }
         ws.ga = spare;
         ws.gb = dh;
-    }
-}
-
-/// g = 0 where the layer's output `y` (after ReLU) is 0, and `sums[j] +=` column j of the
-/// result (the bias gradient), in one pass over rows of `sums.len()` values.
-fn relu_mask_sum(g: &mut [f32], y: &[f32], sums: &mut [f32]) {
-    let cols = sums.len();
-    for (gr, yr) in g.chunks_exact_mut(cols).zip(y.chunks_exact(cols)) {
-        // A select, not a branch: the signs are random, and a branch mispredicts on half.
-        for ((g, &y), s) in gr.iter_mut().zip(yr).zip(sums.iter_mut()) {
-            *g = if y > 0.0 { *g } else { 0.0 };
-            *s += *g;
-        }
-    }
-}
-
-/// out[j] += sum over rows of m (rows x cols, row-major), rows in order.
-fn col_sums(m: &[f32], cols: usize, out: &mut [f32]) {
-    for row in m.chunks_exact(cols) {
-        out.iter_mut().zip(row).for_each(|(o, v)| *o += v);
     }
 }

@@ -22,6 +22,7 @@
 //! ([`Precision::kernel`]).
 
 mod clock;
+mod elementwise;
 mod field;
 mod precision;
 mod slots;
