@@ -70,8 +70,12 @@ pub fn train_grads_fused<R: Rng>(
     let uc: Vec<f32> = (0..n * nc).map(|_| rng.gen::<f32>()).collect();
     let ux: Vec<f32> = (0..n * nx).map(|_| rng.gen::<f32>()).collect();
     let norms = rays.dir_norms();
-    let pc = Packed::new(&model.coarse, opts.precision, opts.kernel);
-    let pf = Packed::new(&model.fine, opts.precision, opts.kernel);
+    // The two fields' weights are prepared side by side: on one thread this serial part of
+    // the step left the other idle (1.75% of an 8x256 bf16 step's samples).
+    let (pc, pf) = rayon::join(
+        || Packed::new(&model.coarse, opts.precision, opts.kernel),
+        || Packed::new(&model.fine, opts.precision, opts.kernel),
+    );
     clock.lap_other();
     let workers = rayon::current_num_threads().clamp(1, n.max(1));
     let per_block = (opts.block_samples / nf).max(1);
