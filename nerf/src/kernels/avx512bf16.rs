@@ -75,23 +75,26 @@ unsafe fn gemm_buffers(args: &Args, apack: &mut Vec<u32>, panel: &mut Vec<u32>) 
         let mut i0 = 0;
         while i0 < args.m {
             let rows = (args.m - i0).min(MR);
+            // A panel of at most 16 columns (a field's density or colour head) computes
+            // only its first half: the second's lanes are all masked off.
+            let wide = m1 != 0;
             // SAFETY: rows x cols of C from (i0, j0) lie inside C's m x n (the caller's
             // contract); the packed A holds rows i0..i0 + rows of kp pairs, the panel kp rows
             // of NR pairs.
             unsafe {
                 match rows {
-                    12 => tile::<12>(args, &a, panel, i0, j0, m0, m1),
-                    11 => tile::<11>(args, &a, panel, i0, j0, m0, m1),
-                    10 => tile::<10>(args, &a, panel, i0, j0, m0, m1),
-                    9 => tile::<9>(args, &a, panel, i0, j0, m0, m1),
-                    8 => tile::<8>(args, &a, panel, i0, j0, m0, m1),
-                    7 => tile::<7>(args, &a, panel, i0, j0, m0, m1),
-                    6 => tile::<6>(args, &a, panel, i0, j0, m0, m1),
-                    5 => tile::<5>(args, &a, panel, i0, j0, m0, m1),
-                    4 => tile::<4>(args, &a, panel, i0, j0, m0, m1),
-                    3 => tile::<3>(args, &a, panel, i0, j0, m0, m1),
-                    2 => tile::<2>(args, &a, panel, i0, j0, m0, m1),
-                    _ => tile::<1>(args, &a, panel, i0, j0, m0, m1),
+                    12 => tile::<12>(args, &a, panel, i0, j0, m0, m1, wide),
+                    11 => tile::<11>(args, &a, panel, i0, j0, m0, m1, wide),
+                    10 => tile::<10>(args, &a, panel, i0, j0, m0, m1, wide),
+                    9 => tile::<9>(args, &a, panel, i0, j0, m0, m1, wide),
+                    8 => tile::<8>(args, &a, panel, i0, j0, m0, m1, wide),
+                    7 => tile::<7>(args, &a, panel, i0, j0, m0, m1, wide),
+                    6 => tile::<6>(args, &a, panel, i0, j0, m0, m1, wide),
+                    5 => tile::<5>(args, &a, panel, i0, j0, m0, m1, wide),
+                    4 => tile::<4>(args, &a, panel, i0, j0, m0, m1, wide),
+                    3 => tile::<3>(args, &a, panel, i0, j0, m0, m1, wide),
+                    2 => tile::<2>(args, &a, panel, i0, j0, m0, m1, wide),
+                    _ => tile::<1>(args, &a, panel, i0, j0, m0, m1, wide),
                 }
             }
             i0 += rows;
@@ -254,13 +257,17 @@ unsafe fn pack_b(args: &Args, j0: usize, m0: __mmask16, m1: __mmask16, panel: &m
 }
 
 /// C[i0..i0+R, j0..j0+32] over all of k's pairs, lanes outside (m0, m1) masked in C and the
-/// bias.
+/// bias; unless `wide`, only the first 16 columns are computed (m1 must then be empty). Each
+/// lane's sums are the same either way. (`wide` is a run-time flag, not a second
+/// instantiation: with two callers of each `finish` the compiler stops inlining it, and the
+/// step runs slower.)
 ///
 /// # Safety
 /// As [`gemm`]; rows i0..i0+R exist in C and in the packed A (kp pairs each), the panel holds
 /// kp rows of NR pairs, and (m0, m1) cover only columns below n.
 #[target_feature(enable = "avx512f,avx512bf16")]
 #[inline]
+#[allow(clippy::too_many_arguments)]
 unsafe fn tile<const R: usize>(
     args: &Args,
     a: &PackedA,
@@ -269,6 +276,7 @@ unsafe fn tile<const R: usize>(
     j0: usize,
     m0: __mmask16,
     m1: __mmask16,
+    wide: bool,
 ) {
     let kp = args.k.div_ceil(2);
     // SAFETY: the packed A holds pair p of rows i0..i0+R at (i0 + r) rs + p cs, and the panel
@@ -283,12 +291,19 @@ unsafe fn tile<const R: usize>(
         let mut bp = panel.as_ptr();
         for p in 0..kp {
             let b0: __m512bh = std::mem::transmute(_mm512_loadu_si512(bp.cast()));
-            let b1: __m512bh = std::mem::transmute(_mm512_loadu_si512(bp.add(16).cast()));
             let app = ap.wrapping_add(p * a.cs);
-            for (r, row) in acc.iter_mut().enumerate() {
-                let av: __m512bh = std::mem::transmute(_mm512_set1_epi32(*app.add(r * a.rs) as i32));
-                row[0] = _mm512_dpbf16_ps(row[0], av, b0);
-                row[1] = _mm512_dpbf16_ps(row[1], av, b1);
+            if wide {
+                let b1: __m512bh = std::mem::transmute(_mm512_loadu_si512(bp.add(16).cast()));
+                for (r, row) in acc.iter_mut().enumerate() {
+                    let av: __m512bh = std::mem::transmute(_mm512_set1_epi32(*app.add(r * a.rs) as i32));
+                    row[0] = _mm512_dpbf16_ps(row[0], av, b0);
+                    row[1] = _mm512_dpbf16_ps(row[1], av, b1);
+                }
+            } else {
+                for (r, row) in acc.iter_mut().enumerate() {
+                    let av: __m512bh = std::mem::transmute(_mm512_set1_epi32(*app.add(r * a.rs) as i32));
+                    row[0] = _mm512_dpbf16_ps(row[0], av, b0);
+                }
             }
             bp = bp.add(NR);
         }
