@@ -1,10 +1,12 @@
 #!/bin/bash
 # Side by side, 2 threads, nothing else running (the replay lanes paused with SIGSTOP):
 # the fused step (fp32, bf16) and the PyTorch peer (fp32, --bf16 autocast), two rounds.
-# B: this session's release binary; PEER: a venv with torch (outside the project).
+# B: this session's release binary; PEER: a venv with torch, PEER_NERF: the peer script
+# (both outside the project).
 cd "$(dirname "$0")/../.."
 B=${B:-target/release/experiments}
-P="${PEER:-/tmp/tv}/bin/python ../shared/peers/peer_nerf.py --data data/lego_100 --threads 2"
+PEER_NERF=${PEER_NERF:?set PEER_NERF to the PyTorch peer script peer_nerf.py (not part of this project)}
+P="${PEER:-/tmp/tv}/bin/python $PEER_NERF --data data/lego_100 --threads 2"
 O=${OUT:-docs/bench-peer-2026-12-24}
 for round in 1 2; do
   for shape in "256 8 256" "64 4 512"; do

@@ -3,7 +3,8 @@
 # 2 threads, nothing else running (the replay lanes paused).
 cd "$(dirname "$0")/../.."
 B=${B:-target/release/experiments}
-P="${PEER:-/tmp/tv}/bin/python ../shared/peers/peer_nerf.py --data data/lego_100 --threads 2"
+PEER_NERF=${PEER_NERF:?set PEER_NERF to the PyTorch peer script peer_nerf.py (not part of this project)}
+P="${PEER:-/tmp/tv}/bin/python $PEER_NERF --data data/lego_100 --threads 2"
 O=${OUT:-docs/bench-peer-2026-12-24}
 for round in 3 4 5; do
   for shape in "256 8 256" "64 4 512"; do

@@ -7,6 +7,7 @@
 
 use nerf::field::layers::Input;
 use nerf::field::reference_layer::Act;
+use nerf::field::transpose::transpose;
 use nerf::kernels::Kernel;
 use nerf::render::renderer::FieldEval;
 use nerf::{EvalResult, Field, FieldConfig, Model, RenderConfig, Scene};
@@ -318,16 +319,6 @@ struct Scratch {
     x: Vec<f32>,
     d: Vec<f32>,
     outs: Vec<Vec<f32>>,
-}
-
-fn transpose(a: &[f32], rows: usize, cols: usize) -> Vec<f32> {
-    let mut t = vec![0.0f32; a.len()];
-    for r in 0..rows {
-        for c in 0..cols {
-            t[c * rows + r] = a[r * cols + c];
-        }
-    }
-    t
 }
 
 impl FieldEval for Engine {

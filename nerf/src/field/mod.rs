@@ -7,6 +7,7 @@ pub mod mlp;
 pub mod params;
 pub mod reference_layer;
 pub mod shape;
+pub mod transpose;
 
 pub use mlp::*;
 pub use shape::FieldConfig;

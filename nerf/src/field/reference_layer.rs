@@ -15,6 +15,7 @@ use dfdx::tensor::Gradients;
 use rayon::prelude::*;
 use std::rc::Rc;
 
+use crate::field::transpose::transpose;
 use crate::kernels::{Epilogue, Kernel};
 
 /// The activation after the affine map (the field description's).
@@ -115,17 +116,6 @@ fn product(a_transposed: bool, m: usize, n: usize, k: usize, a: &[f32], b: &[f32
             kernel.gemm_nn(mc, n, k, &a[r0 * k..], k, b, n, c, n, epi)
         }
     });
-}
-
-/// W (rows, cols) row-major as (cols, rows) row-major.
-fn transpose(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
-    let mut t = vec![0.0f32; w.len()];
-    for (r, row) in w.chunks_exact(cols).enumerate() {
-        for (c, v) in row.iter().enumerate() {
-            t[c * rows + r] = *v;
-        }
-    }
-    t
 }
 
 /// Forward kernel: y (n, out) = act(sum_k x_k W_k^T + b). inputs: (x_k (n, in_k), W_k (out, in_k)).
