@@ -97,12 +97,20 @@ fn run(p: Pass) {
     body(p)
 }
 
+/// [`body`] compiled for AVX-512F.
+///
+/// # Safety
+/// The CPU must have AVX-512F. (The body is safe code: slices indexed with checks.)
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn run_avx512(p: Pass) {
     body(p)
 }
 
+/// [`body`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must have AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn run_avx2(p: Pass) {
